@@ -1,0 +1,563 @@
+//! Time integration of the model: two integrators from the same right-hand side and Jacobian.
+//!
+//! - [`Rosenbrock23`]: adaptive, error-controlled, linearly implicit Rosenbrock 2(3) method of
+//!   Shampine & Reichelt (1997), the formula of MATLAB's `ode23s` that the TUM model uses.
+//!   The plant integrates with it. One structured factorisation per step, no Newton iteration.
+//! - [`TrBdf2`]: the fixed-step TR-BDF2 map x_{k+1} = h(x_k, u_k) (Bank et al. 1985; L-stable,
+//!   second order), solved by Newton to a tight tolerance, with the exact Jacobians of the
+//!   discrete map by the implicit-function theorem. The controllers predict with it.
+//!
+//! Why not diffsol (the recommended crate): its BDF would serve the plant, but the MPC needs the
+//! derivatives of a *discrete* map reusing the model's structured factorisation, and the
+//! microsecond step budget needs the O(n) banded-plus-low-rank solve of [`crate::linalg`];
+//! both integrators are short (≈300 lines) and are tested against each other and against the
+//! Jacobian by finite differences.
+
+use crate::linalg::{BandedLowRank, ShiftedFactor};
+use crate::model::{Inputs, Model, ModelError, Outputs, Point, Ramp};
+
+/// A model state plus the integrator's step-size memory (not physics).
+#[derive(Clone, Debug, PartialEq)]
+pub struct CellState {
+    pub x: Vec<f64>,
+    /// Step size the adaptive integrator will try next, s.
+    pub step_hint_s: f64,
+}
+
+/// Shared work buffers.
+#[derive(Clone, Debug, Default)]
+struct Work {
+    jac: BandedLowRank,
+    fu: [Vec<f64>; 2],
+    factor: ShiftedFactor,
+}
+
+impl Default for BandedLowRank {
+    fn default() -> Self {
+        BandedLowRank::zeros(0, 0)
+    }
+}
+
+/// Adaptive Rosenbrock 2(3) (`ode23s`) plant integrator.
+#[derive(Clone, Debug)]
+pub struct Rosenbrock23 {
+    /// Relative tolerance.
+    pub rtol: f64,
+    /// Absolute tolerance relative to each state's scale (c_max, c_e0, 300 K).
+    pub atol: f64,
+    /// Largest internal step in s.
+    pub max_step_s: f64,
+    scale: Vec<f64>,
+    w: Work,
+    y1: Vec<f64>,
+    f0: Vec<f64>,
+    f1: Vec<f64>,
+    f2: Vec<f64>,
+    k1: Vec<f64>,
+    k2: Vec<f64>,
+    k3: Vec<f64>,
+    tmp: Vec<f64>,
+    /// Statistics of the last call.
+    pub steps: usize,
+    pub rejected: usize,
+}
+
+const D: f64 = 0.292_893_218_813_452_5; // 1/(2 + √2)
+const E32: f64 = 7.414_213_562_373_095; // 6 + √2
+
+impl Rosenbrock23 {
+    pub fn new(model: &Model) -> Self {
+        let n = model.n_states();
+        let z = || vec![0.0; n];
+        Self {
+            rtol: 1e-6,
+            atol: 1e-9,
+            max_step_s: 50.0,
+            scale: model.state_scale(),
+            w: Work::default(),
+            y1: z(),
+            f0: z(),
+            f1: z(),
+            f2: z(),
+            k1: z(),
+            k2: z(),
+            k3: z(),
+            tmp: z(),
+            steps: 0,
+            rejected: 0,
+        }
+    }
+
+    /// Advances `state` by `dt_s` with inputs `u` (current ramping by `ramp`).
+    pub fn advance(
+        &mut self,
+        model: &Model,
+        state: &mut CellState,
+        u: &Inputs,
+        ramp: &Ramp,
+        dt_s: f64,
+    ) -> Result<(), ModelError> {
+        self.advance_observed(model, state, u, ramp, dt_s, &[], |_, _| {})
+    }
+
+    /// As [`advance`](Self::advance), calling `observe(t, x)` at each of the times `obs_s`
+    /// (relative to the start, increasing, within (0, dt]) from the dense output.
+    #[allow(clippy::too_many_arguments)]
+    pub fn advance_observed(
+        &mut self,
+        model: &Model,
+        state: &mut CellState,
+        u: &Inputs,
+        ramp: &Ramp,
+        dt_s: f64,
+        obs_s: &[f64],
+        mut observe: impl FnMut(f64, &[f64]),
+    ) -> Result<(), ModelError> {
+        self.steps = 0;
+        self.rejected = 0;
+        if !(dt_s.is_finite() && dt_s >= 0.0) {
+            return Err(ModelError::Solver(format!("dt_s: value {dt_s} (allowed: ≥ 0, finite)")));
+        }
+        let n = model.n_states();
+        let mut t = 0.0;
+        let mut h = state.step_hint_s.clamp(1e-6, self.max_step_s);
+        let mut next_obs = 0;
+        let y = &mut state.x;
+        while t < dt_s * (1.0 - 1e-12) {
+            let last = t + h >= dt_s * (1.0 - 1e-9);
+            let hh = if last { dt_s - t } else { h };
+            let ui = at(u, ramp, t);
+            let pt = model.point(y, &ui);
+            model.check(&pt)?;
+            model.rhs(y, &ui, ramp, &pt, &mut self.f0);
+            model.jacobian(y, &ui, &pt, &mut self.w.jac, &mut self.w.fu);
+            if self.w.factor.factor(&self.w.jac, hh * D).is_err() {
+                h = hh / 4.0;
+                self.rejected += 1;
+                if h < 1e-9 {
+                    return Err(ModelError::Solver("singular iteration matrix".into()));
+                }
+                continue;
+            }
+            let ok = self.attempt(model, y, u, ramp, t, hh);
+            let err = match ok {
+                Some(e) => e,
+                None => f64::INFINITY,
+            };
+            if err <= 1.0 {
+                // dense output for observations inside (t, t + hh]
+                while next_obs < obs_s.len() && obs_s[next_obs] <= t + hh + 1e-12 {
+                    let s = ((obs_s[next_obs] - t) / hh).clamp(0.0, 1.0);
+                    let c1 = s * (1.0 - s) / (1.0 - 2.0 * D);
+                    let c2 = s * (s - 2.0 * D) / (1.0 - 2.0 * D);
+                    for i in 0..n {
+                        self.tmp[i] = y[i] + hh * (c1 * self.k1[i] + c2 * self.k2[i]);
+                    }
+                    observe(obs_s[next_obs], &self.tmp);
+                    next_obs += 1;
+                }
+                y.copy_from_slice(&self.y1);
+                t += hh;
+                self.steps += 1;
+                let fac = if err > 0.0 { 0.8 * err.powf(-1.0 / 3.0) } else { 5.0 };
+                let hn = hh * fac.clamp(0.2, 5.0);
+                if !last || hn < h {
+                    h = hn.min(self.max_step_s);
+                }
+            } else {
+                self.rejected += 1;
+                let fac = if err.is_finite() { 0.8 * err.powf(-1.0 / 3.0) } else { 0.25 };
+                h = hh * fac.clamp(0.1, 0.5);
+                if h < 1e-9 {
+                    return Err(ModelError::Solver(format!(
+                        "step size underflow at t = {t:.3} s (error estimate {err:.3e})"
+                    )));
+                }
+            }
+            if self.steps + self.rejected > 1_000_000 {
+                return Err(ModelError::Solver("too many steps".into()));
+            }
+        }
+        state.step_hint_s = h;
+        let pt = model.point(y, &at(u, ramp, dt_s));
+        model.check(&pt)?;
+        Ok(())
+    }
+
+    /// One Rosenbrock step of size h from y at time t (factor already at y); y1 ← result.
+    /// Returns the scaled error norm, or None when a stage was not finite.
+    fn attempt(
+        &mut self,
+        model: &Model,
+        y: &[f64],
+        u: &Inputs,
+        ramp: &Ramp,
+        t: f64,
+        h: f64,
+    ) -> Option<f64> {
+        let n = y.len();
+        // ∂f/∂t = ∂f/∂I · dI/dt (the surface ramp is already constant in f)
+        let dfdt = ramp.current_a_per_s;
+        for i in 0..n {
+            self.k1[i] = self.f0[i] + h * D * self.w.fu[0][i] * dfdt;
+        }
+        self.w.factor.solve(&mut self.k1);
+        for i in 0..n {
+            self.tmp[i] = y[i] + 0.5 * h * self.k1[i];
+        }
+        let u1 = at(u, ramp, t + 0.5 * h);
+        let pt = model.point(&self.tmp, &u1);
+        model.rhs(&self.tmp, &u1, ramp, &pt, &mut self.f1);
+        for i in 0..n {
+            self.k2[i] = self.f1[i] - self.k1[i];
+        }
+        self.w.factor.solve(&mut self.k2);
+        for i in 0..n {
+            self.k2[i] += self.k1[i];
+            self.y1[i] = y[i] + h * self.k2[i];
+        }
+        let u2 = at(u, ramp, t + h);
+        let pt = model.point(&self.y1, &u2);
+        model.rhs(&self.y1, &u2, ramp, &pt, &mut self.f2);
+        for i in 0..n {
+            self.k3[i] = self.f2[i]
+                - E32 * (self.k2[i] - self.f1[i])
+                - 2.0 * (self.k1[i] - self.f0[i])
+                + h * D * self.w.fu[0][i] * dfdt;
+        }
+        self.w.factor.solve(&mut self.k3);
+        let mut err: f64 = 0.0;
+        for i in 0..n {
+            let e = h / 6.0 * (self.k1[i] - 2.0 * self.k2[i] + self.k3[i]);
+            let w = self.atol * self.scale[i] + self.rtol * y[i].abs().max(self.y1[i].abs());
+            let r = (e / w).abs();
+            if !r.is_finite() || !self.y1[i].is_finite() {
+                return None;
+            }
+            err = err.max(r);
+        }
+        // a step that lands outside the model's domain is rejected
+        if model.check(&pt).is_err() {
+            return None;
+        }
+        Some(err)
+    }
+}
+
+fn at(u: &Inputs, ramp: &Ramp, t: f64) -> Inputs {
+    Inputs {
+        current_a: u.current_a + ramp.current_a_per_s * t,
+        ..*u
+    }
+}
+
+/// Jacobians of one discrete step x_{k+1} = h(x_k, u_k).
+#[derive(Clone, Debug)]
+pub struct StepJacobians {
+    /// ∂x_{k+1}/∂x_k, row-major n × n.
+    pub dx_dx: Vec<f64>,
+    /// ∂x_{k+1}/∂I_k and ∂x_{k+1}/∂R_out,k (length n each).
+    pub dx_du: [Vec<f64>; 2],
+}
+
+/// Fixed-step TR-BDF2 discrete map with exact sensitivities.
+#[derive(Clone, Debug)]
+pub struct TrBdf2 {
+    /// Largest substep in s (a step of dt uses ceil(dt/max_substep) equal substeps).
+    pub max_substep_s: f64,
+    /// Newton tolerance on the scaled update.
+    pub newton_tol: f64,
+    scale: Vec<f64>,
+    wg: Work,
+    w1: Work,
+    jn: BandedLowRank,
+    fun: [Vec<f64>; 2],
+    fn_: Vec<f64>,
+    f: Vec<f64>,
+    yg: Vec<f64>,
+    rhs_c: Vec<f64>,
+    dy: Vec<f64>,
+    /// Newton iterations of the last call.
+    pub newton_iterations: usize,
+}
+
+const GAMMA: f64 = 2.0 - std::f64::consts::SQRT_2;
+/// γ/2 = (1 − γ)/(2 − γ): both stages share this coefficient.
+const DG: f64 = 1.0 - std::f64::consts::FRAC_1_SQRT_2;
+
+impl TrBdf2 {
+    pub fn new(model: &Model) -> Self {
+        let n = model.n_states();
+        let z = || vec![0.0; n];
+        Self {
+            max_substep_s: 1.0,
+            newton_tol: 1e-10,
+            scale: model.state_scale(),
+            wg: Work::default(),
+            w1: Work::default(),
+            jn: BandedLowRank::zeros(n, 4),
+            fun: [z(), z()],
+            fn_: z(),
+            f: z(),
+            yg: z(),
+            rhs_c: z(),
+            dy: z(),
+            newton_iterations: 0,
+        }
+    }
+
+    fn substeps(&self, dt: f64) -> usize {
+        ((dt / self.max_substep_s) - 1e-9).ceil().max(1.0) as usize
+    }
+
+    /// x ← h(x, u) over dt_s.
+    pub fn step(&mut self, model: &Model, x: &mut [f64], u: &Inputs, dt_s: f64) -> Result<(), ModelError> {
+        self.newton_iterations = 0;
+        let m = self.substeps(dt_s);
+        let h = dt_s / m as f64;
+        for _ in 0..m {
+            self.substep(model, x, u, h, false)?;
+        }
+        Ok(())
+    }
+
+    /// x ← h(x, u) over dt_s, returning the exact Jacobians of the map.
+    pub fn step_with_jacobians(
+        &mut self,
+        model: &Model,
+        x: &mut [f64],
+        u: &Inputs,
+        dt_s: f64,
+    ) -> Result<StepJacobians, ModelError> {
+        let n = model.n_states();
+        self.newton_iterations = 0;
+        let m = self.substeps(dt_s);
+        let h = dt_s / m as f64;
+        // seeds: columns 0..n for x, n and n+1 for (I, R_out); stored column-major
+        let cols = n + 2;
+        let mut s = vec![0.0; n * cols];
+        for i in 0..n {
+            s[i * n + i] = 1.0;
+        }
+        let mut col_in = vec![0.0; n];
+        let mut tmp = vec![0.0; n];
+        for _ in 0..m {
+            let x0 = x.to_vec();
+            self.substep(model, x, u, h, true)?;
+            // propagate every seed column through the two stages
+            for c in 0..cols {
+                let du = [(c == n) as u8 as f64, (c == n + 1) as u8 as f64];
+                let sc = &mut s[c * n..(c + 1) * n];
+                col_in.copy_from_slice(sc);
+                // stage 1: (I − dh J_g) dy_g = (I + dh J_n) dy_n + dh (F_g + F_n) du
+                self.jn.matvec(&col_in, &mut tmp);
+                for i in 0..n {
+                    tmp[i] = col_in[i]
+                        + DG * h * tmp[i]
+                        + DG * h
+                            * (du[0] * (self.wg.fu[0][i] + self.fun[0][i])
+                                + du[1] * (self.wg.fu[1][i] + self.fun[1][i]));
+                }
+                self.wg.factor.solve(&mut tmp);
+                // stage 2: (I − dh J_1) dy_1 = a dy_g − b dy_n + dh F_1 du
+                let (a, b) = bdf2_coefficients();
+                for i in 0..n {
+                    sc[i] = a * tmp[i] - b * col_in[i]
+                        + DG * h * (du[0] * self.w1.fu[0][i] + du[1] * self.w1.fu[1][i]);
+                }
+                self.w1.factor.solve(sc);
+            }
+            let _ = x0;
+            // input columns accumulate: after the first substep, the seeds for u are
+            // dx/du so far and each substep adds its own direct contribution (done above via du)
+        }
+        let mut dx_dx = vec![0.0; n * n];
+        for c in 0..n {
+            for r in 0..n {
+                dx_dx[r * n + c] = s[c * n + r];
+            }
+        }
+        Ok(StepJacobians {
+            dx_dx,
+            dx_du: [s[n * n..n * n + n].to_vec(), s[(n + 1) * n..].to_vec()],
+        })
+    }
+
+    /// One TR-BDF2 substep of size h. With `exact`, the stage factorisations are refreshed at
+    /// the converged stage values so that the sensitivities are exact.
+    fn substep(&mut self, model: &Model, y: &mut [f64], u: &Inputs, h: f64, exact: bool) -> Result<(), ModelError> {
+        let n = y.len();
+        let ramp = Ramp::default();
+        let pt = model.point(y, u);
+        model.check(&pt)?;
+        model.rhs(y, u, &ramp, &pt, &mut self.fn_);
+        if exact {
+            model.jacobian(y, u, &pt, &mut self.jn, &mut self.fun);
+        }
+        // stage 1 (trapezoid to t + γh): y_g − dh f(y_g) = y + dh f(y)
+        for i in 0..n {
+            self.rhs_c[i] = y[i] + DG * h * self.fn_[i];
+            self.yg[i] = y[i] + GAMMA * h * self.fn_[i];
+        }
+        let mut yg = std::mem::take(&mut self.yg);
+        let mut wg = std::mem::take(&mut self.wg);
+        let r = self.newton(model, &mut yg, u, h, &mut wg, exact);
+        self.yg = yg;
+        self.wg = wg;
+        r?;
+        // stage 2 (BDF2): y1 − dh f(y1) = a y_g − b y
+        let (a, b) = bdf2_coefficients();
+        for i in 0..n {
+            self.rhs_c[i] = a * self.yg[i] - b * y[i];
+            // extrapolated predictor
+            self.dy[i] = y[i] + (self.yg[i] - y[i]) / GAMMA;
+        }
+        y.copy_from_slice(&self.dy);
+        let mut w1 = std::mem::take(&mut self.w1);
+        let r = self.newton(model, y, u, h, &mut w1, exact);
+        self.w1 = w1;
+        r
+    }
+
+    /// Solves z − dh f(z) = rhs_c by Newton with a fresh Jacobian each iteration.
+    fn newton(
+        &mut self,
+        model: &Model,
+        z: &mut [f64],
+        u: &Inputs,
+        h: f64,
+        w: &mut Work,
+        exact: bool,
+    ) -> Result<(), ModelError> {
+        let n = z.len();
+        let ramp = Ramp::default();
+        for it in 0..25 {
+            let pt: Point = model.point(z, u);
+            model.rhs(z, u, &ramp, &pt, &mut self.f);
+            model.jacobian(z, u, &pt, &mut w.jac, &mut w.fu);
+            w.factor
+                .factor(&w.jac, DG * h)
+                .map_err(|_| ModelError::Solver("singular Newton matrix".into()))?;
+            for i in 0..n {
+                self.dy[i] = self.rhs_c[i] + DG * h * self.f[i] - z[i];
+            }
+            w.factor.solve(&mut self.dy);
+            let mut nrm: f64 = 0.0;
+            for i in 0..n {
+                z[i] += self.dy[i];
+                nrm = nrm.max((self.dy[i] / self.scale[i]).abs());
+            }
+            self.newton_iterations += 1;
+            if !nrm.is_finite() {
+                return Err(ModelError::Solver("Newton iteration diverged (non-finite)".into()));
+            }
+            if nrm < self.newton_tol {
+                if exact {
+                    // refresh J and the factorisation at the converged value
+                    let pt = model.point(z, u);
+                    model.check(&pt)?;
+                    model.jacobian(z, u, &pt, &mut w.jac, &mut w.fu);
+                    w.factor
+                        .factor(&w.jac, DG * h)
+                        .map_err(|_| ModelError::Solver("singular Newton matrix".into()))?;
+                }
+                return Ok(());
+            }
+            if it > 3 && nrm > 1e-2 {
+                break;
+            }
+        }
+        Err(ModelError::Solver(format!(
+            "Newton did not converge in the TR-BDF2 stage (step {h} s)"
+        )))
+    }
+}
+
+/// BDF2 stage weights a = 1/(γ(2 − γ)), b = (1 − γ)²/(γ(2 − γ)).
+fn bdf2_coefficients() -> (f64, f64) {
+    let den = GAMMA * (2.0 - GAMMA);
+    (1.0 / den, (1.0 - GAMMA) * (1.0 - GAMMA) / den)
+}
+
+/// The step interface for controllers and users: one model, one state, a 1 s (or any) step.
+#[derive(Clone, Debug)]
+pub struct Stepper {
+    pub model: Model,
+    pub plant: Rosenbrock23,
+    pub map: TrBdf2,
+}
+
+impl Stepper {
+    pub fn new(model: Model) -> Self {
+        let plant = Rosenbrock23::new(&model);
+        let map = TrBdf2::new(&model);
+        Self { model, plant, map }
+    }
+
+    /// Initial state at `soc` and uniform temperature.
+    pub fn initial_state(&self, soc: f64, temperature_k: f64) -> Result<CellState, String> {
+        Ok(CellState {
+            x: self.model.initial_state(soc, temperature_k)?,
+            step_hint_s: 0.05,
+        })
+    }
+
+    /// Outputs of a state under inputs u.
+    pub fn outputs(&self, x: &[f64], u: &Inputs) -> Outputs {
+        let pt = self.model.point(x, u);
+        self.model.outputs(x, &pt)
+    }
+
+    /// Adaptive (error-controlled) step: the plant.
+    pub fn step(&mut self, state: &CellState, u: &Inputs, dt_s: f64) -> Result<(CellState, Outputs), ModelError> {
+        check_inputs(&self.model, u)?;
+        let mut s = state.clone();
+        self.plant.advance(&self.model, &mut s, u, &Ramp::default(), dt_s)?;
+        let y = self.outputs(&s.x, u);
+        Ok((s, y))
+    }
+
+    /// Discrete-map step (TR-BDF2), as the controllers predict.
+    pub fn step_discrete(&mut self, state: &CellState, u: &Inputs, dt_s: f64) -> Result<(CellState, Outputs), ModelError> {
+        check_inputs(&self.model, u)?;
+        let mut s = state.clone();
+        self.map.step(&self.model, &mut s.x, u, dt_s)?;
+        let y = self.outputs(&s.x, u);
+        Ok((s, y))
+    }
+
+    /// Discrete-map step with ∂x_{k+1}/∂x_k, ∂x_{k+1}/∂(I, R_out) and the output gradients at
+    /// the new state.
+    #[allow(clippy::type_complexity)]
+    pub fn step_with_jacobians(
+        &mut self,
+        state: &CellState,
+        u: &Inputs,
+        dt_s: f64,
+    ) -> Result<(CellState, Outputs, StepJacobians, crate::model::OutputGradients), ModelError> {
+        check_inputs(&self.model, u)?;
+        let mut s = state.clone();
+        let j = self.map.step_with_jacobians(&self.model, &mut s.x, u, dt_s)?;
+        let pt = self.model.point(&s.x, u);
+        let y = self.model.outputs(&s.x, &pt);
+        let g = self.model.output_gradients(&s.x, &pt);
+        Ok((s, y, j, g))
+    }
+}
+
+/// Input sanity (a NaN current must never enter the solver).
+pub fn check_inputs(model: &Model, u: &Inputs) -> Result<(), ModelError> {
+    let bad = |f: &str, v: f64, r: &str| Err(ModelError::Solver(format!("input {f}: value {v} (allowed: {r})")));
+    if !u.current_a.is_finite() || u.current_a.abs() > 1e3 {
+        return bad("current_a", u.current_a, "finite, |I| ≤ 1000 A");
+    }
+    if model.thermal_mode == crate::model::ThermalMode::TwoNode
+        && !(u.r_out_k_per_w.is_finite() && u.r_out_k_per_w > 0.0)
+    {
+        return bad("r_out_k_per_w", u.r_out_k_per_w, "> 0, finite");
+    }
+    if !(u.ambient_k.is_finite() && (150.0..=500.0).contains(&u.ambient_k)) {
+        return bad("ambient_k", u.ambient_k, "[150, 500] K");
+    }
+    Ok(())
+}

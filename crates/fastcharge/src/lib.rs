@@ -1,0 +1,18 @@
+//! fastcharge: degradation-aware fast charging of lithium-ion cells.
+//!
+//! The pieces (see `docs/architecture.md`):
+//! - [`params`]: cell parameter sets as data (built-in `vtc5a`, TOML files), validated.
+//! - [`model`]: SPMe + two-node thermal model: right-hand side, exact Jacobian, outputs.
+//! - [`linalg`]: the O(n) banded-plus-low-rank solver for the model's Jacobian.
+//! - [`integrate`]: the adaptive plant integrator and the discrete map with sensitivities.
+//! - [`sim`]: protocols, the closed-loop simulator, stopping events and results.
+//! - [`reference`]: readers for measured and published reference data, and validation.
+
+pub mod integrate;
+pub mod linalg;
+pub mod model;
+pub mod params;
+
+pub use integrate::{CellState, Stepper};
+pub use model::{grid::GridSpec, Inputs, Model, ModelError, Outputs, ThermalMode};
+pub use params::CellParameters;

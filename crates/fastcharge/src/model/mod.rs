@@ -1,0 +1,781 @@
+//! The cell model: SPMe (Moura et al. 2017, as extended by TUM, Wassiliadis et al. 2022) with a
+//! two-node lumped thermal model (Perez 2017 / Lin 2014). Current > 0 charges the cell.
+//!
+//! This module holds the physics only: the right-hand side f(x, u), its exact Jacobian
+//! ∂f/∂x, ∂f/∂u, and the outputs y = g(x, u) with their gradients. Time integration lives in
+//! [`crate::integrate`]; one model serves the plant and the controllers' prediction.
+//!
+//! State layout: `[c_s⁻ (n⁻), c_s⁺ (n⁺), c_e (n_e), T_core, T_surface]`, concentrations in
+//! mol/m³, temperatures in K.
+
+pub mod grid;
+
+use crate::linalg::BandedLowRank;
+use crate::params::{CellParameters, CoefValue};
+use grid::{ElectrolyteGrid, GridSpec, ParticleGrid, RegionGeometry};
+use serde::{Deserialize, Serialize};
+
+/// How the surface temperature is determined.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum ThermalMode {
+    /// Two-node core/surface model with the actuated outer resistance R_out:
+    /// C_c dT_c/dt = (T_s − T_c)/R_in + P,
+    /// C_s dT_s/dt = (T_amb − T_s)/R_out − (T_s − T_c)/R_in     (Perez 2017 / Lin 2014).
+    ///
+    /// The paper's eq. (3b) as printed, dT_s/dt = (T_amb − T_s + P R_in)/(C_s (R_in + R_out)),
+    /// has the steady state T_s = T_amb + P R_in whatever R_out is, so R_out could not cool the
+    /// cell; we implement the cited sources' model instead, whose steady state is
+    /// T_c = T_amb + P (R_in + R_out).
+    #[default]
+    TwoNode,
+    /// The surface temperature is a measured input (TUM validation): the core node carries the
+    /// whole-cell heat capacity and exchanges heat with the given surface through R_in.
+    MeasuredSurface,
+}
+
+/// Inputs held over a step. Temperatures in K, current in A (> 0 charges), R_out in K/W.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Inputs {
+    pub current_a: f64,
+    pub r_out_k_per_w: f64,
+    pub ambient_k: f64,
+}
+
+/// Linear change of the inputs over a step (measured profiles are piecewise linear).
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct Ramp {
+    /// dI/dt in A/s.
+    pub current_a_per_s: f64,
+    /// dT_s/dt in K/s (measured-surface mode only).
+    pub surface_k_per_s: f64,
+}
+
+/// Outputs at one instant. SI units.
+#[derive(Clone, Copy, Debug, PartialEq, Default, Serialize)]
+pub struct Outputs {
+    /// Terminal voltage U in V.
+    pub voltage_v: f64,
+    /// Anode potential φ⁻ = U_n(θ_ss) + η_n + F R_f j_n in V vs Li/Li⁺ (paper eq. 1).
+    pub anode_potential_v: f64,
+    pub core_temperature_k: f64,
+    pub surface_temperature_k: f64,
+    /// State of charge from the negative electrode's bulk stoichiometry, fraction 0..1.
+    pub soc: f64,
+    /// Heat generation P = I (U − U_OCV) in W (paper eq. 4).
+    pub heat_w: f64,
+    /// Open-circuit voltage at bulk stoichiometry in V.
+    pub ocv_v: f64,
+    /// Surface stoichiometries θ_ss of the negative and positive particles.
+    pub theta_surface_negative: f64,
+    pub theta_surface_positive: f64,
+    /// Lowest electrolyte concentration in mol/m³ (nodes and boundaries).
+    pub min_electrolyte_mol_per_m3: f64,
+}
+
+/// Why the model cannot continue from a state.
+#[derive(Debug, Clone, PartialEq, thiserror::Error, Serialize)]
+pub enum ModelError {
+    #[error("{electrode} surface stoichiometry {value:.5} left [0, 1]")]
+    StoichiometryOutOfRange { electrode: &'static str, value: f64 },
+    #[error("electrolyte concentration {value:.3e} mol/m³ is not positive (electrolyte depleted)")]
+    ElectrolyteDepleted { value: f64 },
+    #[error("temperature {value:.2} K outside the model's range [200, 450] K")]
+    TemperatureOutOfRange { value: f64 },
+    #[error("solver failure: {0}")]
+    Solver(String),
+}
+
+/// Gradients of the constrained outputs with respect to the state and the inputs.
+#[derive(Clone, Debug)]
+pub struct OutputGradients {
+    /// ∂U/∂x, ∂φ⁻/∂x (length n); ∂T_c/∂x is the unit vector at [`Model::core_index`].
+    pub voltage: Vec<f64>,
+    pub anode_potential: Vec<f64>,
+    /// ∂U/∂I, ∂φ⁻/∂I in V/A (R_out does not enter them directly).
+    pub voltage_d_current: f64,
+    pub anode_potential_d_current: f64,
+}
+
+/// Constants derived once from the parameter set.
+#[derive(Clone, Debug)]
+struct Derived {
+    f: f64,
+    r: f64,
+    /// R/(α F) in V/K.
+    rt_af: f64,
+    cmax: [f64; 2],
+    theta0: [f64; 2],
+    theta100: [f64; 2],
+    /// Pore-wall flux per ampere, mol/(m² s A): j⁻ = −I/(F a⁻ A L⁻), j⁺ = I/(F a⁺ A L⁺).
+    j_per_a: [f64; 2],
+    /// Butler–Volmer argument numerator per ampere, (A/m²)/A: ∓1/(2 a A L).
+    x_per_a: [f64; 2],
+    /// Film resistances R_f/(a L A) in Ω (negative includes the ageing multiplier).
+    r_film: [f64; 2],
+    /// Electrolyte source (1 − t⁺) a j/ε per ampere in each region, mol/(m³ s A).
+    ce_src_per_a: [f64; 3],
+    /// (L⁻/2, L_s, L⁺/2)/(A ε^brug) in 1/m: V_cond = I Σ geom/κ(c̄).
+    cond_geom: [f64; 3],
+    one_minus_t: f64,
+    /// Solid volume ε_s A L in m³ (lithium inventory).
+    solid_volume: [f64; 2],
+    r_in: f64,
+    c_core: f64,
+    c_surface: f64,
+}
+
+/// The SPMe + thermal model on one grid.
+#[derive(Clone, Debug)]
+pub struct Model {
+    pub params: CellParameters,
+    pub grid_spec: GridSpec,
+    pub thermal_mode: ThermalMode,
+    particles: [ParticleGrid; 2],
+    electrolyte: ElectrolyteGrid,
+    regions: [RegionGeometry; 3],
+    d: Derived,
+    offsets: [usize; 3],
+    n: usize,
+}
+
+/// Intermediate quantities at one (x, u), shared by the right-hand side, the Jacobian and the
+/// outputs so that each is computed once.
+#[derive(Clone, Debug, Default)]
+pub struct Point {
+    current_a: f64,
+    t_core: f64,
+    t_surface: f64,
+    d_s: [CoefValue; 2],
+    k: [CoefValue; 2],
+    j: [f64; 2],
+    css: [f64; 2],
+    theta_heat: [f64; 2],
+    ce_avg: [f64; 3],
+    ce_b: [f64; 4],
+    arr_de: (f64, f64),
+    v: Partials,
+    phi: Partials,
+    /// U_OCV at the heat-bulk stoichiometries and dU_k/dθ_k.
+    uocv: f64,
+    du_heat: [f64; 2],
+    heat_w: f64,
+    min_ce: f64,
+}
+
+/// A scalar output and its partials with respect to the reduced variables.
+#[derive(Clone, Copy, Debug, Default)]
+struct Partials {
+    value: f64,
+    css: [f64; 2],
+    k: [f64; 2],
+    ce_avg: [f64; 3],
+    ce_b: [f64; 4],
+    t: f64,
+    /// Direct dependence on I at fixed css (the css path is added in the chain rule).
+    i: f64,
+}
+
+impl Model {
+    /// Builds the model; errors name the bad parameter or grid field.
+    pub fn new(
+        params: CellParameters,
+        grid_spec: GridSpec,
+        thermal_mode: ThermalMode,
+    ) -> Result<Self, String> {
+        params.validate().map_err(|e| e.to_string())?;
+        grid_spec.validate()?;
+        let scale = params.thickness_scale();
+        let ln = params.negative.thickness_m * scale;
+        let lp = params.positive.thickness_m * scale;
+        let ls = params.separator.thickness_m;
+        let area = params.electrode_area_m2;
+        let f = params.constants.faraday_c_per_mol;
+        let r = params.constants.gas_constant_j_per_mol_k;
+        let neg = &params.negative;
+        let pos = &params.positive;
+        let a_n = 3.0 * neg.active_volume_fraction / neg.particle_radius_m;
+        let a_p = 3.0 * pos.active_volume_fraction / pos.particle_radius_m;
+        let brug = params.electrolyte.bruggeman;
+        let tplus = params.electrolyte.transference_number;
+        let regions = [
+            RegionGeometry {
+                thickness_m: ln,
+                porosity: neg.porosity,
+                intervals: grid_spec.negative_intervals,
+            },
+            RegionGeometry {
+                thickness_m: ls,
+                porosity: params.separator.porosity,
+                intervals: grid_spec.separator_intervals,
+            },
+            RegionGeometry {
+                thickness_m: lp,
+                porosity: pos.porosity,
+                intervals: grid_spec.positive_intervals,
+            },
+        ];
+        let j_per_a = [-1.0 / (f * a_n * area * ln), 1.0 / (f * a_p * area * lp)];
+        let (r_in, c_core, c_surface) = match thermal_mode {
+            ThermalMode::TwoNode => (
+                params.thermal.r_in_k_per_w,
+                params.thermal.core_heat_capacity_j_per_k,
+                params.thermal.surface_heat_capacity_j_per_k,
+            ),
+            ThermalMode::MeasuredSurface => (
+                params.thermal.r_in_k_per_w,
+                params.thermal.whole_cell_heat_capacity_j_per_k,
+                f64::INFINITY,
+            ),
+        };
+        let d = Derived {
+            f,
+            r,
+            rt_af: r / (params.charge_transfer_coefficient * f),
+            cmax: [neg.max_concentration_mol_per_m3, pos.max_concentration_mol_per_m3],
+            theta0: [neg.stoichiometry_at_soc0, pos.stoichiometry_at_soc0],
+            theta100: [neg.stoichiometry_at_soc100, pos.stoichiometry_at_soc100],
+            j_per_a,
+            x_per_a: [-1.0 / (2.0 * a_n * area * ln), 1.0 / (2.0 * a_p * area * lp)],
+            r_film: [
+                neg.film_resistance_ohm_m2 * params.ageing.film_resistance_multiplier
+                    / (a_n * ln * area),
+                pos.film_resistance_ohm_m2 / (a_p * lp * area),
+            ],
+            ce_src_per_a: [
+                (1.0 - tplus) * a_n * j_per_a[0] / neg.porosity,
+                0.0,
+                (1.0 - tplus) * a_p * j_per_a[1] / pos.porosity,
+            ],
+            cond_geom: [
+                ln / 2.0 / (area * neg.porosity.powf(brug)),
+                ls / (area * params.separator.porosity.powf(brug)),
+                lp / 2.0 / (area * pos.porosity.powf(brug)),
+            ],
+            one_minus_t: 1.0 - tplus,
+            solid_volume: [
+                neg.active_volume_fraction * area * ln,
+                pos.active_volume_fraction * area * lp,
+            ],
+            r_in,
+            c_core,
+            c_surface,
+        };
+        let particles = [
+            ParticleGrid::new(
+                grid_spec.scheme,
+                grid_spec.radial_intervals,
+                grid_spec.radial_growth,
+                neg.particle_radius_m,
+            ),
+            ParticleGrid::new(
+                grid_spec.scheme,
+                grid_spec.radial_intervals,
+                grid_spec.radial_growth,
+                pos.particle_radius_m,
+            ),
+        ];
+        let electrolyte = ElectrolyteGrid::new(grid_spec.scheme, regions, brug);
+        let offsets = [
+            0,
+            particles[0].n,
+            particles[0].n + particles[1].n,
+        ];
+        let n = offsets[2] + electrolyte.n + 2;
+        Ok(Self {
+            params,
+            grid_spec,
+            thermal_mode,
+            particles,
+            electrolyte,
+            regions,
+            d,
+            offsets,
+            n,
+        })
+    }
+
+    /// Number of states.
+    pub fn n_states(&self) -> usize {
+        self.n
+    }
+
+    /// Index of the core temperature in the state.
+    pub fn core_index(&self) -> usize {
+        self.n - 2
+    }
+
+    /// Index of the surface temperature in the state.
+    pub fn surface_index(&self) -> usize {
+        self.n - 1
+    }
+
+    /// Usable capacity in A h (after capacity scaling and ageing).
+    pub fn capacity_ah(&self) -> f64 {
+        self.params.usable_capacity_ah()
+    }
+
+    fn block(&self, e: usize) -> std::ops::Range<usize> {
+        self.offsets[e]..self.offsets[e] + self.particles[e].n
+    }
+
+    fn ce_range(&self) -> std::ops::Range<usize> {
+        self.offsets[2]..self.offsets[2] + self.electrolyte.n
+    }
+
+    /// Uniform state at a given SOC (fraction) and temperature (K), electrolyte at rest
+    /// (TUM `init_SOC.m`: stoichiometries interpolated linearly between the balancing points).
+    pub fn initial_state(&self, soc: f64, temperature_k: f64) -> Result<Vec<f64>, String> {
+        if !(soc.is_finite() && (0.0..=1.0).contains(&soc)) {
+            return Err(format!("soc_start: value {soc} (allowed: [0, 1])"));
+        }
+        if !(temperature_k.is_finite() && (200.0..=450.0).contains(&temperature_k)) {
+            return Err(format!(
+                "initial temperature: value {temperature_k} K (allowed: [200, 450] K)"
+            ));
+        }
+        let mut x = vec![0.0; self.n];
+        for e in 0..2 {
+            let th = self.d.theta0[e] + (self.d.theta100[e] - self.d.theta0[e]) * soc;
+            let c = th * self.d.cmax[e];
+            x[self.block(e)].iter_mut().for_each(|v| *v = c);
+        }
+        let ce0 = self.params.electrolyte.initial_concentration_mol_per_m3;
+        x[self.ce_range()].iter_mut().for_each(|v| *v = ce0);
+        x[self.n - 2] = temperature_k;
+        x[self.n - 1] = temperature_k;
+        Ok(x)
+    }
+
+    /// Evaluates the intermediates at (x, u).
+    pub fn point(&self, x: &[f64], u: &Inputs) -> Point {
+        let d = &self.d;
+        let p = &self.params;
+        let t = x[self.n - 2];
+        let mut pt = Point {
+            current_a: u.current_a,
+            t_core: t,
+            t_surface: x[self.n - 1],
+            ..Default::default()
+        };
+        let electrodes = [&p.negative, &p.positive];
+        for e in 0..2 {
+            let g = &self.particles[e];
+            let c = &x[self.block(e)];
+            let th_kin = ParticleGrid::dot(&g.bulk_kin, c) / d.cmax[e];
+            pt.d_s[e] = electrodes[e].diffusivity.eval(th_kin, t, d.r);
+            pt.k[e] = electrodes[e].rate_constant.eval(th_kin, t, d.r);
+            pt.j[e] = d.j_per_a[e] * u.current_a;
+            pt.css[e] = g.surface_linear(c) + g.surf_j * pt.j[e] / pt.d_s[e].value;
+            pt.theta_heat[e] =
+                (ParticleGrid::dot(&g.bulk_heat, c) + g.bulk_heat_ss * pt.css[e]) / d.cmax[e];
+        }
+        let ce = &x[self.ce_range()];
+        let mut min_ce = ce.iter().cloned().fold(f64::INFINITY, f64::min);
+        for k in 0..3 {
+            pt.ce_avg[k] = ParticleGrid::dot(&self.electrolyte.averages[k], ce);
+        }
+        for b in 0..4 {
+            pt.ce_b[b] = ElectrolyteGrid::combo(&self.electrolyte.boundaries[b], ce);
+            min_ce = min_ce.min(pt.ce_b[b]);
+        }
+        pt.min_ce = min_ce;
+        let de = &p.electrolyte.diffusivity;
+        pt.arr_de = crate::params::functions::arrhenius(
+            de.activation_energy_j_per_mol,
+            de.reference_temperature_k,
+            t,
+            d.r,
+        );
+        self.electrochemistry(&mut pt);
+        let (un, dun) = p.negative.ocp.eval(pt.theta_heat[0].clamp(0.0, 1.0));
+        let (up, dup) = p.positive.ocp.eval(pt.theta_heat[1].clamp(0.0, 1.0));
+        pt.uocv = up - un;
+        pt.du_heat = [clip_slope(pt.theta_heat[0], dun), clip_slope(pt.theta_heat[1], dup)];
+        pt.heat_w = u.current_a * (pt.v.value - pt.uocv);
+        pt
+    }
+
+    /// Voltage and anode potential with partials (research §1.4 / §2.1; current > 0 charges).
+    fn electrochemistry(&self, pt: &mut Point) {
+        let d = &self.d;
+        let p = &self.params;
+        let t = pt.t_core;
+        let i = pt.current_a;
+        let rt = d.rt_af * t;
+        let mut v = Partials::default();
+        let mut phi = Partials::default();
+        let ocps = [&p.negative.ocp, &p.positive.ocp];
+        // sign of each electrode in U = φ⁺ − φ⁻
+        let sign = [-1.0, 1.0];
+        for e in 0..2 {
+            let cmax = d.cmax[e];
+            let css = pt.css[e];
+            let theta = css / cmax;
+            let (uo, duo) = ocps[e].eval(theta.clamp(0.0, 1.0));
+            let duo = clip_slope(theta, duo);
+            let ce = pt.ce_avg[2 * e].max(1e-9);
+            // i0 = k ((c_max − c_ss) c_ss c_e)^0.5
+            let q = ((cmax - css) * css * ce).max(1e-30);
+            let sq = q.sqrt();
+            let k = pt.k[e].value;
+            let i0 = k * sq;
+            let di0_dcss = k / (2.0 * sq) * (cmax - 2.0 * css) * ce;
+            let di0_dce = k / (2.0 * sq) * (cmax - css) * css;
+            // η = (RT/αF) asinh(X/i0)
+            let xx = d.x_per_a[e] * i;
+            let z = xx / i0;
+            let sz = (1.0 + z * z).sqrt();
+            let eta = rt * z.asinh();
+            let deta_di0 = -rt * z / (i0 * sz);
+            let deta_di = rt * d.x_per_a[e] / (i0 * sz);
+            // film: −η_sei⁻ = +R_f⁻ I/(a L A); the cathode film also raises the charge voltage
+            // (TUM writes + η_sei⁺ with η_sei⁺ = −R_f⁺ I/(…), zero for the VTC5A where R_f⁺ = 0)
+            let s = sign[e];
+            v.value += s * (uo + eta);
+            v.css[e] = s * (duo / cmax + deta_di0 * di0_dcss);
+            v.k[e] = s * deta_di0 * sq;
+            v.ce_avg[2 * e] = s * deta_di0 * di0_dce;
+            v.t += s * eta / t;
+            v.i += s * deta_di + d.r_film[e];
+            v.value += d.r_film[e] * i;
+            if e == 0 {
+                // φ⁻ = U_n(θ_ss) + η_n + F R_f j_n   (paper eq. 1)
+                phi.value = uo + eta - d.r_film[0] * i;
+                phi.css[0] = duo / cmax + deta_di0 * di0_dcss;
+                phi.k[0] = deta_di0 * sq;
+                phi.ce_avg[0] = deta_di0 * di0_dce;
+                phi.t = eta / t;
+                phi.i = deta_di - d.r_film[0];
+            }
+        }
+        // electrolyte ohmic drop: I Σ geom_k/κ_k(c̄_k, T)
+        let kap = &p.electrolyte.conductivity;
+        let (arr, darr) = crate::params::functions::arrhenius(
+            kap.activation_energy_j_per_mol,
+            kap.reference_temperature_k,
+            t,
+            d.r,
+        );
+        let mut res = 0.0;
+        for k in 0..3 {
+            let (kv, dk) = kap.function.eval(pt.ce_avg[k].max(1e-9));
+            let kv = kv.max(1e-12);
+            let term = d.cond_geom[k] / (kv * arr);
+            res += term;
+            v.ce_avg[k] += -i * term * dk / kv;
+            v.t += -i * term * darr / arr;
+        }
+        v.value += res * i;
+        v.i += res;
+        // concentration overpotential (2RT/F)(1 − t⁺) Σ tf_k Δ ln c_e
+        let tf = &p.electrolyte.thermodynamic_factor;
+        let pref = 2.0 * d.r * t / d.f * d.one_minus_t;
+        let lc: [f64; 4] = std::array::from_fn(|b| pt.ce_b[b].max(1e-9).ln());
+        let mut pol = 0.0;
+        for k in 0..3 {
+            let (f, df) = tf.eval(pt.ce_avg[k].max(1e-9));
+            let dl = lc[k + 1] - lc[k];
+            pol += f * dl;
+            v.ce_avg[k] += pref * df * dl;
+            v.ce_b[k + 1] += pref * f / pt.ce_b[k + 1].max(1e-9);
+            v.ce_b[k] -= pref * f / pt.ce_b[k].max(1e-9);
+        }
+        v.value += pref * pol;
+        v.t += pref * pol / t;
+        pt.v = v;
+        pt.phi = phi;
+    }
+
+    /// Right-hand side dx/dt = f(x, u) given the precomputed point.
+    pub fn rhs(&self, x: &[f64], u: &Inputs, ramp: &Ramp, pt: &Point, out: &mut [f64]) {
+        let d = &self.d;
+        for e in 0..2 {
+            let g = &self.particles[e];
+            let r = self.block(e);
+            g.apply(&x[r.clone()], &mut out[r.clone()]);
+            let ds = pt.d_s[e].value;
+            out[r.clone()].iter_mut().for_each(|v| *v *= ds);
+            out[r.end - 1] += g.src * pt.j[e];
+        }
+        let r = self.ce_range();
+        self.electrolyte.transport(
+            &x[r.clone()],
+            &self.params.electrolyte.diffusivity.function,
+            &mut out[r.clone()],
+        );
+        for (o, reg) in out[r.clone()].iter_mut().zip(&self.electrolyte.region) {
+            *o = *o * pt.arr_de.0 + d.ce_src_per_a[*reg as usize] * u.current_a;
+        }
+        let (tc, ts) = (pt.t_core, pt.t_surface);
+        out[self.n - 2] = ((ts - tc) / d.r_in + pt.heat_w) / d.c_core;
+        out[self.n - 1] = match self.thermal_mode {
+            ThermalMode::TwoNode => {
+                ((u.ambient_k - ts) / u.r_out_k_per_w - (ts - tc) / d.r_in) / d.c_surface
+            }
+            ThermalMode::MeasuredSurface => ramp.surface_k_per_s,
+        };
+    }
+
+    /// Exact Jacobians ∂f/∂x (structured) and ∂f/∂u = [∂f/∂I, ∂f/∂R_out].
+    pub fn jacobian(
+        &self,
+        x: &[f64],
+        u: &Inputs,
+        pt: &Point,
+        jac: &mut BandedLowRank,
+        fu: &mut [Vec<f64>; 2],
+    ) {
+        let d = &self.d;
+        let n = self.n;
+        let ic = n - 2;
+        let is = n - 1;
+        if jac.n != n || jac.low_rank.len() != 4 {
+            *jac = BandedLowRank::zeros(n, 4);
+        } else {
+            jac.clear();
+        }
+        for f in fu.iter_mut() {
+            f.clear();
+            f.resize(n, 0.0);
+        }
+        let grads = self.gradients_inner(x, pt);
+        // particles: D_s L (band), rank-1 through D_s(θ̄), column through D_s(T)
+        let mut lc = vec![0.0; self.particles[0].n.max(self.particles[1].n)];
+        for e in 0..2 {
+            let g = &self.particles[e];
+            let r = self.block(e);
+            let ds = pt.d_s[e];
+            for (k, row) in r.clone().enumerate() {
+                if k > 0 {
+                    jac.add(row, row - 1, ds.value * g.lower[k]);
+                }
+                jac.add(row, row, ds.value * g.diag[k]);
+                if k + 1 < g.n {
+                    jac.add(row, row + 1, ds.value * g.upper[k]);
+                }
+            }
+            let lcs = &mut lc[..g.n];
+            g.apply(&x[r.clone()], lcs);
+            let (u_k, v_k) = &mut jac.low_rank[e];
+            for (k, row) in r.clone().enumerate() {
+                u_k[row] = lcs[k] * ds.d_theta / d.cmax[e];
+                v_k[row] = g.bulk_kin[k];
+            }
+            let col = &mut jac.low_rank[2].0;
+            for (k, row) in r.clone().enumerate() {
+                col[row] = lcs[k] * ds.d_temperature;
+            }
+            fu[0][r.end - 1] = g.src * d.j_per_a[e];
+        }
+        // electrolyte
+        let r = self.ce_range();
+        let de = &self.params.electrolyte.diffusivity.function;
+        self.electrolyte
+            .add_jacobian(&x[r.clone()], de, pt.arr_de.0, jac, r.start);
+        let mut tr = vec![0.0; self.electrolyte.n];
+        self.electrolyte.transport(&x[r.clone()], de, &mut tr);
+        for (k, row) in r.clone().enumerate() {
+            jac.low_rank[2].0[row] = tr[k] * pt.arr_de.1;
+            fu[0][row] = d.ce_src_per_a[self.electrolyte.region[k] as usize];
+        }
+        jac.low_rank[2].1[ic] = 1.0;
+        // heat row: ∂/∂x [I (U − U_OCV)]/C_c
+        let i = pt.current_a;
+        jac.low_rank[3].0[ic] = 1.0;
+        {
+            let v = &mut jac.low_rank[3].1;
+            for k in 0..ic {
+                v[k] = i * (grads.voltage[k] - grads.ocv[k]) / d.c_core;
+            }
+        }
+        let dp_dt = i * (grads.voltage[ic] - grads.ocv[ic]);
+        jac.add(ic, ic, (-1.0 / d.r_in + dp_dt) / d.c_core);
+        jac.add(ic, is, 1.0 / (d.r_in * d.c_core));
+        fu[0][ic] = (pt.v.value - pt.uocv + i * (grads.voltage_d_current - grads.ocv_d_current))
+            / d.c_core;
+        if self.thermal_mode == ThermalMode::TwoNode {
+            jac.add(is, ic, 1.0 / (d.r_in * d.c_surface));
+            jac.add(is, is, (-1.0 / u.r_out_k_per_w - 1.0 / d.r_in) / d.c_surface);
+            fu[1][is] = -(u.ambient_k - pt.t_surface)
+                / (u.r_out_k_per_w * u.r_out_k_per_w)
+                / d.c_surface;
+        }
+    }
+
+    /// Gradients of U, φ⁻ and U_OCV(heat bulk) w.r.t. the full state (and I).
+    fn gradients_inner(&self, x: &[f64], pt: &Point) -> Grads {
+        let d = &self.d;
+        let n = self.n;
+        let ic = n - 2;
+        let mut g = Grads {
+            voltage: vec![0.0; n],
+            phi: vec![0.0; n],
+            ocv: vec![0.0; n],
+            ..Default::default()
+        };
+        let _ = x;
+        for e in 0..2 {
+            let grid = &self.particles[e];
+            let r = self.block(e);
+            let ds = pt.d_s[e];
+            let kk = pt.k[e];
+            // css = lin(c) + surf_j j / D(θ̄, T)
+            let dcss_dd = -grid.surf_j * pt.j[e] / (ds.value * ds.value);
+            let dcss_dth = dcss_dd * ds.d_theta;
+            let dcss_dt = dcss_dd * ds.d_temperature;
+            let dcss_di = grid.surf_j * d.j_per_a[e] / ds.value;
+            // OCV(heat bulk): θ_h = (bulk_heat·c + ss css)/cmax, sign −/+ for n/p
+            let s = if e == 0 { -1.0 } else { 1.0 };
+            let ocv_coef = s * pt.du_heat[e] / d.cmax[e];
+            let ocv_css = ocv_coef * grid.bulk_heat_ss;
+            for (out, part) in [(&mut g.voltage, &pt.v), (&mut g.phi, &pt.phi)] {
+                let a = part.css[e];
+                let b = (a * dcss_dth + part.k[e] * kk.d_theta) / d.cmax[e];
+                for (k, row) in r.clone().enumerate() {
+                    out[row] += b * grid.bulk_kin[k];
+                }
+                out[r.end - 2] += a * grid.surf[0];
+                out[r.end - 1] += a * grid.surf[1];
+                out[ic] += a * dcss_dt + part.k[e] * kk.d_temperature;
+            }
+            g.voltage_d_current += pt.v.css[e] * dcss_di;
+            g.phi_d_current += pt.phi.css[e] * dcss_di;
+            // OCV
+            let b = ocv_css * dcss_dth / d.cmax[e];
+            for (k, row) in r.clone().enumerate() {
+                g.ocv[row] += ocv_coef * grid.bulk_heat[k] + b * grid.bulk_kin[k];
+            }
+            g.ocv[r.end - 2] += ocv_css * grid.surf[0];
+            g.ocv[r.end - 1] += ocv_css * grid.surf[1];
+            g.ocv[ic] += ocv_css * dcss_dt;
+            g.ocv_d_current += ocv_css * dcss_di;
+        }
+        g.voltage_d_current += pt.v.i;
+        g.phi_d_current += pt.phi.i;
+        let r = self.ce_range();
+        for (out, part) in [(&mut g.voltage, &pt.v), (&mut g.phi, &pt.phi)] {
+            for k in 0..3 {
+                if part.ce_avg[k] != 0.0 {
+                    for (j, w) in self.electrolyte.averages[k].iter().enumerate() {
+                        out[r.start + j] += part.ce_avg[k] * w;
+                    }
+                }
+            }
+            for b in 0..4 {
+                if part.ce_b[b] != 0.0 {
+                    for &(j, w) in &self.electrolyte.boundaries[b] {
+                        out[r.start + j] += part.ce_b[b] * w;
+                    }
+                }
+            }
+            out[ic] += part.t;
+        }
+        g
+    }
+
+    /// Outputs at (x, u).
+    pub fn outputs(&self, x: &[f64], pt: &Point) -> Outputs {
+        let d = &self.d;
+        let soc = (pt.theta_heat[0] - d.theta0[0]) / (d.theta100[0] - d.theta0[0]);
+        let _ = x;
+        Outputs {
+            voltage_v: pt.v.value,
+            anode_potential_v: pt.phi.value,
+            core_temperature_k: pt.t_core,
+            surface_temperature_k: pt.t_surface,
+            soc,
+            heat_w: pt.heat_w,
+            ocv_v: pt.uocv,
+            theta_surface_negative: pt.css[0] / d.cmax[0],
+            theta_surface_positive: pt.css[1] / d.cmax[1],
+            min_electrolyte_mol_per_m3: pt.min_ce,
+        }
+    }
+
+    /// Gradients of U and φ⁻ w.r.t. x and I at (x, u).
+    pub fn output_gradients(&self, x: &[f64], pt: &Point) -> OutputGradients {
+        let g = self.gradients_inner(x, pt);
+        OutputGradients {
+            voltage: g.voltage,
+            anode_potential: g.phi,
+            voltage_d_current: g.voltage_d_current,
+            anode_potential_d_current: g.phi_d_current,
+        }
+    }
+
+    /// Checks that the model can continue from this point (stopping events).
+    pub fn check(&self, pt: &Point) -> Result<(), ModelError> {
+        for (e, name) in [(0, "negative"), (1, "positive")] {
+            let th = pt.css[e] / self.d.cmax[e];
+            if !(th > 0.0 && th < 1.0) {
+                return Err(ModelError::StoichiometryOutOfRange {
+                    electrode: name,
+                    value: th,
+                });
+            }
+        }
+        if !(pt.min_ce > 0.0) {
+            return Err(ModelError::ElectrolyteDepleted { value: pt.min_ce });
+        }
+        for t in [pt.t_core, pt.t_surface] {
+            if !(200.0..=450.0).contains(&t) {
+                return Err(ModelError::TemperatureOutOfRange { value: t });
+            }
+        }
+        if !pt.v.value.is_finite() || !pt.phi.value.is_finite() {
+            return Err(ModelError::Solver("non-finite output".into()));
+        }
+        Ok(())
+    }
+
+    /// Cyclable lithium in the two solid phases in mol (heat-bulk weights: exact for finite
+    /// volumes, the TUM trapezoid otherwise).
+    pub fn solid_lithium_mol(&self, x: &[f64], u: &Inputs) -> f64 {
+        let pt = self.point(x, u);
+        (0..2)
+            .map(|e| pt.theta_heat[e] * self.d.cmax[e] * self.d.solid_volume[e])
+            .sum()
+    }
+
+    /// Salt in the electrolyte per plate area in mol/m².
+    pub fn electrolyte_salt_mol_per_m2(&self, x: &[f64]) -> f64 {
+        let w = self.electrolyte.inventory_weights(&self.regions);
+        ParticleGrid::dot(&w, &x[self.ce_range()])
+    }
+
+    /// Per-state absolute tolerance scale (concentrations vs temperatures).
+    pub fn state_scale(&self) -> Vec<f64> {
+        let mut s = vec![0.0; self.n];
+        for e in 0..2 {
+            s[self.block(e)].iter_mut().for_each(|v| *v = self.d.cmax[e]);
+        }
+        let ce0 = self.params.electrolyte.initial_concentration_mol_per_m3;
+        s[self.ce_range()].iter_mut().for_each(|v| *v = ce0);
+        s[self.n - 2] = 300.0;
+        s[self.n - 1] = 300.0;
+        s
+    }
+}
+
+#[derive(Default)]
+struct Grads {
+    voltage: Vec<f64>,
+    phi: Vec<f64>,
+    ocv: Vec<f64>,
+    voltage_d_current: f64,
+    phi_d_current: f64,
+    ocv_d_current: f64,
+}
+
+/// The OCPs clip θ to [0, 1]; the slope is zero outside.
+fn clip_slope(theta: f64, slope: f64) -> f64 {
+    if (0.0..=1.0).contains(&theta) {
+        slope
+    } else {
+        0.0
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,150 @@
+//! Model checks: exact Jacobians against central finite differences (the test oracle).
+
+use super::*;
+use crate::integrate::Stepper;
+
+/// A mid-charge state with non-uniform profiles (a few seconds into a 10 A charge).
+fn charged_state(grid: GridSpec, mode: ThermalMode) -> (Model, Vec<f64>, Inputs) {
+    let model = Model::new(CellParameters::vtc5a(), grid, mode).unwrap();
+    let mut st = Stepper::new(model.clone());
+    let mut s = st.initial_state(0.3, 288.15).unwrap();
+    let u = Inputs { current_a: 10.0, r_out_k_per_w: 6.0, ambient_k: 283.15 };
+    for _ in 0..8 {
+        s = st.step(&s, &u, 1.0).unwrap().0;
+    }
+    let u = Inputs { current_a: 7.5, ..u };
+    (model, s.x, u)
+}
+
+fn rhs_of(model: &Model, x: &[f64], u: &Inputs) -> Vec<f64> {
+    let pt = model.point(x, u);
+    let mut f = vec![0.0; model.n_states()];
+    model.rhs(x, u, &Ramp::default(), &pt, &mut f);
+    f
+}
+
+fn grids() -> Vec<GridSpec> {
+    vec![GridSpec::tum(), GridSpec::converged(), GridSpec::finite_volume(12, 4, 3, 5)]
+}
+
+#[test]
+fn jacobian_matches_finite_differences() {
+    for grid in grids() {
+        for mode in [ThermalMode::TwoNode, ThermalMode::MeasuredSurface] {
+            let (model, x, u) = charged_state(grid, mode);
+            let n = model.n_states();
+            let pt = model.point(&x, &u);
+            let mut jac = BandedLowRank::zeros(n, 4);
+            let mut fu = [vec![], vec![]];
+            model.jacobian(&x, &u, &pt, &mut jac, &mut fu);
+            let dense = jac.to_dense();
+            let scale = model.state_scale();
+            let f0 = rhs_of(&model, &x, &u);
+            let fscale: Vec<f64> = (0..n).map(|i| f0[i].abs() + 1e-6 * scale[i]).collect();
+            // FD round-off is set by the largest effect in a row (the degree-14 cathode OCP
+            // evaluates with ~1e-10 V noise), so entries are compared to 1e-6 of it
+            let rowmax: Vec<f64> = (0..n)
+                .map(|i| (0..n).map(|j| dense[i][j].abs() * scale[j]).fold(0.0, f64::max))
+                .collect();
+            for j in 0..n {
+                let h = 1e-5 * scale[j];
+                let mut xp = x.clone();
+                let mut xm = x.clone();
+                xp[j] += h;
+                xm[j] -= h;
+                let fp = rhs_of(&model, &xp, &u);
+                let fm = rhs_of(&model, &xm, &u);
+                for i in 0..n {
+                    let fd = (fp[i] - fm[i]) / (2.0 * h);
+                    // compare in units of the row's magnitude per the column's scale
+                    let tol = 1e-5 * (fd.abs() + dense[i][j].abs()) + 1e-6 * rowmax[i] / scale[j];
+                    let err = (fd - dense[i][j]).abs();
+                    assert!(
+                        err <= tol,
+                        "{:?} {mode:?}: J[{i}][{j}] = {:e}, finite difference {fd:e}",
+                        grid.scheme, dense[i][j]
+                    );
+                }
+            }
+            // input columns
+            for (k, h) in [(0usize, 1e-5), (1, 1e-6)] {
+                let mut up = u;
+                let mut um = u;
+                if k == 0 {
+                    up.current_a += h;
+                    um.current_a -= h;
+                } else {
+                    up.r_out_k_per_w += h;
+                    um.r_out_k_per_w -= h;
+                }
+                let fp = rhs_of(&model, &x, &up);
+                let fm = rhs_of(&model, &x, &um);
+                for i in 0..n {
+                    let fd = (fp[i] - fm[i]) / (2.0 * h);
+                    let tol = 1e-5 * (fd.abs() + fu[k][i].abs()) + 1e-9 * fscale[i];
+                    assert!(
+                        (fd - fu[k][i]).abs() <= tol,
+                        "{:?} {mode:?}: dF/du{k}[{i}] = {:e}, finite difference {fd:e}",
+                        grid.scheme, fu[k][i]
+                    );
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn output_gradients_match_finite_differences() {
+    for grid in grids() {
+        let (model, x, u) = charged_state(grid, ThermalMode::TwoNode);
+        let pt = model.point(&x, &u);
+        let g = model.output_gradients(&x, &pt);
+        let scale = model.state_scale();
+        let out = |x: &[f64], u: &Inputs| {
+            let p = model.point(x, u);
+            let y = model.outputs(x, &p);
+            (y.voltage_v, y.anode_potential_v)
+        };
+        for j in 0..model.n_states() {
+            let h = 1e-4 * scale[j];
+            let mut xp = x.clone();
+            let mut xm = x.clone();
+            xp[j] += h;
+            xm[j] -= h;
+            let (vp, pp) = out(&xp, &u);
+            let (vm, pm) = out(&xm, &u);
+            let fdv = (vp - vm) / (2.0 * h);
+            let fdp = (pp - pm) / (2.0 * h);
+            let tol = |a: f64, b: f64| 1e-5 * (a.abs() + b.abs()) + 1e-10 / scale[j];
+            assert!((fdv - g.voltage[j]).abs() <= tol(fdv, g.voltage[j]), "dU/dx[{j}] {} vs {fdv}", g.voltage[j]);
+            assert!((fdp - g.anode_potential[j]).abs() <= tol(fdp, g.anode_potential[j]), "dphi/dx[{j}] {} vs {fdp}", g.anode_potential[j]);
+        }
+        let h = 1e-5;
+        let (vp, pp) = out(&x, &Inputs { current_a: u.current_a + h, ..u });
+        let (vm, pm) = out(&x, &Inputs { current_a: u.current_a - h, ..u });
+        assert!(((vp - vm) / (2.0 * h) - g.voltage_d_current).abs() < 1e-6);
+        assert!(((pp - pm) / (2.0 * h) - g.anode_potential_d_current).abs() < 1e-6);
+    }
+}
+
+#[test]
+#[ignore]
+fn debug_fd_entry() {
+    let (model, x, u) = charged_state(GridSpec::tum(), ThermalMode::TwoNode);
+    let n = model.n_states();
+    let pt = model.point(&x, &u);
+    let mut jac = BandedLowRank::zeros(n, 4);
+    let mut fu = [vec![], vec![]];
+    model.jacobian(&x, &u, &pt, &mut jac, &mut fu);
+    let dense = jac.to_dense();
+    for (i, j) in [(60usize, 18usize), (60, 19), (60, 37), (60, 45)] {
+        for h in [1.0, 0.1, 0.01, 0.001] {
+            let mut xp = x.clone();
+            let mut xm = x.clone();
+            xp[j] += h;
+            xm[j] -= h;
+            let fd = (rhs_of(&model, &xp, &u)[i] - rhs_of(&model, &xm, &u)[i]) / (2.0 * h);
+            println!("J[{i}][{j}] = {:e} fd(h={h}) = {fd:e}", dense[i][j]);
+        }
+    }
+}

@@ -1,0 +1,436 @@
+//! Material functions given as data: a fitted formula of the kind the published cell sets use,
+//! or a table with linear interpolation (the form PyBaMM exports use).
+//!
+//! Every function returns its value together with its first (and where the model needs it,
+//! second) derivative, because the model's Jacobian is exact (analytic), not finite-differenced.
+
+use serde::{Deserialize, Serialize};
+
+/// Which variable a function of stoichiometry θ is written in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StoichVariable {
+    /// x = θ.
+    Stoichiometry,
+    /// x = 1 − θ (the TUM cathode fits are written in the lithium-free fraction).
+    OneMinusStoichiometry,
+}
+
+impl StoichVariable {
+    fn map(self, theta: f64) -> (f64, f64) {
+        match self {
+            StoichVariable::Stoichiometry => (theta, 1.0),
+            StoichVariable::OneMinusStoichiometry => (1.0 - theta, -1.0),
+        }
+    }
+}
+
+/// A dimensionless function of a stoichiometry θ ∈ [0, 1] (OCP in V, or the SOC-dependent
+/// base of a diffusivity / rate constant in their SI units).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum StoichFunction {
+    /// Σ c_i x^(n−i), coefficients highest power first, evaluated with Horner's scheme
+    /// (the degree-14 TUM cathode OCP has large cancelling coefficients, research §2.4).
+    Polynomial {
+        variable: StoichVariable,
+        coefficients: Vec<f64>,
+    },
+    /// The TUM anode OCP form (research §2.4):
+    /// U = p1 + p2·exp(p3·θ) + Σ_{k=0..3} p(4+3k)·tanh((θ + p(5+3k))/p(6+3k)).
+    ExpTanh { p: Vec<f64> },
+    /// Linear interpolation in a table, flat outside the table (x strictly increasing).
+    Table {
+        variable: StoichVariable,
+        x: Vec<f64>,
+        y: Vec<f64>,
+    },
+}
+
+impl StoichFunction {
+    /// Value and derivative d/dθ at θ.
+    pub fn eval(&self, theta: f64) -> (f64, f64) {
+        match self {
+            StoichFunction::Polynomial {
+                variable,
+                coefficients,
+            } => {
+                let (x, dxdt) = variable.map(theta);
+                let (v, d) = horner(coefficients, x);
+                (v, d * dxdt)
+            }
+            StoichFunction::ExpTanh { p } => exp_tanh(p, theta),
+            StoichFunction::Table { variable, x, y } => {
+                let (xx, dxdt) = variable.map(theta);
+                let (v, d) = interp(x, y, xx);
+                (v, d * dxdt)
+            }
+        }
+    }
+
+    /// Checks the structural validity (lengths, ordering, finiteness); `field` names it in errors.
+    pub fn check(&self, field: &str) -> Result<(), String> {
+        match self {
+            StoichFunction::Polynomial { coefficients, .. } => {
+                if coefficients.is_empty() {
+                    return Err(format!(
+                        "{field}.coefficients: value [] (allowed: at least 1 coefficient)"
+                    ));
+                }
+                check_finite(&format!("{field}.coefficients"), coefficients)
+            }
+            StoichFunction::ExpTanh { p } => {
+                if p.len() != 15 {
+                    return Err(format!(
+                        "{field}.p: value of length {} (allowed: exactly 15 entries)",
+                        p.len()
+                    ));
+                }
+                check_finite(&format!("{field}.p"), p)?;
+                for k in 0..4 {
+                    if p[5 + 3 * k] == 0.0 {
+                        return Err(format!(
+                            "{field}.p[{}]: value 0 (a tanh width must be non-zero)",
+                            5 + 3 * k
+                        ));
+                    }
+                }
+                Ok(())
+            }
+            StoichFunction::Table { x, y, .. } => check_table(field, x, y),
+        }
+    }
+}
+
+/// Horner evaluation of p(x) = Σ c_i x^(n−i) and p'(x), coefficients highest power first.
+pub fn horner(c: &[f64], x: f64) -> (f64, f64) {
+    let mut v = 0.0;
+    let mut d = 0.0;
+    for &ci in c {
+        d = d * x + v;
+        v = v * x + ci;
+    }
+    (v, d)
+}
+
+fn exp_tanh(p: &[f64], t: f64) -> (f64, f64) {
+    let e = p[1] * (p[2] * t).exp();
+    let mut v = p[0] + e;
+    let mut d = p[2] * e;
+    for k in 0..4 {
+        let a = p[3 + 3 * k];
+        let b = p[4 + 3 * k];
+        let w = p[5 + 3 * k];
+        let th = ((t + b) / w).tanh();
+        v += a * th;
+        d += a * (1.0 - th * th) / w;
+    }
+    (v, d)
+}
+
+/// Linear interpolation with flat extrapolation; returns value and slope.
+pub fn interp(x: &[f64], y: &[f64], xx: f64) -> (f64, f64) {
+    let n = x.len();
+    if xx <= x[0] {
+        return (y[0], 0.0);
+    }
+    if xx >= x[n - 1] {
+        return (y[n - 1], 0.0);
+    }
+    // binary search for the interval [x[i], x[i+1]] containing xx
+    let i = match x.binary_search_by(|v| v.partial_cmp(&xx).unwrap_or(std::cmp::Ordering::Less)) {
+        Ok(i) => i.min(n - 2),
+        Err(i) => i - 1,
+    };
+    let s = (y[i + 1] - y[i]) / (x[i + 1] - x[i]);
+    (y[i] + s * (xx - x[i]), s)
+}
+
+fn check_finite(field: &str, v: &[f64]) -> Result<(), String> {
+    for (i, a) in v.iter().enumerate() {
+        if !a.is_finite() {
+            return Err(format!("{field}[{i}]: value {a} (must be finite)"));
+        }
+    }
+    Ok(())
+}
+
+fn check_table(field: &str, x: &[f64], y: &[f64]) -> Result<(), String> {
+    if x.len() < 2 {
+        return Err(format!(
+            "{field}.x: value of length {} (allowed: at least 2 points)",
+            x.len()
+        ));
+    }
+    if x.len() != y.len() {
+        return Err(format!(
+            "{field}.y: value of length {} (allowed: the length of x, {})",
+            y.len(),
+            x.len()
+        ));
+    }
+    check_finite(&format!("{field}.x"), x)?;
+    check_finite(&format!("{field}.y"), y)?;
+    for i in 1..x.len() {
+        if x[i] <= x[i - 1] {
+            return Err(format!(
+                "{field}.x[{i}]: value {} not above x[{}] = {} (x must increase strictly)",
+                x[i],
+                i - 1,
+                x[i - 1]
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// A stoichiometry- and temperature-dependent transport or kinetic coefficient:
+/// value(θ̄, T) = max(multiplier · base(θ̄) · exp(E_a/R · (1/T_ref − 1/T)), minimum).
+///
+/// The TUM VTC5A fits (research §2.6) are of this form. The floor `minimum` is where a fit turns
+/// negative (the cathode D_s poly3 at θ_p → 1) and must stay positive.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ArrheniusFunction {
+    pub base: StoichFunction,
+    /// Dimensionless factor on the base fit (TUM "ref_factors").
+    pub multiplier: f64,
+    /// Activation energy E_a in J/mol.
+    pub activation_energy_j_per_mol: f64,
+    /// Reference temperature T_ref in K at which the Arrhenius factor is 1.
+    pub reference_temperature_k: f64,
+    /// Lower clamp of the value, same unit as the value (must be > 0).
+    pub minimum: f64,
+}
+
+/// Value and partial derivatives of a coefficient: (value, ∂/∂θ̄, ∂/∂T).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct CoefValue {
+    pub value: f64,
+    pub d_theta: f64,
+    pub d_temperature: f64,
+}
+
+impl ArrheniusFunction {
+    pub fn eval(&self, theta: f64, temperature_k: f64, gas_constant: f64) -> CoefValue {
+        let (b, db) = self.base.eval(theta);
+        let arr = arrhenius(
+            self.activation_energy_j_per_mol,
+            self.reference_temperature_k,
+            temperature_k,
+            gas_constant,
+        );
+        let v = self.multiplier * b * arr.0;
+        if v <= self.minimum {
+            return CoefValue {
+                value: self.minimum,
+                d_theta: 0.0,
+                d_temperature: 0.0,
+            };
+        }
+        CoefValue {
+            value: v,
+            d_theta: self.multiplier * db * arr.0,
+            d_temperature: self.multiplier * b * arr.1,
+        }
+    }
+
+    pub fn check(&self, field: &str) -> Result<(), String> {
+        self.base.check(&format!("{field}.base"))?;
+        positive(&format!("{field}.multiplier"), self.multiplier)?;
+        in_range(
+            &format!("{field}.activation_energy_j_per_mol"),
+            self.activation_energy_j_per_mol,
+            0.0,
+            5e5,
+        )?;
+        in_range(
+            &format!("{field}.reference_temperature_k"),
+            self.reference_temperature_k,
+            150.0,
+            500.0,
+        )?;
+        positive(&format!("{field}.minimum"), self.minimum)
+    }
+}
+
+/// Arrhenius factor exp(E/R (1/T_ref − 1/T)) and its derivative d/dT.
+pub fn arrhenius(e_j_per_mol: f64, t_ref_k: f64, t_k: f64, gas_constant: f64) -> (f64, f64) {
+    let f = (e_j_per_mol / gas_constant * (1.0 / t_ref_k - 1.0 / t_k)).exp();
+    (f, f * e_j_per_mol / (gas_constant * t_k * t_k))
+}
+
+/// A function of the electrolyte concentration c (mol/m³), written in c̃ = c / 1000 (mol/L)
+/// as the published fits are.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum ConcentrationFunction {
+    /// a · exp(b · c̃) (D_e, Albertus 2009 / Ecker 2015 form).
+    Exponential { prefactor: f64, rate_per_mol_per_l: f64 },
+    /// Σ c_i c̃^(n−i), highest power first (κ, Capiglia 1999 form).
+    Polynomial { coefficients: Vec<f64> },
+    /// num(c̃)/den(c̃), both highest power first (thermodynamic factor, Lundgren 2014 form).
+    Rational {
+        numerator: Vec<f64>,
+        denominator: Vec<f64>,
+    },
+    /// Linear interpolation over c in mol/m³ (not c̃), flat outside.
+    Table { x_mol_per_m3: Vec<f64>, y: Vec<f64> },
+}
+
+impl ConcentrationFunction {
+    /// Value, d/dc and d²/dc² with c in mol/m³.
+    pub fn eval2(&self, c: f64) -> (f64, f64, f64) {
+        const S: f64 = 1e-3; // dc̃/dc
+        match self {
+            ConcentrationFunction::Exponential {
+                prefactor,
+                rate_per_mol_per_l,
+            } => {
+                let v = prefactor * (rate_per_mol_per_l * c * S).exp();
+                let k = rate_per_mol_per_l * S;
+                (v, k * v, k * k * v)
+            }
+            ConcentrationFunction::Polynomial { coefficients } => {
+                let (v, d, dd) = horner2(coefficients, c * S);
+                (v, d * S, dd * S * S)
+            }
+            ConcentrationFunction::Rational {
+                numerator,
+                denominator,
+            } => {
+                let (n, dn, ddn) = horner2(numerator, c * S);
+                let (d, dd, ddd) = horner2(denominator, c * S);
+                let v = n / d;
+                let dv = (dn * d - n * dd) / (d * d);
+                let ddv = (ddn - 2.0 * dv * dd - v * ddd) / d;
+                (v, dv * S, ddv * S * S)
+            }
+            ConcentrationFunction::Table { x_mol_per_m3, y } => {
+                let (v, d) = interp(x_mol_per_m3, y, c);
+                (v, d, 0.0)
+            }
+        }
+    }
+
+    pub fn eval(&self, c: f64) -> (f64, f64) {
+        let (v, d, _) = self.eval2(c);
+        (v, d)
+    }
+
+    pub fn check(&self, field: &str) -> Result<(), String> {
+        match self {
+            ConcentrationFunction::Exponential {
+                prefactor,
+                rate_per_mol_per_l,
+            } => {
+                positive(&format!("{field}.prefactor"), *prefactor)?;
+                check_finite(&format!("{field}.rate_per_mol_per_l"), &[*rate_per_mol_per_l])
+            }
+            ConcentrationFunction::Polynomial { coefficients } => {
+                if coefficients.is_empty() {
+                    return Err(format!(
+                        "{field}.coefficients: value [] (allowed: at least 1 coefficient)"
+                    ));
+                }
+                check_finite(&format!("{field}.coefficients"), coefficients)
+            }
+            ConcentrationFunction::Rational {
+                numerator,
+                denominator,
+            } => {
+                if numerator.is_empty() || denominator.is_empty() {
+                    return Err(format!(
+                        "{field}: value with an empty numerator or denominator (allowed: at least 1 coefficient each)"
+                    ));
+                }
+                check_finite(&format!("{field}.numerator"), numerator)?;
+                check_finite(&format!("{field}.denominator"), denominator)
+            }
+            ConcentrationFunction::Table { x_mol_per_m3, y } => {
+                check_table(field, x_mol_per_m3, y)
+            }
+        }
+    }
+}
+
+/// Horner with value, first and second derivative.
+fn horner2(c: &[f64], x: f64) -> (f64, f64, f64) {
+    let mut v = 0.0;
+    let mut d = 0.0;
+    let mut dd = 0.0;
+    for &ci in c {
+        dd = dd * x + 2.0 * d;
+        d = d * x + v;
+        v = v * x + ci;
+    }
+    (v, d, dd)
+}
+
+pub(crate) fn positive(field: &str, v: f64) -> Result<(), String> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(format!("{field}: value {v} (allowed: > 0, finite)"))
+    }
+}
+
+pub(crate) fn in_range(field: &str, v: f64, lo: f64, hi: f64) -> Result<(), String> {
+    if v.is_finite() && v >= lo && v <= hi {
+        Ok(())
+    } else {
+        Err(format!("{field}: value {v} (allowed: [{lo}, {hi}])"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn horner_derivatives_match_finite_differences() {
+        let c = [3.0, -2.0, 0.5, 1.0];
+        let x = 0.37;
+        let h = 1e-6;
+        let (_, d) = horner(&c, x);
+        let fd = (horner(&c, x + h).0 - horner(&c, x - h).0) / (2.0 * h);
+        assert!((d - fd).abs() < 1e-8);
+        let (_, d1, d2) = horner2(&c, x);
+        let fd2 = (horner2(&c, x + h).1 - horner2(&c, x - h).1) / (2.0 * h);
+        assert!((d1 - d).abs() < 1e-12);
+        assert!((d2 - fd2).abs() < 1e-6);
+    }
+
+    #[test]
+    fn rational_second_derivative() {
+        let f = ConcentrationFunction::Rational {
+            numerator: vec![0.2731, 0.6352, 0.4577],
+            denominator: vec![0.1291, -0.3517, 0.4893, 0.5713],
+        };
+        let c = 1200.0;
+        let h = 1e-2;
+        let (_, d, dd) = f.eval2(c);
+        let fd = (f.eval(c + h).0 - f.eval(c - h).0) / (2.0 * h);
+        let fdd = (f.eval(c + h).1 - f.eval(c - h).1) / (2.0 * h);
+        assert!((d - fd).abs() < 1e-9 * (1.0 + d.abs()));
+        assert!((dd - fdd).abs() < 1e-8);
+    }
+
+    #[test]
+    fn table_interpolates_and_clamps() {
+        let f = StoichFunction::Table {
+            variable: StoichVariable::Stoichiometry,
+            x: vec![0.0, 0.5, 1.0],
+            y: vec![1.0, 2.0, 0.0],
+        };
+        assert_eq!(f.eval(0.25), (1.5, 2.0));
+        assert_eq!(f.eval(0.75), (1.0, -4.0));
+        assert_eq!(f.eval(1.5).0, 0.0);
+        assert!(f.check("t").is_ok());
+        let bad = StoichFunction::Table {
+            variable: StoichVariable::Stoichiometry,
+            x: vec![0.0, 0.0],
+            y: vec![1.0, 2.0],
+        };
+        assert!(bad.check("ocp").unwrap_err().contains("ocp.x[1]"));
+    }
+}

@@ -1,0 +1,541 @@
+//! Cell parameter sets as data: a built-in set (`vtc5a`) and TOML files, validated on load.
+//!
+//! SI units throughout; every field name carries its unit (`_m`, `_m2`, `_k`, `_j_per_mol`, …)
+//! or the doc comment says "dimensionless".
+
+pub mod functions;
+mod vtc5a;
+
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+pub use functions::{
+    ArrheniusFunction, CoefValue, ConcentrationFunction, StoichFunction, StoichVariable,
+};
+
+use functions::{in_range, positive};
+
+/// Errors from loading or validating a parameter set.
+#[derive(Debug, thiserror::Error)]
+pub enum ParameterError {
+    /// A field is outside its allowed range; the message names field, value and range.
+    #[error("invalid parameter {0}")]
+    Invalid(String),
+    #[error("cannot read parameter file {path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("cannot parse parameter file {path}: {message}")]
+    Parse { path: String, message: String },
+    #[error("cannot write parameters: {0}")]
+    Serialize(String),
+}
+
+/// Physical constants (kept in the set so a port can match its source bit for bit).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Constants {
+    /// Faraday constant F in C/mol.
+    pub faraday_c_per_mol: f64,
+    /// Gas constant R in J/(mol K).
+    pub gas_constant_j_per_mol_k: f64,
+}
+
+/// One porous electrode.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Electrode {
+    /// Electrode thickness L in m before capacity scaling (see [`Capacity`]).
+    pub thickness_m: f64,
+    /// Particle radius R_s in m.
+    pub particle_radius_m: f64,
+    /// Active-material volume fraction ε_s, dimensionless.
+    pub active_volume_fraction: f64,
+    /// Electrolyte volume fraction (porosity) ε_e, dimensionless.
+    pub porosity: f64,
+    /// Maximum solid concentration c_s,max in mol/m³.
+    pub max_concentration_mol_per_m3: f64,
+    /// Stoichiometry θ at 0 % SOC, dimensionless.
+    pub stoichiometry_at_soc0: f64,
+    /// Stoichiometry θ at 100 % SOC, dimensionless.
+    pub stoichiometry_at_soc100: f64,
+    /// Film (SEI) resistance R_f in Ω m².
+    pub film_resistance_ohm_m2: f64,
+    /// Open-circuit potential U(θ) in V vs Li/Li⁺ (θ clipped to [0, 1]).
+    pub ocp: StoichFunction,
+    /// Solid diffusivity D_s(θ̄, T) in m²/s, θ̄ the bulk stoichiometry.
+    pub diffusivity: ArrheniusFunction,
+    /// Reaction rate constant k(θ̄, T) in (A/m²)(m³/mol)^1.5.
+    pub rate_constant: ArrheniusFunction,
+}
+
+/// Separator.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Separator {
+    /// Thickness in m.
+    pub thickness_m: f64,
+    /// Porosity, dimensionless.
+    pub porosity: f64,
+}
+
+/// A concentration-dependent electrolyte property with an Arrhenius temperature factor.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ElectrolyteProperty {
+    pub function: ConcentrationFunction,
+    /// Activation energy in J/mol (0 = no temperature dependence).
+    pub activation_energy_j_per_mol: f64,
+    /// Reference temperature in K.
+    pub reference_temperature_k: f64,
+}
+
+/// Electrolyte.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Electrolyte {
+    /// Initial (and equilibrium) salt concentration c_e,0 in mol/m³.
+    pub initial_concentration_mol_per_m3: f64,
+    /// Cation transference number t⁺, dimensionless.
+    pub transference_number: f64,
+    /// Bruggeman exponent, dimensionless (effective property = ε^brug · bulk).
+    pub bruggeman: f64,
+    /// Salt diffusivity D_e(c, T) in m²/s.
+    pub diffusivity: ElectrolyteProperty,
+    /// Ionic conductivity κ(c, T) in S/m.
+    pub conductivity: ElectrolyteProperty,
+    /// Thermodynamic factor 1 + d ln f/d ln c, dimensionless (no temperature dependence).
+    pub thermodynamic_factor: ConcentrationFunction,
+}
+
+/// Capacity scaling (TUM `spmet.m`): the electrode thicknesses are scaled so that the usable
+/// capacity of the balanced cell equals `capacity_ah` × `ageing.capacity_fraction`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Capacity {
+    /// Usable capacity of the fresh cell in A h (measured; scales L_n and L_p).
+    pub capacity_ah: f64,
+    /// Nominal capacity for C-rates in A h (1C = this many amperes).
+    pub nominal_capacity_ah: f64,
+}
+
+/// Two-node lumped thermal model (Perez 2017 / Lin 2014, the sources the paper cites).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Thermal {
+    /// Core-to-surface thermal resistance R_in in K/W.
+    pub r_in_k_per_w: f64,
+    /// Core heat capacity C_c in J/K.
+    pub core_heat_capacity_j_per_k: f64,
+    /// Surface (can) heat capacity C_s in J/K.
+    pub surface_heat_capacity_j_per_k: f64,
+    /// Whole-cell heat capacity in J/K used by the core node when the surface temperature is a
+    /// measured input (TUM's C1).
+    pub whole_cell_heat_capacity_j_per_k: f64,
+    /// Allowed range of the actuated outer resistance R_out in K/W: [forced, natural convection].
+    pub r_out_min_k_per_w: f64,
+    pub r_out_max_k_per_w: f64,
+    /// Where the numbers come from and what is assumed.
+    #[serde(default)]
+    pub note: String,
+}
+
+/// Ageing knobs.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Ageing {
+    /// State of health: usable capacity as a fraction of the fresh cell's, (0, 1].
+    pub capacity_fraction: f64,
+    /// Multiplier on the negative film resistance R_f⁻, ≥ 1 for an aged cell.
+    pub film_resistance_multiplier: f64,
+}
+
+/// Operating window of the cell.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Limits {
+    /// Upper voltage limit in V.
+    pub max_voltage_v: f64,
+    /// Lower voltage limit in V.
+    pub min_voltage_v: f64,
+}
+
+/// A complete cell parameter set.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CellParameters {
+    pub name: String,
+    /// Where the values come from.
+    #[serde(default)]
+    pub source: String,
+    pub constants: Constants,
+    /// Electrode plate area A in m².
+    pub electrode_area_m2: f64,
+    /// Charge-transfer coefficient α of Butler–Volmer, dimensionless.
+    pub charge_transfer_coefficient: f64,
+    pub negative: Electrode,
+    pub separator: Separator,
+    pub positive: Electrode,
+    pub electrolyte: Electrolyte,
+    pub capacity: Capacity,
+    pub thermal: Thermal,
+    pub ageing: Ageing,
+    pub limits: Limits,
+}
+
+impl CellParameters {
+    /// The built-in Sony/Murata US18650VTC5A set (Wassiliadis et al. 2022).
+    pub fn vtc5a() -> Self {
+        vtc5a::vtc5a()
+    }
+
+    /// A built-in set by name.
+    pub fn builtin(name: &str) -> Option<Self> {
+        match name {
+            "vtc5a" => Some(Self::vtc5a()),
+            _ => None,
+        }
+    }
+
+    /// Parses and validates a TOML text.
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ParameterError> {
+        let p: CellParameters = toml::from_str(text).map_err(|e| ParameterError::Parse {
+            path: origin.to_string(),
+            message: e.to_string(),
+        })?;
+        p.validate()?;
+        Ok(p)
+    }
+
+    /// Loads and validates a TOML file.
+    pub fn load(path: &Path) -> Result<Self, ParameterError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ParameterError::Io {
+            path: path.display().to_string(),
+            source: e,
+        })?;
+        Self::from_toml_str(&text, &path.display().to_string())
+    }
+
+    /// Serialises to TOML (round trip exact: f64 are written in shortest round-trip form).
+    pub fn to_toml_string(&self) -> Result<String, ParameterError> {
+        toml::to_string_pretty(self).map_err(|e| ParameterError::Serialize(e.to_string()))
+    }
+
+    /// Usable full-cell capacity in A h implied by the unscaled negative-electrode geometry and
+    /// balancing: ε_s A L c_max F (θ100 − θ0) / 3600 (TUM's q_n = 2.5817 Ah for the VTC5A).
+    pub fn geometric_capacity_ah(&self) -> f64 {
+        let n = &self.negative;
+        n.active_volume_fraction
+            * self.electrode_area_m2
+            * n.thickness_m
+            * n.max_concentration_mol_per_m3
+            * self.constants.faraday_c_per_mol
+            * (n.stoichiometry_at_soc100 - n.stoichiometry_at_soc0).abs()
+            / 3600.0
+    }
+
+    /// Usable capacity of this (possibly aged) cell in A h.
+    pub fn usable_capacity_ah(&self) -> f64 {
+        self.capacity.capacity_ah * self.ageing.capacity_fraction
+    }
+
+    /// Factor applied to both electrode thicknesses (TUM capacity scaling Q_t, times SOH).
+    pub fn thickness_scale(&self) -> f64 {
+        self.usable_capacity_ah() / self.geometric_capacity_ah()
+    }
+
+    /// Validates every field; the error names the first bad field, its value and allowed range.
+    pub fn validate(&self) -> Result<(), ParameterError> {
+        self.check().map_err(ParameterError::Invalid)
+    }
+
+    fn check(&self) -> Result<(), String> {
+        let c = &self.constants;
+        in_range("constants.faraday_c_per_mol", c.faraday_c_per_mol, 9.6e4, 9.7e4)?;
+        in_range(
+            "constants.gas_constant_j_per_mol_k",
+            c.gas_constant_j_per_mol_k,
+            8.3,
+            8.33,
+        )?;
+        in_range("electrode_area_m2", self.electrode_area_m2, 1e-6, 100.0)?;
+        in_range(
+            "charge_transfer_coefficient",
+            self.charge_transfer_coefficient,
+            0.05,
+            0.95,
+        )?;
+        check_electrode("negative", &self.negative)?;
+        check_electrode("positive", &self.positive)?;
+        let n = &self.negative;
+        let p = &self.positive;
+        if n.stoichiometry_at_soc100 <= n.stoichiometry_at_soc0 {
+            return Err(format!(
+                "negative.stoichiometry_at_soc100: value {} (allowed: above negative.stoichiometry_at_soc0 = {}; the negative electrode lithiates on charge)",
+                n.stoichiometry_at_soc100, n.stoichiometry_at_soc0
+            ));
+        }
+        if p.stoichiometry_at_soc100 >= p.stoichiometry_at_soc0 {
+            return Err(format!(
+                "positive.stoichiometry_at_soc100: value {} (allowed: below positive.stoichiometry_at_soc0 = {}; the positive electrode delithiates on charge)",
+                p.stoichiometry_at_soc100, p.stoichiometry_at_soc0
+            ));
+        }
+        let s = &self.separator;
+        in_range("separator.thickness_m", s.thickness_m, 1e-7, 1e-3)?;
+        in_range("separator.porosity", s.porosity, 0.01, 1.0)?;
+        let e = &self.electrolyte;
+        in_range(
+            "electrolyte.initial_concentration_mol_per_m3",
+            e.initial_concentration_mol_per_m3,
+            1.0,
+            1e4,
+        )?;
+        in_range(
+            "electrolyte.transference_number",
+            e.transference_number,
+            0.0,
+            0.99,
+        )?;
+        in_range("electrolyte.bruggeman", e.bruggeman, 1.0, 5.0)?;
+        check_property("electrolyte.diffusivity", &e.diffusivity)?;
+        check_property("electrolyte.conductivity", &e.conductivity)?;
+        e.thermodynamic_factor
+            .check("electrolyte.thermodynamic_factor")?;
+        // the functions must be positive at the initial concentration
+        let c0 = e.initial_concentration_mol_per_m3;
+        for (field, f) in [
+            ("electrolyte.diffusivity", &e.diffusivity.function),
+            ("electrolyte.conductivity", &e.conductivity.function),
+            ("electrolyte.thermodynamic_factor", &e.thermodynamic_factor),
+        ] {
+            let v = f.eval(c0).0;
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!(
+                    "{field}: value {v} at the initial concentration {c0} mol/m³ (allowed: > 0)"
+                ));
+            }
+        }
+        let q = &self.capacity;
+        in_range("capacity.capacity_ah", q.capacity_ah, 1e-4, 1e4)?;
+        in_range(
+            "capacity.nominal_capacity_ah",
+            q.nominal_capacity_ah,
+            1e-4,
+            1e4,
+        )?;
+        let t = &self.thermal;
+        in_range("thermal.r_in_k_per_w", t.r_in_k_per_w, 1e-3, 1e3)?;
+        in_range(
+            "thermal.core_heat_capacity_j_per_k",
+            t.core_heat_capacity_j_per_k,
+            1e-3,
+            1e6,
+        )?;
+        in_range(
+            "thermal.surface_heat_capacity_j_per_k",
+            t.surface_heat_capacity_j_per_k,
+            1e-3,
+            1e6,
+        )?;
+        in_range(
+            "thermal.whole_cell_heat_capacity_j_per_k",
+            t.whole_cell_heat_capacity_j_per_k,
+            1e-3,
+            1e6,
+        )?;
+        in_range("thermal.r_out_min_k_per_w", t.r_out_min_k_per_w, 1e-3, 1e4)?;
+        in_range(
+            "thermal.r_out_max_k_per_w",
+            t.r_out_max_k_per_w,
+            t.r_out_min_k_per_w,
+            1e4,
+        )?;
+        let a = &self.ageing;
+        in_range("ageing.capacity_fraction", a.capacity_fraction, 0.05, 1.5)?;
+        in_range(
+            "ageing.film_resistance_multiplier",
+            a.film_resistance_multiplier,
+            0.0,
+            100.0,
+        )?;
+        let l = &self.limits;
+        in_range("limits.min_voltage_v", l.min_voltage_v, 0.0, 10.0)?;
+        in_range(
+            "limits.max_voltage_v",
+            l.max_voltage_v,
+            l.min_voltage_v,
+            10.0,
+        )?;
+        Ok(())
+    }
+}
+
+fn check_electrode(name: &str, e: &Electrode) -> Result<(), String> {
+    in_range(&format!("{name}.thickness_m"), e.thickness_m, 1e-7, 1e-2)?;
+    in_range(
+        &format!("{name}.particle_radius_m"),
+        e.particle_radius_m,
+        1e-9,
+        1e-3,
+    )?;
+    in_range(
+        &format!("{name}.active_volume_fraction"),
+        e.active_volume_fraction,
+        0.01,
+        0.99,
+    )?;
+    in_range(&format!("{name}.porosity"), e.porosity, 0.01, 0.99)?;
+    if e.active_volume_fraction + e.porosity > 1.0 {
+        return Err(format!(
+            "{name}.porosity: value {} (allowed: ≤ 1 − active_volume_fraction = {})",
+            e.porosity,
+            1.0 - e.active_volume_fraction
+        ));
+    }
+    positive(
+        &format!("{name}.max_concentration_mol_per_m3"),
+        e.max_concentration_mol_per_m3,
+    )?;
+    in_range(
+        &format!("{name}.stoichiometry_at_soc0"),
+        e.stoichiometry_at_soc0,
+        0.0,
+        1.0,
+    )?;
+    in_range(
+        &format!("{name}.stoichiometry_at_soc100"),
+        e.stoichiometry_at_soc100,
+        0.0,
+        1.0,
+    )?;
+    in_range(
+        &format!("{name}.film_resistance_ohm_m2"),
+        e.film_resistance_ohm_m2,
+        0.0,
+        10.0,
+    )?;
+    e.ocp.check(&format!("{name}.ocp"))?;
+    e.diffusivity.check(&format!("{name}.diffusivity"))?;
+    e.rate_constant.check(&format!("{name}.rate_constant"))?;
+    Ok(())
+}
+
+fn check_property(field: &str, p: &ElectrolyteProperty) -> Result<(), String> {
+    p.function.check(&format!("{field}.function"))?;
+    in_range(
+        &format!("{field}.activation_energy_j_per_mol"),
+        p.activation_energy_j_per_mol,
+        0.0,
+        5e5,
+    )?;
+    in_range(
+        &format!("{field}.reference_temperature_k"),
+        p.reference_temperature_k,
+        150.0,
+        500.0,
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn builtin_is_valid_and_matches_published_derived_values() {
+        let p = CellParameters::vtc5a();
+        p.validate().unwrap();
+        // research §2.5: usable capacity 2.581738 Ah; §2.2: scaled L_n = 55.679 µm at 2.52 Ah
+        assert!((p.geometric_capacity_ah() - 2.581738).abs() < 1e-5);
+        let ln = p.negative.thickness_m * p.thickness_scale();
+        assert!((ln - 55.678845921483304e-6).abs() < 1e-12, "{ln}");
+    }
+
+    #[test]
+    fn toml_round_trip_is_exact() {
+        let p = CellParameters::vtc5a();
+        let text = p.to_toml_string().unwrap();
+        let q = CellParameters::from_toml_str(&text, "mem").unwrap();
+        assert_eq!(p, q);
+        assert_eq!(text, q.to_toml_string().unwrap());
+    }
+
+    /// Every invalid value is rejected with the name of its field.
+    #[test]
+    fn invalid_parameters_are_named() {
+        type Edit = fn(&mut CellParameters);
+        let cases: Vec<(&str, Edit)> = vec![
+            ("electrode_area_m2", |p| p.electrode_area_m2 = -1.0),
+            ("charge_transfer_coefficient", |p| {
+                p.charge_transfer_coefficient = 1.5
+            }),
+            ("negative.thickness_m", |p| p.negative.thickness_m = 0.0),
+            ("positive.particle_radius_m", |p| {
+                p.positive.particle_radius_m = f64::NAN
+            }),
+            ("negative.porosity", |p| p.negative.porosity = 0.5),
+            ("negative.active_volume_fraction", |p| {
+                p.negative.active_volume_fraction = 2.0
+            }),
+            ("positive.max_concentration_mol_per_m3", |p| {
+                p.positive.max_concentration_mol_per_m3 = -3.0
+            }),
+            ("negative.stoichiometry_at_soc100", |p| {
+                p.negative.stoichiometry_at_soc100 = 0.001
+            }),
+            ("positive.stoichiometry_at_soc0", |p| {
+                p.positive.stoichiometry_at_soc0 = 1.2
+            }),
+            ("negative.film_resistance_ohm_m2", |p| {
+                p.negative.film_resistance_ohm_m2 = -1e-3
+            }),
+            ("negative.ocp.p", |p| {
+                p.negative.ocp = StoichFunction::ExpTanh { p: vec![1.0; 3] }
+            }),
+            ("positive.diffusivity.minimum", |p| {
+                p.positive.diffusivity.minimum = 0.0
+            }),
+            ("negative.rate_constant.multiplier", |p| {
+                p.negative.rate_constant.multiplier = -2.0
+            }),
+            ("negative.diffusivity.reference_temperature_k", |p| {
+                p.negative.diffusivity.reference_temperature_k = 20.0
+            }),
+            ("separator.thickness_m", |p| p.separator.thickness_m = 1.0),
+            ("separator.porosity", |p| p.separator.porosity = 0.0),
+            ("electrolyte.initial_concentration_mol_per_m3", |p| {
+                p.electrolyte.initial_concentration_mol_per_m3 = 0.0
+            }),
+            ("electrolyte.transference_number", |p| {
+                p.electrolyte.transference_number = 1.0
+            }),
+            ("electrolyte.bruggeman", |p| p.electrolyte.bruggeman = 0.2),
+            ("electrolyte.conductivity", |p| {
+                p.electrolyte.conductivity.function = ConcentrationFunction::Polynomial {
+                    coefficients: vec![-1.0],
+                }
+            }),
+            ("capacity.capacity_ah", |p| p.capacity.capacity_ah = 0.0),
+            ("thermal.r_in_k_per_w", |p| p.thermal.r_in_k_per_w = -4.0),
+            ("thermal.surface_heat_capacity_j_per_k", |p| {
+                p.thermal.surface_heat_capacity_j_per_k = 0.0
+            }),
+            ("thermal.r_out_max_k_per_w", |p| {
+                p.thermal.r_out_max_k_per_w = 1.0
+            }),
+            ("ageing.capacity_fraction", |p| {
+                p.ageing.capacity_fraction = 0.0
+            }),
+            ("ageing.film_resistance_multiplier", |p| {
+                p.ageing.film_resistance_multiplier = -1.0
+            }),
+            ("limits.max_voltage_v", |p| p.limits.max_voltage_v = 1.0),
+        ];
+        for (field, edit) in cases {
+            let mut p = CellParameters::vtc5a();
+            edit(&mut p);
+            let msg = p.validate().unwrap_err().to_string();
+            assert!(
+                msg.contains(field) && msg.contains("value"),
+                "{field}: {msg}"
+            );
+        }
+    }
+
+    #[test]
+    fn malformed_toml_names_the_file() {
+        let err = CellParameters::from_toml_str("name = 3", "cell.toml").unwrap_err();
+        assert!(err.to_string().contains("cell.toml"));
+    }
+}
