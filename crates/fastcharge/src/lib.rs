@@ -16,3 +16,5 @@ pub mod params;
 pub use integrate::{CellState, Stepper};
 pub use model::{grid::GridSpec, Inputs, Model, ModelError, Outputs, ThermalMode};
 pub use params::CellParameters;
+pub mod profile;
+pub mod reference;

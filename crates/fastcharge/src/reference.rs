@@ -1,0 +1,267 @@
+//! Validation against reference data kept outside the project (`shared/reference`): the 48
+//! measured CC charges of the VTC5A and the published TUM model's own output on nine of them.
+//! Nothing here is copied into the project; the files are read where they lie.
+
+use crate::integrate::Stepper;
+use crate::model::{grid::GridSpec, ModelError, ThermalMode};
+use crate::params::CellParameters;
+use crate::profile::{run_profile, Profile, Sample};
+use crate::Model;
+use std::path::{Path, PathBuf};
+
+/// The reference directory: `$FASTCHARGE_REFERENCE` if set, else `default`.
+pub fn reference_dir(default: &Path) -> PathBuf {
+    std::env::var_os("FASTCHARGE_REFERENCE")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| default.to_path_buf())
+}
+
+/// C-rate and chamber temperature (°C) from a name like `US18650VTC5A_6C_m10deg`.
+pub fn parse_case_name(name: &str) -> Option<(u32, i32)> {
+    let stem = name.trim_end_matches(".csv");
+    let mut parts = stem.split('_').skip(1);
+    let c = parts.next()?.strip_suffix('C')?.parse().ok()?;
+    let t = parts.next()?.strip_suffix("deg")?;
+    let t: i32 = match t.strip_prefix('m') {
+        Some(v) => -v.parse::<i32>().ok()?,
+        None => t.parse().ok()?,
+    };
+    Some((c, t))
+}
+
+/// Result of one validation case.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct CaseResult {
+    pub case: String,
+    pub c_rate: u32,
+    pub ambient_c: i32,
+    pub capacity_ah: f64,
+    /// Voltage RMSE against the measurement over t ≥ 5 s, V.
+    pub rmse_v: f64,
+    /// Largest absolute voltage error over t ≥ 5 s, V.
+    pub max_error_v: f64,
+    /// Model end time (4.2 V reached) minus measured end time, s.
+    pub end_time_error_s: f64,
+    pub measured_end_s: f64,
+    /// Time series for plots: (t, measured V, model V).
+    #[serde(skip)]
+    pub trace: Vec<(f64, f64, f64)>,
+}
+
+/// A model for a case: the cell with the case's capacity, measured-surface thermal mode.
+pub fn case_model(grid: GridSpec, capacity_ah: f64) -> Result<Model, String> {
+    let mut p = CellParameters::vtc5a();
+    p.capacity.capacity_ah = capacity_ah;
+    Model::new(p, grid, ThermalMode::MeasuredSurface)
+}
+
+/// Runs a measured profile with its measured current and surface temperature as inputs, from
+/// 0 % SOC and the measured initial temperature, until the profile ends or U reaches 4.2 V
+/// (then continues at the last current if the model has not reached 4.2 V, to find its end).
+pub fn validate_measured(path: &Path, grid: GridSpec) -> Result<CaseResult, String> {
+    let name = path
+        .file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let (c_rate, ambient_c) =
+        parse_case_name(&name).ok_or_else(|| format!("{name}: not a case name"))?;
+    let prof = Profile::load(path).map_err(|e| e.to_string())?;
+    let cap = prof
+        .header_number("capacity_Ah_from_preceding_discharge")
+        .ok_or_else(|| format!("{name}: no capacity in the header"))?;
+    let meas_v = prof.voltage_v.clone().ok_or("no voltage_V column")?;
+    let ts = prof
+        .surface_temperature_k
+        .clone()
+        .ok_or("no T_surf_C column")?;
+    let model = case_model(grid, cap)?;
+    let vmax = model.params.limits.max_voltage_v;
+    let mut st = Stepper::new(model);
+    let mut state = st.initial_state(0.0, ts[0])?;
+    let (samples, err) = run_profile(&mut st, &mut state, &prof, 14.0, ts[0], |s| {
+        s.outputs.voltage_v >= vmax
+    });
+    if let Some(e) = err {
+        if !matches!(e, ModelError::StoichiometryOutOfRange { .. }) {
+            return Err(format!("{name}: {e}"));
+        }
+    }
+    let measured_end = *prof.time_s.last().unwrap_or(&0.0);
+    let mut model_end = samples.last().map(|s| s.time_s).unwrap_or(0.0);
+    let reached = samples
+        .last()
+        .map(|s| s.outputs.voltage_v >= vmax)
+        .unwrap_or(false);
+    if !reached {
+        // hold the last current and surface temperature until 4.2 V (at most 20 min)
+        let last_i = *prof.current_a.last().unwrap_or(&0.0);
+        let u = crate::Inputs {
+            current_a: last_i,
+            r_out_k_per_w: 14.0,
+            ambient_k: ts[0],
+        };
+        for k in 1..=1200 {
+            match st.step(&state, &u, 1.0) {
+                Ok((s, y)) => {
+                    state = s;
+                    if y.voltage_v >= vmax {
+                        model_end = measured_end + k as f64;
+                        break;
+                    }
+                }
+                Err(_) => {
+                    model_end = measured_end + k as f64;
+                    break;
+                }
+            }
+            model_end = measured_end + k as f64;
+        }
+    }
+    let (rmse, maxe, trace) = errors(&samples, &prof.time_s, &meas_v, 5.0);
+    Ok(CaseResult {
+        case: name.trim_end_matches(".csv").to_string(),
+        c_rate,
+        ambient_c,
+        capacity_ah: cap,
+        rmse_v: rmse,
+        max_error_v: maxe,
+        end_time_error_s: model_end - measured_end,
+        measured_end_s: measured_end,
+        trace,
+    })
+}
+
+/// RMSE and max error of the model voltage against the measured voltage at the sample times.
+fn errors(
+    samples: &[Sample],
+    time_s: &[f64],
+    meas_v: &[f64],
+    from_s: f64,
+) -> (f64, f64, Vec<(f64, f64, f64)>) {
+    let mut se = 0.0;
+    let mut n = 0usize;
+    let mut maxe: f64 = 0.0;
+    let mut trace = Vec::with_capacity(samples.len());
+    for (k, s) in samples.iter().enumerate() {
+        let e = s.outputs.voltage_v - meas_v[k];
+        debug_assert!((time_s[k] - s.time_s).abs() < 1e-9);
+        trace.push((s.time_s, meas_v[k], s.outputs.voltage_v));
+        if s.time_s >= from_s {
+            se += e * e;
+            n += 1;
+            maxe = maxe.max(e.abs());
+        }
+    }
+    ((se / n.max(1) as f64).sqrt(), maxe, trace)
+}
+
+/// Comparison with the TUM model's own output on one case.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct TumComparison {
+    pub case: String,
+    /// Largest |U_fastcharge − U_TUM| and |φ_fastcharge − φ_TUM| over every second, V.
+    pub max_voltage_diff_v: f64,
+    pub max_anode_potential_diff_v: f64,
+    /// Voltage RMSE against the measurement (t ≥ 5 s): ours and TUM's, V.
+    pub rmse_v: f64,
+    pub tum_rmse_v: f64,
+}
+
+/// Runs a TUM reference case (its own 1 Hz inputs: current with sample 0 at 0 A, measured
+/// surface temperature) with `grid` and compares with its voltage and anode potential.
+pub fn compare_tum(dir: &Path, case: &str, grid: GridSpec) -> Result<TumComparison, String> {
+    let summary: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.join("summary.json")).map_err(|e| e.to_string())?,
+    )
+    .map_err(|e| e.to_string())?;
+    let cap = summary["cases"][case]["capacity_Ah"]
+        .as_f64()
+        .ok_or_else(|| format!("summary.json: no capacity for {case}"))?;
+    let text = std::fs::read_to_string(dir.join(format!("{case}.csv"))).map_err(|e| e.to_string())?;
+    let prof = Profile::parse(&text)?;
+    let tum = tum_columns(&text)?;
+    let ts = prof
+        .surface_temperature_k
+        .clone()
+        .ok_or("no T_surf_meas_K column")?;
+    let model = case_model(grid, cap)?;
+    let mut st = Stepper::new(model);
+    let mut state = st.initial_state(0.0, ts[0])?;
+    let (samples, err) = run_profile(&mut st, &mut state, &prof, 14.0, ts[0], |_| false);
+    if let Some(e) = err {
+        return Err(format!("{case}: {e} after {} samples", samples.len()));
+    }
+    let mut dv: f64 = 0.0;
+    let mut dp: f64 = 0.0;
+    for (k, s) in samples.iter().enumerate() {
+        dv = dv.max((s.outputs.voltage_v - tum.0[k]).abs());
+        dp = dp.max((s.outputs.anode_potential_v - tum.1[k]).abs());
+    }
+    let meas = prof.voltage_v.clone().ok_or("no voltage_meas_V column")?;
+    let (rmse, _, _) = errors(&samples, &prof.time_s, &meas, 5.0);
+    let (tum_rmse, _) = rmse_of(&tum.0, &meas, &prof.time_s, 5.0);
+    Ok(TumComparison {
+        case: case.to_string(),
+        max_voltage_diff_v: dv,
+        max_anode_potential_diff_v: dp,
+        rmse_v: rmse,
+        tum_rmse_v: tum_rmse,
+    })
+}
+
+fn rmse_of(a: &[f64], b: &[f64], t: &[f64], from_s: f64) -> (f64, usize) {
+    let mut se = 0.0;
+    let mut n = 0;
+    for k in 0..a.len().min(b.len()) {
+        if t[k] >= from_s {
+            se += (a[k] - b[k]).powi(2);
+            n += 1;
+        }
+    }
+    ((se / n.max(1) as f64).sqrt(), n)
+}
+
+/// The TUM model's voltage and anode-potential columns.
+fn tum_columns(text: &str) -> Result<(Vec<f64>, Vec<f64>), String> {
+    let mut lines = text.lines().filter(|l| !l.starts_with('#') && !l.trim().is_empty());
+    let header: Vec<&str> = lines.next().ok_or("empty")?.split(',').collect();
+    let iv = header
+        .iter()
+        .position(|c| *c == "voltage_model_V")
+        .ok_or("no voltage_model_V")?;
+    let ip = header
+        .iter()
+        .position(|c| *c == "anode_potential_model_V")
+        .ok_or("no anode_potential_model_V")?;
+    let mut v = Vec::new();
+    let mut p = Vec::new();
+    for l in lines {
+        let f: Vec<&str> = l.split(',').collect();
+        v.push(f[iv].parse::<f64>().map_err(|e| e.to_string())?);
+        p.push(f[ip].parse::<f64>().map_err(|e| e.to_string())?);
+    }
+    Ok((v, p))
+}
+
+/// The nine cases of the TUM reference.
+pub const TUM_CASES: [&str; 9] = [
+    "US18650VTC5A_1C_0deg",
+    "US18650VTC5A_1C_20deg",
+    "US18650VTC5A_1C_35deg",
+    "US18650VTC5A_3C_0deg",
+    "US18650VTC5A_3C_20deg",
+    "US18650VTC5A_3C_35deg",
+    "US18650VTC5A_6C_0deg",
+    "US18650VTC5A_6C_20deg",
+    "US18650VTC5A_6C_35deg",
+];
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn case_names() {
+        assert_eq!(super::parse_case_name("US18650VTC5A_6C_m10deg.csv"), Some((6, -10)));
+        assert_eq!(super::parse_case_name("US18650VTC5A_1C_20deg"), Some((1, 20)));
+        assert_eq!(super::parse_case_name("ocv-balancing.csv"), None);
+    }
+}
