@@ -1,1 +1,266 @@
-fn main() {}
+//! `fastcharge`: command-line front end. Units at the edges: °C for temperatures given on the
+//! command line and shown in tables and plots; SI (A, V, K, s) in result files.
+
+mod output;
+mod plot;
+
+use anyhow::{anyhow, bail, Context, Result};
+use clap::{Args, Parser, Subcommand};
+use fastcharge::model::grid::GridSpec;
+use fastcharge::profile::Profile;
+use fastcharge::sim::{simulate, Protocol, SimulationSpec};
+use fastcharge::{CellParameters, Model, Stepper, ThermalMode};
+use std::path::{Path, PathBuf};
+
+#[derive(Parser)]
+#[command(
+    name = "fastcharge",
+    version,
+    about = "Degradation-aware fast charging of Li-ion cells: SPMe + two-node thermal model (current > 0 charges; A, V, K, s inside, °C on the command line)"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Simulate a charge (constant current, CCCV or a current profile) and write
+    /// timeseries.csv, summary.json and plot.png into --out.
+    Simulate(SimulateArgs),
+    /// Run every measured charge of the reference data (measured current and surface
+    /// temperature as inputs) and write per-case errors (CSV, Markdown) and overlay figures.
+    Validate(ValidateArgs),
+    /// Write a built-in parameter set as TOML (to edit and load with --cell FILE.toml).
+    ExportCell {
+        /// Built-in set name.
+        #[arg(long, default_value = "vtc5a")]
+        cell: String,
+        /// Output file.
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+#[derive(Args, Clone)]
+struct CellArgs {
+    /// Cell parameters: a built-in set (vtc5a) or a TOML file.
+    #[arg(long, default_value = "vtc5a")]
+    cell: String,
+    /// Spatial grid: `tum` (the published TUM finite-difference scheme, Nr 20, Nx 10/5/10),
+    /// `converged` (default: finite volumes, surface-refined), `paper` (20 × 20 finite volumes),
+    /// or NR,NXN,NXS,NXP interval counts for uniform finite volumes.
+    #[arg(long, default_value = "converged")]
+    grid: String,
+    /// Usable capacity of the fresh cell in A h (scales the electrode thicknesses).
+    #[arg(long)]
+    capacity_ah: Option<f64>,
+}
+
+#[derive(Args)]
+struct SimulateArgs {
+    #[command(flatten)]
+    cell: CellArgs,
+    /// Initial state of charge, fraction 0..1.
+    #[arg(long, default_value_t = 0.1)]
+    soc_start: f64,
+    /// Ambient (coolant) temperature in °C; the cell starts at it.
+    #[arg(long, default_value_t = 20.0)]
+    ambient_c: f64,
+    /// Outer thermal resistance R_out in K/W (4.2 forced … 14 natural convection).
+    #[arg(long, default_value_t = 14.0)]
+    r_out: f64,
+    /// Constant charging current in A (> 0 charges).
+    #[arg(long, group = "protocol")]
+    current: Option<f64>,
+    /// CCCV: constant current A until V volts, then constant voltage: `--cccv 6,4.2`.
+    #[arg(long, group = "protocol", value_name = "A,V")]
+    cccv: Option<String>,
+    /// Current profile CSV (`time_s,current_A[,T_surf_C]`, `#` comments); piecewise linear.
+    #[arg(long, group = "protocol", value_name = "FILE.csv")]
+    profile: Option<PathBuf>,
+    /// Take the surface temperature from the profile's T_surf_C column (TUM validation mode).
+    #[arg(long)]
+    measured_surface_temperature: bool,
+    /// Stop at this SOC (fraction).
+    #[arg(long)]
+    until_soc: Option<f64>,
+    /// Stop at this voltage in V (constant current; default the cell's maximum, 4.2 V).
+    #[arg(long)]
+    until_voltage: Option<f64>,
+    /// Stop after this many seconds.
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Output directory.
+    #[arg(long, default_value = "out/simulate")]
+    out: PathBuf,
+}
+
+#[derive(Args)]
+struct ValidateArgs {
+    /// Reference data directory (holds vtc5a-measured/ and tum-model/).
+    #[arg(long, default_value = "../shared/reference")]
+    reference: PathBuf,
+    /// Grid for the second column of errors (the TUM scheme is always run too).
+    #[arg(long, default_value = "converged")]
+    grid: String,
+    /// Output directory.
+    #[arg(long, default_value = "out/validate")]
+    out: PathBuf,
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let r = match cli.command {
+        Command::Simulate(a) => run_simulate(a),
+        Command::Validate(a) => output::run_validate(
+            &a.reference,
+            &parse_grid(&a.grid).unwrap_or_else(|e| fail(e)),
+            &a.out,
+        ),
+        Command::ExportCell { cell, out } => export_cell(&cell, &out),
+    };
+    if let Err(e) = r {
+        fail(e);
+    }
+}
+
+fn fail(e: anyhow::Error) -> ! {
+    eprintln!("error: {e:#}");
+    std::process::exit(2)
+}
+
+/// Parses `--grid`.
+pub fn parse_grid(s: &str) -> Result<GridSpec> {
+    let g = match s {
+        "tum" => GridSpec::tum(),
+        "converged" | "default" => GridSpec::converged(),
+        "paper" => GridSpec::paper(),
+        _ => {
+            let v: Vec<usize> = s
+                .split(',')
+                .map(|x| x.trim().parse::<usize>())
+                .collect::<Result<_, _>>()
+                .map_err(|_| anyhow!("--grid: value {s:?} (allowed: tum, converged, paper, or NR,NXN,NXS,NXP as positive integers)"))?;
+            if v.len() != 4 {
+                bail!(
+                    "--grid: value {s:?} has {} numbers (allowed: 4, NR,NXN,NXS,NXP)",
+                    v.len()
+                );
+            }
+            GridSpec::finite_volume(v[0], v[1], v[2], v[3])
+        }
+    };
+    g.validate().map_err(|e| anyhow!("--{e}"))?;
+    Ok(g)
+}
+
+/// Loads `--cell`.
+fn load_cell(a: &CellArgs) -> Result<CellParameters> {
+    let mut p = match CellParameters::builtin(&a.cell) {
+        Some(p) => p,
+        None => {
+            let path = Path::new(&a.cell);
+            if !path.exists() {
+                bail!("--cell: value {:?} is neither a built-in set (vtc5a) nor an existing TOML file", a.cell);
+            }
+            CellParameters::load(path)?
+        }
+    };
+    if let Some(c) = a.capacity_ah {
+        p.capacity.capacity_ah = c;
+        p.validate().map_err(|e| anyhow!("--capacity-ah: {e}"))?;
+    }
+    Ok(p)
+}
+
+fn run_simulate(a: SimulateArgs) -> Result<()> {
+    let params = load_cell(&a.cell)?;
+    let grid = parse_grid(&a.cell.grid)?;
+    let mode = if a.measured_surface_temperature {
+        ThermalMode::MeasuredSurface
+    } else {
+        ThermalMode::TwoNode
+    };
+    let protocol = if let Some(i) = a.current {
+        Protocol::ConstantCurrent { current_a: i }
+    } else if let Some(s) = &a.cccv {
+        let v: Vec<f64> = s
+            .split(',')
+            .map(|x| x.trim().parse::<f64>())
+            .collect::<Result<_, _>>()
+            .map_err(|_| {
+                anyhow!("--cccv: value {s:?} (allowed: CURRENT_A,VOLTAGE_V, e.g. 6,4.2)")
+            })?;
+        if v.len() != 2 {
+            bail!("--cccv: value {s:?} (allowed: two numbers CURRENT_A,VOLTAGE_V)");
+        }
+        Protocol::Cccv {
+            current_a: v[0],
+            voltage_v: v[1],
+        }
+    } else if let Some(p) = &a.profile {
+        let prof = Profile::load(p)?;
+        if a.measured_surface_temperature && prof.surface_temperature_k.is_none() {
+            bail!(
+                "--measured-surface-temperature: profile {} has no T_surf_C column",
+                p.display()
+            );
+        }
+        Protocol::Profile(prof)
+    } else {
+        bail!("one of --current A, --cccv A,V or --profile FILE.csv is required");
+    };
+    if a.measured_surface_temperature && !matches!(protocol, Protocol::Profile(_)) {
+        bail!("--measured-surface-temperature needs --profile with a T_surf_C column");
+    }
+    let ambient_k = a.ambient_c + 273.15;
+    let mut spec = SimulationSpec::new(protocol);
+    spec.soc_start = a.soc_start;
+    spec.ambient_k = ambient_k;
+    spec.r_out_k_per_w = a.r_out;
+    spec.until_soc = a.until_soc;
+    spec.until_voltage_v = a.until_voltage;
+    spec.duration_s = a.duration;
+    if let Protocol::Profile(p) = &spec.protocol {
+        if let Some(ts) = &p.surface_temperature_k {
+            if a.measured_surface_temperature {
+                spec.initial_temperature_k = Some(ts[0]);
+            }
+        }
+    }
+    let model = Model::new(params, grid, mode).map_err(|e| anyhow!(e))?;
+    let mut stepper = Stepper::new(model);
+    let t0 = std::time::Instant::now();
+    let res = simulate(&mut stepper, &spec).map_err(|e| anyhow!(e))?;
+    let wall = t0.elapsed().as_secs_f64();
+    if !res.all_finite() {
+        bail!("the simulation produced a non-finite value; nothing written");
+    }
+    output::write_simulation(&a.out, &res, &stepper.model, wall)?;
+    let s = res.summary();
+    println!(
+        "{}: {:.0} s ({:.2} min), SOC {:.1} → {:.1} %, max U {:.4} V, min φ⁻ {:.1} mV, max T_core {:.2} °C; wall {:.1} ms\nwrote {}/timeseries.csv, summary.json, plot.png",
+        s.end_reason_text,
+        s.charge_time_s,
+        s.charge_time_s / 60.0,
+        s.soc_start * 100.0,
+        s.soc_end * 100.0,
+        s.max_voltage_v,
+        s.min_anode_potential_v * 1e3,
+        s.max_core_temperature_k - 273.15,
+        wall * 1e3,
+        a.out.display()
+    );
+    Ok(())
+}
+
+fn export_cell(name: &str, out: &Path) -> Result<()> {
+    let p = CellParameters::builtin(name)
+        .ok_or_else(|| anyhow!("--cell: value {name:?} (allowed: vtc5a)"))?;
+    let text = p.to_toml_string()?;
+    output::write_atomic(out, text.as_bytes())
+        .with_context(|| format!("writing {}", out.display()))?;
+    println!("wrote {}", out.display());
+    Ok(())
+}

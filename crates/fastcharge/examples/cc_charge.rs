@@ -11,7 +11,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let model = Model::new(CellParameters::vtc5a(), grid, ThermalMode::TwoNode)?;
     let mut stepper = Stepper::new(model);
     let mut state = stepper.initial_state(0.10, 293.15)?;
-    let u = Inputs { current_a: 6.0, r_out_k_per_w: 14.0, ambient_k: 293.15 };
+    let u = Inputs {
+        current_a: 6.0,
+        r_out_k_per_w: 14.0,
+        ambient_k: 293.15,
+    };
     let t0 = std::time::Instant::now();
     let mut t = 0;
     loop {
@@ -33,6 +37,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             break;
         }
     }
-    println!("{} states, wall {:.2} ms", stepper.model.n_states(), t0.elapsed().as_secs_f64() * 1e3);
+    println!(
+        "{} states, wall {:.2} ms",
+        stepper.model.n_states(),
+        t0.elapsed().as_secs_f64() * 1e3
+    );
     Ok(())
 }

@@ -57,6 +57,7 @@ pub struct Rosenbrock23 {
     k2: Vec<f64>,
     k3: Vec<f64>,
     tmp: Vec<f64>,
+    domain_error: Option<ModelError>,
     /// Statistics of the last call.
     pub steps: usize,
     pub rejected: usize,
@@ -83,6 +84,7 @@ impl Rosenbrock23 {
             k2: z(),
             k3: z(),
             tmp: z(),
+            domain_error: None,
             steps: 0,
             rejected: 0,
         }
@@ -115,8 +117,11 @@ impl Rosenbrock23 {
     ) -> Result<(), ModelError> {
         self.steps = 0;
         self.rejected = 0;
+        self.domain_error = None;
         if !(dt_s.is_finite() && dt_s >= 0.0) {
-            return Err(ModelError::Solver(format!("dt_s: value {dt_s} (allowed: ≥ 0, finite)")));
+            return Err(ModelError::Solver(format!(
+                "dt_s: value {dt_s} (allowed: ≥ 0, finite)"
+            )));
         }
         let n = model.n_states();
         let mut t = 0.0;
@@ -140,10 +145,7 @@ impl Rosenbrock23 {
                 continue;
             }
             let ok = self.attempt(model, y, u, ramp, t, hh);
-            let err = match ok {
-                Some(e) => e,
-                None => f64::INFINITY,
-            };
+            let err = ok.unwrap_or(f64::INFINITY);
             if err <= 1.0 {
                 // dense output for observations inside (t, t + hh]
                 while next_obs < obs_s.len() && obs_s[next_obs] <= t + hh + 1e-12 {
@@ -159,16 +161,29 @@ impl Rosenbrock23 {
                 y.copy_from_slice(&self.y1);
                 t += hh;
                 self.steps += 1;
-                let fac = if err > 0.0 { 0.8 * err.powf(-1.0 / 3.0) } else { 5.0 };
+                let fac = if err > 0.0 {
+                    0.8 * err.powf(-1.0 / 3.0)
+                } else {
+                    5.0
+                };
                 let hn = hh * fac.clamp(0.2, 5.0);
                 if !last || hn < h {
                     h = hn.min(self.max_step_s);
                 }
             } else {
                 self.rejected += 1;
-                let fac = if err.is_finite() { 0.8 * err.powf(-1.0 / 3.0) } else { 0.25 };
+                let fac = if err.is_finite() {
+                    0.8 * err.powf(-1.0 / 3.0)
+                } else {
+                    0.25
+                };
                 h = hh * fac.clamp(0.1, 0.5);
                 if h < 1e-9 {
+                    // a step that keeps leaving the model's domain is that event, not a
+                    // solver failure
+                    if let Some(e) = self.domain_error.take() {
+                        return Err(e);
+                    }
                     return Err(ModelError::Solver(format!(
                         "step size underflow at t = {t:.3} s (error estimate {err:.3e})"
                     )));
@@ -220,10 +235,9 @@ impl Rosenbrock23 {
         let pt = model.point(&self.y1, &u2);
         model.rhs(&self.y1, &u2, ramp, &pt, &mut self.f2);
         for i in 0..n {
-            self.k3[i] = self.f2[i]
-                - E32 * (self.k2[i] - self.f1[i])
-                - 2.0 * (self.k1[i] - self.f0[i])
-                + h * D * self.w.fu[0][i] * dfdt;
+            self.k3[i] =
+                self.f2[i] - E32 * (self.k2[i] - self.f1[i]) - 2.0 * (self.k1[i] - self.f0[i])
+                    + h * D * self.w.fu[0][i] * dfdt;
         }
         self.w.factor.solve(&mut self.k3);
         let mut err: f64 = 0.0;
@@ -237,7 +251,8 @@ impl Rosenbrock23 {
             err = err.max(r);
         }
         // a step that lands outside the model's domain is rejected
-        if model.check(&pt).is_err() {
+        if let Err(e) = model.check(&pt) {
+            self.domain_error = Some(e);
             return None;
         }
         Some(err)
@@ -311,7 +326,13 @@ impl TrBdf2 {
     }
 
     /// x ← h(x, u) over dt_s.
-    pub fn step(&mut self, model: &Model, x: &mut [f64], u: &Inputs, dt_s: f64) -> Result<(), ModelError> {
+    pub fn step(
+        &mut self,
+        model: &Model,
+        x: &mut [f64],
+        u: &Inputs,
+        dt_s: f64,
+    ) -> Result<(), ModelError> {
         self.newton_iterations = 0;
         let m = self.substeps(dt_s);
         let h = dt_s / m as f64;
@@ -385,7 +406,14 @@ impl TrBdf2 {
 
     /// One TR-BDF2 substep of size h. With `exact`, the stage factorisations are refreshed at
     /// the converged stage values so that the sensitivities are exact.
-    fn substep(&mut self, model: &Model, y: &mut [f64], u: &Inputs, h: f64, exact: bool) -> Result<(), ModelError> {
+    fn substep(
+        &mut self,
+        model: &Model,
+        y: &mut [f64],
+        u: &Inputs,
+        h: f64,
+        exact: bool,
+    ) -> Result<(), ModelError> {
         let n = y.len();
         let ramp = Ramp::default();
         let pt = model.point(y, u);
@@ -449,7 +477,9 @@ impl TrBdf2 {
             }
             self.newton_iterations += 1;
             if !nrm.is_finite() {
-                return Err(ModelError::Solver("Newton iteration diverged (non-finite)".into()));
+                return Err(ModelError::Solver(
+                    "Newton iteration diverged (non-finite)".into(),
+                ));
             }
             if nrm < self.newton_tol {
                 if exact {
@@ -509,16 +539,27 @@ impl Stepper {
     }
 
     /// Adaptive (error-controlled) step: the plant.
-    pub fn step(&mut self, state: &CellState, u: &Inputs, dt_s: f64) -> Result<(CellState, Outputs), ModelError> {
+    pub fn step(
+        &mut self,
+        state: &CellState,
+        u: &Inputs,
+        dt_s: f64,
+    ) -> Result<(CellState, Outputs), ModelError> {
         check_inputs(&self.model, u)?;
         let mut s = state.clone();
-        self.plant.advance(&self.model, &mut s, u, &Ramp::default(), dt_s)?;
+        self.plant
+            .advance(&self.model, &mut s, u, &Ramp::default(), dt_s)?;
         let y = self.outputs(&s.x, u);
         Ok((s, y))
     }
 
     /// Discrete-map step (TR-BDF2), as the controllers predict.
-    pub fn step_discrete(&mut self, state: &CellState, u: &Inputs, dt_s: f64) -> Result<(CellState, Outputs), ModelError> {
+    pub fn step_discrete(
+        &mut self,
+        state: &CellState,
+        u: &Inputs,
+        dt_s: f64,
+    ) -> Result<(CellState, Outputs), ModelError> {
         check_inputs(&self.model, u)?;
         let mut s = state.clone();
         self.map.step(&self.model, &mut s.x, u, dt_s)?;
@@ -534,10 +575,20 @@ impl Stepper {
         state: &CellState,
         u: &Inputs,
         dt_s: f64,
-    ) -> Result<(CellState, Outputs, StepJacobians, crate::model::OutputGradients), ModelError> {
+    ) -> Result<
+        (
+            CellState,
+            Outputs,
+            StepJacobians,
+            crate::model::OutputGradients,
+        ),
+        ModelError,
+    > {
         check_inputs(&self.model, u)?;
         let mut s = state.clone();
-        let j = self.map.step_with_jacobians(&self.model, &mut s.x, u, dt_s)?;
+        let j = self
+            .map
+            .step_with_jacobians(&self.model, &mut s.x, u, dt_s)?;
         let pt = self.model.point(&s.x, u);
         let y = self.model.outputs(&s.x, &pt);
         let g = self.model.output_gradients(&s.x, &pt);
@@ -547,7 +598,11 @@ impl Stepper {
 
 /// Input sanity (a NaN current must never enter the solver).
 pub fn check_inputs(model: &Model, u: &Inputs) -> Result<(), ModelError> {
-    let bad = |f: &str, v: f64, r: &str| Err(ModelError::Solver(format!("input {f}: value {v} (allowed: {r})")));
+    let bad = |f: &str, v: f64, r: &str| {
+        Err(ModelError::Solver(format!(
+            "input {f}: value {v} (allowed: {r})"
+        )))
+    };
     if !u.current_a.is_finite() || u.current_a.abs() > 1e3 {
         return bad("current_a", u.current_a, "finite, |I| ≤ 1000 A");
     }

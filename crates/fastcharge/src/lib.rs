@@ -1,3 +1,4 @@
+#![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)] // numeric kernels index parallel arrays; `!(x > 0)` is the NaN-safe test
 //! fastcharge: degradation-aware fast charging of lithium-ion cells.
 //!
 //! The pieces (see `docs/architecture.md`):
@@ -18,3 +19,4 @@ pub use model::{grid::GridSpec, Inputs, Model, ModelError, Outputs, ThermalMode}
 pub use params::CellParameters;
 pub mod profile;
 pub mod reference;
+pub mod sim;

@@ -146,6 +146,9 @@ impl ShiftedFactor {
                 }
             }
         }
+        for r in &mut self.lu {
+            r[BW] = 1.0 / r[BW];
+        }
         let r = j.low_rank.len();
         self.z.resize(r, Vec::new());
         self.v.resize(r, Vec::new());
@@ -195,23 +198,27 @@ impl ShiftedFactor {
     }
 }
 
+/// Forward and back substitution with the banded LU (the diagonal holds 1/U_ii after
+/// factorisation, so the recurrence has no division).
 fn band_solve(lu: &[[f64; W]], b: &mut [f64]) {
     let n = lu.len();
-    for i in 0..n {
-        let lo = i.saturating_sub(BW);
-        let mut s = b[i];
-        for j in lo..i {
-            s -= lu[i][BW + j - i] * b[j];
-        }
-        b[i] = s;
+    if n == 0 {
+        return;
     }
-    for i in (0..n).rev() {
-        let hi = (i + BW).min(n - 1);
-        let mut s = b[i];
-        for j in i + 1..=hi {
-            s -= lu[i][BW + j - i] * b[j];
-        }
-        b[i] = s / lu[i][BW];
+    if n > 1 {
+        b[1] -= lu[1][1] * b[0];
+    }
+    for i in 2..n {
+        let r = &lu[i];
+        b[i] -= r[0] * b[i - 2] + r[1] * b[i - 1];
+    }
+    b[n - 1] *= lu[n - 1][BW];
+    if n > 1 {
+        b[n - 2] = (b[n - 2] - lu[n - 2][3] * b[n - 1]) * lu[n - 2][BW];
+    }
+    for i in (0..n.saturating_sub(2)).rev() {
+        let r = &lu[i];
+        b[i] = (b[i] - r[3] * b[i + 1] - r[4] * b[i + 2]) * r[BW];
     }
 }
 
@@ -274,7 +281,8 @@ mod tests {
             for d in 0..W {
                 let col = i as isize + d as isize - BW as isize;
                 if col >= 0 && (col as usize) < n {
-                    j.band[i][d] = ((i * 7 + d * 3) % 5) as f64 - 2.0 - if d == BW { 6.0 } else { 0.0 };
+                    j.band[i][d] =
+                        ((i * 7 + d * 3) % 5) as f64 - 2.0 - if d == BW { 6.0 } else { 0.0 };
                 }
             }
         }

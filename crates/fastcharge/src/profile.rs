@@ -77,7 +77,10 @@ impl Profile {
                         ));
                     }
                     if let Some(v) = vals.iter().find(|v| !v.is_finite()) {
-                        return Err(format!("line {}: value {v} (allowed: finite numbers)", ln + 1));
+                        return Err(format!(
+                            "line {}: value {v} (allowed: finite numbers)",
+                            ln + 1
+                        ));
                     }
                     rows.push(vals);
                 }
@@ -85,9 +88,19 @@ impl Profile {
         }
         let cols = columns.ok_or("no header line")?;
         let find = |name: &str| cols.iter().position(|c| c == name);
-        let col = |i: usize| rows.iter().map(|r| r[i]).collect::<Vec<f64>>();
         let ti = find("time_s").ok_or("missing column time_s")?;
         let ci = find("current_A").ok_or("missing column current_A")?;
+        // rows with a repeated time stamp (logger artefacts in some measured files) are
+        // dropped, keeping the first, as the TUM preprocessing does with unique(…, 'first')
+        let mut keep = vec![true; rows.len()];
+        for k in 1..rows.len() {
+            if rows[k][ti] == rows[k - 1][ti] {
+                keep[k] = false;
+            }
+        }
+        let mut it = keep.iter();
+        rows.retain(|_| *it.next().unwrap_or(&true));
+        let col = |i: usize| rows.iter().map(|r| r[i]).collect::<Vec<f64>>();
         let time_s = col(ti);
         if time_s.len() < 2 {
             return Err(format!("{} data rows (allowed: at least 2)", time_s.len()));
@@ -179,10 +192,7 @@ pub fn run_profile(
             r_out_k_per_w,
             ambient_k,
         };
-        if let Err(e) = stepper
-            .plant
-            .advance(&stepper.model, state, &u, &ramp, dt)
-        {
+        if let Err(e) = stepper.plant.advance(&stepper.model, state, &u, &ramp, dt) {
             return (out, Some(e));
         }
         let u1 = Inputs { current_a: i1, ..u };
@@ -211,8 +221,13 @@ mod tests {
         assert_eq!(p.time_s, vec![0.0, 1.0]);
         assert_eq!(p.current_a, vec![0.0, 15.0]);
         assert!((p.surface_temperature_k.as_ref().unwrap()[1] - 293.65).abs() < 1e-12);
-        assert_eq!(p.header_number("capacity_Ah_from_preceding_discharge"), Some(2.483363));
-        let e = Profile::parse("time_s,current_A\n0,1\n0,2\n").unwrap_err();
+        assert_eq!(
+            p.header_number("capacity_Ah_from_preceding_discharge"),
+            Some(2.483363)
+        );
+        let p = Profile::parse("time_s,current_A\n0,1\n0,2\n1,3\n").unwrap();
+        assert_eq!(p.current_a, vec![1.0, 3.0]);
+        let e = Profile::parse("time_s,current_A\n0,1\n2,2\n1,3\n").unwrap_err();
         assert!(e.contains("time_s") && e.contains("increase"), "{e}");
         let e = Profile::parse("time_s,voltage_V\n0,1\n1,2\n").unwrap_err();
         assert!(e.contains("current_A"), "{e}");

@@ -78,21 +78,17 @@ pub fn validate_measured(path: &Path, grid: GridSpec) -> Result<CaseResult, Stri
     let vmax = model.params.limits.max_voltage_v;
     let mut st = Stepper::new(model);
     let mut state = st.initial_state(0.0, ts[0])?;
-    let (samples, err) = run_profile(&mut st, &mut state, &prof, 14.0, ts[0], |s| {
-        s.outputs.voltage_v >= vmax
-    });
-    if let Some(e) = err {
+    // the whole measured charge is compared (the model may pass 4.2 V before the cell does)
+    let (samples, err) = run_profile(&mut st, &mut state, &prof, 14.0, ts[0], |_| false);
+    if let Some(e) = &err {
         if !matches!(e, ModelError::StoichiometryOutOfRange { .. }) {
             return Err(format!("{name}: {e}"));
         }
     }
     let measured_end = *prof.time_s.last().unwrap_or(&0.0);
-    let mut model_end = samples.last().map(|s| s.time_s).unwrap_or(0.0);
-    let reached = samples
-        .last()
-        .map(|s| s.outputs.voltage_v >= vmax)
-        .unwrap_or(false);
-    if !reached {
+    let crossing = samples.iter().find(|s| s.outputs.voltage_v >= vmax);
+    let mut model_end = crossing.map(|s| s.time_s).unwrap_or(measured_end);
+    if crossing.is_none() && err.is_none() {
         // hold the last current and surface temperature until 4.2 V (at most 20 min)
         let last_i = *prof.current_a.last().unwrap_or(&0.0);
         let u = crate::Inputs {
@@ -177,7 +173,8 @@ pub fn compare_tum(dir: &Path, case: &str, grid: GridSpec) -> Result<TumComparis
     let cap = summary["cases"][case]["capacity_Ah"]
         .as_f64()
         .ok_or_else(|| format!("summary.json: no capacity for {case}"))?;
-    let text = std::fs::read_to_string(dir.join(format!("{case}.csv"))).map_err(|e| e.to_string())?;
+    let text =
+        std::fs::read_to_string(dir.join(format!("{case}.csv"))).map_err(|e| e.to_string())?;
     let prof = Profile::parse(&text)?;
     let tum = tum_columns(&text)?;
     let ts = prof
@@ -223,7 +220,9 @@ fn rmse_of(a: &[f64], b: &[f64], t: &[f64], from_s: f64) -> (f64, usize) {
 
 /// The TUM model's voltage and anode-potential columns.
 fn tum_columns(text: &str) -> Result<(Vec<f64>, Vec<f64>), String> {
-    let mut lines = text.lines().filter(|l| !l.starts_with('#') && !l.trim().is_empty());
+    let mut lines = text
+        .lines()
+        .filter(|l| !l.starts_with('#') && !l.trim().is_empty());
     let header: Vec<&str> = lines.next().ok_or("empty")?.split(',').collect();
     let iv = header
         .iter()
@@ -260,8 +259,14 @@ pub const TUM_CASES: [&str; 9] = [
 mod tests {
     #[test]
     fn case_names() {
-        assert_eq!(super::parse_case_name("US18650VTC5A_6C_m10deg.csv"), Some((6, -10)));
-        assert_eq!(super::parse_case_name("US18650VTC5A_1C_20deg"), Some((1, 20)));
+        assert_eq!(
+            super::parse_case_name("US18650VTC5A_6C_m10deg.csv"),
+            Some((6, -10))
+        );
+        assert_eq!(
+            super::parse_case_name("US18650VTC5A_1C_20deg"),
+            Some((1, 20))
+        );
         assert_eq!(super::parse_case_name("ocv-balancing.csv"), None);
     }
 }

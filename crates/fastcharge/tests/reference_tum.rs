@@ -5,11 +5,16 @@ use fastcharge::GridSpec;
 use std::path::PathBuf;
 
 fn tum_dir() -> Option<PathBuf> {
-    let d = reference_dir(&PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/reference")).join("tum-model");
+    let d =
+        reference_dir(&PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/reference"))
+            .join("tum-model");
     if d.join("summary.json").exists() {
         Some(d)
     } else {
-        eprintln!("NOTICE: TUM reference data not found at {}: test skipped", d.display());
+        eprintln!(
+            "NOTICE: TUM reference data not found at {}: test skipped",
+            d.display()
+        );
         None
     }
 }

@@ -49,16 +49,18 @@ impl GridSpec {
         }
     }
 
-    /// The converged plant default (see `docs/architecture.md`, grid convergence): finite
-    /// volumes, 40 surface-refined radial cells, 10/5/10 electrolyte cells.
+    /// The converged plant default: finite volumes, 20 radial cells refined towards the
+    /// surface (each 1.15× the width of its outer neighbour), 10/5/10 electrolyte cells.
+    /// Halving every spacing changes U by ≤ 0.7 mV and φ⁻ by ≤ 0.2 mV from 10 s after the
+    /// current step on 3C and 6C charges (test `grid_convergence`, `docs/architecture.md`).
     pub fn converged() -> Self {
         Self {
             scheme: Scheme::FiniteVolume,
-            radial_intervals: 40,
+            radial_intervals: 20,
             negative_intervals: 10,
             separator_intervals: 5,
             positive_intervals: 10,
-            radial_growth: 1.08,
+            radial_growth: 1.15,
         }
     }
 
@@ -399,7 +401,8 @@ impl ElectrolyteGrid {
         // series resistance of the two half cells: 1/T = Δx_L/(2 ε_L^b) + Δx_R/(2 ε_R^b)
         let trans: Vec<f64> = (0..n - 1)
             .map(|i| {
-                1.0 / (dx[i] / (2.0 * eps[i].powf(brug)) + dx[i + 1] / (2.0 * eps[i + 1].powf(brug)))
+                1.0 / (dx[i] / (2.0 * eps[i].powf(brug))
+                    + dx[i + 1] / (2.0 * eps[i + 1].powf(brug)))
             })
             .collect();
         let inv_cap: Vec<f64> = (0..n).map(|i| 1.0 / (eps[i] * dx[i])).collect();
@@ -495,7 +498,11 @@ impl ElectrolyteGrid {
                     let lap = (cr - 2.0 * ci + cl) / (h * h);
                     let (d, dd, ddd) = de.eval2(ci);
                     let e = arr * self.eps_factor[i];
-                    jac.add(off + i, off + i, e * (ddd * g * g + dd * lap - 2.0 * d / (h * h)));
+                    jac.add(
+                        off + i,
+                        off + i,
+                        e * (ddd * g * g + dd * lap - 2.0 * d / (h * h)),
+                    );
                     let dr = e * (dd * 2.0 * g / (2.0 * h) + d / (h * h));
                     let dl = e * (-dd * 2.0 * g / (2.0 * h) + d / (h * h));
                     for &(j, w) in &self.nodes[m + 1] {
@@ -548,14 +555,21 @@ mod tests {
 
     #[test]
     fn particle_operators_conserve_and_keep_constants() {
-        for (scheme, g) in [(Scheme::Tum, 1.0), (Scheme::FiniteVolume, 1.0), (Scheme::FiniteVolume, 1.1)] {
+        for (scheme, g) in [
+            (Scheme::Tum, 1.0),
+            (Scheme::FiniteVolume, 1.0),
+            (Scheme::FiniteVolume, 1.1),
+        ] {
             let p = ParticleGrid::new(scheme, 20, g, 5e-6);
             let c = vec![1000.0; p.n];
             let mut y = vec![0.0; p.n];
             p.apply(&c, &mut y);
             // a uniform profile has no diffusion
             for v in &y {
-                assert!(v.abs() < 1e-6 * 1000.0 / (5e-6f64 * 5e-6), "{scheme:?}: {v}");
+                assert!(
+                    v.abs() < 1e-6 * 1000.0 / (5e-6f64 * 5e-6),
+                    "{scheme:?}: {v}"
+                );
             }
             assert!((p.surface_linear(&c) - 1000.0).abs() < 1e-9);
             if scheme == Scheme::FiniteVolume {
@@ -579,9 +593,21 @@ mod tests {
     #[test]
     fn electrolyte_uniform_is_steady() {
         let regions = [
-            RegionGeometry { thickness_m: 50e-6, porosity: 0.3, intervals: 10 },
-            RegionGeometry { thickness_m: 10e-6, porosity: 0.5, intervals: 5 },
-            RegionGeometry { thickness_m: 40e-6, porosity: 0.2, intervals: 10 },
+            RegionGeometry {
+                thickness_m: 50e-6,
+                porosity: 0.3,
+                intervals: 10,
+            },
+            RegionGeometry {
+                thickness_m: 10e-6,
+                porosity: 0.5,
+                intervals: 5,
+            },
+            RegionGeometry {
+                thickness_m: 40e-6,
+                porosity: 0.2,
+                intervals: 10,
+            },
         ];
         let de = crate::params::ConcentrationFunction::Exponential {
             prefactor: 6.5e-10,

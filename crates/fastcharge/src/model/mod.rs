@@ -232,11 +232,17 @@ impl Model {
             f,
             r,
             rt_af: r / (params.charge_transfer_coefficient * f),
-            cmax: [neg.max_concentration_mol_per_m3, pos.max_concentration_mol_per_m3],
+            cmax: [
+                neg.max_concentration_mol_per_m3,
+                pos.max_concentration_mol_per_m3,
+            ],
             theta0: [neg.stoichiometry_at_soc0, pos.stoichiometry_at_soc0],
             theta100: [neg.stoichiometry_at_soc100, pos.stoichiometry_at_soc100],
             j_per_a,
-            x_per_a: [-1.0 / (2.0 * a_n * area * ln), 1.0 / (2.0 * a_p * area * lp)],
+            x_per_a: [
+                -1.0 / (2.0 * a_n * area * ln),
+                1.0 / (2.0 * a_p * area * lp),
+            ],
             r_film: [
                 neg.film_resistance_ohm_m2 * params.ageing.film_resistance_multiplier
                     / (a_n * ln * area),
@@ -276,11 +282,7 @@ impl Model {
             ),
         ];
         let electrolyte = ElectrolyteGrid::new(grid_spec.scheme, regions, brug);
-        let offsets = [
-            0,
-            particles[0].n,
-            particles[0].n + particles[1].n,
-        ];
+        let offsets = [0, particles[0].n, particles[0].n + particles[1].n];
         let n = offsets[2] + electrolyte.n + 2;
         Ok(Self {
             params,
@@ -391,7 +393,10 @@ impl Model {
         let (un, dun) = p.negative.ocp.eval(pt.theta_heat[0].clamp(0.0, 1.0));
         let (up, dup) = p.positive.ocp.eval(pt.theta_heat[1].clamp(0.0, 1.0));
         pt.uocv = up - un;
-        pt.du_heat = [clip_slope(pt.theta_heat[0], dun), clip_slope(pt.theta_heat[1], dup)];
+        pt.du_heat = [
+            clip_slope(pt.theta_heat[0], dun),
+            clip_slope(pt.theta_heat[1], dup),
+        ];
         pt.heat_w = u.current_a * (pt.v.value - pt.uocv);
         pt
     }
@@ -592,14 +597,17 @@ impl Model {
         let dp_dt = i * (grads.voltage[ic] - grads.ocv[ic]);
         jac.add(ic, ic, (-1.0 / d.r_in + dp_dt) / d.c_core);
         jac.add(ic, is, 1.0 / (d.r_in * d.c_core));
-        fu[0][ic] = (pt.v.value - pt.uocv + i * (grads.voltage_d_current - grads.ocv_d_current))
-            / d.c_core;
+        fu[0][ic] =
+            (pt.v.value - pt.uocv + i * (grads.voltage_d_current - grads.ocv_d_current)) / d.c_core;
         if self.thermal_mode == ThermalMode::TwoNode {
             jac.add(is, ic, 1.0 / (d.r_in * d.c_surface));
-            jac.add(is, is, (-1.0 / u.r_out_k_per_w - 1.0 / d.r_in) / d.c_surface);
-            fu[1][is] = -(u.ambient_k - pt.t_surface)
-                / (u.r_out_k_per_w * u.r_out_k_per_w)
-                / d.c_surface;
+            jac.add(
+                is,
+                is,
+                (-1.0 / u.r_out_k_per_w - 1.0 / d.r_in) / d.c_surface,
+            );
+            fu[1][is] =
+                -(u.ambient_k - pt.t_surface) / (u.r_out_k_per_w * u.r_out_k_per_w) / d.c_surface;
         }
     }
 
@@ -748,7 +756,9 @@ impl Model {
     pub fn state_scale(&self) -> Vec<f64> {
         let mut s = vec![0.0; self.n];
         for e in 0..2 {
-            s[self.block(e)].iter_mut().for_each(|v| *v = self.d.cmax[e]);
+            s[self.block(e)]
+                .iter_mut()
+                .for_each(|v| *v = self.d.cmax[e]);
         }
         let ce0 = self.params.electrolyte.initial_concentration_mol_per_m3;
         s[self.ce_range()].iter_mut().for_each(|v| *v = ce0);

@@ -8,11 +8,18 @@ fn charged_state(grid: GridSpec, mode: ThermalMode) -> (Model, Vec<f64>, Inputs)
     let model = Model::new(CellParameters::vtc5a(), grid, mode).unwrap();
     let mut st = Stepper::new(model.clone());
     let mut s = st.initial_state(0.3, 288.15).unwrap();
-    let u = Inputs { current_a: 10.0, r_out_k_per_w: 6.0, ambient_k: 283.15 };
+    let u = Inputs {
+        current_a: 10.0,
+        r_out_k_per_w: 6.0,
+        ambient_k: 283.15,
+    };
     for _ in 0..8 {
         s = st.step(&s, &u, 1.0).unwrap().0;
     }
-    let u = Inputs { current_a: 7.5, ..u };
+    let u = Inputs {
+        current_a: 7.5,
+        ..u
+    };
     (model, s.x, u)
 }
 
@@ -24,7 +31,11 @@ fn rhs_of(model: &Model, x: &[f64], u: &Inputs) -> Vec<f64> {
 }
 
 fn grids() -> Vec<GridSpec> {
-    vec![GridSpec::tum(), GridSpec::converged(), GridSpec::finite_volume(12, 4, 3, 5)]
+    vec![
+        GridSpec::tum(),
+        GridSpec::converged(),
+        GridSpec::finite_volume(12, 4, 3, 5),
+    ]
 }
 
 #[test]
@@ -44,7 +55,11 @@ fn jacobian_matches_finite_differences() {
             // FD round-off is set by the largest effect in a row (the degree-14 cathode OCP
             // evaluates with ~1e-10 V noise), so entries are compared to 1e-6 of it
             let rowmax: Vec<f64> = (0..n)
-                .map(|i| (0..n).map(|j| dense[i][j].abs() * scale[j]).fold(0.0, f64::max))
+                .map(|i| {
+                    (0..n)
+                        .map(|j| dense[i][j].abs() * scale[j])
+                        .fold(0.0, f64::max)
+                })
                 .collect();
             for j in 0..n {
                 let h = 1e-5 * scale[j];
@@ -62,7 +77,8 @@ fn jacobian_matches_finite_differences() {
                     assert!(
                         err <= tol,
                         "{:?} {mode:?}: J[{i}][{j}] = {:e}, finite difference {fd:e}",
-                        grid.scheme, dense[i][j]
+                        grid.scheme,
+                        dense[i][j]
                     );
                 }
             }
@@ -85,7 +101,8 @@ fn jacobian_matches_finite_differences() {
                     assert!(
                         (fd - fu[k][i]).abs() <= tol,
                         "{:?} {mode:?}: dF/du{k}[{i}] = {:e}, finite difference {fd:e}",
-                        grid.scheme, fu[k][i]
+                        grid.scheme,
+                        fu[k][i]
                     );
                 }
             }
@@ -116,12 +133,32 @@ fn output_gradients_match_finite_differences() {
             let fdv = (vp - vm) / (2.0 * h);
             let fdp = (pp - pm) / (2.0 * h);
             let tol = |a: f64, b: f64| 1e-5 * (a.abs() + b.abs()) + 1e-10 / scale[j];
-            assert!((fdv - g.voltage[j]).abs() <= tol(fdv, g.voltage[j]), "dU/dx[{j}] {} vs {fdv}", g.voltage[j]);
-            assert!((fdp - g.anode_potential[j]).abs() <= tol(fdp, g.anode_potential[j]), "dphi/dx[{j}] {} vs {fdp}", g.anode_potential[j]);
+            assert!(
+                (fdv - g.voltage[j]).abs() <= tol(fdv, g.voltage[j]),
+                "dU/dx[{j}] {} vs {fdv}",
+                g.voltage[j]
+            );
+            assert!(
+                (fdp - g.anode_potential[j]).abs() <= tol(fdp, g.anode_potential[j]),
+                "dphi/dx[{j}] {} vs {fdp}",
+                g.anode_potential[j]
+            );
         }
         let h = 1e-5;
-        let (vp, pp) = out(&x, &Inputs { current_a: u.current_a + h, ..u });
-        let (vm, pm) = out(&x, &Inputs { current_a: u.current_a - h, ..u });
+        let (vp, pp) = out(
+            &x,
+            &Inputs {
+                current_a: u.current_a + h,
+                ..u
+            },
+        );
+        let (vm, pm) = out(
+            &x,
+            &Inputs {
+                current_a: u.current_a - h,
+                ..u
+            },
+        );
         assert!(((vp - vm) / (2.0 * h) - g.voltage_d_current).abs() < 1e-6);
         assert!(((pp - pm) / (2.0 * h) - g.anode_potential_d_current).abs() < 1e-6);
     }

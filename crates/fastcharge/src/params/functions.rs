@@ -265,7 +265,10 @@ pub fn arrhenius(e_j_per_mol: f64, t_ref_k: f64, t_k: f64, gas_constant: f64) ->
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum ConcentrationFunction {
     /// a · exp(b · c̃) (D_e, Albertus 2009 / Ecker 2015 form).
-    Exponential { prefactor: f64, rate_per_mol_per_l: f64 },
+    Exponential {
+        prefactor: f64,
+        rate_per_mol_per_l: f64,
+    },
     /// Σ c_i c̃^(n−i), highest power first (κ, Capiglia 1999 form).
     Polynomial { coefficients: Vec<f64> },
     /// num(c̃)/den(c̃), both highest power first (thermodynamic factor, Lundgren 2014 form).
@@ -324,7 +327,10 @@ impl ConcentrationFunction {
                 rate_per_mol_per_l,
             } => {
                 positive(&format!("{field}.prefactor"), *prefactor)?;
-                check_finite(&format!("{field}.rate_per_mol_per_l"), &[*rate_per_mol_per_l])
+                check_finite(
+                    &format!("{field}.rate_per_mol_per_l"),
+                    &[*rate_per_mol_per_l],
+                )
             }
             ConcentrationFunction::Polynomial { coefficients } => {
                 if coefficients.is_empty() {
@@ -346,9 +352,7 @@ impl ConcentrationFunction {
                 check_finite(&format!("{field}.numerator"), numerator)?;
                 check_finite(&format!("{field}.denominator"), denominator)
             }
-            ConcentrationFunction::Table { x_mol_per_m3, y } => {
-                check_table(field, x_mol_per_m3, y)
-            }
+            ConcentrationFunction::Table { x_mol_per_m3, y } => check_table(field, x_mol_per_m3, y),
         }
     }
 }

@@ -242,7 +242,12 @@ impl CellParameters {
 
     fn check(&self) -> Result<(), String> {
         let c = &self.constants;
-        in_range("constants.faraday_c_per_mol", c.faraday_c_per_mol, 9.6e4, 9.7e4)?;
+        in_range(
+            "constants.faraday_c_per_mol",
+            c.faraday_c_per_mol,
+            9.6e4,
+            9.7e4,
+        )?;
         in_range(
             "constants.gas_constant_j_per_mol_k",
             c.gas_constant_j_per_mol_k,

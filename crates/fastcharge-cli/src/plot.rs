@@ -1,0 +1,172 @@
+//! Figures: vertically stacked panels sharing the time axis, written as PNG (and SVG).
+//! plotters without its default features and with a font shipped in the repository, so no
+//! system library is needed.
+
+use anyhow::{anyhow, Result};
+use plotters::prelude::*;
+use plotters::style::FontStyle;
+use std::path::Path;
+
+static FONT: &[u8] = include_bytes!("../../../assets/fonts/DejaVuSans.ttf");
+
+/// Registers the shipped font once.
+pub fn init_font() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
+    });
+}
+
+/// One line of a panel.
+pub struct Series {
+    pub label: String,
+    pub points: Vec<(f64, f64)>,
+    pub color: RGBColor,
+    pub dashed: bool,
+}
+
+/// A panel: y label, its lines, and horizontal limit lines (value, label).
+pub struct Panel {
+    pub y_label: String,
+    pub series: Vec<Series>,
+    pub limits: Vec<(f64, String)>,
+}
+
+pub const COLORS: [RGBColor; 8] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(255, 127, 14),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(23, 190, 207),
+];
+
+/// Writes the figure to `stem.png` and `stem.svg`.
+pub fn figure(stem: &Path, title: &str, x_label: &str, panels: &[Panel], svg: bool) -> Result<()> {
+    init_font();
+    let h = 260 * panels.len() as u32 + 60;
+    let png = stem.with_extension("png");
+    {
+        let root = BitMapBackend::new(&png, (1000, h)).into_drawing_area();
+        draw(&root, title, x_label, panels)?;
+        root.present().map_err(|e| anyhow!("{e}"))?;
+    }
+    if svg {
+        let p = stem.with_extension("svg");
+        let root = SVGBackend::new(&p, (1000, h)).into_drawing_area();
+        draw(&root, title, x_label, panels)?;
+        root.present().map_err(|e| anyhow!("{e}"))?;
+    }
+    Ok(())
+}
+
+fn draw<DB: DrawingBackend>(
+    root: &DrawingArea<DB, plotters::coord::Shift>,
+    title: &str,
+    x_label: &str,
+    panels: &[Panel],
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    root.fill(&WHITE).map_err(|e| anyhow!("{e:?}"))?;
+    let root = root
+        .titled(title, ("sans-serif", 22))
+        .map_err(|e| anyhow!("{e:?}"))?;
+    let areas = root.split_evenly((panels.len(), 1));
+    let (mut x0, mut x1) = (f64::INFINITY, f64::NEG_INFINITY);
+    for p in panels {
+        for s in &p.series {
+            for &(x, _) in &s.points {
+                x0 = x0.min(x);
+                x1 = x1.max(x);
+            }
+        }
+    }
+    if x1.partial_cmp(&x0) != Some(std::cmp::Ordering::Greater) {
+        x1 = x0 + 1.0;
+    }
+    for (k, (area, p)) in areas.iter().zip(panels).enumerate() {
+        let (mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY);
+        for s in &p.series {
+            for &(_, y) in &s.points {
+                if y.is_finite() {
+                    y0 = y0.min(y);
+                    y1 = y1.max(y);
+                }
+            }
+        }
+        for (l, _) in &p.limits {
+            y0 = y0.min(*l);
+            y1 = y1.max(*l);
+        }
+        if y1.partial_cmp(&y0) != Some(std::cmp::Ordering::Greater) {
+            y0 -= 0.5;
+            y1 += 0.5;
+        }
+        let pad = 0.06 * (y1 - y0);
+        let last = k + 1 == panels.len();
+        let mut chart = ChartBuilder::on(area)
+            .margin(8)
+            .x_label_area_size(if last { 40 } else { 22 })
+            .y_label_area_size(70)
+            .build_cartesian_2d(x0..x1, (y0 - pad)..(y1 + pad))
+            .map_err(|e| anyhow!("{e:?}"))?;
+        let mut mesh = chart.configure_mesh();
+        mesh.y_desc(p.y_label.as_str())
+            .light_line_style(RGBColor(235, 235, 235));
+        if last {
+            mesh.x_desc(x_label);
+        }
+        mesh.draw().map_err(|e| anyhow!("{e:?}"))?;
+        for (l, name) in &p.limits {
+            let c = RGBColor(90, 90, 90);
+            chart
+                .draw_series(DashedLineSeries::new(
+                    vec![(x0, *l), (x1, *l)],
+                    6,
+                    4,
+                    c.stroke_width(1),
+                ))
+                .map_err(|e| anyhow!("{e:?}"))?
+                .label(name.clone())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c));
+        }
+        for s in &p.series {
+            let c = s.color;
+            let pts: Vec<(f64, f64)> = s
+                .points
+                .iter()
+                .copied()
+                .filter(|p| p.1.is_finite())
+                .collect();
+            let anno = if s.dashed {
+                chart
+                    .draw_series(DashedLineSeries::new(pts, 8, 5, c.stroke_width(2)))
+                    .map_err(|e| anyhow!("{e:?}"))?
+            } else {
+                chart
+                    .draw_series(LineSeries::new(pts, c.stroke_width(2)))
+                    .map_err(|e| anyhow!("{e:?}"))?
+            };
+            if !s.label.is_empty() {
+                anno.label(s.label.clone()).legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
+                });
+            }
+        }
+        if p.series.iter().any(|s| !s.label.is_empty()) || !p.limits.is_empty() {
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.85))
+                .border_style(RGBColor(200, 200, 200))
+                .label_font(("sans-serif", 13))
+                .position(SeriesLabelPosition::LowerRight)
+                .draw()
+                .map_err(|e| anyhow!("{e:?}"))?;
+        }
+    }
+    Ok(())
+}
