@@ -65,7 +65,7 @@ struct SimulateArgs {
     #[arg(long, default_value_t = 0.1)]
     soc_start: f64,
     /// Ambient (coolant) temperature in °C; the cell starts at it.
-    #[arg(long, default_value_t = 20.0)]
+    #[arg(long, default_value_t = 20.0, allow_negative_numbers = true)]
     ambient_c: f64,
     /// Outer thermal resistance R_out in K/W (4.2 forced … 14 natural convection).
     #[arg(long, default_value_t = 14.0)]
