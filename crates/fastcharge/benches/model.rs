@@ -1,1 +1,60 @@
-fn main() {}
+//! Model benchmarks: one 1 s plant step, one 1 s discrete step with Jacobians, and a full
+//! 10 → 80 % SOC 6 A CC charge at 20 °C with 1 s output, at the paper's grid (20 radial × 20 x,
+//! finite volumes), the TUM grid and the converged default grid.
+use criterion::{criterion_group, criterion_main, Criterion};
+use fastcharge::sim::{simulate, Protocol, SimulationSpec};
+use fastcharge::{CellParameters, CellState, GridSpec, Inputs, Model, Stepper, ThermalMode};
+use std::hint::black_box;
+
+const U: Inputs = Inputs {
+    current_a: 6.0,
+    r_out_k_per_w: 14.0,
+    ambient_k: 293.15,
+};
+
+fn mid_charge(grid: GridSpec) -> (Stepper, CellState) {
+    let mut st =
+        Stepper::new(Model::new(CellParameters::vtc5a(), grid, ThermalMode::TwoNode).unwrap());
+    let mut s = st.initial_state(0.3, 293.15).unwrap();
+    for _ in 0..120 {
+        s = st.step(&s, &U, 1.0).unwrap().0;
+    }
+    (st, s)
+}
+
+fn grids() -> [(&'static str, GridSpec); 3] {
+    [
+        ("paper", GridSpec::paper()),
+        ("tum", GridSpec::tum()),
+        ("converged", GridSpec::converged()),
+    ]
+}
+
+fn bench(c: &mut Criterion) {
+    for (name, grid) in grids() {
+        let (mut st, s) = mid_charge(grid);
+        c.bench_function(&format!("step_1s/{name}"), |b| {
+            b.iter(|| black_box(st.step(black_box(&s), &U, 1.0).unwrap()))
+        });
+        c.bench_function(&format!("step_1s_with_jacobians/{name}"), |b| {
+            b.iter(|| black_box(st.step_with_jacobians(black_box(&s), &U, 1.0).unwrap()))
+        });
+        let mut spec = SimulationSpec::new(Protocol::ConstantCurrent { current_a: 6.0 });
+        spec.soc_start = 0.1;
+        spec.until_soc = Some(0.8);
+        c.bench_function(&format!("full_charge_6A_10_80/{name}"), |b| {
+            b.iter(|| {
+                let r = simulate(&mut st, &spec).unwrap();
+                assert!(r.records.len() > 1000);
+                black_box(r)
+            })
+        });
+    }
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(30).measurement_time(std::time::Duration::from_secs(3)).warm_up_time(std::time::Duration::from_secs(1));
+    targets = bench
+}
+criterion_main!(benches);

@@ -71,8 +71,10 @@ impl Rosenbrock23 {
         let n = model.n_states();
         let z = || vec![0.0; n];
         Self {
-            rtol: 1e-6,
-            atol: 1e-9,
+            // 1e-5: U within 0.004 mV of a 1e-9 reference on a 6 A charge
+            // (examples/tolerance_study.rs)
+            rtol: 1e-5,
+            atol: 1e-8,
             max_step_s: 50.0,
             scale: model.state_scale(),
             w: Work::default(),
@@ -354,53 +356,47 @@ impl TrBdf2 {
         self.newton_iterations = 0;
         let m = self.substeps(dt_s);
         let h = dt_s / m as f64;
-        // seeds: columns 0..n for x, n and n+1 for (I, R_out); stored column-major
+        // seeds S (n × m, row-major): columns 0..n for x, n and n+1 for (I, R_out)
         let cols = n + 2;
         let mut s = vec![0.0; n * cols];
         for i in 0..n {
-            s[i * n + i] = 1.0;
+            s[i * cols + i] = 1.0;
         }
-        let mut col_in = vec![0.0; n];
-        let mut tmp = vec![0.0; n];
+        let (a, b) = bdf2_coefficients();
+        let mut js = vec![0.0; n * cols];
         for _ in 0..m {
-            let x0 = x.to_vec();
             self.substep(model, x, u, h, true)?;
-            // propagate every seed column through the two stages
-            for c in 0..cols {
-                let du = [(c == n) as u8 as f64, (c == n + 1) as u8 as f64];
-                let sc = &mut s[c * n..(c + 1) * n];
-                col_in.copy_from_slice(sc);
-                // stage 1: (I − dh J_g) dy_g = (I + dh J_n) dy_n + dh (F_g + F_n) du
-                self.jn.matvec(&col_in, &mut tmp);
-                for i in 0..n {
-                    tmp[i] = col_in[i]
-                        + DG * h * tmp[i]
-                        + DG * h
-                            * (du[0] * (self.wg.fu[0][i] + self.fun[0][i])
-                                + du[1] * (self.wg.fu[1][i] + self.fun[1][i]));
+            self.jn.matmat_rows(&s, &mut js, cols);
+            // stage 1: (I − dh J_g) S_g = (I + dh J_n) S + dh (F_g + F_n) [0 | I₂]
+            let mut sg = vec![0.0; n * cols];
+            for i in 0..n {
+                for c in 0..cols {
+                    sg[i * cols + c] = s[i * cols + c] + DG * h * js[i * cols + c];
                 }
-                self.wg.factor.solve(&mut tmp);
-                // stage 2: (I − dh J_1) dy_1 = a dy_g − b dy_n + dh F_1 du
-                let (a, b) = bdf2_coefficients();
-                for i in 0..n {
-                    sc[i] = a * tmp[i] - b * col_in[i]
-                        + DG * h * (du[0] * self.w1.fu[0][i] + du[1] * self.w1.fu[1][i]);
-                }
-                self.w1.factor.solve(sc);
+                sg[i * cols + n] += DG * h * (self.wg.fu[0][i] + self.fun[0][i]);
+                sg[i * cols + n + 1] += DG * h * (self.wg.fu[1][i] + self.fun[1][i]);
             }
-            let _ = x0;
-            // input columns accumulate: after the first substep, the seeds for u are
-            // dx/du so far and each substep adds its own direct contribution (done above via du)
+            self.wg.factor.solve_rows(&mut sg, cols);
+            // stage 2: (I − dh J_1) S_1 = a S_g − b S + dh F_1 [0 | I₂]
+            for i in 0..n {
+                for c in 0..cols {
+                    s[i * cols + c] = a * sg[i * cols + c] - b * s[i * cols + c];
+                }
+                s[i * cols + n] += DG * h * self.w1.fu[0][i];
+                s[i * cols + n + 1] += DG * h * self.w1.fu[1][i];
+            }
+            self.w1.factor.solve_rows(&mut s, cols);
         }
         let mut dx_dx = vec![0.0; n * n];
-        for c in 0..n {
-            for r in 0..n {
-                dx_dx[r * n + c] = s[c * n + r];
-            }
+        for r in 0..n {
+            dx_dx[r * n..(r + 1) * n].copy_from_slice(&s[r * cols..r * cols + n]);
         }
         Ok(StepJacobians {
             dx_dx,
-            dx_du: [s[n * n..n * n + n].to_vec(), s[(n + 1) * n..].to_vec()],
+            dx_du: [
+                (0..n).map(|r| s[r * cols + n]).collect(),
+                (0..n).map(|r| s[r * cols + n + 1]).collect(),
+            ],
         })
     }
 

@@ -20,6 +20,9 @@ pub struct BandedLowRank {
     pub band: Vec<[f64; W]>,
     /// Low-rank factors (u_k, v_k), each of length n.
     pub low_rank: Vec<(Vec<f64>, Vec<f64>)>,
+    /// Start indices of diagonal blocks the band does not couple (plus n at the end); lets a
+    /// solve with a right-hand side inside one block touch only that block.
+    pub blocks: Vec<usize>,
 }
 
 impl BandedLowRank {
@@ -28,6 +31,7 @@ impl BandedLowRank {
             n,
             band: vec![[0.0; W]; n],
             low_rank: (0..rank).map(|_| (vec![0.0; n], vec![0.0; n])).collect(),
+            blocks: vec![0, n],
         }
     }
 
@@ -65,6 +69,43 @@ impl BandedLowRank {
             if d != 0.0 {
                 for i in 0..n {
                     y[i] += u[i] * d;
+                }
+            }
+        }
+    }
+
+    /// Y = J X for X, Y row-major n × m (all columns in one pass).
+    pub fn matmat_rows(&self, x: &[f64], y: &mut [f64], m: usize) {
+        let n = self.n;
+        y.iter_mut().for_each(|v| *v = 0.0);
+        for i in 0..n {
+            let lo = i.saturating_sub(BW);
+            let hi = (i + BW).min(n - 1);
+            let (yi, xs) = (&mut y[i * m..(i + 1) * m], x);
+            for j in lo..=hi {
+                let a = self.band[i][BW + j - i];
+                if a != 0.0 {
+                    for (o, v) in yi.iter_mut().zip(&xs[j * m..(j + 1) * m]) {
+                        *o += a * v;
+                    }
+                }
+            }
+        }
+        let mut t = vec![0.0; m];
+        for (u, v) in &self.low_rank {
+            t.iter_mut().for_each(|a| *a = 0.0);
+            for j in 0..n {
+                if v[j] != 0.0 {
+                    for (o, xv) in t.iter_mut().zip(&x[j * m..(j + 1) * m]) {
+                        *o += v[j] * xv;
+                    }
+                }
+            }
+            for i in 0..n {
+                if u[i] != 0.0 {
+                    for (o, tv) in y[i * m..(i + 1) * m].iter_mut().zip(&t) {
+                        *o += u[i] * tv;
+                    }
                 }
             }
         }
@@ -156,7 +197,26 @@ impl ShiftedFactor {
             let z = &mut self.z[k];
             z.clear();
             z.extend(u.iter().map(|a| c * a));
-            band_solve(&self.lu, z);
+            // solve only over the blocks that hold u's support (the band is block diagonal)
+            let first = u.iter().position(|a| *a != 0.0).unwrap_or(0);
+            let last = u.iter().rposition(|a| *a != 0.0).unwrap_or(0);
+            let lo = j
+                .blocks
+                .iter()
+                .rev()
+                .find(|&&b| b <= first)
+                .copied()
+                .unwrap_or(0);
+            let hi = j
+                .blocks
+                .iter()
+                .find(|&&b| b > last)
+                .copied()
+                .unwrap_or(n)
+                .min(n);
+            if lo < hi {
+                band_solve(&self.lu[lo..hi], &mut z[lo..hi]);
+            }
             self.v[k].clear();
             self.v[k].extend_from_slice(v);
         }
@@ -200,6 +260,83 @@ impl ShiftedFactor {
 
 /// Forward and back substitution with the banded LU (the diagonal holds 1/U_ii after
 /// factorisation, so the recurrence has no division).
+/// Solves M X = B for m right-hand sides at once, B row-major n × m (row i holds the i-th
+/// entry of every column): the inner loops run over columns, so they vectorise instead of
+/// waiting on the recurrence of a single substitution.
+impl ShiftedFactor {
+    pub fn solve_rows(&self, b: &mut [f64], m: usize) {
+        let n = self.n;
+        debug_assert_eq!(b.len(), n * m);
+        let lu = &self.lu;
+        // forward substitution
+        for i in 1..n {
+            let (done, rest) = b.split_at_mut(i * m);
+            let bi = &mut rest[..m];
+            for (d, l) in [(2usize, lu[i][0]), (1, lu[i][1])] {
+                if d <= i && l != 0.0 {
+                    let bj = &done[(i - d) * m..(i - d + 1) * m];
+                    for (x, y) in bi.iter_mut().zip(bj) {
+                        *x -= l * y;
+                    }
+                }
+            }
+        }
+        // back substitution
+        for i in (0..n).rev() {
+            let (head, tail) = b.split_at_mut((i + 1) * m);
+            let bi = &mut head[i * m..];
+            for (d, uu) in [(1usize, lu[i][3]), (2, lu[i][4])] {
+                if i + d < n && uu != 0.0 {
+                    let bj = &tail[(d - 1) * m..d * m];
+                    for (x, y) in bi.iter_mut().zip(bj) {
+                        *x -= uu * y;
+                    }
+                }
+            }
+            let inv = lu[i][BW];
+            bi.iter_mut().for_each(|x| *x *= inv);
+        }
+        // Woodbury correction: X += Z C⁻¹ Vᵀ X
+        let r = self.z.len();
+        if r == 0 {
+            return;
+        }
+        let mut t = vec![0.0; r * m];
+        for a in 0..r {
+            let ta = &mut t[a * m..(a + 1) * m];
+            for i in 0..n {
+                let v = self.v[a][i];
+                if v != 0.0 {
+                    for (x, y) in ta.iter_mut().zip(&b[i * m..(i + 1) * m]) {
+                        *x += v * y;
+                    }
+                }
+            }
+        }
+        let mut col = [0.0f64; 8];
+        for c in 0..m {
+            for a in 0..r {
+                col[a] = t[a * m + c];
+            }
+            dense_solve(&self.cap, &self.piv, r, &mut col[..r]);
+            for a in 0..r {
+                t[a * m + c] = col[a];
+            }
+        }
+        for i in 0..n {
+            let bi = &mut b[i * m..(i + 1) * m];
+            for a in 0..r {
+                let z = self.z[a][i];
+                if z != 0.0 {
+                    for (x, y) in bi.iter_mut().zip(&t[a * m..(a + 1) * m]) {
+                        *x += z * y;
+                    }
+                }
+            }
+        }
+    }
+}
+
 fn band_solve(lu: &[[f64; W]], b: &mut [f64]) {
     let n = lu.len();
     if n == 0 {
@@ -298,6 +435,22 @@ mod tests {
         let b: Vec<f64> = (0..n).map(|i| (i as f64).sin()).collect();
         let mut x = b.clone();
         f.solve(&mut x);
+        // several right-hand sides at once give the same answer
+        let m = 3;
+        let mut rows = vec![0.0; n * m];
+        for i in 0..n {
+            for c in 0..m {
+                rows[i * m + c] = b[i] * (c as f64 + 1.0);
+            }
+        }
+        f.solve_rows(&mut rows, m);
+        for i in 0..n {
+            for c in 0..m {
+                assert!(
+                    (rows[i * m + c] - x[i] * (c as f64 + 1.0)).abs() < 1e-12 * (1.0 + x[i].abs())
+                );
+            }
+        }
         let a = j.to_dense();
         for i in 0..n {
             let mut s = x[i];

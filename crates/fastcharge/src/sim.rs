@@ -187,6 +187,11 @@ pub fn simulate(stepper: &mut Stepper, spec: &SimulationSpec) -> Result<Simulati
         r_out_k_per_w: u.r_out_k_per_w,
         outputs: stepper.outputs(&state.x, &u),
     }];
+    if let Protocol::ConstantCurrent { .. } = spec.protocol {
+        let end =
+            constant_current_dense(stepper, &mut state, spec, &u, until_v, max_t, &mut records);
+        return Ok(SimulationResult { records, end });
+    }
     let mut cv = false;
     let mut t = 0.0;
     let end = loop {
@@ -241,6 +246,85 @@ pub fn simulate(stepper: &mut Stepper, spec: &SimulationSpec) -> Result<Simulati
         }
     };
     Ok(SimulationResult { records, end })
+}
+
+/// Constant current with records every `dt_s` from the plant's dense output: the integrator
+/// takes its own (larger) steps instead of restarting at every record.
+fn constant_current_dense(
+    stepper: &mut Stepper,
+    state: &mut CellState,
+    spec: &SimulationSpec,
+    u: &Inputs,
+    until_v: f64,
+    max_t: f64,
+    records: &mut Vec<Record>,
+) -> EndReason {
+    let dt = spec.dt_s;
+    let cap_as = stepper.model.capacity_ah() * 3600.0;
+    let mut t = 0.0;
+    let mut end = None;
+    while end.is_none() {
+        if t >= max_t - 1e-9 {
+            return EndReason::Duration;
+        }
+        // chunk: up to 60 records, fewer when the SOC target is near
+        let soc = records
+            .last()
+            .map(|r| r.outputs.soc)
+            .unwrap_or(spec.soc_start);
+        let mut n = 60usize;
+        if let Some(target) = spec.until_soc {
+            if u.current_a > 0.0 {
+                let rem = (target - soc) * cap_as / u.current_a / dt;
+                n = n.min(rem.ceil().max(1.0) as usize + 1);
+            }
+        }
+        n = n.min(((max_t - t) / dt).ceil().max(1.0) as usize);
+        let obs: Vec<f64> = (1..=n).map(|k| (k as f64 * dt).min(max_t - t)).collect();
+        let span = *obs.last().unwrap_or(&dt);
+        let model = &stepper.model;
+        let t_chunk = t;
+        let r = stepper.plant.advance_observed(
+            model,
+            state,
+            u,
+            &crate::model::Ramp::default(),
+            span,
+            &obs,
+            |tau, x| {
+                if end.is_some() {
+                    return;
+                }
+                let pt = model.point(x, u);
+                let y = model.outputs(x, &pt);
+                records.push(Record {
+                    time_s: t_chunk + tau,
+                    current_a: u.current_a,
+                    r_out_k_per_w: u.r_out_k_per_w,
+                    outputs: y,
+                });
+                if let Some(target) = spec.until_soc {
+                    if y.soc >= target {
+                        end = Some(EndReason::SocTarget { soc: y.soc });
+                        return;
+                    }
+                }
+                if y.voltage_v >= until_v {
+                    end = Some(EndReason::VoltageLimit {
+                        voltage_v: y.voltage_v,
+                    });
+                }
+            },
+        );
+        if let Err(e) = r {
+            // keep the records up to the event (those after its last good step are dropped)
+            return end.unwrap_or(EndReason::ModelEvent {
+                message: e.to_string(),
+            });
+        }
+        t += span;
+    }
+    end.unwrap_or(EndReason::Duration)
 }
 
 /// One CV step: the current that brings the voltage to `v_lim` at the end of the step, found

@@ -540,6 +540,10 @@ impl Model {
         } else {
             jac.clear();
         }
+        // particle, particle, electrolyte and thermal blocks are not coupled in the band
+        if jac.blocks.len() != 5 {
+            jac.blocks = vec![0, self.offsets[1], self.offsets[2], ic, n];
+        }
         for f in fu.iter_mut() {
             f.clear();
             f.resize(n, 0.0);
