@@ -27,17 +27,6 @@ fn run(grid: GridSpec, current: f64) -> Vec<(f64, f64)> {
     out
 }
 
-fn halve(g: GridSpec) -> GridSpec {
-    GridSpec {
-        radial_intervals: 2 * g.radial_intervals,
-        negative_intervals: 2 * g.negative_intervals,
-        separator_intervals: 2 * g.separator_intervals,
-        positive_intervals: 2 * g.positive_intervals,
-        radial_growth: g.radial_growth.sqrt(),
-        ..g
-    }
-}
-
 fn main() {
     let grids = [
         GridSpec::converged(),
@@ -63,7 +52,7 @@ fn main() {
     for g in grids {
         for i in [7.5, 15.0] {
             let a = run(g, i);
-            let b = run(halve(g), i);
+            let b = run(g.halved(), i);
             let n = a.len().min(b.len());
             let (mut dv, mut dp) = (0.0f64, 0.0f64);
             for k in 9..n {

@@ -218,14 +218,7 @@ fn run_cc(grid: GridSpec, current: f64) -> Vec<(f64, f64)> {
 #[test]
 fn default_grid_is_converged() {
     let g = GridSpec::converged();
-    let fine = GridSpec {
-        radial_intervals: 2 * g.radial_intervals,
-        negative_intervals: 2 * g.negative_intervals,
-        separator_intervals: 2 * g.separator_intervals,
-        positive_intervals: 2 * g.positive_intervals,
-        radial_growth: g.radial_growth.sqrt(),
-        ..g
-    };
+    let fine = g.halved();
     for current in [7.5, 15.0] {
         let a = run_cc(g, current);
         let b = run_cc(fine, current);

@@ -88,6 +88,19 @@ impl GridSpec {
         }
     }
 
+    /// The same grid with every spacing halved (geometric radial ratio → its square root):
+    /// the reference of a grid-convergence check.
+    pub fn halved(&self) -> Self {
+        Self {
+            radial_intervals: 2 * self.radial_intervals,
+            negative_intervals: 2 * self.negative_intervals,
+            separator_intervals: 2 * self.separator_intervals,
+            positive_intervals: 2 * self.positive_intervals,
+            radial_growth: self.radial_growth.sqrt(),
+            ..*self
+        }
+    }
+
     /// Checks the counts; the error names the field, value and allowed range.
     pub fn validate(&self) -> Result<(), String> {
         let min = match self.scheme {
