@@ -163,25 +163,3 @@ fn output_gradients_match_finite_differences() {
         assert!(((pp - pm) / (2.0 * h) - g.anode_potential_d_current).abs() < 1e-6);
     }
 }
-
-#[test]
-#[ignore]
-fn debug_fd_entry() {
-    let (model, x, u) = charged_state(GridSpec::tum(), ThermalMode::TwoNode);
-    let n = model.n_states();
-    let pt = model.point(&x, &u);
-    let mut jac = BandedLowRank::zeros(n, 4);
-    let mut fu = [vec![], vec![]];
-    model.jacobian(&x, &u, &pt, &mut jac, &mut fu);
-    let dense = jac.to_dense();
-    for (i, j) in [(60usize, 18usize), (60, 19), (60, 37), (60, 45)] {
-        for h in [1.0, 0.1, 0.01, 0.001] {
-            let mut xp = x.clone();
-            let mut xm = x.clone();
-            xp[j] += h;
-            xm[j] -= h;
-            let fd = (rhs_of(&model, &xp, &u)[i] - rhs_of(&model, &xm, &u)[i]) / (2.0 * h);
-            println!("J[{i}][{j}] = {:e} fd(h={h}) = {fd:e}", dense[i][j]);
-        }
-    }
-}
