@@ -110,7 +110,7 @@ fn rest_voltage_relaxes_to_ocv() {
         (y0.voltage_v - y0.ocv_v).abs() > 5e-3,
         "not polarised at the start of rest"
     );
-    let (s, y) = st.step(&s, &rest, 3.0 * 3600.0).unwrap();
+    let (_, y) = st.step(&s, &rest, 3.0 * 3600.0).unwrap();
     assert!(
         (y.voltage_v - y.ocv_v).abs() < 2e-4,
         "U {} vs OCV {}",
@@ -129,7 +129,6 @@ fn rest_voltage_relaxes_to_ocv() {
         "U {} vs OCV(SOC) {ocv}",
         y.voltage_v
     );
-    let _ = s;
 }
 
 /// Thermal steady state T_c = T_amb + P (R_in + R_out): the thermal rows of the right-hand side
@@ -249,7 +248,7 @@ fn discrete_map_jacobians_match_finite_differences() {
         };
         charge(&mut st, &mut s, &u, 20);
         for dt in [1.0, 15.0] {
-            let (s1, y1, jac, _) = st.step_with_jacobians(&s, &u, dt).unwrap();
+            let (_, y1, jac, _) = st.step_with_jacobians(&s, &u, dt).unwrap();
             let n = s.x.len();
             let scale = st.model.state_scale();
             let map = |st: &mut Stepper, x: &[f64], u: &Inputs| {
@@ -314,7 +313,6 @@ fn discrete_map_jacobians_match_finite_differences() {
                 yp.voltage_v,
                 y1.voltage_v
             );
-            let _ = s1;
         }
     }
 }

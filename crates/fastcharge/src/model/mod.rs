@@ -548,7 +548,7 @@ impl Model {
             f.clear();
             f.resize(n, 0.0);
         }
-        let grads = self.gradients_inner(x, pt);
+        let grads = self.gradients_inner(pt);
         // particles: D_s L (band), rank-1 through D_s(θ̄), column through D_s(T)
         let mut lc = vec![0.0; self.particles[0].n.max(self.particles[1].n)];
         for e in 0..2 {
@@ -616,7 +616,7 @@ impl Model {
     }
 
     /// Gradients of U, φ⁻ and U_OCV(heat bulk) w.r.t. the full state (and I).
-    fn gradients_inner(&self, x: &[f64], pt: &Point) -> Grads {
+    fn gradients_inner(&self, pt: &Point) -> Grads {
         let d = &self.d;
         let n = self.n;
         let ic = n - 2;
@@ -626,7 +626,6 @@ impl Model {
             ocv: vec![0.0; n],
             ..Default::default()
         };
-        let _ = x;
         for e in 0..2 {
             let grid = &self.particles[e];
             let r = self.block(e);
@@ -687,10 +686,9 @@ impl Model {
     }
 
     /// Outputs at (x, u).
-    pub fn outputs(&self, x: &[f64], pt: &Point) -> Outputs {
+    pub fn outputs(&self, _x: &[f64], pt: &Point) -> Outputs {
         let d = &self.d;
         let soc = (pt.theta_heat[0] - d.theta0[0]) / (d.theta100[0] - d.theta0[0]);
-        let _ = x;
         Outputs {
             voltage_v: pt.v.value,
             anode_potential_v: pt.phi.value,
@@ -706,8 +704,8 @@ impl Model {
     }
 
     /// Gradients of U and φ⁻ w.r.t. x and I at (x, u).
-    pub fn output_gradients(&self, x: &[f64], pt: &Point) -> OutputGradients {
-        let g = self.gradients_inner(x, pt);
+    pub fn output_gradients(&self, _x: &[f64], pt: &Point) -> OutputGradients {
+        let g = self.gradients_inner(pt);
         OutputGradients {
             voltage: g.voltage,
             anode_potential: g.phi,
