@@ -75,6 +75,7 @@ impl Rosenbrock23 {
             // (examples/tolerance_study.rs)
             rtol: 1e-5,
             atol: 1e-8,
+            // bounds the step across slow thermal transients; the error control decides below it
             max_step_s: 50.0,
             scale: model.state_scale(),
             w: Work::default(),

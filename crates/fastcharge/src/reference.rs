@@ -79,6 +79,7 @@ pub fn validate_measured(path: &Path, grid: GridSpec) -> Result<CaseResult, Stri
     let mut st = Stepper::new(model);
     let mut state = st.initial_state(0.0, ts[0])?;
     // the whole measured charge is compared (the model may pass 4.2 V before the cell does)
+    // R_out and ambient do not enter the measured-surface mode (T_s is the input)
     let (samples, err) = run_profile(&mut st, &mut state, &prof, 14.0, ts[0], |_| false);
     if let Some(e) = &err {
         if !matches!(e, ModelError::StoichiometryOutOfRange { .. }) {

@@ -50,6 +50,7 @@ impl SimulationSpec {
             until_voltage_v: None,
             duration_s: None,
             dt_s: 1.0,
+            // C/20 of the VTC5A's 2.5 A h nominal capacity
             cv_cutoff_a: 0.125,
         }
     }

@@ -119,10 +119,8 @@ fn rest_voltage_relaxes_to_ocv() {
     );
     // and that OCV is the cell's OCV at the SOC reached (both electrodes at bulk stoichiometry)
     let p = &st.model.params;
-    let th_n = p.negative.stoichiometry_at_soc0
-        + (p.negative.stoichiometry_at_soc100 - p.negative.stoichiometry_at_soc0) * y.soc;
-    let th_p = p.positive.stoichiometry_at_soc0
-        + (p.positive.stoichiometry_at_soc100 - p.positive.stoichiometry_at_soc0) * y.soc;
+    let th_n = p.negative.stoichiometry_at_soc(y.soc);
+    let th_p = p.positive.stoichiometry_at_soc(y.soc);
     let ocv = p.positive.ocp.eval(th_p).0 - p.negative.ocp.eval(th_n).0;
     assert!(
         (y.voltage_v - ocv).abs() < 5e-4,

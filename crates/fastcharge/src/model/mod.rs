@@ -337,9 +337,9 @@ impl Model {
             ));
         }
         let mut x = vec![0.0; self.n];
+        let electrodes = [&self.params.negative, &self.params.positive];
         for e in 0..2 {
-            let th = self.d.theta0[e] + (self.d.theta100[e] - self.d.theta0[e]) * soc;
-            let c = th * self.d.cmax[e];
+            let c = electrodes[e].stoichiometry_at_soc(soc) * self.d.cmax[e];
             x[self.block(e)].iter_mut().for_each(|v| *v = c);
         }
         let ce0 = self.params.electrolyte.initial_concentration_mol_per_m3;
@@ -549,8 +549,8 @@ impl Model {
             f.resize(n, 0.0);
         }
         let grads = self.gradients_inner(pt);
-        // particles: D_s L (band), rank-1 through D_s(θ̄), column through D_s(T)
-        let mut lc = vec![0.0; self.particles[0].n.max(self.particles[1].n)];
+        // particles: D_s L (band), rank-1 through D_s(θ̄), column through D_s(T); L c is
+        // computed into the temperature column itself (no scratch allocation on this hot path)
         for e in 0..2 {
             let g = &self.particles[e];
             let r = self.block(e);
@@ -564,28 +564,24 @@ impl Model {
                     jac.add(row, row + 1, ds.value * g.upper[k]);
                 }
             }
-            let lcs = &mut lc[..g.n];
-            g.apply(&x[r.clone()], lcs);
-            let (u_k, v_k) = &mut jac.low_rank[e];
+            g.apply(&x[r.clone()], &mut jac.low_rank[2].0[r.clone()]);
             for (k, row) in r.clone().enumerate() {
-                u_k[row] = lcs[k] * ds.d_theta / d.cmax[e];
-                v_k[row] = g.bulk_kin[k];
-            }
-            let col = &mut jac.low_rank[2].0;
-            for (k, row) in r.clone().enumerate() {
-                col[row] = lcs[k] * ds.d_temperature;
+                let lc = jac.low_rank[2].0[row];
+                jac.low_rank[e].0[row] = lc * ds.d_theta / d.cmax[e];
+                jac.low_rank[e].1[row] = g.bulk_kin[k];
+                jac.low_rank[2].0[row] = lc * ds.d_temperature;
             }
             fu[0][r.end - 1] = g.src * d.j_per_a[e];
         }
-        // electrolyte
+        // electrolyte: band, and the transport term (into the column) times d arr/dT
         let r = self.ce_range();
         let de = &self.params.electrolyte.diffusivity.function;
         self.electrolyte
             .add_jacobian(&x[r.clone()], de, pt.arr_de.0, jac, r.start);
-        let mut tr = vec![0.0; self.electrolyte.n];
-        self.electrolyte.transport(&x[r.clone()], de, &mut tr);
+        self.electrolyte
+            .transport(&x[r.clone()], de, &mut jac.low_rank[2].0[r.clone()]);
         for (k, row) in r.clone().enumerate() {
-            jac.low_rank[2].0[row] = tr[k] * pt.arr_de.1;
+            jac.low_rank[2].0[row] *= pt.arr_de.1;
             fu[0][row] = d.ce_src_per_a[self.electrolyte.region[k] as usize];
         }
         jac.low_rank[2].1[ic] = 1.0;

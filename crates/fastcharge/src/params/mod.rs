@@ -68,6 +68,15 @@ pub struct Electrode {
     pub rate_constant: ArrheniusFunction,
 }
 
+impl Electrode {
+    /// Stoichiometry at a state of charge (fraction), linear between the balancing points
+    /// (TUM `init_SOC.m`).
+    pub fn stoichiometry_at_soc(&self, soc: f64) -> f64 {
+        self.stoichiometry_at_soc0
+            + (self.stoichiometry_at_soc100 - self.stoichiometry_at_soc0) * soc
+    }
+}
+
 /// Separator.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Separator {
