@@ -58,6 +58,8 @@ pub struct Rosenbrock23 {
     k3: Vec<f64>,
     tmp: Vec<f64>,
     domain_error: Option<ModelError>,
+    /// The point at the last accepted y (with f2 = f there), reused by the next step.
+    fsal: Option<Point>,
     /// Statistics of the last call.
     pub steps: usize,
     pub rejected: usize,
@@ -71,10 +73,10 @@ impl Rosenbrock23 {
         let n = model.n_states();
         let z = || vec![0.0; n];
         Self {
-            // 1e-5: U within 0.004 mV of a 1e-9 reference on a 6 A charge
-            // (examples/tolerance_study.rs)
-            rtol: 1e-5,
-            atol: 1e-8,
+            // 1e-4: U within 0.03 mV and φ⁻ within 0.02 mV of a 1e-9 reference on the
+            // 10 → 80 % 6 A charge (examples/full_charge.rs), far below the grid's 0.7 mV
+            rtol: 1e-4,
+            atol: 1e-7,
             // bounds the step across slow thermal transients; the error control decides below it
             max_step_s: 50.0,
             scale: model.state_scale(),
@@ -88,6 +90,7 @@ impl Rosenbrock23 {
             k3: z(),
             tmp: z(),
             domain_error: None,
+            fsal: None,
             steps: 0,
             rejected: 0,
         }
@@ -131,14 +134,30 @@ impl Rosenbrock23 {
         let mut h = state.step_hint_s.clamp(1e-6, self.max_step_s);
         let mut next_obs = 0;
         let y = &mut state.x;
+        self.fsal = None;
+        // f(y) and J(y) are valid for the current y (a rejected step keeps them)
+        let mut linearised = false;
         while t < dt_s * (1.0 - 1e-12) {
             let last = t + h >= dt_s * (1.0 - 1e-9);
             let hh = if last { dt_s - t } else { h };
-            let ui = at(u, ramp, t);
-            let pt = model.point(y, &ui);
-            model.check(&pt)?;
-            model.rhs(y, &ui, ramp, &pt, &mut self.f0);
-            model.jacobian(y, &ui, &pt, &mut self.w.jac, &mut self.w.fu);
+            if !linearised {
+                let ui = at(u, ramp, t);
+                // first same as last: the accepted step already evaluated f at the new y
+                let pt = match self.fsal.take() {
+                    Some(pt) => {
+                        std::mem::swap(&mut self.f0, &mut self.f2);
+                        pt
+                    }
+                    None => {
+                        let pt = model.point(y, &ui);
+                        model.rhs(y, &ui, ramp, &pt, &mut self.f0);
+                        pt
+                    }
+                };
+                model.check(&pt)?;
+                model.jacobian(y, &ui, &pt, &mut self.w.jac, &mut self.w.fu);
+                linearised = true;
+            }
             if self.w.factor.factor(&self.w.jac, hh * D).is_err() {
                 h = hh / 4.0;
                 self.rejected += 1;
@@ -162,6 +181,7 @@ impl Rosenbrock23 {
                     next_obs += 1;
                 }
                 y.copy_from_slice(&self.y1);
+                linearised = false;
                 t += hh;
                 self.steps += 1;
                 let fac = if err > 0.0 {
@@ -175,6 +195,7 @@ impl Rosenbrock23 {
                 }
             } else {
                 self.rejected += 1;
+                self.fsal = None;
                 let fac = if err.is_finite() {
                     0.8 * err.powf(-1.0 / 3.0)
                 } else {
@@ -258,6 +279,7 @@ impl Rosenbrock23 {
             self.domain_error = Some(e);
             return None;
         }
+        self.fsal = Some(pt);
         Some(err)
     }
 }

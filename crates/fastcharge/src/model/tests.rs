@@ -123,16 +123,23 @@ fn output_gradients_match_finite_differences() {
             (y.voltage_v, y.anode_potential_v)
         };
         for j in 0..model.n_states() {
+            // fourth-order central difference: the oracle's truncation error is far below the
+            // tolerance even where the OCP curves strongly (last nodes)
             let h = 1e-4 * scale[j];
-            let mut xp = x.clone();
-            let mut xm = x.clone();
-            xp[j] += h;
-            xm[j] -= h;
-            let (vp, pp) = out(&xp, &u);
-            let (vm, pm) = out(&xm, &u);
-            let fdv = (vp - vm) / (2.0 * h);
-            let fdp = (pp - pm) / (2.0 * h);
-            let tol = |a: f64, b: f64| 1e-5 * (a.abs() + b.abs()) + 1e-10 / scale[j];
+            let at = |d: f64| {
+                let mut xd = x.clone();
+                xd[j] += d;
+                out(&xd, &u)
+            };
+            let (v1, p1) = at(h);
+            let (v_1, p_1) = at(-h);
+            let (v2, p2) = at(2.0 * h);
+            let (v_2, p_2) = at(-2.0 * h);
+            let fdv = (8.0 * (v1 - v_1) - (v2 - v_2)) / (12.0 * h);
+            let fdp = (8.0 * (p1 - p_1) - (p2 - p_2)) / (12.0 * h);
+            // floor: the outputs carry ~1e-11 V of round-off (the degree-14 cathode OCP), which
+            // a difference over 2h turns into 1e-11/h
+            let tol = |a: f64, b: f64| 1e-5 * (a.abs() + b.abs()) + 1e-11 / h;
             assert!(
                 (fdv - g.voltage[j]).abs() <= tol(fdv, g.voltage[j]),
                 "dU/dx[{j}] {} vs {fdv}",
