@@ -317,6 +317,8 @@ pub struct TrBdf2 {
     yg: Vec<f64>,
     rhs_c: Vec<f64>,
     dy: Vec<f64>,
+    js: Vec<f64>,
+    sg: Vec<f64>,
     /// Newton iterations of the last call.
     pub newton_iterations: usize,
 }
@@ -342,6 +344,8 @@ impl TrBdf2 {
             yg: z(),
             rhs_c: z(),
             dy: z(),
+            js: Vec::new(),
+            sg: Vec::new(),
             newton_iterations: 0,
         }
     }
@@ -376,40 +380,13 @@ impl TrBdf2 {
         dt_s: f64,
     ) -> Result<StepJacobians, ModelError> {
         let n = model.n_states();
-        self.newton_iterations = 0;
-        let m = self.substeps(dt_s);
-        let h = dt_s / m as f64;
-        // seeds S (n × m, row-major): columns 0..n for x, n and n+1 for (I, R_out)
+        // seeds S = [I | 0 0]: columns 0..n for x, n and n+1 for (I, R_out)
         let cols = n + 2;
         let mut s = vec![0.0; n * cols];
         for i in 0..n {
             s[i * cols + i] = 1.0;
         }
-        let (a, b) = bdf2_coefficients();
-        let mut js = vec![0.0; n * cols];
-        for _ in 0..m {
-            self.substep(model, x, u, h, true)?;
-            self.jn.matmat_rows(&s, &mut js, cols);
-            // stage 1: (I − dh J_g) S_g = (I + dh J_n) S + dh (F_g + F_n) [0 | I₂]
-            let mut sg = vec![0.0; n * cols];
-            for i in 0..n {
-                for c in 0..cols {
-                    sg[i * cols + c] = s[i * cols + c] + DG * h * js[i * cols + c];
-                }
-                sg[i * cols + n] += DG * h * (self.wg.fu[0][i] + self.fun[0][i]);
-                sg[i * cols + n + 1] += DG * h * (self.wg.fu[1][i] + self.fun[1][i]);
-            }
-            self.wg.factor.solve_rows(&mut sg, cols);
-            // stage 2: (I − dh J_1) S_1 = a S_g − b S + dh F_1 [0 | I₂]
-            for i in 0..n {
-                for c in 0..cols {
-                    s[i * cols + c] = a * sg[i * cols + c] - b * s[i * cols + c];
-                }
-                s[i * cols + n] += DG * h * self.w1.fu[0][i];
-                s[i * cols + n + 1] += DG * h * self.w1.fu[1][i];
-            }
-            self.w1.factor.solve_rows(&mut s, cols);
-        }
+        self.step_tangents(model, x, u, dt_s, &mut s, cols, Some([n, n + 1]))?;
         let mut dx_dx = vec![0.0; n * n];
         for r in 0..n {
             dx_dx[r * n..(r + 1) * n].copy_from_slice(&s[r * cols..r * cols + n]);
@@ -421,6 +398,58 @@ impl TrBdf2 {
                 (0..n).map(|r| s[r * cols + n + 1]).collect(),
             ],
         })
+    }
+
+    /// x ← h(x, u) over dt_s while carrying tangents: S (row-major n × m, the derivative of x
+    /// with respect to m parameters) becomes ∂x⁺/∂x · S, plus ∂x⁺/∂I and ∂x⁺/∂R_out added to
+    /// the columns `input_cols` (when this step's inputs are among the parameters). This is
+    /// the forward sensitivity of a horizon that the MPC condenses.
+    #[allow(clippy::too_many_arguments)]
+    pub fn step_tangents(
+        &mut self,
+        model: &Model,
+        x: &mut [f64],
+        u: &Inputs,
+        dt_s: f64,
+        s: &mut [f64],
+        cols: usize,
+        input_cols: Option<[usize; 2]>,
+    ) -> Result<(), ModelError> {
+        let n = model.n_states();
+        debug_assert_eq!(s.len(), n * cols);
+        self.newton_iterations = 0;
+        let m = self.substeps(dt_s);
+        let h = dt_s / m as f64;
+        let (a, b) = bdf2_coefficients();
+        self.js.resize(n * cols, 0.0);
+        self.sg.resize(n * cols, 0.0);
+        for _ in 0..m {
+            self.substep(model, x, u, h, true)?;
+            self.jn.matmat_rows(s, &mut self.js, cols);
+            // stage 1: (I − dh J_g) S_g = (I + dh J_n) S + dh (F_g + F_n) E
+            for i in 0..n {
+                for c in 0..cols {
+                    self.sg[i * cols + c] = s[i * cols + c] + DG * h * self.js[i * cols + c];
+                }
+                if let Some([ci, cr]) = input_cols {
+                    self.sg[i * cols + ci] += DG * h * (self.wg.fu[0][i] + self.fun[0][i]);
+                    self.sg[i * cols + cr] += DG * h * (self.wg.fu[1][i] + self.fun[1][i]);
+                }
+            }
+            self.wg.factor.solve_rows(&mut self.sg, cols);
+            // stage 2: (I − dh J_1) S_1 = a S_g − b S + dh F_1 E
+            for i in 0..n {
+                for c in 0..cols {
+                    s[i * cols + c] = a * self.sg[i * cols + c] - b * s[i * cols + c];
+                }
+                if let Some([ci, cr]) = input_cols {
+                    s[i * cols + ci] += DG * h * self.w1.fu[0][i];
+                    s[i * cols + cr] += DG * h * self.w1.fu[1][i];
+                }
+            }
+            self.w1.factor.solve_rows(s, cols);
+        }
+        Ok(())
     }
 
     /// One TR-BDF2 substep of size h. With `exact`, the stage factorisations are refreshed at

@@ -17,6 +17,8 @@ pub mod params;
 pub use integrate::{CellState, Stepper};
 pub use model::{grid::GridSpec, Inputs, Model, ModelError, Outputs, ThermalMode};
 pub use params::CellParameters;
+pub mod closed_loop;
+pub mod control;
 pub mod profile;
 pub mod reference;
 pub mod sim;

@@ -2,7 +2,7 @@
 //! protocol's inputs every control interval, records the outputs and stops with a reason.
 
 use crate::integrate::{CellState, Stepper};
-use crate::model::{Inputs, ModelError, Outputs};
+use crate::model::{Inputs, Outputs};
 use crate::profile::{run_profile, Profile};
 use serde::Serialize;
 
@@ -113,9 +113,14 @@ impl SimulationSpec {
 #[derive(Clone, Copy, Debug, Serialize)]
 pub struct Record {
     pub time_s: f64,
+    /// Current applied over the interval that ends here, A.
     pub current_a: f64,
     pub r_out_k_per_w: f64,
     pub outputs: Outputs,
+    /// Wall time of the controller call that chose this interval's inputs, ms (0 open loop).
+    pub controller_ms: f64,
+    /// The controller softened an output constraint for this interval.
+    pub softened: bool,
 }
 
 /// Why a run ended.
@@ -174,7 +179,7 @@ pub fn simulate(stepper: &mut Stepper, spec: &SimulationSpec) -> Result<Simulati
     let vmax = stepper.model.params.limits.max_voltage_v;
     let until_v = spec.until_voltage_v.unwrap_or(vmax);
     let max_t = spec.duration_s.unwrap_or(48.0 * 3600.0);
-    let mut u = Inputs {
+    let u = Inputs {
         current_a: match spec.protocol {
             Protocol::ConstantCurrent { current_a } | Protocol::Cccv { current_a, .. } => current_a,
             Protocol::Profile(_) => 0.0,
@@ -187,65 +192,49 @@ pub fn simulate(stepper: &mut Stepper, spec: &SimulationSpec) -> Result<Simulati
         current_a: u.current_a,
         r_out_k_per_w: u.r_out_k_per_w,
         outputs: stepper.outputs(&state.x, &u),
+        controller_ms: 0.0,
+        softened: false,
     }];
     if let Protocol::ConstantCurrent { .. } = spec.protocol {
         let end =
             constant_current_dense(stepper, &mut state, spec, &u, until_v, max_t, &mut records);
         return Ok(SimulationResult { records, end });
     }
-    let mut cv = false;
-    let mut t = 0.0;
-    let end = loop {
-        if t >= max_t - 1e-9 {
-            break EndReason::Duration;
-        }
-        let dt = spec.dt_s.min(max_t - t);
-        let step = if let (Protocol::Cccv { voltage_v, .. }, true) = (&spec.protocol, cv) {
-            cv_step(stepper, &state, &mut u, *voltage_v, dt)
-        } else {
-            stepper.step(&state, &u, dt)
-        };
-        let (s, y) = match step {
-            Ok(v) => v,
-            Err(e) => {
-                break EndReason::ModelEvent {
-                    message: e.to_string(),
-                }
-            }
-        };
-        state = s;
-        t += dt;
-        records.push(Record {
-            time_s: t,
-            current_a: u.current_a,
-            r_out_k_per_w: u.r_out_k_per_w,
-            outputs: y,
-        });
-        if let Some(target) = spec.until_soc {
-            if y.soc >= target {
-                break EndReason::SocTarget { soc: y.soc };
-            }
-        }
-        match spec.protocol {
-            Protocol::Cccv { voltage_v, .. } => {
-                if !cv && y.voltage_v >= voltage_v {
-                    cv = true;
-                }
-                if cv && u.current_a < spec.cv_cutoff_a {
-                    break EndReason::CvCurrentCutoff {
-                        current_a: u.current_a,
-                    };
-                }
-            }
-            _ => {
-                if y.voltage_v >= until_v {
-                    break EndReason::VoltageLimit {
-                        voltage_v: y.voltage_v,
-                    };
-                }
-            }
-        }
+    // CCCV: the closed loop with the CCCV controller on its own prediction model
+    let Protocol::Cccv {
+        current_a,
+        voltage_v,
+    } = spec.protocol
+    else {
+        unreachable!("profile and constant current handled above")
     };
+    let predictor = crate::control::Predictor::new(stepper.clone(), state.clone());
+    let mut ctl =
+        crate::control::cccv::Cccv::new(current_a, voltage_v, spec.r_out_k_per_w, predictor)?;
+    let cl = crate::closed_loop::ClosedLoopSpec {
+        environment: crate::closed_loop::Environment::constant(spec.ambient_k),
+        soc_target: spec.until_soc.unwrap_or(1.0),
+        dt_s: spec.dt_s,
+        max_duration_s: max_t,
+        initial_action: crate::control::Action {
+            current_a: 0.0,
+            r_out_k_per_w: spec.r_out_k_per_w,
+        },
+    };
+    let mut res = crate::closed_loop::run(stepper, state, &mut ctl, &cl);
+    if let Some(k) = res
+        .records
+        .iter()
+        .position(|r| ctl.cv && r.time_s > 0.0 && r.current_a < spec.cv_cutoff_a)
+    {
+        res.records.truncate(k + 1);
+        res.end = EndReason::CvCurrentCutoff {
+            current_a: res.records[k].current_a,
+        };
+    }
+    records.clear();
+    records.extend(res.records);
+    let end = res.end;
     Ok(SimulationResult { records, end })
 }
 
@@ -303,6 +292,8 @@ fn constant_current_dense(
                     current_a: u.current_a,
                     r_out_k_per_w: u.r_out_k_per_w,
                     outputs: y,
+                    controller_ms: 0.0,
+                    softened: false,
                 });
                 if let Some(target) = spec.until_soc {
                     if y.soc >= target {
@@ -326,50 +317,6 @@ fn constant_current_dense(
         t += span;
     }
     end.unwrap_or(EndReason::Duration)
-}
-
-/// One CV step: the current that brings the voltage to `v_lim` at the end of the step, found
-/// by the secant method on trial plant steps (the current never rises above the last one).
-fn cv_step(
-    stepper: &mut Stepper,
-    state: &CellState,
-    u: &mut Inputs,
-    v_lim: f64,
-    dt: f64,
-) -> Result<(CellState, Outputs), ModelError> {
-    let mut i0 = u.current_a;
-    let (mut s0, mut y0) = stepper.step(state, u, dt)?;
-    if y0.voltage_v <= v_lim {
-        return Ok((s0, y0));
-    }
-    let mut i1 = i0 * 0.95;
-    for _ in 0..20 {
-        let (s1, y1) = stepper.step(
-            state,
-            &Inputs {
-                current_a: i1,
-                ..*u
-            },
-            dt,
-        )?;
-        let f1 = y1.voltage_v - v_lim;
-        if f1.abs() < 1e-6 || (i1 - i0).abs() < 1e-7 {
-            u.current_a = i1;
-            return Ok((s1, y1));
-        }
-        let f0 = y0.voltage_v - v_lim;
-        let next = if (f1 - f0).abs() > 1e-15 {
-            i1 - f1 * (i1 - i0) / (f1 - f0)
-        } else {
-            0.5 * i1
-        };
-        i0 = i1;
-        s0 = s1;
-        y0 = y1;
-        i1 = next.clamp(0.0, u.current_a);
-    }
-    u.current_a = i0;
-    Ok((s0, y0))
 }
 
 fn simulate_profile(
@@ -423,6 +370,8 @@ fn simulate_profile(
                 current_a: s.current_a,
                 r_out_k_per_w: s.r_out_k_per_w,
                 outputs: s.outputs,
+                controller_ms: 0.0,
+                softened: false,
             })
             .collect(),
         end: reason,

@@ -1,0 +1,189 @@
+//! Charging controllers: CCCV, the MIMO parallel PID (paper §III-B) and the nonlinear MPC with
+//! a dual-resolution horizon (paper §III-C).
+//!
+//! A controller sees the plant only through its measured / estimated outputs and, where it
+//! needs one, its own prediction model ([`Predictor`]: a second model instance driven open loop
+//! by the applied inputs, the paper's virtual sensor). It never reads the plant's state.
+
+pub mod cccv;
+pub mod mpc;
+pub mod pid;
+pub mod qp;
+
+use crate::integrate::{CellState, Stepper};
+use crate::model::{Inputs, ModelError, Outputs};
+use serde::{Deserialize, Serialize};
+
+/// Operating limits (paper §IV): SI units.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Limits {
+    /// Upper terminal voltage U_lim in V (4.2 V).
+    pub max_voltage_v: f64,
+    /// Lower anode potential φ⁻_lim in V vs Li/Li⁺ (45 mV, Wassiliadis 2023).
+    pub min_anode_potential_v: f64,
+    /// Upper core temperature T_c,lim in K (45 °C).
+    pub max_core_temperature_k: f64,
+    /// Current range in A (0 … 15 A = 6C).
+    pub min_current_a: f64,
+    pub max_current_a: f64,
+    /// Outer thermal resistance range in K/W (4.2 forced … 14 natural convection).
+    pub min_r_out_k_per_w: f64,
+    pub max_r_out_k_per_w: f64,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self {
+            max_voltage_v: 4.2,
+            min_anode_potential_v: 0.045,
+            max_core_temperature_k: 273.15 + 45.0,
+            min_current_a: 0.0,
+            max_current_a: 15.0,
+            min_r_out_k_per_w: 4.2,
+            max_r_out_k_per_w: 14.0,
+        }
+    }
+}
+
+impl Limits {
+    /// Checks the limits; the error names the field, value and allowed range.
+    pub fn validate(&self) -> Result<(), String> {
+        let chk = |f: &str, v: f64, lo: f64, hi: f64| {
+            if v.is_finite() && v >= lo && v <= hi {
+                Ok(())
+            } else {
+                Err(format!("limits.{f}: value {v} (allowed: [{lo}, {hi}])"))
+            }
+        };
+        chk("max_voltage_v", self.max_voltage_v, 2.0, 5.0)?;
+        chk(
+            "min_anode_potential_v",
+            self.min_anode_potential_v,
+            -0.1,
+            0.5,
+        )?;
+        chk(
+            "max_core_temperature_k",
+            self.max_core_temperature_k,
+            250.0,
+            400.0,
+        )?;
+        chk("min_current_a", self.min_current_a, 0.0, 1e3)?;
+        chk("max_current_a", self.max_current_a, self.min_current_a, 1e3)?;
+        chk("min_r_out_k_per_w", self.min_r_out_k_per_w, 1e-3, 1e4)?;
+        chk(
+            "max_r_out_k_per_w",
+            self.max_r_out_k_per_w,
+            self.min_r_out_k_per_w,
+            1e4,
+        )
+    }
+}
+
+/// What a controller applies for the next interval.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Action {
+    pub current_a: f64,
+    pub r_out_k_per_w: f64,
+}
+
+/// What a controller is given each interval.
+#[derive(Clone, Copy, Debug)]
+pub struct Measurement {
+    pub time_s: f64,
+    /// Outputs at this instant (terminal voltage and surface temperature are measurable; the
+    /// anode potential and core temperature come from the virtual sensor).
+    pub outputs: Outputs,
+    /// The action applied over the last interval.
+    pub last_action: Action,
+    /// Ambient temperature in K (known to the cooling system).
+    pub ambient_k: f64,
+}
+
+/// Per-call diagnostics.
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct ControlInfo {
+    /// QP solves (MPC) in this call.
+    pub qp_solves: usize,
+    /// An output constraint needed its slack (MPC) in this call.
+    pub softened: bool,
+    /// Largest constraint slack used (scaled: 10 mV for U and φ⁻, 1 K for T_c).
+    pub max_slack: f64,
+    /// The optimiser failed and the safe fallback action was applied.
+    pub fallback: bool,
+}
+
+/// A charging controller.
+pub trait Controller: Send {
+    fn name(&self) -> &str;
+    /// The action for the interval [t, t + dt] given the measurement at t.
+    fn control(&mut self, m: &Measurement, dt_s: f64) -> Result<(Action, ControlInfo), ModelError>;
+}
+
+/// The controller's own model: a second instance driven by the applied inputs (open-loop
+/// virtual sensor, paper §II-C), stepped with the discrete map the controller predicts with.
+#[derive(Clone, Debug)]
+pub struct Predictor {
+    pub stepper: Stepper,
+    pub state: CellState,
+    /// Time of `state` in s.
+    pub time_s: f64,
+}
+
+impl Predictor {
+    pub fn new(stepper: Stepper, state: CellState) -> Self {
+        Self {
+            stepper,
+            state,
+            time_s: 0.0,
+        }
+    }
+
+    /// Brings the estimate to time `t_s` under the last applied action.
+    pub fn catch_up(&mut self, t_s: f64, last: &Action, ambient_k: f64) -> Result<(), ModelError> {
+        let dt = t_s - self.time_s;
+        if dt > 1e-9 {
+            let u = Inputs {
+                current_a: last.current_a,
+                r_out_k_per_w: last.r_out_k_per_w,
+                ambient_k,
+            };
+            self.state = self.stepper.step_discrete(&self.state, &u, dt)?.0;
+            self.time_s = t_s;
+        }
+        Ok(())
+    }
+}
+
+/// A one-step prediction with the sensitivities of U and φ⁻ to the current.
+#[derive(Clone, Copy, Debug)]
+pub struct OneStep {
+    pub outputs: Outputs,
+    /// dU/dI and dφ⁻/dI at the end of the step, V/A.
+    pub voltage_d_current: f64,
+    pub anode_potential_d_current: f64,
+}
+
+impl Predictor {
+    /// Predicts the outputs at the end of the next interval under `u`, with their derivatives
+    /// with respect to the current (exact, through the discrete map).
+    pub fn one_step(&mut self, u: &Inputs, dt_s: f64) -> Result<OneStep, ModelError> {
+        let model = &self.stepper.model;
+        let n = model.n_states();
+        let mut x = self.state.x.clone();
+        let mut s = vec![0.0; n * 2];
+        self.stepper
+            .map
+            .step_tangents(model, &mut x, u, dt_s, &mut s, 2, Some([0, 1]))?;
+        let pt = model.point(&x, u);
+        model.check(&pt)?;
+        let y = model.outputs(&x, &pt);
+        let g = model.output_gradients(&x, &pt);
+        let dot = |w: &[f64]| (0..n).map(|i| w[i] * s[i * 2]).sum::<f64>();
+        Ok(OneStep {
+            outputs: y,
+            voltage_d_current: dot(&g.voltage) + g.voltage_d_current,
+            anode_potential_d_current: dot(&g.anode_potential) + g.anode_potential_d_current,
+        })
+    }
+}

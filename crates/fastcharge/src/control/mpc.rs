@@ -1,0 +1,560 @@
+//! Nonlinear MPC with a dual-resolution horizon (paper §III-C, problem 9).
+//!
+//! Decision variables: i_n and r_n over N = N_fine + N_coarse intervals of Δt_fine and
+//! Δt_coarse (default 4 × 1 s + 4 × 15 s). Constraints: input bounds; U ≤ U_lim and
+//! φ⁻ ≥ φ⁻_lim on the fine intervals; T_c ≤ T_c,lim on all, each evaluated at the end of its
+//! interval (where U and T_c peak and φ⁻ dips under a charging current), softened by penalised
+//! slacks so the QP is always feasible.
+//!
+//! **Weights.** Taken literally (i in A) β = 10 outweighs the current reward and the optimum
+//! from rest is zero current. We therefore read the cost on scaled inputs ĩ = i/I_max,
+//! r̃ = r/R_max:
+//!
+//!   J = Σ_n [ −(2/N) ĩ_n + β (ĩ_n − ĩ_{n−1})² + γ (r̃_n − r̃_{n−1})² ]  (ĩ_{−1} = last applied)
+//!
+//! The reward −(2/N)ĩ is the tangent of the paper's −α i² = −ĩ²/N at full current (same
+//! value and slope there, same ordering of currents). Unlike −ĩ² it has no stationary point at
+//! zero current and keeps every SQP subproblem a convex QP. With β = 10 the controller ramps
+//! from rest by ≈ 1.5 A per second (shifting all N currents by δ gains 2δ/I_max and costs
+//! β(δ/I_max)²); `fastcharge paper` reports the charge time against β.
+//!
+//! **Solver.** SQP: each iteration simulates the horizon with the discrete map and its exact
+//! tangents ([`crate::integrate::TrBdf2::step_tangents`]), condenses the linearised
+//! constraints onto the 2N inputs and solves the QP with clarabel; a merit line search
+//! (cost + penalty on violation) globalises it, and it stops when the scaled step is below
+//! `sqp_tolerance` (the paper's fmincon step tolerance 1e-5). RTI mode does one QP per
+//! control step. Warm start: the previous solution shifted by one interval.
+
+use super::qp::DenseQp;
+use super::{Action, ControlInfo, Controller, Limits, Measurement, Predictor};
+use crate::model::{Inputs, ModelError, Outputs};
+use serde::{Deserialize, Serialize};
+
+/// Full SQP to tolerance, or one QP per control step.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MpcMode {
+    Sqp,
+    Rti,
+}
+
+/// MPC settings; defaults from the paper (§IV) where it gives them.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MpcSettings {
+    pub n_fine: usize,
+    pub n_coarse: usize,
+    pub dt_fine_s: f64,
+    pub dt_coarse_s: f64,
+    /// Weight on (Δĩ)² (scaled current increments).
+    pub beta: f64,
+    /// Weight on (Δr̃)² (scaled R_out increments).
+    pub gamma: f64,
+    pub mode: MpcMode,
+    pub sqp_max_iterations: usize,
+    /// Stop when the largest scaled input step is below this.
+    pub sqp_tolerance: f64,
+    /// Slack penalties per unit of scaled violation (10 mV for U and φ⁻, 1 K for T_c).
+    pub slack_linear_weight: f64,
+    pub slack_quadratic_weight: f64,
+    /// Shift the predicted voltage by the measured-minus-estimated voltage (offset-free).
+    pub voltage_bias_correction: bool,
+    /// TR-BDF2 substeps per coarse interval.
+    pub coarse_substeps: usize,
+    pub limits: Limits,
+}
+
+impl Default for MpcSettings {
+    fn default() -> Self {
+        Self {
+            n_fine: 4,
+            n_coarse: 4,
+            dt_fine_s: 1.0,
+            dt_coarse_s: 15.0,
+            beta: 10.0,
+            gamma: 1e-3,
+            mode: MpcMode::Sqp,
+            sqp_max_iterations: 20,
+            sqp_tolerance: 1e-5,
+            slack_linear_weight: 100.0,
+            slack_quadratic_weight: 1e4,
+            voltage_bias_correction: true,
+            coarse_substeps: 1,
+            limits: Limits::default(),
+        }
+    }
+}
+
+impl MpcSettings {
+    pub fn validate(&self) -> Result<(), String> {
+        self.limits.validate()?;
+        let chk = |f: &str, v: f64, lo: f64, hi: f64| {
+            if v.is_finite() && v >= lo && v <= hi {
+                Ok(())
+            } else {
+                Err(format!("mpc.{f}: value {v} (allowed: [{lo}, {hi}])"))
+            }
+        };
+        chk("n_fine", self.n_fine as f64, 1.0, 50.0)?;
+        chk("n_coarse", self.n_coarse as f64, 0.0, 50.0)?;
+        chk("dt_fine_s", self.dt_fine_s, 0.01, 60.0)?;
+        chk("dt_coarse_s", self.dt_coarse_s, self.dt_fine_s, 600.0)?;
+        chk("beta", self.beta, 0.0, 1e6)?;
+        chk("gamma", self.gamma, 0.0, 1e6)?;
+        chk(
+            "sqp_max_iterations",
+            self.sqp_max_iterations as f64,
+            1.0,
+            1000.0,
+        )?;
+        chk("sqp_tolerance", self.sqp_tolerance, 1e-12, 1.0)?;
+        chk("slack_linear_weight", self.slack_linear_weight, 0.0, 1e9)?;
+        chk(
+            "slack_quadratic_weight",
+            self.slack_quadratic_weight,
+            1e-9,
+            1e12,
+        )?;
+        chk("coarse_substeps", self.coarse_substeps as f64, 1.0, 100.0)
+    }
+
+    fn horizon(&self) -> usize {
+        self.n_fine + self.n_coarse
+    }
+
+    fn dt(&self, n: usize) -> f64 {
+        if n < self.n_fine {
+            self.dt_fine_s
+        } else {
+            self.dt_coarse_s
+        }
+    }
+}
+
+/// Predicted outputs at the end of each interval, with gradients w.r.t. the scaled inputs.
+struct Prediction {
+    y: Vec<Outputs>,
+    grad_v: Vec<Vec<f64>>,
+    grad_phi: Vec<Vec<f64>>,
+    grad_t: Vec<Vec<f64>>,
+}
+
+/// Scaled units of the constraint rows: 10 mV for U and φ⁻, 1 K for T_c.
+const U_UNIT: f64 = 0.01;
+const T_UNIT: f64 = 1.0;
+
+/// The MPC controller.
+#[derive(Clone, Debug)]
+pub struct Mpc {
+    pub settings: MpcSettings,
+    predictor: Predictor,
+    /// Scaled plan [ĩ_0..ĩ_{N−1}, r̃_0..r̃_{N−1}].
+    z: Vec<f64>,
+    warm: bool,
+    /// SQP iterations of the last call.
+    pub last_iterations: usize,
+    /// Use the shifted previous solution as the initial guess (disable to measure its effect).
+    pub warm_start: bool,
+}
+
+impl Mpc {
+    pub fn new(settings: MpcSettings, mut predictor: Predictor) -> Result<Self, String> {
+        settings.validate()?;
+        predictor.stepper.map.max_substep_s = settings
+            .dt_fine_s
+            .max(settings.dt_coarse_s / settings.coarse_substeps as f64);
+        let n = settings.horizon();
+        Ok(Self {
+            settings,
+            predictor,
+            z: vec![0.0; 2 * n],
+            warm: false,
+            last_iterations: 0,
+            warm_start: true,
+        })
+    }
+
+    fn scale(&self) -> (f64, f64) {
+        (
+            self.settings.limits.max_current_a,
+            self.settings.limits.max_r_out_k_per_w,
+        )
+    }
+
+    /// Simulates the horizon from the current estimate; with `grad`, also the tangents.
+    fn predict(&mut self, z: &[f64], ambient_k: f64, grad: bool) -> Result<Prediction, ModelError> {
+        let nh = self.settings.horizon();
+        let (imax, rmax) = self.scale();
+        let model = &self.predictor.stepper.model;
+        let nx = model.n_states();
+        let ic = model.core_index();
+        let cols = 2 * nh;
+        let mut x = self.predictor.state.x.clone();
+        let mut s = vec![0.0; if grad { nx * cols } else { 0 }];
+        let mut p = Prediction {
+            y: Vec::with_capacity(nh),
+            grad_v: vec![],
+            grad_phi: vec![],
+            grad_t: vec![],
+        };
+        for n in 0..nh {
+            let u = Inputs {
+                current_a: z[n] * imax,
+                r_out_k_per_w: z[nh + n] * rmax,
+                ambient_k,
+            };
+            let dt = self.settings.dt(n);
+            let map = &mut self.predictor.stepper.map;
+            if grad {
+                map.step_tangents(model, &mut x, &u, dt, &mut s, cols, Some([n, nh + n]))?;
+            } else {
+                map.step(model, &mut x, &u, dt)?;
+            }
+            let pt = model.point(&x, &u);
+            model.check(&pt)?;
+            p.y.push(model.outputs(&x, &pt));
+            if grad {
+                let g = model.output_gradients(&x, &pt);
+                let row = |w: &[f64], direct: f64| {
+                    let mut r = vec![0.0; cols];
+                    for (i, wi) in w.iter().enumerate() {
+                        if *wi != 0.0 {
+                            for c in 0..cols {
+                                r[c] += wi * s[i * cols + c];
+                            }
+                        }
+                    }
+                    r[n] += direct;
+                    // to scaled inputs
+                    for c in 0..nh {
+                        r[c] *= imax;
+                        r[nh + c] *= rmax;
+                    }
+                    r
+                };
+                p.grad_v.push(row(&g.voltage, g.voltage_d_current));
+                p.grad_phi
+                    .push(row(&g.anode_potential, g.anode_potential_d_current));
+                let mut t = vec![0.0; cols];
+                for c in 0..nh {
+                    t[c] = s[ic * cols + c] * imax;
+                    t[nh + c] = s[ic * cols + nh + c] * rmax;
+                }
+                p.grad_t.push(t);
+            }
+        }
+        Ok(p)
+    }
+
+    /// Cost of a plan (without slacks).
+    fn cost(&self, z: &[f64], prev: (f64, f64)) -> f64 {
+        let nh = self.settings.horizon();
+        let (b, g) = (self.settings.beta, self.settings.gamma);
+        let mut j = 0.0;
+        for n in 0..nh {
+            let (pi, pr) = if n == 0 {
+                prev
+            } else {
+                (z[n - 1], z[nh + n - 1])
+            };
+            j += -2.0 / nh as f64 * z[n] + b * (z[n] - pi).powi(2) + g * (z[nh + n] - pr).powi(2);
+        }
+        j
+    }
+
+    /// Scaled constraint violations of a prediction: Σ max(0, ·) and the largest.
+    fn violation(&self, p: &Prediction, bias: f64) -> (f64, f64) {
+        let l = &self.settings.limits;
+        let mut sum = 0.0;
+        let mut max: f64 = 0.0;
+        for (n, y) in p.y.iter().enumerate() {
+            let mut v = vec![((y.core_temperature_k - l.max_core_temperature_k) / T_UNIT).max(0.0)];
+            if n < self.settings.n_fine {
+                v.push(((y.voltage_v + bias - l.max_voltage_v) / U_UNIT).max(0.0));
+                v.push(((l.min_anode_potential_v - y.anode_potential_v) / U_UNIT).max(0.0));
+            }
+            for a in v {
+                sum += a;
+                max = max.max(a);
+            }
+        }
+        (sum, max)
+    }
+
+    /// The QP around plan z with prediction p; returns (new plan, slacks).
+    fn qp(
+        &self,
+        z: &[f64],
+        p: &Prediction,
+        prev: (f64, f64),
+        bias: f64,
+    ) -> Result<(Vec<f64>, Vec<f64>), String> {
+        let st = &self.settings;
+        let l = &st.limits;
+        let nh = st.horizon();
+        let nz = 2 * nh;
+        let ns = nh + 2 * st.n_fine;
+        let nv = nz + ns;
+        let mut q = DenseQp::new(nv);
+        // reward and smoothing (scaled inputs)
+        let add_sq = |q: &mut DenseQp, w: f64, a: usize, b: Option<usize>, c: f64| {
+            // w (z_a − z_b − c)²
+            q.h[a * nv + a] += 2.0 * w;
+            q.g[a] += -2.0 * w * c;
+            if let Some(b) = b {
+                q.h[b * nv + b] += 2.0 * w;
+                q.h[a * nv + b] -= 2.0 * w;
+                q.h[b * nv + a] -= 2.0 * w;
+                q.g[b] += 2.0 * w * c;
+            }
+        };
+        for n in 0..nh {
+            q.g[n] += -2.0 / nh as f64;
+            if n == 0 {
+                add_sq(&mut q, st.beta, 0, None, prev.0);
+                add_sq(&mut q, st.gamma, nh, None, prev.1);
+            } else {
+                add_sq(&mut q, st.beta, n, Some(n - 1), 0.0);
+                add_sq(&mut q, st.gamma, nh + n, Some(nh + n - 1), 0.0);
+            }
+        }
+        for k in 0..nv {
+            // regularisation keeps H positive definite
+            q.h[k * nv + k] += if k < nz {
+                2e-6
+            } else {
+                2.0 * st.slack_quadratic_weight
+            };
+            if k >= nz {
+                q.g[k] += st.slack_linear_weight;
+            }
+        }
+        // linearised output constraints: y⁰ + ∇y (z − z⁰) ≤ limit + unit·s
+        let mut slack = nz;
+        let mut row = vec![0.0; nv];
+        let dotz = |g: &[f64]| g.iter().zip(z).map(|(a, b)| a * b).sum::<f64>();
+        for n in 0..nh {
+            let y = &p.y[n];
+            let mut push =
+                |q: &mut DenseQp, grad: &[f64], sign: f64, lhs0: f64, unit: f64, slack: usize| {
+                    // sign·(y⁰ + ∇y(z − z⁰)) ≤ sign·limit + unit s   ⇔   sign ∇y z − unit s ≤ sign·limit − sign y⁰ + sign ∇y z⁰
+                    row.iter_mut().for_each(|r| *r = 0.0);
+                    for c in 0..nz {
+                        row[c] = sign * grad[c] / unit;
+                    }
+                    row[slack] = -1.0;
+                    q.push_row(&row, (lhs0 + sign * dotz(grad)) / unit);
+                };
+            push(
+                &mut q,
+                &p.grad_t[n],
+                1.0,
+                l.max_core_temperature_k - y.core_temperature_k,
+                T_UNIT,
+                slack,
+            );
+            slack += 1;
+            if n < st.n_fine {
+                push(
+                    &mut q,
+                    &p.grad_v[n],
+                    1.0,
+                    l.max_voltage_v - y.voltage_v - bias,
+                    U_UNIT,
+                    slack,
+                );
+                slack += 1;
+                push(
+                    &mut q,
+                    &p.grad_phi[n],
+                    -1.0,
+                    y.anode_potential_v - l.min_anode_potential_v,
+                    U_UNIT,
+                    slack,
+                );
+                slack += 1;
+            }
+        }
+        let (imax, rmax) = self.scale();
+        for n in 0..nh {
+            q.push_bounds(n, l.min_current_a / imax, l.max_current_a / imax);
+            q.push_bounds(
+                nh + n,
+                l.min_r_out_k_per_w / rmax,
+                l.max_r_out_k_per_w / rmax,
+            );
+        }
+        for k in nz..nv {
+            let mut r = vec![0.0; nv];
+            r[k] = -1.0;
+            q.push_row(&r, 0.0);
+        }
+        let sol = q.solve()?;
+        if !sol.solved {
+            return Err(format!("QP not solved: {}", sol.status));
+        }
+        let mut zn = sol.x[..nz].to_vec();
+        // clamp round-off outside the bounds
+        for n in 0..nh {
+            zn[n] = zn[n].clamp(l.min_current_a / imax, l.max_current_a / imax);
+            zn[nh + n] = zn[nh + n].clamp(l.min_r_out_k_per_w / rmax, l.max_r_out_k_per_w / rmax);
+        }
+        Ok((zn, sol.x[nz..].to_vec()))
+    }
+
+    /// Runs the optimiser from the current estimate; returns the plan and diagnostics.
+    fn optimise(
+        &mut self,
+        prev: (f64, f64),
+        ambient_k: f64,
+        bias: f64,
+    ) -> Result<ControlInfo, String> {
+        let st = self.settings;
+        let nh = st.horizon();
+        let (imax, rmax) = self.scale();
+        let l = st.limits;
+        let mut z = if self.warm && self.warm_start {
+            // shift by one fine interval; the first coarse value enters the fine part
+            let mut w = self.z.clone();
+            for part in [0, nh] {
+                for n in 0..st.n_fine.saturating_sub(1) {
+                    w[part + n] = self.z[part + n + 1];
+                }
+                if st.n_fine >= 1 && st.n_coarse >= 1 {
+                    w[part + st.n_fine - 1] = self.z[part + st.n_fine];
+                }
+            }
+            w
+        } else {
+            let mut w = vec![prev.0; 2 * nh];
+            w[nh..].iter_mut().for_each(|v| *v = prev.1);
+            w
+        };
+        for n in 0..nh {
+            z[n] = z[n].clamp(l.min_current_a / imax, l.max_current_a / imax);
+            z[nh + n] = z[nh + n].clamp(l.min_r_out_k_per_w / rmax, l.max_r_out_k_per_w / rmax);
+        }
+        let mut info = ControlInfo::default();
+        let mu = st.slack_linear_weight * 2.0;
+        let mut slacks = vec![];
+        for it in 0..st.sqp_max_iterations {
+            self.last_iterations = it + 1;
+            let p = self
+                .predict(&z, ambient_k, true)
+                .map_err(|e| e.to_string())?;
+            let (zq, s) = self.qp(&z, &p, prev, bias)?;
+            info.qp_solves += 1;
+            slacks = s;
+            if st.mode == MpcMode::Rti {
+                z = zq;
+                break;
+            }
+            // merit line search on the nonlinear prediction
+            let merit0 = self.cost(&z, prev) + mu * self.violation(&p, bias).0;
+            let mut alpha = 1.0;
+            let mut accepted = None;
+            for _ in 0..6 {
+                let zt: Vec<f64> = z
+                    .iter()
+                    .zip(&zq)
+                    .map(|(a, b)| a + alpha * (b - a))
+                    .collect();
+                if let Ok(pt) = self.predict(&zt, ambient_k, false) {
+                    let m = self.cost(&zt, prev) + mu * self.violation(&pt, bias).0;
+                    if m <= merit0 + 1e-12 {
+                        accepted = Some(zt);
+                        break;
+                    }
+                }
+                alpha *= 0.5;
+            }
+            let step = match accepted {
+                Some(zt) => {
+                    let d = zt
+                        .iter()
+                        .zip(&z)
+                        .map(|(a, b)| (a - b).abs())
+                        .fold(0.0, f64::max);
+                    z = zt;
+                    d
+                }
+                None => 0.0,
+            };
+            if step < st.sqp_tolerance {
+                break;
+            }
+        }
+        info.max_slack = slacks.iter().cloned().fold(0.0, f64::max);
+        info.softened = info.max_slack > 1e-4;
+        self.z = z;
+        self.warm = true;
+        Ok(info)
+    }
+}
+
+impl Controller for Mpc {
+    fn name(&self) -> &str {
+        match self.settings.mode {
+            MpcMode::Sqp => "MPC",
+            MpcMode::Rti => "MPC-RTI",
+        }
+    }
+
+    fn control(
+        &mut self,
+        m: &Measurement,
+        _dt_s: f64,
+    ) -> Result<(Action, ControlInfo), ModelError> {
+        self.predictor
+            .catch_up(m.time_s, &m.last_action, m.ambient_k)?;
+        let (imax, rmax) = self.scale();
+        let prev = (
+            m.last_action.current_a / imax,
+            m.last_action.r_out_k_per_w / rmax,
+        );
+        let bias = if self.settings.voltage_bias_correction {
+            let u = Inputs {
+                current_a: m.last_action.current_a,
+                r_out_k_per_w: m.last_action.r_out_k_per_w,
+                ambient_k: m.ambient_k,
+            };
+            m.outputs.voltage_v
+                - self
+                    .predictor
+                    .stepper
+                    .outputs(&self.predictor.state.x, &u)
+                    .voltage_v
+        } else {
+            0.0
+        };
+        match self.optimise(prev, m.ambient_k, bias) {
+            Ok(info) => {
+                let nh = self.settings.horizon();
+                Ok((
+                    Action {
+                        current_a: self.z[0] * imax,
+                        r_out_k_per_w: self.z[nh] * rmax,
+                    },
+                    info,
+                ))
+            }
+            Err(_) => {
+                // never without a safe action: halve the current, cool as hard as possible
+                self.warm = false;
+                let l = self.settings.limits;
+                let info = ControlInfo {
+                    qp_solves: 0,
+                    softened: true,
+                    max_slack: 0.0,
+                    fallback: true,
+                };
+                Ok((
+                    Action {
+                        current_a: (0.5 * m.last_action.current_a).max(l.min_current_a),
+                        r_out_k_per_w: l.min_r_out_k_per_w,
+                    },
+                    info,
+                ))
+            }
+        }
+    }
+}
