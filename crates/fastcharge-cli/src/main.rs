@@ -2,6 +2,7 @@
 //! command line and shown in tables and plots; SI (A, V, K, s) in result files.
 
 mod output;
+mod paper_cmd;
 mod plot;
 
 use anyhow::{anyhow, bail, Context, Result};
@@ -25,6 +26,16 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Run the paper's whole study on the built-in cell (CCCV 6 A / 15 A, PID and MPC at 20, 0
+    /// and 35 °C; ageing; β sweep; system characterisation), in parallel; write summary.csv,
+    /// summary.md, runs/*.csv and the figures (PNG + SVG) into --out.
+    Paper {
+        #[command(flatten)]
+        cell: CellArgs,
+        /// Output directory.
+        #[arg(long, default_value = "out/paper")]
+        out: PathBuf,
+    },
     /// Simulate a charge (constant current, CCCV or a current profile) and write
     /// timeseries.csv, summary.json and plot.png into --out.
     Simulate(SimulateArgs),
@@ -112,6 +123,7 @@ struct ValidateArgs {
 fn main() {
     let cli = Cli::parse();
     let r = match cli.command {
+        Command::Paper { cell, out } => load_cell(&cell).and_then(|p| paper_cmd::run_paper(&p, parse_grid(&cell.grid)?, &out)),
         Command::Simulate(a) => run_simulate(a),
         Command::Validate(a) => output::run_validate(
             &a.reference,

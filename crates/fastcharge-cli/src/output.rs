@@ -31,10 +31,11 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     Ok(())
 }
 
-/// The time-series CSV of `fastcharge simulate` (SI units, 1 row per record).
-pub fn timeseries_csv(res: &SimulationResult) -> Result<Vec<u8>> {
+/// The time-series CSV of `fastcharge simulate` (SI units, 1 row per record); closed-loop runs
+/// add the controller's wall time per step (`controller_ms`) and the softened flag.
+pub fn timeseries_csv(res: &SimulationResult, closed_loop: bool) -> Result<Vec<u8>> {
     let mut w = csv::Writer::from_writer(Vec::new());
-    w.write_record([
+    let mut head = vec![
         "time_s",
         "current_A",
         "voltage_V",
@@ -44,10 +45,14 @@ pub fn timeseries_csv(res: &SimulationResult) -> Result<Vec<u8>> {
         "soc",
         "r_out_K_per_W",
         "heat_W",
-    ])?;
+    ];
+    if closed_loop {
+        head.extend(["controller_ms", "softened"]);
+    }
+    w.write_record(&head)?;
     for r in &res.records {
         let o = &r.outputs;
-        w.write_record(&[
+        let mut row = vec![
             format!("{}", r.time_s),
             format!("{:.6}", r.current_a),
             format!("{:.6}", o.voltage_v),
@@ -57,7 +62,12 @@ pub fn timeseries_csv(res: &SimulationResult) -> Result<Vec<u8>> {
             format!("{:.6}", o.soc),
             format!("{:.4}", r.r_out_k_per_w),
             format!("{:.6}", o.heat_w),
-        ])?;
+        ];
+        if closed_loop {
+            row.push(format!("{:.4}", r.controller_ms));
+            row.push((r.softened as u8).to_string());
+        }
+        w.write_record(&row)?;
     }
     w.into_inner().map_err(|e| anyhow!("{e}"))
 }
@@ -70,7 +80,7 @@ pub fn write_simulation(
     wall_s: f64,
 ) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    write_atomic(&dir.join("timeseries.csv"), &timeseries_csv(res)?)?;
+    write_atomic(&dir.join("timeseries.csv"), &timeseries_csv(res, false)?)?;
     let s = res.summary();
     let json = serde_json::json!({
         "summary": s,

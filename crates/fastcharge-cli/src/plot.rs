@@ -170,3 +170,92 @@ where
     }
     Ok(())
 }
+
+/// A grouped bar chart on a log₁₀ axis (charge times in minutes beside compute times that
+/// differ by 10⁴): `series` = (label, one value per category, colour). Values are annotated.
+pub fn bar_chart(stem: &Path, title: &str, y_label: &str, categories: &[String], series: &[(String, Vec<f64>, RGBColor)]) -> Result<()> {
+    init_font();
+    let png = stem.with_extension("png");
+    {
+        let root = BitMapBackend::new(&png, (1000, 520)).into_drawing_area();
+        draw_bars(&root, title, y_label, categories, series)?;
+        root.present().map_err(|e| anyhow!("{e}"))?;
+    }
+    let svg = stem.with_extension("svg");
+    let root = SVGBackend::new(&svg, (1000, 520)).into_drawing_area();
+    draw_bars(&root, title, y_label, categories, series)?;
+    root.present().map_err(|e| anyhow!("{e}"))?;
+    Ok(())
+}
+
+fn draw_bars<DB: DrawingBackend>(root: &DrawingArea<DB, plotters::coord::Shift>, title: &str, y_label: &str, categories: &[String], series: &[(String, Vec<f64>, RGBColor)]) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    root.fill(&WHITE).map_err(|e| anyhow!("{e:?}"))?;
+    let vals: Vec<f64> = series.iter().flat_map(|s| s.1.iter().copied()).filter(|v| *v > 0.0 && v.is_finite()).collect();
+    let lo = vals.iter().cloned().fold(f64::INFINITY, f64::min).max(1e-9) / 3.0;
+    let hi = vals.iter().cloned().fold(0.0, f64::max).max(lo * 10.0) * 3.0;
+    let nc = categories.len() as f64;
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(80)
+        .build_cartesian_2d(0.0..nc, (lo..hi).log_scale())
+        .map_err(|e| anyhow!("{e:?}"))?;
+    let cats = categories.to_vec();
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .x_labels(categories.len() * 2 + 1)
+        .x_label_formatter(&move |x| {
+            let k = x.floor() as usize;
+            if (x - k as f64 - 0.5).abs() < 0.26 && k < cats.len() {
+                cats[k].clone()
+            } else {
+                String::new()
+            }
+        })
+        .y_desc(y_label)
+        .draw()
+        .map_err(|e| anyhow!("{e:?}"))?;
+    let ns = series.len() as f64;
+    let w = 0.8 / ns;
+    for (j, (label, v, c)) in series.iter().enumerate() {
+        let c = *c;
+        let bars: Vec<_> = v
+            .iter()
+            .enumerate()
+            .filter(|(_, y)| **y > 0.0 && y.is_finite())
+            .map(|(k, y)| {
+                let x0 = k as f64 + 0.1 + j as f64 * w;
+                Rectangle::new([(x0, lo), (x0 + w * 0.92, *y)], c.filled())
+            })
+            .collect();
+        chart
+            .draw_series(bars)
+            .map_err(|e| anyhow!("{e:?}"))?
+            .label(label.clone())
+            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 14, y + 5)], c.filled()));
+        let texts: Vec<_> = v
+            .iter()
+            .enumerate()
+            .filter(|(_, y)| **y > 0.0 && y.is_finite())
+            .map(|(k, y)| {
+                let x0 = k as f64 + 0.1 + j as f64 * w;
+                Text::new(if *y >= 1.0 { format!("{y:.2}") } else { format!("{y:.1e}") }, (x0, *y * 1.15), ("sans-serif", 12))
+            })
+            .collect();
+        chart.draw_series(texts).map_err(|e| anyhow!("{e:?}"))?;
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(RGBColor(200, 200, 200))
+        .label_font(("sans-serif", 13))
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(|e| anyhow!("{e:?}"))?;
+    Ok(())
+}

@@ -22,3 +22,4 @@ pub mod control;
 pub mod profile;
 pub mod reference;
 pub mod sim;
+pub mod paper;

@@ -9,6 +9,7 @@ pub mod cccv;
 pub mod mpc;
 pub mod pid;
 pub mod qp;
+pub mod schedule;
 
 use crate::integrate::{CellState, Stepper};
 use crate::model::{Inputs, ModelError, Outputs};
