@@ -123,7 +123,9 @@ struct ValidateArgs {
 fn main() {
     let cli = Cli::parse();
     let r = match cli.command {
-        Command::Paper { cell, out } => load_cell(&cell).and_then(|p| paper_cmd::run_paper(&p, parse_grid(&cell.grid)?, &out)),
+        Command::Paper { cell, out } => {
+            load_cell(&cell).and_then(|p| paper_cmd::run_paper(&p, parse_grid(&cell.grid)?, &out))
+        }
         Command::Simulate(a) => run_simulate(a),
         Command::Validate(a) => output::run_validate(
             &a.reference,

@@ -17,7 +17,10 @@ use std::path::Path;
 pub fn run_paper(params: &CellParameters, grid: GridSpec, out: &Path) -> Result<()> {
     let list = scenarios();
     let pb = ProgressBar::new(list.len() as u64);
-    pb.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} runs {elapsed} {msg}").unwrap_or_else(|_| ProgressStyle::default_bar()));
+    pb.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} runs {elapsed} {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
     let t0 = std::time::Instant::now();
     let runs: Vec<Result<RunResult>> = list
         .par_iter()
@@ -33,14 +36,21 @@ pub fn run_paper(params: &CellParameters, grid: GridSpec, out: &Path) -> Result<
     let runs: Vec<RunResult> = runs.into_iter().collect::<Result<_>>()?;
     std::fs::create_dir_all(out.join("runs"))?;
     for r in &runs {
-        write_atomic(&out.join("runs").join(format!("{}.csv", r.scenario.id())), &timeseries_csv(&r.result, true)?)?;
+        write_atomic(
+            &out.join("runs").join(format!("{}.csv", r.scenario.id())),
+            &timeseries_csv(&r.result, true)?,
+        )?;
     }
     let (csv, md) = summary_tables(&runs, wall);
     write_atomic(&out.join("summary.csv"), csv.as_bytes())?;
     write_atomic(&out.join("summary.md"), md.as_bytes())?;
     figures(&runs, out)?;
     print!("{md}");
-    println!("\nwrote {}/summary.csv, summary.md, runs/*.csv, fig*.png/svg ({} runs, wall {wall:.1} s)", out.display(), runs.len());
+    println!(
+        "\nwrote {}/summary.csv, summary.md, runs/*.csv, fig*.png/svg ({} runs, wall {wall:.1} s)",
+        out.display(),
+        runs.len()
+    );
     Ok(())
 }
 
@@ -70,17 +80,29 @@ fn summary_tables(runs: &[RunResult], wall: f64) -> (String, String) {
     for r in runs {
         let s = r.result.summary();
         let t = r.step_ms;
-        let paper = r.scenario.paper_charge_time_s.map(|v| format!("{v:.0}")).unwrap_or_default();
+        let paper = r
+            .scenario
+            .paper_charge_time_s
+            .map(|v| format!("{v:.0}"))
+            .unwrap_or_default();
         let viol = violations(r);
         let ended = matches!(s.end_reason, fastcharge::sim::EndReason::SocTarget { .. });
-        let time = if ended { format!("{:.0}", s.charge_time_s) } else { format!("not reached ({})", s.end_reason_text) };
+        let time = if ended {
+            format!("{:.0}", s.charge_time_s)
+        } else {
+            format!("not reached ({})", s.end_reason_text)
+        };
         csv.push_str(&format!(
             "{},{},{},{},{},{:.5},{:.5},{:.3},{:.3},{:.4},{:.4},{:.4},{:.4},{},{},{},\"{}\"\n",
             r.scenario.scenario,
             r.scenario.controller.label(),
             r.scenario.variant,
             r.scenario.ambient_c,
-            if ended { format!("{:.0}", s.charge_time_s) } else { String::new() },
+            if ended {
+                format!("{:.0}", s.charge_time_s)
+            } else {
+                String::new()
+            },
             s.min_anode_potential_v,
             s.max_voltage_v,
             s.max_core_temperature_k - 273.15,
@@ -118,12 +140,33 @@ fn summary_tables(runs: &[RunResult], wall: f64) -> (String, String) {
     (csv, md)
 }
 
-fn pick<'a>(runs: &'a [RunResult], scenario: &str, label: &str, variant: &str) -> Option<&'a RunResult> {
-    runs.iter().find(|r| r.scenario.scenario == scenario && r.scenario.controller.label() == label && r.scenario.variant == variant)
+fn pick<'a>(
+    runs: &'a [RunResult],
+    scenario: &str,
+    label: &str,
+    variant: &str,
+) -> Option<&'a RunResult> {
+    runs.iter().find(|r| {
+        r.scenario.scenario == scenario
+            && r.scenario.controller.label() == label
+            && r.scenario.variant == variant
+    })
 }
 
-fn series(r: &RunResult, label: &str, color: RGBColor, dashed: bool, x: &dyn Fn(&Record) -> f64, y: &dyn Fn(&Record) -> f64) -> Series {
-    Series { label: label.into(), points: r.result.records.iter().map(|p| (x(p), y(p))).collect(), color, dashed }
+fn series(
+    r: &RunResult,
+    label: &str,
+    color: RGBColor,
+    dashed: bool,
+    x: &dyn Fn(&Record) -> f64,
+    y: &dyn Fn(&Record) -> f64,
+) -> Series {
+    Series {
+        label: label.into(),
+        points: r.result.records.iter().map(|p| (x(p), y(p))).collect(),
+        color,
+        dashed,
+    }
 }
 
 fn figures(runs: &[RunResult], out: &Path) -> Result<()> {
@@ -133,68 +176,186 @@ fn figures(runs: &[RunResult], out: &Path) -> Result<()> {
     // Fig. 5: per ambient, CCCV vs PID vs MPC
     for amb in ["20", "0", "35"] {
         let sc = format!("ambient_{amb}C");
-        let set: Vec<(&str, RGBColor, bool)> = vec![("CCCV-6A", COLORS[2], true), ("CCCV-15A", COLORS[2], false), ("PID", COLORS[0], false), ("MPC", COLORS[1], false)];
-        let mut panels: Vec<Panel> = ["current [A]", "R_out [K/W]", "anode potential [mV]", "voltage [V]", "core temperature [°C]"]
-            .iter()
-            .map(|y| Panel { y_label: y.to_string(), series: vec![], limits: vec![] })
-            .collect();
-        panels[2].limits.push((l.min_anode_potential_v * 1e3, "45 mV".into()));
+        let set: Vec<(&str, RGBColor, bool)> = vec![
+            ("CCCV-6A", COLORS[2], true),
+            ("CCCV-15A", COLORS[2], false),
+            ("PID", COLORS[0], false),
+            ("MPC", COLORS[1], false),
+        ];
+        let mut panels: Vec<Panel> = [
+            "current [A]",
+            "R_out [K/W]",
+            "anode potential [mV]",
+            "voltage [V]",
+            "core temperature [°C]",
+        ]
+        .iter()
+        .map(|y| Panel {
+            y_label: y.to_string(),
+            series: vec![],
+            limits: vec![],
+        })
+        .collect();
+        panels[2]
+            .limits
+            .push((l.min_anode_potential_v * 1e3, "45 mV".into()));
         panels[3].limits.push((l.max_voltage_v, "4.2 V".into()));
-        panels[4].limits.push((l.max_core_temperature_k - 273.15, "45 °C".into()));
+        panels[4]
+            .limits
+            .push((l.max_core_temperature_k - 273.15, "45 °C".into()));
         for (label, c, dashed) in set {
             if let Some(r) = pick(runs, &sc, label, "") {
-                panels[0].series.push(series(r, label, c, dashed, &time, &|p| p.current_a));
-                panels[1].series.push(series(r, label, c, dashed, &time, &|p| p.r_out_k_per_w));
-                panels[2].series.push(series(r, label, c, dashed, &time, &|p| p.outputs.anode_potential_v * 1e3));
-                panels[3].series.push(series(r, label, c, dashed, &time, &|p| p.outputs.voltage_v));
-                panels[4].series.push(series(r, label, c, dashed, &time, &|p| p.outputs.core_temperature_k - 273.15));
+                panels[0]
+                    .series
+                    .push(series(r, label, c, dashed, &time, &|p| p.current_a));
+                panels[1]
+                    .series
+                    .push(series(r, label, c, dashed, &time, &|p| p.r_out_k_per_w));
+                panels[2]
+                    .series
+                    .push(series(r, label, c, dashed, &time, &|p| {
+                        p.outputs.anode_potential_v * 1e3
+                    }));
+                panels[3]
+                    .series
+                    .push(series(r, label, c, dashed, &time, &|p| p.outputs.voltage_v));
+                panels[4]
+                    .series
+                    .push(series(r, label, c, dashed, &time, &|p| {
+                        p.outputs.core_temperature_k - 273.15
+                    }));
             }
         }
-        figure(&out.join(format!("fig5_{amb}C")), &format!("CCCV, PID and MPC at {amb} °C, 10 → 80 % SOC"), "time [s]", &panels, true)?;
+        figure(
+            &out.join(format!("fig5_{amb}C")),
+            &format!("CCCV, PID and MPC at {amb} °C, 10 → 80 % SOC"),
+            "time [s]",
+            &panels,
+            true,
+        )?;
     }
     // Fig. 6: charge and compute time at 20 °C, paper beside fastcharge (minutes, log axis)
     let mut bars = vec![];
-    let cats = vec!["charge time [min]".to_string(), "compute time per charge [min]".to_string()];
-    bars.push(("PID (paper)".to_string(), vec![9.63, 0.12], RGBColor(120, 160, 220)));
-    bars.push(("MPC (paper)".to_string(), vec![9.08, 77.12], RGBColor(230, 130, 130)));
-    for (label, c) in [("PID", COLORS[0]), ("MPC", COLORS[1]), ("MPC-RTI", COLORS[3])] {
+    let cats = vec![
+        "charge time [min]".to_string(),
+        "compute time per charge [min]".to_string(),
+    ];
+    bars.push((
+        "PID (paper)".to_string(),
+        vec![9.63, 0.12],
+        RGBColor(120, 160, 220),
+    ));
+    bars.push((
+        "MPC (paper)".to_string(),
+        vec![9.08, 77.12],
+        RGBColor(230, 130, 130),
+    ));
+    for (label, c) in [
+        ("PID", COLORS[0]),
+        ("MPC", COLORS[1]),
+        ("MPC-RTI", COLORS[3]),
+    ] {
         if let Some(r) = pick(runs, "ambient_20C", label, "") {
             let s = r.result.summary();
-            bars.push((format!("{label} (fastcharge)"), vec![s.charge_time_s / 60.0, r.step_ms.total_s / 60.0], c));
+            bars.push((
+                format!("{label} (fastcharge)"),
+                vec![s.charge_time_s / 60.0, r.step_ms.total_s / 60.0],
+                c,
+            ));
         }
     }
-    bar_chart(&out.join("fig6_times"), "Charge and computation time at 20 °C", "minutes (log scale)", &cats, &bars)?;
+    bar_chart(
+        &out.join("fig6_times"),
+        "Charge and computation time at 20 °C",
+        "minutes (log scale)",
+        &cats,
+        &bars,
+    )?;
     // Fig. 7: ageing
-    let mut panels: Vec<Panel> = ["current [A]", "R_out [K/W]", "anode potential [mV]", "core temperature [°C]"]
-        .iter()
-        .map(|y| Panel { y_label: y.to_string(), series: vec![], limits: vec![] })
-        .collect();
+    let mut panels: Vec<Panel> = [
+        "current [A]",
+        "R_out [K/W]",
+        "anode potential [mV]",
+        "core temperature [°C]",
+    ]
+    .iter()
+    .map(|y| Panel {
+        y_label: y.to_string(),
+        series: vec![],
+        limits: vec![],
+    })
+    .collect();
     panels[2].limits.push((45.0, "45 mV".into()));
     panels[3].limits.push((45.0, "45 °C".into()));
     for (k, soh) in [100, 95, 90, 85, 80].iter().enumerate() {
         if let Some(r) = pick(runs, &format!("ageing_soh{soh}"), "MPC", "") {
             let fade = 60 + 35 * k as u8;
             let c = RGBColor(220, fade.saturating_sub(40), fade.saturating_sub(40));
-            let label = format!("SOH {soh} %, R_f ×{:.2}", r.scenario.film_resistance_multiplier);
-            panels[0].series.push(series(r, &label, c, false, &soc, &|p| p.current_a));
-            panels[1].series.push(series(r, &label, c, false, &soc, &|p| p.r_out_k_per_w));
-            panels[2].series.push(series(r, &label, c, false, &soc, &|p| p.outputs.anode_potential_v * 1e3));
-            panels[3].series.push(series(r, &label, c, false, &soc, &|p| p.outputs.core_temperature_k - 273.15));
+            let label = format!(
+                "SOH {soh} %, R_f ×{:.2}",
+                r.scenario.film_resistance_multiplier
+            );
+            panels[0]
+                .series
+                .push(series(r, &label, c, false, &soc, &|p| p.current_a));
+            panels[1]
+                .series
+                .push(series(r, &label, c, false, &soc, &|p| p.r_out_k_per_w));
+            panels[2]
+                .series
+                .push(series(r, &label, c, false, &soc, &|p| {
+                    p.outputs.anode_potential_v * 1e3
+                }));
+            panels[3]
+                .series
+                .push(series(r, &label, c, false, &soc, &|p| {
+                    p.outputs.core_temperature_k - 273.15
+                }));
         }
     }
-    figure(&out.join("fig7_ageing"), "MPC on aged cells at 20 °C", "SOC [%]", &panels, true)?;
+    figure(
+        &out.join("fig7_ageing"),
+        "MPC on aged cells at 20 °C",
+        "SOC [%]",
+        &panels,
+        true,
+    )?;
     // Fig. 2: characterisation
-    let mut panels: Vec<Panel> = ["current [A]", "core temperature [°C]", "anode potential [mV]"]
-        .iter()
-        .map(|y| Panel { y_label: y.to_string(), series: vec![], limits: vec![] })
-        .collect();
+    let mut panels: Vec<Panel> = [
+        "current [A]",
+        "core temperature [°C]",
+        "anode potential [mV]",
+    ]
+    .iter()
+    .map(|y| Panel {
+        y_label: y.to_string(),
+        series: vec![],
+        limits: vec![],
+    })
+    .collect();
     panels[2].limits.push((0.0, "0 V (plating)".into()));
-    for (k, v) in ["baseline", "current2C", "current4C", "current6C", "ambient-20C", "ambient60C"].iter().enumerate() {
+    for (k, v) in [
+        "baseline",
+        "current2C",
+        "current4C",
+        "current6C",
+        "ambient-20C",
+        "ambient60C",
+    ]
+    .iter()
+    .enumerate()
+    {
         if let Some(r) = pick(runs, "characterisation", "schedule", v) {
             let c = COLORS[k % 8];
-            panels[0].series.push(series(r, v, c, false, &soc, &|p| p.current_a));
-            panels[1].series.push(series(r, v, c, false, &soc, &|p| p.outputs.core_temperature_k - 273.15));
-            panels[2].series.push(series(r, v, c, false, &soc, &|p| p.outputs.anode_potential_v * 1e3));
+            panels[0]
+                .series
+                .push(series(r, v, c, false, &soc, &|p| p.current_a));
+            panels[1].series.push(series(r, v, c, false, &soc, &|p| {
+                p.outputs.core_temperature_k - 273.15
+            }));
+            panels[2].series.push(series(r, v, c, false, &soc, &|p| {
+                p.outputs.anode_potential_v * 1e3
+            }));
         }
     }
     figure(&out.join("fig2_characterisation"), "System characterisation: 1C at 25 °C with current steps (30 % SOC) and ambient steps (70 % SOC)", "SOC [%]", &panels, true)?;
@@ -203,12 +364,29 @@ fn figures(runs: &[RunResult], out: &Path) -> Result<()> {
         .iter()
         .filter(|r| r.scenario.scenario == "beta_sweep")
         .filter_map(|r| match &r.scenario.controller {
-            fastcharge::paper::ControllerSpec::Mpc(s) => Some((s.beta.log10(), r.result.summary().charge_time_s)),
+            fastcharge::paper::ControllerSpec::Mpc(s) => {
+                Some((s.beta.log10(), r.result.summary().charge_time_s))
+            }
             _ => None,
         })
         .collect();
     let mut pts = pts;
     pts.sort_by(|a, b| a.0.total_cmp(&b.0));
-    figure(&out.join("fig_beta"), "MPC charge time against the smoothing weight β (20 °C)", "log10 β", &[Panel { y_label: "charge time [s]".into(), series: vec![Series { label: "MPC".into(), points: pts, color: COLORS[1], dashed: false }], limits: vec![] }], true)?;
+    figure(
+        &out.join("fig_beta"),
+        "MPC charge time against the smoothing weight β (20 °C)",
+        "log10 β",
+        &[Panel {
+            y_label: "charge time [s]".into(),
+            series: vec![Series {
+                label: "MPC".into(),
+                points: pts,
+                color: COLORS[1],
+                dashed: false,
+            }],
+            limits: vec![],
+        }],
+        true,
+    )?;
     Ok(())
 }

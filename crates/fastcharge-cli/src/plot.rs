@@ -173,7 +173,13 @@ where
 
 /// A grouped bar chart on a log₁₀ axis (charge times in minutes beside compute times that
 /// differ by 10⁴): `series` = (label, one value per category, colour). Values are annotated.
-pub fn bar_chart(stem: &Path, title: &str, y_label: &str, categories: &[String], series: &[(String, Vec<f64>, RGBColor)]) -> Result<()> {
+pub fn bar_chart(
+    stem: &Path,
+    title: &str,
+    y_label: &str,
+    categories: &[String],
+    series: &[(String, Vec<f64>, RGBColor)],
+) -> Result<()> {
     init_font();
     let png = stem.with_extension("png");
     {
@@ -188,12 +194,22 @@ pub fn bar_chart(stem: &Path, title: &str, y_label: &str, categories: &[String],
     Ok(())
 }
 
-fn draw_bars<DB: DrawingBackend>(root: &DrawingArea<DB, plotters::coord::Shift>, title: &str, y_label: &str, categories: &[String], series: &[(String, Vec<f64>, RGBColor)]) -> Result<()>
+fn draw_bars<DB: DrawingBackend>(
+    root: &DrawingArea<DB, plotters::coord::Shift>,
+    title: &str,
+    y_label: &str,
+    categories: &[String],
+    series: &[(String, Vec<f64>, RGBColor)],
+) -> Result<()>
 where
     DB::ErrorType: 'static,
 {
     root.fill(&WHITE).map_err(|e| anyhow!("{e:?}"))?;
-    let vals: Vec<f64> = series.iter().flat_map(|s| s.1.iter().copied()).filter(|v| *v > 0.0 && v.is_finite()).collect();
+    let vals: Vec<f64> = series
+        .iter()
+        .flat_map(|s| s.1.iter().copied())
+        .filter(|v| *v > 0.0 && v.is_finite())
+        .collect();
     let lo = vals.iter().cloned().fold(f64::INFINITY, f64::min).max(1e-9) / 3.0;
     let hi = vals.iter().cloned().fold(0.0, f64::max).max(lo * 10.0) * 3.0;
     let nc = categories.len() as f64;
@@ -244,7 +260,15 @@ where
             .filter(|(_, y)| **y > 0.0 && y.is_finite())
             .map(|(k, y)| {
                 let x0 = k as f64 + 0.1 + j as f64 * w;
-                Text::new(if *y >= 1.0 { format!("{y:.2}") } else { format!("{y:.1e}") }, (x0, *y * 1.15), ("sans-serif", 12))
+                Text::new(
+                    if *y >= 1.0 {
+                        format!("{y:.2}")
+                    } else {
+                        format!("{y:.1e}")
+                    },
+                    (x0, *y * 1.15),
+                    ("sans-serif", 12),
+                )
             })
             .collect();
         chart.draw_series(texts).map_err(|e| anyhow!("{e:?}"))?;

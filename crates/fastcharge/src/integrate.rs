@@ -310,6 +310,7 @@ pub struct TrBdf2 {
     scale: Vec<f64>,
     wg: Work,
     w1: Work,
+    fac_n: ShiftedFactor,
     jn: BandedLowRank,
     fun: [Vec<f64>; 2],
     fn_: Vec<f64>,
@@ -337,6 +338,7 @@ impl TrBdf2 {
             scale: model.state_scale(),
             wg: Work::default(),
             w1: Work::default(),
+            fac_n: ShiftedFactor::default(),
             jn: BandedLowRank::zeros(n, 4),
             fun: [z(), z()],
             fn_: z(),
@@ -452,8 +454,10 @@ impl TrBdf2 {
         Ok(())
     }
 
-    /// One TR-BDF2 substep of size h. With `exact`, the stage factorisations are refreshed at
-    /// the converged stage values so that the sensitivities are exact.
+    /// One TR-BDF2 substep of size h. Both stages iterate with the factorisation of
+    /// I − dh J(y_n) (stage 2, when `exact`, with the one at the converged y_g). With `exact`,
+    /// each stage's factorisation is refreshed at its converged value so that the
+    /// sensitivities are exact.
     fn substep(
         &mut self,
         model: &Model,
@@ -467,9 +471,11 @@ impl TrBdf2 {
         let pt = model.point(y, u);
         model.check(&pt)?;
         model.rhs(y, u, &ramp, &pt, &mut self.fn_);
-        if exact {
-            model.jacobian(y, u, &pt, &mut self.jn, &mut self.fun);
-        }
+        model.jacobian(y, u, &pt, &mut self.jn, &mut self.fun);
+        let mut fac_n = std::mem::take(&mut self.fac_n);
+        fac_n
+            .factor(&self.jn, DG * h)
+            .map_err(|_| ModelError::Solver("singular Newton matrix".into()))?;
         // stage 1 (trapezoid to t + γh): y_g − dh f(y_g) = y + dh f(y)
         for i in 0..n {
             self.rhs_c[i] = y[i] + DG * h * self.fn_[i];
@@ -477,10 +483,13 @@ impl TrBdf2 {
         }
         let mut yg = std::mem::take(&mut self.yg);
         let mut wg = std::mem::take(&mut self.wg);
-        let r = self.newton(model, &mut yg, u, h, &mut wg, exact);
+        let r = self.newton(model, &mut yg, u, h, &mut wg, exact, &fac_n);
         self.yg = yg;
-        self.wg = wg;
-        r?;
+        if let Err(e) = r {
+            self.wg = wg;
+            self.fac_n = fac_n;
+            return Err(e);
+        }
         // stage 2 (BDF2): y1 − dh f(y1) = a y_g − b y
         let (a, b) = bdf2_coefficients();
         for i in 0..n {
@@ -490,12 +499,18 @@ impl TrBdf2 {
         }
         y.copy_from_slice(&self.dy);
         let mut w1 = std::mem::take(&mut self.w1);
-        let r = self.newton(model, y, u, h, &mut w1, exact);
+        let start = if exact { &wg.factor } else { &fac_n };
+        let r = self.newton(model, y, u, h, &mut w1, exact, start);
         self.w1 = w1;
+        self.wg = wg;
+        self.fac_n = fac_n;
         r
     }
 
-    /// Solves z − dh f(z) = rhs_c by Newton with a fresh Jacobian each iteration.
+    /// Solves z − dh f(z) = rhs_c by simplified Newton: it iterates with `start` and
+    /// factorises afresh (into `w`) only when the contraction is slow; with `exact` it leaves in
+    /// `w` the Jacobian and factorisation at the converged z.
+    #[allow(clippy::too_many_arguments)]
     fn newton(
         &mut self,
         model: &Model,
@@ -504,20 +519,23 @@ impl TrBdf2 {
         h: f64,
         w: &mut Work,
         exact: bool,
+        start: &ShiftedFactor,
     ) -> Result<(), ModelError> {
         let n = z.len();
         let ramp = Ramp::default();
+        let mut own = false;
+        let mut prev: f64 = f64::INFINITY;
         for it in 0..25 {
             let pt: Point = model.point(z, u);
             model.rhs(z, u, &ramp, &pt, &mut self.f);
-            model.jacobian(z, u, &pt, &mut w.jac, &mut w.fu);
-            w.factor
-                .factor(&w.jac, DG * h)
-                .map_err(|_| ModelError::Solver("singular Newton matrix".into()))?;
             for i in 0..n {
                 self.dy[i] = self.rhs_c[i] + DG * h * self.f[i] - z[i];
             }
-            w.factor.solve(&mut self.dy);
+            if own {
+                w.factor.solve(&mut self.dy)
+            } else {
+                start.solve(&mut self.dy)
+            }
             let mut nrm: f64 = 0.0;
             for i in 0..n {
                 z[i] += self.dy[i];
@@ -541,9 +559,19 @@ impl TrBdf2 {
                 }
                 return Ok(());
             }
-            if it > 3 && nrm > 1e-2 {
+            if it > 6 && nrm > 1e-2 {
                 break;
             }
+            if nrm > 0.2 * prev {
+                // slow contraction: a fresh iteration matrix at the current iterate
+                let pt = model.point(z, u);
+                model.jacobian(z, u, &pt, &mut w.jac, &mut w.fu);
+                w.factor
+                    .factor(&w.jac, DG * h)
+                    .map_err(|_| ModelError::Solver("singular Newton matrix".into()))?;
+                own = true;
+            }
+            prev = nrm;
         }
         Err(ModelError::Solver(format!(
             "Newton did not converge in the TR-BDF2 stage (step {h} s)"

@@ -19,7 +19,7 @@ pub use model::{grid::GridSpec, Inputs, Model, ModelError, Outputs, ThermalMode}
 pub use params::CellParameters;
 pub mod closed_loop;
 pub mod control;
+pub mod paper;
 pub mod profile;
 pub mod reference;
 pub mod sim;
-pub mod paper;

@@ -16,11 +16,17 @@ use serde::Serialize;
 #[derive(Clone, Debug, Serialize)]
 pub enum ControllerSpec {
     /// CCCV at this current, 4.2 V, fixed R_out (natural convection unless stated).
-    Cccv { current_a: f64, r_out_k_per_w: f64 },
+    Cccv {
+        current_a: f64,
+        r_out_k_per_w: f64,
+    },
     Pid(PidSettings),
     Mpc(MpcSettings),
     /// Open-loop base action with pulses (system characterisation).
-    Schedule { base: Action, pulses: Vec<Pulse> },
+    Schedule {
+        base: Action,
+        pulses: Vec<Pulse>,
+    },
 }
 
 impl ControllerSpec {
@@ -86,14 +92,35 @@ pub fn scenarios() -> Vec<Scenario> {
     let natural = Limits::default().max_r_out_k_per_w;
     let mut v = vec![];
     // §V, Fig. 5: CCCV 6 A / 15 A, PID and MPC at 20, 0 and 35 °C, 10 → 80 % SOC
-    for (amb, paper) in [(20.0, [Some(16.6 * 60.0), None, Some(9.63 * 60.0), Some(9.08 * 60.0)]), (0.0, [None; 4]), (35.0, [None, None, Some(780.0), Some(628.0)])] {
+    for (amb, paper) in [
+        (
+            20.0,
+            [
+                Some(16.6 * 60.0),
+                None,
+                Some(9.63 * 60.0),
+                Some(9.08 * 60.0),
+            ],
+        ),
+        (0.0, [None; 4]),
+        (35.0, [None, None, Some(780.0), Some(628.0)]),
+    ] {
         let name = format!("ambient_{amb:.0}C");
         let ctl = [
-            ControllerSpec::Cccv { current_a: 6.0, r_out_k_per_w: natural },
-            ControllerSpec::Cccv { current_a: 15.0, r_out_k_per_w: natural },
+            ControllerSpec::Cccv {
+                current_a: 6.0,
+                r_out_k_per_w: natural,
+            },
+            ControllerSpec::Cccv {
+                current_a: 15.0,
+                r_out_k_per_w: natural,
+            },
             ControllerSpec::Pid(PidSettings::default()),
             ControllerSpec::Mpc(MpcSettings::default()),
-            ControllerSpec::Mpc(MpcSettings { mode: MpcMode::Rti, ..Default::default() }),
+            ControllerSpec::Mpc(MpcSettings {
+                mode: MpcMode::Rti,
+                ..Default::default()
+            }),
         ];
         for (k, c) in ctl.into_iter().enumerate() {
             let mut s = Scenario::new(&name, c, amb);
@@ -102,26 +129,54 @@ pub fn scenarios() -> Vec<Scenario> {
         }
     }
     // the PID gains exactly as printed (Table I), to document why the voltage loop is retuned
-    v.push(Scenario::new("ambient_20C", ControllerSpec::Pid(PidSettings::paper_table1()), 20.0));
+    v.push(Scenario::new(
+        "ambient_20C",
+        ControllerSpec::Pid(PidSettings::paper_table1()),
+        20.0,
+    ));
     // Fig. 7: ageing at 20 °C with MPC
-    for (q, rf) in [(1.0, 1.0), (0.95, 1.25), (0.9, 1.5), (0.85, 1.75), (0.8, 2.0)] {
-        let mut s = Scenario::new(&format!("ageing_soh{:.0}", q * 100.0), ControllerSpec::Mpc(MpcSettings::default()), 20.0);
+    for (q, rf) in [
+        (1.0, 1.0),
+        (0.95, 1.25),
+        (0.9, 1.5),
+        (0.85, 1.75),
+        (0.8, 2.0),
+    ] {
+        let mut s = Scenario::new(
+            &format!("ageing_soh{:.0}", q * 100.0),
+            ControllerSpec::Mpc(MpcSettings::default()),
+            20.0,
+        );
         s.capacity_fraction = q;
         s.film_resistance_multiplier = rf;
         v.push(s);
     }
     // charge time against β (the smoothing weight, scaled increments)
     for beta in [0.1, 1.0, 10.0, 100.0] {
-        let mut s = Scenario::new("beta_sweep", ControllerSpec::Mpc(MpcSettings { beta, ..Default::default() }), 20.0);
+        let mut s = Scenario::new(
+            "beta_sweep",
+            ControllerSpec::Mpc(MpcSettings {
+                beta,
+                ..Default::default()
+            }),
+            20.0,
+        );
         s.variant = format!("beta{beta}");
         v.push(s);
     }
     // Fig. 2: 1C charge at 25 °C; current steps at 30 % SOC; ambient steps to −20 / +60 °C with
     // forced convection at 70 % SOC
     let one_c = CellParameters::vtc5a().capacity.nominal_capacity_ah;
-    let base = Action { current_a: one_c, r_out_k_per_w: natural };
+    let base = Action {
+        current_a: one_c,
+        r_out_k_per_w: natural,
+    };
     let mut add = |variant: &str, pulses: Vec<Pulse>, steps: Vec<AmbientStep>| {
-        let mut s = Scenario::new("characterisation", ControllerSpec::Schedule { base, pulses }, 25.0);
+        let mut s = Scenario::new(
+            "characterisation",
+            ControllerSpec::Schedule { base, pulses },
+            25.0,
+        );
         s.variant = variant.into();
         s.soc_start = 0.0;
         s.soc_target = 0.9;
@@ -130,13 +185,31 @@ pub fn scenarios() -> Vec<Scenario> {
     };
     add("baseline", vec![], vec![]);
     for c in [2.0, 4.0, 6.0] {
-        add(&format!("current{c:.0}C"), vec![Pulse { from_soc: 0.3, duration_s: 60.0, current_a: Some(c * one_c), r_out_k_per_w: None }], vec![]);
+        add(
+            &format!("current{c:.0}C"),
+            vec![Pulse {
+                from_soc: 0.3,
+                duration_s: 60.0,
+                current_a: Some(c * one_c),
+                r_out_k_per_w: None,
+            }],
+            vec![],
+        );
     }
     for t in [-20.0, 60.0] {
         add(
             &format!("ambient{t:.0}C"),
-            vec![Pulse { from_soc: 0.7, duration_s: 300.0, current_a: None, r_out_k_per_w: Some(Limits::default().min_r_out_k_per_w) }],
-            vec![AmbientStep { from_soc: 0.7, duration_s: 300.0, ambient_k: t + 273.15 }],
+            vec![Pulse {
+                from_soc: 0.7,
+                duration_s: 300.0,
+                current_a: None,
+                r_out_k_per_w: Some(Limits::default().min_r_out_k_per_w),
+            }],
+            vec![AmbientStep {
+                from_soc: 0.7,
+                duration_s: 300.0,
+                ambient_k: t + 273.15,
+            }],
         );
     }
     v
@@ -161,7 +234,13 @@ impl StepTimes {
         v.sort_by(|a, b| a.total_cmp(b));
         let q = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
         let sum: f64 = v.iter().sum();
-        Self { mean: sum / v.len() as f64, median: q(0.5), p99: q(0.99), max: v[v.len() - 1], total_s: sum / 1e3 }
+        Self {
+            mean: sum / v.len() as f64,
+            median: q(0.5),
+            p99: q(0.99),
+            max: v[v.len() - 1],
+            total_s: sum / 1e3,
+        }
     }
 }
 
@@ -175,10 +254,22 @@ pub struct RunResult {
 }
 
 /// Builds the controller of a scenario on its own prediction model.
-pub fn controller(spec: &ControllerSpec, plant: &Stepper, state: &crate::CellState) -> Result<Box<dyn Controller>, String> {
+pub fn controller(
+    spec: &ControllerSpec,
+    plant: &Stepper,
+    state: &crate::CellState,
+) -> Result<Box<dyn Controller>, String> {
     let predictor = || Predictor::new(plant.clone(), state.clone());
     Ok(match spec {
-        ControllerSpec::Cccv { current_a, r_out_k_per_w } => Box::new(Cccv::new(*current_a, Limits::default().max_voltage_v, *r_out_k_per_w, predictor())?),
+        ControllerSpec::Cccv {
+            current_a,
+            r_out_k_per_w,
+        } => Box::new(Cccv::new(
+            *current_a,
+            Limits::default().max_voltage_v,
+            *r_out_k_per_w,
+            predictor(),
+        )?),
         ControllerSpec::Pid(s) => Box::new(ParallelPid::new(*s)?),
         ControllerSpec::Mpc(s) => Box::new(Mpc::new(*s, predictor())?),
         ControllerSpec::Schedule { base, pulses } => Box::new(Schedule::new(*base, pulses.clone())),
@@ -186,7 +277,11 @@ pub fn controller(spec: &ControllerSpec, plant: &Stepper, state: &crate::CellSta
 }
 
 /// Runs one scenario on the cell `params` (aged as the scenario says) with the plant `grid`.
-pub fn run_scenario(params: &CellParameters, grid: GridSpec, s: &Scenario) -> Result<RunResult, String> {
+pub fn run_scenario(
+    params: &CellParameters,
+    grid: GridSpec,
+    s: &Scenario,
+) -> Result<RunResult, String> {
     let mut p = params.clone();
     p.ageing.capacity_fraction = s.capacity_fraction;
     p.ageing.film_resistance_multiplier = s.film_resistance_multiplier;
@@ -195,17 +290,33 @@ pub fn run_scenario(params: &CellParameters, grid: GridSpec, s: &Scenario) -> Re
     let state = plant.initial_state(s.soc_start, amb)?;
     let mut ctl = controller(&s.controller, &plant, &state)?;
     let spec = ClosedLoopSpec {
-        environment: Environment { ambient_k: amb, steps: s.ambient_steps.clone() },
+        environment: Environment {
+            ambient_k: amb,
+            steps: s.ambient_steps.clone(),
+        },
         soc_target: s.soc_target,
         dt_s: 1.0,
         max_duration_s: 4.0 * 3600.0,
-        initial_action: Action { current_a: 0.0, r_out_k_per_w: Limits::default().max_r_out_k_per_w },
+        initial_action: Action {
+            current_a: 0.0,
+            r_out_k_per_w: Limits::default().max_r_out_k_per_w,
+        },
     };
     let result = run(&mut plant, state, ctl.as_mut(), &spec);
     if !result.all_finite() {
         return Err(format!("{}: non-finite value in the results", s.id()));
     }
-    let ms: Vec<f64> = result.records.iter().skip(1).map(|r| r.controller_ms).collect();
+    let ms: Vec<f64> = result
+        .records
+        .iter()
+        .skip(1)
+        .map(|r| r.controller_ms)
+        .collect();
     let softened_steps = result.records.iter().filter(|r| r.softened).count();
-    Ok(RunResult { scenario: s.clone(), step_ms: StepTimes::of(&ms), softened_steps, result })
+    Ok(RunResult {
+        scenario: s.clone(),
+        step_ms: StepTimes::of(&ms),
+        softened_steps,
+        result,
+    })
 }

@@ -436,12 +436,14 @@ impl Mpc {
         let mut info = ControlInfo::default();
         let mu = st.slack_linear_weight * 2.0;
         let mut slacks = vec![];
+        // the linearisation at z; a line-search trial at the full step is computed with its
+        // tangents so that, when accepted, it is the next iteration's linearisation
+        let mut lin = self
+            .predict(&z, ambient_k, true)
+            .map_err(|e| e.to_string())?;
         for it in 0..st.sqp_max_iterations {
             self.last_iterations = it + 1;
-            let p = self
-                .predict(&z, ambient_k, true)
-                .map_err(|e| e.to_string())?;
-            let (zq, s) = self.qp(&z, &p, prev, bias)?;
+            let (zq, s) = self.qp(&z, &lin, prev, bias)?;
             info.qp_solves += 1;
             slacks = s;
             if st.mode == MpcMode::Rti {
@@ -449,39 +451,42 @@ impl Mpc {
                 break;
             }
             // merit line search on the nonlinear prediction
-            let merit0 = self.cost(&z, prev) + mu * self.violation(&p, bias).0;
+            let merit0 = self.cost(&z, prev) + mu * self.violation(&lin, bias).0;
             let mut alpha = 1.0;
             let mut accepted = None;
-            for _ in 0..6 {
+            for k in 0..6 {
                 let zt: Vec<f64> = z
                     .iter()
                     .zip(&zq)
                     .map(|(a, b)| a + alpha * (b - a))
                     .collect();
-                if let Ok(pt) = self.predict(&zt, ambient_k, false) {
+                if let Ok(pt) = self.predict(&zt, ambient_k, k == 0) {
                     let m = self.cost(&zt, prev) + mu * self.violation(&pt, bias).0;
                     if m <= merit0 + 1e-12 {
-                        accepted = Some(zt);
+                        accepted = Some((zt, pt, k == 0));
                         break;
                     }
                 }
                 alpha *= 0.5;
             }
-            let step = match accepted {
-                Some(zt) => {
-                    let d = zt
-                        .iter()
-                        .zip(&z)
-                        .map(|(a, b)| (a - b).abs())
-                        .fold(0.0, f64::max);
-                    z = zt;
-                    d
-                }
-                None => 0.0,
+            let Some((zt, pt, has_tangents)) = accepted else {
+                break;
             };
+            let step = zt
+                .iter()
+                .zip(&z)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            z = zt;
             if step < st.sqp_tolerance {
                 break;
             }
+            lin = if has_tangents {
+                pt
+            } else {
+                self.predict(&z, ambient_k, true)
+                    .map_err(|e| e.to_string())?
+            };
         }
         info.max_slack = slacks.iter().cloned().fold(0.0, f64::max);
         info.softened = info.max_slack > 1e-4;

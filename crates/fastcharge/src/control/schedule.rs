@@ -24,7 +24,11 @@ pub struct Schedule {
 impl Schedule {
     pub fn new(base: Action, pulses: Vec<Pulse>) -> Self {
         let started = vec![None; pulses.len()];
-        Self { base, pulses, started }
+        Self {
+            base,
+            pulses,
+            started,
+        }
     }
 }
 
@@ -33,7 +37,11 @@ impl Controller for Schedule {
         "schedule"
     }
 
-    fn control(&mut self, m: &Measurement, _dt_s: f64) -> Result<(Action, ControlInfo), ModelError> {
+    fn control(
+        &mut self,
+        m: &Measurement,
+        _dt_s: f64,
+    ) -> Result<(Action, ControlInfo), ModelError> {
         let mut a = self.base;
         for (k, p) in self.pulses.iter().enumerate() {
             if self.started[k].is_none() && m.outputs.soc >= p.from_soc {
