@@ -413,14 +413,12 @@ impl Mpc {
         let (imax, rmax) = self.scale();
         let l = st.limits;
         let mut z = if self.warm && self.warm_start {
-            // shift by one fine interval; the first coarse value enters the fine part
+            // shift the fine part by one interval (its last value repeated); the coarse
+            // intervals move by 1/15 of their length and are kept
             let mut w = self.z.clone();
             for part in [0, nh] {
                 for n in 0..st.n_fine.saturating_sub(1) {
                     w[part + n] = self.z[part + n + 1];
-                }
-                if st.n_fine >= 1 && st.n_coarse >= 1 {
-                    w[part + st.n_fine - 1] = self.z[part + st.n_fine];
                 }
             }
             w

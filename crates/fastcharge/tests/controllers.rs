@@ -1,0 +1,295 @@
+//! Controllers on the plant: the SQP against a known optimum, limits kept, warm start, an
+//! end-to-end scenario, bad settings named.
+use fastcharge::closed_loop::{run, ClosedLoopSpec, Environment};
+use fastcharge::control::cccv::Cccv;
+use fastcharge::control::mpc::{Mpc, MpcMode, MpcSettings};
+use fastcharge::control::{Action, Controller, Limits, Measurement, Predictor};
+use fastcharge::paper::{run_scenario, ControllerSpec, Scenario};
+use fastcharge::{CellParameters, CellState, GridSpec, Inputs, Model, Stepper, ThermalMode};
+
+fn plant() -> Stepper {
+    Stepper::new(
+        Model::new(
+            CellParameters::vtc5a(),
+            GridSpec::paper(),
+            ThermalMode::TwoNode,
+        )
+        .unwrap(),
+    )
+}
+
+/// A plant state after `secs` at 10 A from `soc` (20 °C, natural convection).
+fn warmed(st: &mut Stepper, soc: f64, secs: usize) -> CellState {
+    let mut s = st.initial_state(soc, 293.15).unwrap();
+    let u = Inputs {
+        current_a: 10.0,
+        r_out_k_per_w: 14.0,
+        ambient_k: 293.15,
+    };
+    for _ in 0..secs {
+        s = st.step(&s, &u, 1.0).unwrap().0;
+    }
+    s
+}
+
+fn measurement(st: &Stepper, s: &CellState, last: Action) -> Measurement {
+    let u = Inputs {
+        current_a: last.current_a,
+        r_out_k_per_w: last.r_out_k_per_w,
+        ambient_k: 293.15,
+    };
+    Measurement {
+        time_s: 0.0,
+        outputs: st.outputs(&s.x, &u),
+        last_action: last,
+        ambient_k: 293.15,
+    }
+}
+
+/// With one 1 s interval and no smoothing, the optimum is the largest current that keeps
+/// φ⁻(end) ≥ φ⁻_lim (the binding limit here): found independently by bisection on the same
+/// prediction model, the SQP must agree.
+#[test]
+fn sqp_finds_the_known_optimum() {
+    let mut st = plant();
+    let s = warmed(&mut st, 0.55, 60);
+    let limits = Limits {
+        max_voltage_v: 4.5,
+        max_core_temperature_k: 400.0,
+        ..Limits::default()
+    };
+    let settings = MpcSettings {
+        n_fine: 1,
+        n_coarse: 0,
+        beta: 0.0,
+        gamma: 0.0,
+        limits,
+        voltage_bias_correction: false,
+        ..Default::default()
+    };
+    let last = Action {
+        current_a: 10.0,
+        r_out_k_per_w: 14.0,
+    };
+    let mut mpc = Mpc::new(settings, Predictor::new(st.clone(), s.clone())).unwrap();
+    let (a, info) = mpc.control(&measurement(&st, &s, last), 1.0).unwrap();
+    assert!(!info.softened);
+    // bisection on φ⁻(i) − φ_lim at the end of the interval (R_out does not matter in 1 s)
+    let phi = |st: &mut Stepper, i: f64| {
+        let u = Inputs {
+            current_a: i,
+            r_out_k_per_w: a.r_out_k_per_w,
+            ambient_k: 293.15,
+        };
+        st.step_discrete(&s, &u, 1.0).unwrap().1.anode_potential_v
+    };
+    let (mut lo, mut hi) = (0.0, 15.0);
+    assert!(
+        phi(&mut st, hi) < limits.min_anode_potential_v,
+        "the limit must bind for this test"
+    );
+    for _ in 0..50 {
+        let mid = 0.5 * (lo + hi);
+        if phi(&mut st, mid) >= limits.min_anode_potential_v {
+            lo = mid
+        } else {
+            hi = mid
+        }
+    }
+    println!(
+        "SQP {:.6} A, bisection {lo:.6} A, {} SQP iterations",
+        a.current_a, mpc.last_iterations
+    );
+    assert!(
+        (a.current_a - lo).abs() < 1e-3,
+        "SQP {} A vs bisection {lo} A",
+        a.current_a
+    );
+}
+
+/// MPC on the plant over a charge through the anode-potential and thermal limits keeps every
+/// limit within the tolerances (1 mV, 1 mV, 0.1 K).
+#[test]
+fn mpc_keeps_the_limits_on_the_plant() {
+    let mut st = plant();
+    let s = st.initial_state(0.35, 303.15).unwrap();
+    for mode in [MpcMode::Sqp, MpcMode::Rti] {
+        let mut mpc = Mpc::new(
+            MpcSettings {
+                mode,
+                ..Default::default()
+            },
+            Predictor::new(st.clone(), s.clone()),
+        )
+        .unwrap();
+        let spec = ClosedLoopSpec {
+            environment: Environment::constant(303.15),
+            soc_target: 0.6,
+            dt_s: 1.0,
+            max_duration_s: 1200.0,
+            initial_action: Action {
+                current_a: 0.0,
+                r_out_k_per_w: 14.0,
+            },
+        };
+        let r = run(&mut st.clone(), s.clone(), &mut mpc, &spec);
+        let sm = r.summary();
+        println!(
+            "{mode:?}: {:.0} s, min phi {:.2} mV, max U {:.4} V, max Tc {:.2} °C",
+            sm.charge_time_s,
+            sm.min_anode_potential_v * 1e3,
+            sm.max_voltage_v,
+            sm.max_core_temperature_k - 273.15
+        );
+        assert!(
+            matches!(sm.end_reason, fastcharge::sim::EndReason::SocTarget { .. }),
+            "{}",
+            sm.end_reason_text
+        );
+        assert!(
+            sm.min_anode_potential_v >= 0.044,
+            "{mode:?}: phi {}",
+            sm.min_anode_potential_v
+        );
+        assert!(sm.max_voltage_v <= 4.201);
+        assert!(sm.max_core_temperature_k <= 318.25);
+        // and it is not trivially safe: it charges near the limits
+        assert!(
+            sm.min_anode_potential_v < 0.047 || sm.max_core_temperature_k > 317.0,
+            "no limit was approached"
+        );
+    }
+}
+
+/// Warm starting from the shifted previous plan needs fewer SQP iterations than a cold start.
+#[test]
+fn warm_start_lowers_iterations() {
+    let mut st = plant();
+    let s = warmed(&mut st, 0.5, 30);
+    let mut total = [0usize; 2];
+    for (k, warm) in [true, false].into_iter().enumerate() {
+        let mut mpc = Mpc::new(
+            MpcSettings::default(),
+            Predictor::new(st.clone(), s.clone()),
+        )
+        .unwrap();
+        mpc.warm_start = warm;
+        let mut state = s.clone();
+        let mut last = Action {
+            current_a: 10.0,
+            r_out_k_per_w: 14.0,
+        };
+        let mut plant = st.clone();
+        for t in 0..80 {
+            let u = Inputs {
+                current_a: last.current_a,
+                r_out_k_per_w: last.r_out_k_per_w,
+                ambient_k: 293.15,
+            };
+            let m = Measurement {
+                time_s: t as f64,
+                outputs: plant.outputs(&state.x, &u),
+                last_action: last,
+                ambient_k: 293.15,
+            };
+            let (a, info) = mpc.control(&m, 1.0).unwrap();
+            total[k] += info.qp_solves;
+            let u = Inputs {
+                current_a: a.current_a,
+                r_out_k_per_w: a.r_out_k_per_w,
+                ambient_k: 293.15,
+            };
+            state = plant.step(&state, &u, 1.0).unwrap().0;
+            last = a;
+        }
+    }
+    println!(
+        "SQP iterations over 80 steps: warm {} vs cold {}",
+        total[0], total[1]
+    );
+    assert!(
+        total[0] < total[1],
+        "warm {} vs cold {}",
+        total[0],
+        total[1]
+    );
+}
+
+/// A short end-to-end scenario through the study's runner.
+#[test]
+fn short_scenario_end_to_end() {
+    let s = Scenario {
+        scenario: "test".into(),
+        variant: String::new(),
+        controller: ControllerSpec::Mpc(MpcSettings::default()),
+        ambient_c: 20.0,
+        soc_start: 0.5,
+        soc_target: 0.55,
+        capacity_fraction: 0.9,
+        film_resistance_multiplier: 1.5,
+        ambient_steps: vec![],
+        paper_charge_time_s: None,
+    };
+    let r = run_scenario(&CellParameters::vtc5a(), GridSpec::paper(), &s).unwrap();
+    let sm = r.result.summary();
+    assert!(matches!(
+        sm.end_reason,
+        fastcharge::sim::EndReason::SocTarget { .. }
+    ));
+    assert!(r.step_ms.median > 0.0 && r.step_ms.max >= r.step_ms.median);
+    assert!(sm.mean_current_a > 3.0, "{}", sm.mean_current_a);
+    assert!(sm.min_anode_potential_v >= 0.044);
+}
+
+#[test]
+fn bad_controller_settings_are_named() {
+    let st = plant();
+    let s = st.initial_state(0.5, 293.15).unwrap();
+    let p = || Predictor::new(st.clone(), s.clone());
+    let cases: Vec<(MpcSettings, &str)> = vec![
+        (
+            MpcSettings {
+                n_fine: 0,
+                ..Default::default()
+            },
+            "mpc.n_fine",
+        ),
+        (
+            MpcSettings {
+                beta: -1.0,
+                ..Default::default()
+            },
+            "mpc.beta",
+        ),
+        (
+            MpcSettings {
+                dt_coarse_s: 0.5,
+                ..Default::default()
+            },
+            "mpc.dt_coarse_s",
+        ),
+        (
+            MpcSettings {
+                sqp_tolerance: 0.0,
+                ..Default::default()
+            },
+            "mpc.sqp_tolerance",
+        ),
+        (
+            MpcSettings {
+                limits: Limits {
+                    max_r_out_k_per_w: 1.0,
+                    ..Limits::default()
+                },
+                ..Default::default()
+            },
+            "limits.max_r_out_k_per_w",
+        ),
+    ];
+    for (settings, field) in cases {
+        let e = Mpc::new(settings, p()).unwrap_err();
+        assert!(e.contains(field) && e.contains("value"), "{e}");
+    }
+    let e = Cccv::new(f64::NAN, 4.2, 14.0, p()).unwrap_err();
+    assert!(e.contains("cccv.current_a"), "{e}");
+}
