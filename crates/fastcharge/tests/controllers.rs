@@ -111,7 +111,7 @@ fn sqp_finds_the_known_optimum() {
 /// limit within the tolerances (1 mV, 1 mV, 0.1 K).
 #[test]
 fn mpc_keeps_the_limits_on_the_plant() {
-    let mut st = plant();
+    let st = plant();
     let s = st.initial_state(0.35, 303.15).unwrap();
     for mode in [MpcMode::Sqp, MpcMode::Rti] {
         let mut mpc = Mpc::new(
