@@ -346,6 +346,10 @@ fn figures(runs: &[RunResult], out: &Path) -> Result<()> {
     .enumerate()
     {
         if let Some(r) = pick(runs, "characterisation", "schedule", v) {
+            // from 5 % SOC on: the first minutes' high anode potential would flatten the plot
+            let mut r = r.clone();
+            r.result.records.retain(|p| p.outputs.soc >= 0.05);
+            let r = &r;
             let c = COLORS[k % 8];
             panels[0]
                 .series

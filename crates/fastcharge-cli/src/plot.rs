@@ -234,6 +234,13 @@ where
             }
         })
         .y_desc(y_label)
+        .y_label_formatter(&|v| {
+            if *v >= 1.0 {
+                format!("{v:.0}")
+            } else {
+                format!("{v:.0e}")
+            }
+        })
         .draw()
         .map_err(|e| anyhow!("{e:?}"))?;
     let ns = series.len() as f64;
