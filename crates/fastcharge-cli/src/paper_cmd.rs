@@ -75,8 +75,8 @@ fn violations(r: &RunResult) -> String {
 }
 
 fn summary_tables(runs: &[RunResult], wall: f64) -> (String, String) {
-    let mut csv = String::from("scenario,controller,variant,ambient_C,charge_time_s,min_anode_potential_V,max_voltage_V,max_core_temperature_C,mean_current_A,step_ms_mean,step_ms_median,step_ms_p99,step_ms_max,softened_steps,paper_charge_time_s,end_reason,limit_violations\n");
-    let mut md = String::from("| scenario | controller | variant | ambient [°C] | charge time [s] | min φ⁻ [mV] | max U [V] | max T_c [°C] | mean I [A] | step ms mean / median / p99 / max | softened | paper [s] | limits broken |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+    let mut csv = String::from("scenario,controller,variant,ambient_C,charge_time_s,min_anode_potential_V,max_voltage_V,max_core_temperature_C,mean_current_A,step_ms_mean,step_ms_median,step_ms_p99,step_ms_max,softened_steps,qp_solves_mean,sqp_capped_steps,paper_charge_time_s,end_reason,limit_violations\n");
+    let mut md = String::from("| scenario | controller | variant | ambient [°C] | charge time [s] | min φ⁻ [mV] | max U [V] | max T_c [°C] | mean I [A] | step ms mean / median / p99 / max | softened | QPs per step (capped) | paper [s] | limits broken |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     for r in runs {
         let s = r.result.summary();
         let t = r.step_ms;
@@ -93,7 +93,7 @@ fn summary_tables(runs: &[RunResult], wall: f64) -> (String, String) {
             format!("not reached ({})", s.end_reason_text)
         };
         csv.push_str(&format!(
-            "{},{},{},{},{},{:.5},{:.5},{:.3},{:.3},{:.4},{:.4},{:.4},{:.4},{},{},{},\"{}\"\n",
+            "{},{},{},{},{},{:.5},{:.5},{:.3},{:.3},{:.4},{:.4},{:.4},{:.4},{},{:.2},{},{},{},\"{}\"\n",
             r.scenario.scenario,
             r.scenario.controller.label(),
             r.scenario.variant,
@@ -112,12 +112,14 @@ fn summary_tables(runs: &[RunResult], wall: f64) -> (String, String) {
             t.p99,
             t.max,
             r.softened_steps,
+            r.qp_solves_mean,
+            r.sqp_capped_steps,
             paper,
             s.end_reason_text,
             viol
         ));
         md.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {:.1} | {:.4} | {:.2} | {:.2} | {:.3} / {:.3} / {:.3} / {:.3} | {} | {} | {} |\n",
+            "| {} | {} | {} | {} | {} | {:.1} | {:.4} | {:.2} | {:.2} | {:.3} / {:.3} / {:.3} / {:.3} | {} | {:.2} ({}) | {} | {} |\n",
             r.scenario.scenario,
             r.scenario.controller.label(),
             r.scenario.variant,
@@ -132,6 +134,8 @@ fn summary_tables(runs: &[RunResult], wall: f64) -> (String, String) {
             t.p99,
             t.max,
             r.softened_steps,
+            r.qp_solves_mean,
+            r.sqp_capped_steps,
             paper,
             viol
         ));

@@ -84,6 +84,7 @@ pub fn run(
         outputs: y,
         controller_ms: 0.0,
         softened: false,
+        qp_solves: 0,
     }];
     let end = loop {
         if y.soc >= spec.soc_target {
@@ -143,6 +144,7 @@ pub fn run(
             outputs: y,
             controller_ms: ms,
             softened: info.softened,
+            qp_solves: info.qp_solves as u32,
         });
     };
     SimulationResult { records, end }

@@ -251,6 +251,10 @@ pub struct RunResult {
     pub result: SimulationResult,
     pub step_ms: StepTimes,
     pub softened_steps: usize,
+    /// Mean QPs per control step (SQP iterations for the MPC).
+    pub qp_solves_mean: f64,
+    /// Steps where the SQP stopped at its iteration cap before the step tolerance.
+    pub sqp_capped_steps: usize,
 }
 
 /// Builds the controller of a scenario on its own prediction model.
@@ -313,10 +317,21 @@ pub fn run_scenario(
         .map(|r| r.controller_ms)
         .collect();
     let softened_steps = result.records.iter().filter(|r| r.softened).count();
+    let qp: Vec<u32> = result.records.iter().skip(1).map(|r| r.qp_solves).collect();
+    let qp_solves_mean = qp.iter().map(|&q| q as f64).sum::<f64>() / qp.len().max(1) as f64;
+    let sqp_capped_steps = match &s.controller {
+        ControllerSpec::Mpc(m) if m.mode == MpcMode::Sqp => qp
+            .iter()
+            .filter(|&&q| q as usize >= m.sqp_max_iterations)
+            .count(),
+        _ => 0,
+    };
     Ok(RunResult {
         scenario: s.clone(),
         step_ms: StepTimes::of(&ms),
         softened_steps,
+        qp_solves_mean,
+        sqp_capped_steps,
         result,
     })
 }

@@ -121,6 +121,8 @@ pub struct Record {
     pub controller_ms: f64,
     /// The controller softened an output constraint for this interval.
     pub softened: bool,
+    /// QPs the controller solved for this interval (MPC SQP iterations; 0 otherwise).
+    pub qp_solves: u32,
 }
 
 /// Why a run ended.
@@ -194,6 +196,7 @@ pub fn simulate(stepper: &mut Stepper, spec: &SimulationSpec) -> Result<Simulati
         outputs: stepper.outputs(&state.x, &u),
         controller_ms: 0.0,
         softened: false,
+        qp_solves: 0,
     }];
     if let Protocol::ConstantCurrent { .. } = spec.protocol {
         let end =
@@ -294,6 +297,7 @@ fn constant_current_dense(
                     outputs: y,
                     controller_ms: 0.0,
                     softened: false,
+                    qp_solves: 0,
                 });
                 if let Some(target) = spec.until_soc {
                     if y.soc >= target {
@@ -372,6 +376,7 @@ fn simulate_profile(
                 outputs: s.outputs,
                 controller_ms: 0.0,
                 softened: false,
+                qp_solves: 0,
             })
             .collect(),
         end: reason,

@@ -73,7 +73,9 @@ impl Default for MpcSettings {
             beta: 10.0,
             gamma: 1e-3,
             mode: MpcMode::Sqp,
-            sqp_max_iterations: 20,
+            // a real-time cap: 99 % of the steps converge in fewer (summary column
+            // `sqp_capped_steps` counts the others)
+            sqp_max_iterations: 12,
             sqp_tolerance: 1e-5,
             slack_linear_weight: 100.0,
             slack_quadratic_weight: 1e4,
