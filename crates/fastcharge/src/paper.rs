@@ -134,6 +134,17 @@ pub fn scenarios() -> Vec<Scenario> {
         ControllerSpec::Pid(PidSettings::paper_table1()),
         20.0,
     ));
+    // a PID that starts cooling only 1 K below the limit (the paper's "reactive" PID): how much
+    // of the MPC's advantage is the PID's thermal target
+    for amb in [20.0, 35.0] {
+        let pid = PidSettings {
+            core_temperature_target_k: 273.15 + 44.0,
+            ..PidSettings::default()
+        };
+        let mut s = Scenario::new(&format!("ambient_{amb:.0}C"), ControllerSpec::Pid(pid), amb);
+        s.variant = "target44C".into();
+        v.push(s);
+    }
     // Fig. 7: ageing at 20 °C with MPC
     for (q, rf) in [
         (1.0, 1.0),
