@@ -293,3 +293,42 @@ fn bad_controller_settings_are_named() {
     let e = Cccv::new(f64::NAN, 4.2, 14.0, p()).unwrap_err();
     assert!(e.contains("cccv.current_a"), "{e}");
 }
+
+/// When no input can satisfy the output constraints the MPC softens them, records it, and still
+/// returns a safe, finite action inside the input bounds.
+#[test]
+fn infeasible_limits_are_softened_with_a_safe_action() {
+    let mut st = plant();
+    let s = warmed(&mut st, 0.5, 30);
+    // φ⁻ ≥ 0.5 V cannot hold at any current
+    let limits = Limits {
+        min_anode_potential_v: 0.5,
+        ..Limits::default()
+    };
+    let mut mpc = Mpc::new(
+        MpcSettings {
+            limits,
+            ..Default::default()
+        },
+        Predictor::new(st.clone(), s.clone()),
+    )
+    .unwrap();
+    let (a, info) = mpc
+        .control(
+            &measurement(
+                &st,
+                &s,
+                Action {
+                    current_a: 10.0,
+                    r_out_k_per_w: 14.0,
+                },
+            ),
+            1.0,
+        )
+        .unwrap();
+    assert!(info.softened && info.max_slack > 1.0, "{info:?}");
+    assert!(a.current_a.is_finite() && (0.0..=15.0).contains(&a.current_a));
+    assert!((4.2..=14.0).contains(&a.r_out_k_per_w));
+    // the least-violating action is to stop charging quickly (within the smoothing allowed)
+    assert!(a.current_a < 10.0, "{}", a.current_a);
+}
