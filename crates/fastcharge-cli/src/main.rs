@@ -35,6 +35,10 @@ enum Command {
         /// Output directory.
         #[arg(long, default_value = "out/paper")]
         out: PathBuf,
+        /// Runs in parallel (default: one per core). With --jobs 1 the per-step controller
+        /// timings are not disturbed by a second run sharing the cores.
+        #[arg(long)]
+        jobs: Option<usize>,
     },
     /// Simulate a charge (constant current, CCCV or a current profile) and write
     /// timeseries.csv, summary.json and plot.png into --out.
@@ -123,9 +127,8 @@ struct ValidateArgs {
 fn main() {
     let cli = Cli::parse();
     let r = match cli.command {
-        Command::Paper { cell, out } => {
-            load_cell(&cell).and_then(|p| paper_cmd::run_paper(&p, parse_grid(&cell.grid)?, &out))
-        }
+        Command::Paper { cell, out, jobs } => load_cell(&cell)
+            .and_then(|p| paper_cmd::run_paper(&p, parse_grid(&cell.grid)?, &out, jobs)),
         Command::Simulate(a) => run_simulate(a),
         Command::Validate(a) => output::run_validate(
             &a.reference,

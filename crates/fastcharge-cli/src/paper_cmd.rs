@@ -14,7 +14,22 @@ use plotters::style::RGBColor;
 use rayon::prelude::*;
 use std::path::Path;
 
-pub fn run_paper(params: &CellParameters, grid: GridSpec, out: &Path) -> Result<()> {
+pub fn run_paper(
+    params: &CellParameters,
+    grid: GridSpec,
+    out: &Path,
+    jobs: Option<usize>,
+) -> Result<()> {
+    if jobs == Some(0) {
+        anyhow::bail!("--jobs: value 0 (allowed: ≥ 1)");
+    }
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(jobs.unwrap_or(0))
+        .build()?;
+    pool.install(|| run_all(params, grid, out))
+}
+
+fn run_all(params: &CellParameters, grid: GridSpec, out: &Path) -> Result<()> {
     let list = scenarios();
     let pb = ProgressBar::new(list.len() as u64);
     pb.set_style(
