@@ -147,29 +147,9 @@ fn fail(e: anyhow::Error) -> ! {
     std::process::exit(2)
 }
 
-/// Parses `--grid`.
+/// Parses `--grid` (see [`GridSpec::parse`]).
 pub fn parse_grid(s: &str) -> Result<GridSpec> {
-    let g = match s {
-        "tum" => GridSpec::tum(),
-        "converged" | "default" => GridSpec::converged(),
-        "paper" => GridSpec::paper(),
-        _ => {
-            let v: Vec<usize> = s
-                .split(',')
-                .map(|x| x.trim().parse::<usize>())
-                .collect::<Result<_, _>>()
-                .map_err(|_| anyhow!("--grid: value {s:?} (allowed: tum, converged, paper, or NR,NXN,NXS,NXP as positive integers)"))?;
-            if v.len() != 4 {
-                bail!(
-                    "--grid: value {s:?} has {} numbers (allowed: 4, NR,NXN,NXS,NXP)",
-                    v.len()
-                );
-            }
-            GridSpec::finite_volume(v[0], v[1], v[2], v[3])
-        }
-    };
-    g.validate().map_err(|e| anyhow!("--{e}"))?;
-    Ok(g)
+    GridSpec::parse(s).map_err(|e| anyhow!("--{e}"))
 }
 
 /// Loads `--cell`.

@@ -88,6 +88,32 @@ impl GridSpec {
         }
     }
 
+    /// Parses a grid name: `tum`, `converged` (or `default`), `paper`, or `NR,NXN,NXS,NXP`
+    /// interval counts for uniform finite volumes. Errors name the value and what is allowed.
+    pub fn parse(s: &str) -> Result<Self, String> {
+        let g = match s {
+            "tum" => Self::tum(),
+            "converged" | "default" => Self::converged(),
+            "paper" => Self::paper(),
+            _ => {
+                let v: Vec<usize> = s
+                    .split(',')
+                    .map(|x| x.trim().parse::<usize>())
+                    .collect::<Result<_, _>>()
+                    .map_err(|_| format!("grid: value {s:?} (allowed: tum, converged, paper, or NR,NXN,NXS,NXP as positive integers)"))?;
+                if v.len() != 4 {
+                    return Err(format!(
+                        "grid: value {s:?} has {} numbers (allowed: 4, NR,NXN,NXS,NXP)",
+                        v.len()
+                    ));
+                }
+                Self::finite_volume(v[0], v[1], v[2], v[3])
+            }
+        };
+        g.validate()?;
+        Ok(g)
+    }
+
     /// The same grid with every spacing halved (geometric radial ratio → its square root):
     /// the reference of a grid-convergence check.
     pub fn halved(&self) -> Self {

@@ -1,0 +1,113 @@
+"""fastcharge: degradation-aware fast charging of Li-ion cells.
+
+SPMe + two-node thermal model of the Sony/Murata VTC5A (or your own parameter set), a cell you
+step from your own controller, and the CCCV / MIMO PID / MPC controllers of Fabry et al.
+SI units everywhere (A, V, K, s, W; SOC as a fraction); current > 0 charges; temperatures
+given in degrees Celsius are named ``*_c``.
+
+>>> import fastcharge
+>>> cell = fastcharge.Cell(soc=0.1, ambient_c=20.0)
+>>> y = cell.step(current_a=6.0, r_out_k_per_w=14.0, dt_s=1.0)
+>>> round(y["soc"], 4) > 0.1
+True
+"""
+
+from __future__ import annotations
+
+from typing import Any, Dict, Optional, Tuple
+
+import numpy as np
+
+from ._core import Cell, Parameters, _charge, _simulate
+
+__all__ = ["Cell", "Parameters", "Result", "simulate", "charge", "vtc5a"]
+
+#: Time-series columns of a result, with their units in the names.
+COLUMNS = (
+    "time_s",
+    "current_a",
+    "voltage_v",
+    "anode_potential_v",
+    "core_temperature_k",
+    "surface_temperature_k",
+    "soc",
+    "r_out_k_per_w",
+    "heat_w",
+    "controller_ms",
+)
+
+
+def vtc5a() -> Parameters:
+    """The built-in Sony/Murata US18650VTC5A parameter set (Wassiliadis et al. 2022)."""
+    return Parameters.vtc5a()
+
+
+class Result:
+    """A finished run: every column of ``COLUMNS`` as a numpy array attribute, plus
+    ``summary`` (end reason, charge time in s, extremes, and for ``charge`` the controller's
+    compute time per step in ms)."""
+
+    def __init__(self, raw: Dict[str, Any]):
+        self.summary: Dict[str, Any] = raw["summary"]
+        for c in COLUMNS:
+            setattr(self, c, np.asarray(raw[c], dtype=float))
+
+    def __len__(self) -> int:
+        return len(self.time_s)
+
+    def __repr__(self) -> str:
+        s = self.summary
+        return (
+            f"Result({s['end_reason_text']}, charge time {s['charge_time_s']:.0f} s, "
+            f"SOC {s['soc_start']:.3f} -> {s['soc_end']:.3f})"
+        )
+
+    def to_pandas(self):
+        """The columns as a ``pandas.DataFrame`` (needs pandas)."""
+        import pandas as pd
+
+        return pd.DataFrame({c: getattr(self, c) for c in COLUMNS})
+
+
+def simulate(
+    current_a: Optional[float] = None,
+    cccv: Optional[Tuple[float, float]] = None,
+    profile: Optional[str] = None,
+    parameters: Optional[Parameters] = None,
+    grid: str = "converged",
+    soc_start: float = 0.1,
+    ambient_c: float = 20.0,
+    r_out_k_per_w: float = 14.0,
+    measured_surface_temperature: bool = False,
+    until_soc: Optional[float] = None,
+    until_voltage_v: Optional[float] = None,
+    duration_s: Optional[float] = None,
+) -> Result:
+    """Open-loop simulation, as ``fastcharge simulate``: a constant current (A), CCCV
+    ``(A, V)`` or a profile CSV (``time_s,current_A[,T_surf_C]``). Raises ``ValueError``
+    naming the bad field."""
+    return Result(
+        _simulate(
+            current_a=current_a,
+            cccv=cccv,
+            profile=profile,
+            parameters=parameters,
+            grid=grid,
+            soc_start=soc_start,
+            ambient_c=ambient_c,
+            r_out_k_per_w=r_out_k_per_w,
+            measured_surface_temperature=measured_surface_temperature,
+            until_soc=until_soc,
+            until_voltage_v=until_voltage_v,
+            duration_s=duration_s,
+        )
+    )
+
+
+def charge(controller: str = "mpc", **settings: Any) -> Result:
+    """Closed-loop charge with one of the paper's controllers, ``"cccv"``, ``"pid"`` or
+    ``"mpc"``. Settings (keyword, SI unless ``_c``): ``parameters``, ``grid``, ``ambient_c``,
+    ``soc_start``, ``soc_target``; CCCV ``current_a``, ``r_out_k_per_w``; MPC ``mode``
+    (``"sqp"``/``"rti"``), ``beta``, ``gamma``, ``n_fine``, ``n_coarse``, ``dt_coarse_s``;
+    PID ``core_temperature_target_c``."""
+    return Result(_charge(controller, **settings))

@@ -1,0 +1,557 @@
+//! `fastcharge._core`: the Python bindings. The pure-Python package `fastcharge` wraps these
+//! in numpy-backed results; see `python/fastcharge/__init__.py` and the type stubs.
+//!
+//! Errors become `ValueError` (bad input: the message names the field, value and range) or
+//! `RuntimeError` (the model cannot continue: stoichiometry, electrolyte, solver).
+
+use fastcharge::closed_loop::{run, ClosedLoopSpec, Environment};
+use fastcharge::control::cccv::Cccv;
+use fastcharge::control::mpc::{Mpc, MpcMode, MpcSettings};
+use fastcharge::control::pid::{ParallelPid, PidSettings};
+use fastcharge::control::{Action, Controller, Limits, Predictor};
+use fastcharge::model::{Inputs, ModelError, Outputs};
+use fastcharge::profile::Profile;
+use fastcharge::sim::{simulate as run_simulation, Protocol, SimulationResult, SimulationSpec};
+use fastcharge::{CellParameters, CellState, GridSpec, Model, Stepper, ThermalMode};
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList};
+
+fn value_error(e: impl std::fmt::Display) -> PyErr {
+    PyValueError::new_err(e.to_string())
+}
+
+fn model_error(e: ModelError) -> PyErr {
+    match e {
+        // an input check failure is the caller's bad value
+        ModelError::Solver(m) if m.starts_with("input ") => PyValueError::new_err(m),
+        e => PyRuntimeError::new_err(e.to_string()),
+    }
+}
+
+/// A cell parameter set. Fields are addressed by their dotted TOML path with the unit in the
+/// name, e.g. `"negative.thickness_m"`, `"thermal.r_in_k_per_w"`, `"ageing.capacity_fraction"`.
+#[pyclass(name = "Parameters", module = "fastcharge")]
+#[derive(Clone)]
+struct PyParameters {
+    inner: CellParameters,
+}
+
+#[pymethods]
+impl PyParameters {
+    /// The built-in Sony/Murata US18650VTC5A set (Wassiliadis et al. 2022).
+    #[staticmethod]
+    fn vtc5a() -> Self {
+        Self {
+            inner: CellParameters::vtc5a(),
+        }
+    }
+
+    /// Loads and validates a TOML file.
+    #[staticmethod]
+    fn from_toml(path: &str) -> PyResult<Self> {
+        CellParameters::load(std::path::Path::new(path))
+            .map(|inner| Self { inner })
+            .map_err(value_error)
+    }
+
+    /// Parses and validates TOML text.
+    #[staticmethod]
+    fn from_toml_str(text: &str) -> PyResult<Self> {
+        CellParameters::from_toml_str(text, "<string>")
+            .map(|inner| Self { inner })
+            .map_err(value_error)
+    }
+
+    /// The set as TOML text (round trip exact).
+    fn to_toml(&self) -> PyResult<String> {
+        self.inner.to_toml_string().map_err(value_error)
+    }
+
+    /// The value at a dotted path (numbers, strings, lists, tables as dicts).
+    fn get<'py>(&self, py: Python<'py>, field: &str) -> PyResult<Bound<'py, PyAny>> {
+        let v = serde_json::to_value(&self.inner).map_err(value_error)?;
+        let mut cur = &v;
+        for part in field.split('.') {
+            cur = cur.get(part).ok_or_else(|| {
+                PyValueError::new_err(format!("parameter {field:?}: no such field"))
+            })?;
+        }
+        json_to_py(py, cur)
+    }
+
+    /// Sets a numeric field and re-validates the whole set (the error names field, value and
+    /// allowed range; the set is unchanged on error).
+    fn set(&mut self, field: &str, value: f64) -> PyResult<()> {
+        let mut v = serde_json::to_value(&self.inner).map_err(value_error)?;
+        let mut cur = &mut v;
+        for part in field.split('.') {
+            cur = cur.get_mut(part).ok_or_else(|| {
+                PyValueError::new_err(format!("parameter {field:?}: no such field"))
+            })?;
+        }
+        if !cur.is_number() {
+            return Err(PyValueError::new_err(format!(
+                "parameter {field:?} is not a number (set the whole set through TOML)"
+            )));
+        }
+        *cur = serde_json::Value::from(value);
+        let p: CellParameters = serde_json::from_value(v).map_err(value_error)?;
+        p.validate().map_err(value_error)?;
+        self.inner = p;
+        Ok(())
+    }
+
+    /// Dotted paths of every numeric field.
+    fn fields(&self) -> PyResult<Vec<String>> {
+        let v = serde_json::to_value(&self.inner).map_err(value_error)?;
+        let mut out = vec![];
+        collect_numeric(&v, String::new(), &mut out);
+        Ok(out)
+    }
+
+    /// Usable capacity of the (possibly aged) cell in A h.
+    #[getter]
+    fn usable_capacity_ah(&self) -> f64 {
+        self.inner.usable_capacity_ah()
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Parameters({:?}, capacity {:.4} A h)",
+            self.inner.name,
+            self.inner.usable_capacity_ah()
+        )
+    }
+}
+
+fn collect_numeric(v: &serde_json::Value, prefix: String, out: &mut Vec<String>) {
+    if let serde_json::Value::Object(m) = v {
+        for (k, x) in m {
+            let p = if prefix.is_empty() {
+                k.clone()
+            } else {
+                format!("{prefix}.{k}")
+            };
+            if x.is_number() {
+                out.push(p);
+            } else {
+                collect_numeric(x, p, out);
+            }
+        }
+    }
+}
+
+fn json_to_py<'py>(py: Python<'py>, v: &serde_json::Value) -> PyResult<Bound<'py, PyAny>> {
+    Ok(match v {
+        serde_json::Value::Null => py.None().into_bound(py),
+        serde_json::Value::Bool(b) => b.into_pyobject(py)?.to_owned().into_any(),
+        serde_json::Value::Number(n) => {
+            n.as_f64().unwrap_or(f64::NAN).into_pyobject(py)?.into_any()
+        }
+        serde_json::Value::String(s) => s.into_pyobject(py)?.into_any(),
+        serde_json::Value::Array(a) => {
+            let l = PyList::empty(py);
+            for x in a {
+                l.append(json_to_py(py, x)?)?;
+            }
+            l.into_any()
+        }
+        serde_json::Value::Object(m) => {
+            let d = PyDict::new(py);
+            for (k, x) in m {
+                d.set_item(k, json_to_py(py, x)?)?;
+            }
+            d.into_any()
+        }
+    })
+}
+
+fn params_or_default(p: Option<PyRef<'_, PyParameters>>) -> CellParameters {
+    p.map(|p| p.inner.clone())
+        .unwrap_or_else(CellParameters::vtc5a)
+}
+
+fn thermal_mode(s: &str) -> PyResult<ThermalMode> {
+    match s {
+        "two_node" => Ok(ThermalMode::TwoNode),
+        "measured_surface" => Ok(ThermalMode::MeasuredSurface),
+        _ => Err(PyValueError::new_err(format!(
+            "thermal: value {s:?} (allowed: \"two_node\", \"measured_surface\")"
+        ))),
+    }
+}
+
+fn outputs_dict<'py>(py: Python<'py>, y: &Outputs, time_s: f64) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("time_s", time_s)?;
+    d.set_item("voltage_v", y.voltage_v)?;
+    d.set_item("anode_potential_v", y.anode_potential_v)?;
+    d.set_item("core_temperature_k", y.core_temperature_k)?;
+    d.set_item("surface_temperature_k", y.surface_temperature_k)?;
+    d.set_item("soc", y.soc)?;
+    d.set_item("heat_w", y.heat_w)?;
+    d.set_item("ocv_v", y.ocv_v)?;
+    Ok(d)
+}
+
+/// A cell you step yourself, one control interval at a time.
+#[pyclass(name = "Cell", module = "fastcharge")]
+struct PyCell {
+    stepper: Stepper,
+    state: CellState,
+    time_s: f64,
+    ambient_k: f64,
+    last_current_a: f64,
+}
+
+#[pymethods]
+impl PyCell {
+    /// `Cell(parameters=None, grid="converged", soc=0.1, ambient_c=20.0, thermal="two_node")`.
+    /// The cell starts at rest at `soc` (fraction) and the ambient temperature.
+    #[new]
+    #[pyo3(signature = (parameters=None, grid="converged", soc=0.1, ambient_c=20.0, thermal="two_node"))]
+    fn new(
+        parameters: Option<PyRef<'_, PyParameters>>,
+        grid: &str,
+        soc: f64,
+        ambient_c: f64,
+        thermal: &str,
+    ) -> PyResult<Self> {
+        let g = GridSpec::parse(grid).map_err(value_error)?;
+        let model = Model::new(params_or_default(parameters), g, thermal_mode(thermal)?)
+            .map_err(value_error)?;
+        let stepper = Stepper::new(model);
+        let ambient_k = ambient_c + 273.15;
+        let state = stepper.initial_state(soc, ambient_k).map_err(value_error)?;
+        Ok(Self {
+            stepper,
+            state,
+            time_s: 0.0,
+            ambient_k,
+            last_current_a: 0.0,
+        })
+    }
+
+    /// Advances by `dt_s` with constant `current_a` (A, > 0 charges) and `r_out_k_per_w`
+    /// (K/W); returns the outputs at the end (dict, SI units). `ambient_c` changes the
+    /// ambient from now on.
+    #[pyo3(signature = (current_a, r_out_k_per_w=14.0, dt_s=1.0, ambient_c=None))]
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        current_a: f64,
+        r_out_k_per_w: f64,
+        dt_s: f64,
+        ambient_c: Option<f64>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        if !(dt_s.is_finite() && dt_s > 0.0 && dt_s <= 86400.0) {
+            return Err(PyValueError::new_err(format!(
+                "dt_s: value {dt_s} (allowed: (0, 86400] s)"
+            )));
+        }
+        if let Some(a) = ambient_c {
+            self.ambient_k = a + 273.15;
+        }
+        let u = Inputs {
+            current_a,
+            r_out_k_per_w,
+            ambient_k: self.ambient_k,
+        };
+        let (s, y) = py
+            .detach(|| self.stepper.step(&self.state, &u, dt_s))
+            .map_err(model_error)?;
+        self.state = s;
+        self.time_s += dt_s;
+        self.last_current_a = current_a;
+        outputs_dict(py, &y, self.time_s)
+    }
+
+    /// The outputs now, evaluated at the last applied current.
+    fn outputs<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let u = Inputs {
+            current_a: self.last_current_a,
+            r_out_k_per_w: 14.0,
+            ambient_k: self.ambient_k,
+        };
+        outputs_dict(py, &self.stepper.outputs(&self.state.x, &u), self.time_s)
+    }
+
+    /// A snapshot to restore with `set_state` (dict: `x` state vector, `time_s`, …).
+    fn state<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let d = PyDict::new(py);
+        d.set_item("x", self.state.x.clone())?;
+        d.set_item("step_hint_s", self.state.step_hint_s)?;
+        d.set_item("time_s", self.time_s)?;
+        d.set_item("ambient_k", self.ambient_k)?;
+        d.set_item("last_current_a", self.last_current_a)?;
+        Ok(d)
+    }
+
+    /// Restores a snapshot from `state()`.
+    fn set_state(&mut self, state: &Bound<'_, PyDict>) -> PyResult<()> {
+        let get = |k: &str| -> PyResult<Bound<'_, PyAny>> {
+            state
+                .get_item(k)?
+                .ok_or_else(|| PyValueError::new_err(format!("state: missing key {k:?}")))
+        };
+        let x: Vec<f64> = get("x")?.extract()?;
+        if x.len() != self.stepper.model.n_states() {
+            return Err(PyValueError::new_err(format!(
+                "state x: length {} (allowed: {} for this cell and grid)",
+                x.len(),
+                self.stepper.model.n_states()
+            )));
+        }
+        if let Some(v) = x.iter().find(|v| !v.is_finite()) {
+            return Err(PyValueError::new_err(format!(
+                "state x: value {v} (allowed: finite)"
+            )));
+        }
+        self.state = CellState {
+            x,
+            step_hint_s: get("step_hint_s")?.extract()?,
+        };
+        self.time_s = get("time_s")?.extract()?;
+        self.ambient_k = get("ambient_k")?.extract()?;
+        self.last_current_a = get("last_current_a")?.extract()?;
+        Ok(())
+    }
+
+    #[getter]
+    fn time_s(&self) -> f64 {
+        self.time_s
+    }
+
+    #[getter]
+    fn n_states(&self) -> usize {
+        self.stepper.model.n_states()
+    }
+
+    #[getter]
+    fn capacity_ah(&self) -> f64 {
+        self.stepper.model.capacity_ah()
+    }
+}
+
+/// Columns (lists) and summary of a run, as a dict.
+fn result_dict<'py>(
+    py: Python<'py>,
+    r: &SimulationResult,
+    extra: Option<&Bound<'py, PyDict>>,
+) -> PyResult<Bound<'py, PyDict>> {
+    if !r.all_finite() {
+        return Err(PyRuntimeError::new_err(
+            "the run produced a non-finite value",
+        ));
+    }
+    let d = PyDict::new(py);
+    let col =
+        |f: &dyn Fn(&fastcharge::sim::Record) -> f64| r.records.iter().map(f).collect::<Vec<f64>>();
+    d.set_item("time_s", col(&|x| x.time_s))?;
+    d.set_item("current_a", col(&|x| x.current_a))?;
+    d.set_item("voltage_v", col(&|x| x.outputs.voltage_v))?;
+    d.set_item("anode_potential_v", col(&|x| x.outputs.anode_potential_v))?;
+    d.set_item("core_temperature_k", col(&|x| x.outputs.core_temperature_k))?;
+    d.set_item(
+        "surface_temperature_k",
+        col(&|x| x.outputs.surface_temperature_k),
+    )?;
+    d.set_item("soc", col(&|x| x.outputs.soc))?;
+    d.set_item("r_out_k_per_w", col(&|x| x.r_out_k_per_w))?;
+    d.set_item("heat_w", col(&|x| x.outputs.heat_w))?;
+    d.set_item("controller_ms", col(&|x| x.controller_ms))?;
+    let s = serde_json::to_value(r.summary()).map_err(value_error)?;
+    let summary = json_to_py(py, &s)?;
+    if let Some(e) = extra {
+        summary.cast::<PyDict>()?.update(e.as_mapping())?;
+    }
+    d.set_item("summary", summary)?;
+    Ok(d)
+}
+
+/// Open-loop simulation (the protocols of `fastcharge simulate`). Exactly one of
+/// `current_a`, `cccv` = (A, V) or `profile` (CSV path) is required.
+#[pyfunction]
+#[pyo3(signature = (current_a=None, cccv=None, profile=None, parameters=None, grid="converged", soc_start=0.1, ambient_c=20.0, r_out_k_per_w=14.0, measured_surface_temperature=false, until_soc=None, until_voltage_v=None, duration_s=None))]
+#[allow(clippy::too_many_arguments)]
+fn _simulate<'py>(
+    py: Python<'py>,
+    current_a: Option<f64>,
+    cccv: Option<(f64, f64)>,
+    profile: Option<String>,
+    parameters: Option<PyRef<'_, PyParameters>>,
+    grid: &str,
+    soc_start: f64,
+    ambient_c: f64,
+    r_out_k_per_w: f64,
+    measured_surface_temperature: bool,
+    until_soc: Option<f64>,
+    until_voltage_v: Option<f64>,
+    duration_s: Option<f64>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let n = current_a.is_some() as u8 + cccv.is_some() as u8 + profile.is_some() as u8;
+    if n != 1 {
+        return Err(PyValueError::new_err(
+            "exactly one of current_a, cccv=(A, V) or profile=PATH is required",
+        ));
+    }
+    let protocol = if let Some(i) = current_a {
+        Protocol::ConstantCurrent { current_a: i }
+    } else if let Some((i, v)) = cccv {
+        Protocol::Cccv {
+            current_a: i,
+            voltage_v: v,
+        }
+    } else {
+        let path = profile.unwrap_or_default();
+        Protocol::Profile(Profile::load(std::path::Path::new(&path)).map_err(value_error)?)
+    };
+    let mode = if measured_surface_temperature {
+        ThermalMode::MeasuredSurface
+    } else {
+        ThermalMode::TwoNode
+    };
+    let model = Model::new(
+        params_or_default(parameters),
+        GridSpec::parse(grid).map_err(value_error)?,
+        mode,
+    )
+    .map_err(value_error)?;
+    let mut spec = SimulationSpec::new(protocol);
+    spec.soc_start = soc_start;
+    spec.ambient_k = ambient_c + 273.15;
+    spec.r_out_k_per_w = r_out_k_per_w;
+    spec.until_soc = until_soc;
+    spec.until_voltage_v = until_voltage_v;
+    spec.duration_s = duration_s;
+    if let (Protocol::Profile(p), true) = (&spec.protocol, measured_surface_temperature) {
+        let ts = p.surface_temperature_k.as_ref().ok_or_else(|| {
+            PyValueError::new_err(
+                "measured_surface_temperature: the profile has no T_surf_C column",
+            )
+        })?;
+        spec.initial_temperature_k = Some(ts[0]);
+    }
+    let mut st = Stepper::new(model);
+    let r = py
+        .detach(|| run_simulation(&mut st, &spec))
+        .map_err(value_error)?;
+    result_dict(py, &r, None)
+}
+
+/// Closed-loop charge with one of the paper's controllers: "cccv", "pid" or "mpc".
+#[pyfunction]
+#[pyo3(signature = (controller, parameters=None, grid="converged", ambient_c=20.0, soc_start=0.1, soc_target=0.8, current_a=6.0, r_out_k_per_w=14.0, mode="sqp", beta=10.0, gamma=1e-3, n_fine=4, n_coarse=4, dt_coarse_s=15.0, core_temperature_target_c=42.0, max_duration_s=14400.0))]
+#[allow(clippy::too_many_arguments)]
+fn _charge<'py>(
+    py: Python<'py>,
+    controller: &str,
+    parameters: Option<PyRef<'_, PyParameters>>,
+    grid: &str,
+    ambient_c: f64,
+    soc_start: f64,
+    soc_target: f64,
+    current_a: f64,
+    r_out_k_per_w: f64,
+    mode: &str,
+    beta: f64,
+    gamma: f64,
+    n_fine: usize,
+    n_coarse: usize,
+    dt_coarse_s: f64,
+    core_temperature_target_c: f64,
+    max_duration_s: f64,
+) -> PyResult<Bound<'py, PyDict>> {
+    if !(0.0..=1.0).contains(&soc_target) {
+        return Err(PyValueError::new_err(format!(
+            "soc_target: value {soc_target} (allowed: [0, 1])"
+        )));
+    }
+    let model = Model::new(
+        params_or_default(parameters),
+        GridSpec::parse(grid).map_err(value_error)?,
+        ThermalMode::TwoNode,
+    )
+    .map_err(value_error)?;
+    let mut plant = Stepper::new(model);
+    let amb = ambient_c + 273.15;
+    let state = plant.initial_state(soc_start, amb).map_err(value_error)?;
+    let predictor = Predictor::new(plant.clone(), state.clone());
+    let mut ctl: Box<dyn Controller> = match controller {
+        "cccv" => Box::new(
+            Cccv::new(
+                current_a,
+                Limits::default().max_voltage_v,
+                r_out_k_per_w,
+                predictor,
+            )
+            .map_err(value_error)?,
+        ),
+        "pid" => Box::new(
+            ParallelPid::new(PidSettings {
+                core_temperature_target_k: core_temperature_target_c + 273.15,
+                ..PidSettings::default()
+            })
+            .map_err(value_error)?,
+        ),
+        "mpc" => {
+            let mode = match mode {
+                "sqp" => MpcMode::Sqp,
+                "rti" => MpcMode::Rti,
+                _ => {
+                    return Err(PyValueError::new_err(format!(
+                        "mode: value {mode:?} (allowed: \"sqp\", \"rti\")"
+                    )))
+                }
+            };
+            let s = MpcSettings {
+                mode,
+                beta,
+                gamma,
+                n_fine,
+                n_coarse,
+                dt_coarse_s,
+                ..Default::default()
+            };
+            Box::new(Mpc::new(s, predictor).map_err(value_error)?)
+        }
+        _ => {
+            return Err(PyValueError::new_err(format!(
+                "controller: value {controller:?} (allowed: \"cccv\", \"pid\", \"mpc\")"
+            )))
+        }
+    };
+    let spec = ClosedLoopSpec {
+        environment: Environment::constant(amb),
+        soc_target,
+        dt_s: 1.0,
+        max_duration_s,
+        initial_action: Action {
+            current_a: 0.0,
+            r_out_k_per_w: Limits::default().max_r_out_k_per_w,
+        },
+    };
+    let r = py.detach(|| run(&mut plant, state, ctl.as_mut(), &spec));
+    let ms: Vec<f64> = r.records.iter().skip(1).map(|x| x.controller_ms).collect();
+    let t = fastcharge::paper::StepTimes::of(&ms);
+    let extra = PyDict::new(py);
+    extra.set_item("step_ms_mean", t.mean)?;
+    extra.set_item("step_ms_median", t.median)?;
+    extra.set_item("step_ms_p99", t.p99)?;
+    extra.set_item("step_ms_max", t.max)?;
+    extra.set_item(
+        "softened_steps",
+        r.records.iter().filter(|x| x.softened).count(),
+    )?;
+    result_dict(py, &r, Some(&extra))
+}
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyParameters>()?;
+    m.add_class::<PyCell>()?;
+    m.add_function(wrap_pyfunction!(_simulate, m)?)?;
+    m.add_function(wrap_pyfunction!(_charge, m)?)?;
+    Ok(())
+}

@@ -1,0 +1,112 @@
+"""Tests of the Python package (run with pytest after `maturin develop` or installing the wheel)."""
+
+import math
+
+import numpy as np
+import pytest
+
+import fastcharge
+
+
+def test_cell_steps_and_counts_charge():
+    cell = fastcharge.Cell(soc=0.2, ambient_c=20.0)
+    cap = cell.capacity_ah
+    y = None
+    for _ in range(60):
+        y = cell.step(current_a=5.0, r_out_k_per_w=14.0, dt_s=1.0)
+    assert cell.time_s == 60.0
+    assert abs(y["soc"] - (0.2 + 5.0 * 60 / 3600 / cap)) < 1e-6
+    assert 3.4 < y["voltage_v"] < 4.2
+    assert 0.0 < y["anode_potential_v"] < 0.3
+    assert y["core_temperature_k"] > 293.15
+
+
+def test_state_round_trip_reproduces_the_future():
+    cell = fastcharge.Cell(soc=0.5)
+    cell.step(8.0)
+    snap = cell.state()
+    a = [cell.step(8.0)["voltage_v"] for _ in range(5)]
+    cell.set_state(snap)
+    b = [cell.step(8.0)["voltage_v"] for _ in range(5)]
+    assert a == b
+    with pytest.raises(ValueError, match="length"):
+        cell.set_state({**snap, "x": [1.0, 2.0]})
+
+
+def test_parameters_get_set_and_errors():
+    p = fastcharge.vtc5a()
+    assert p.get("negative.particle_radius_m") == 7e-6
+    assert "thermal.r_in_k_per_w" in p.fields()
+    p.set("ageing.capacity_fraction", 0.9)
+    assert abs(p.usable_capacity_ah - 0.9 * 2.52) < 1e-12
+    with pytest.raises(ValueError, match="negative.thickness_m"):
+        p.set("negative.thickness_m", -1.0)
+    # unchanged after a rejected set
+    assert p.get("negative.thickness_m") > 0
+    with pytest.raises(ValueError, match="no such field"):
+        p.get("negative.nope")
+    q = fastcharge.Parameters.from_toml_str(p.to_toml())
+    assert q.get("ageing.capacity_fraction") == 0.9
+
+
+def test_bad_input_is_a_value_error_naming_the_field():
+    with pytest.raises(ValueError, match="soc"):
+        fastcharge.Cell(soc=1.5)
+    with pytest.raises(ValueError, match="grid"):
+        fastcharge.Cell(grid="1,2")
+    cell = fastcharge.Cell()
+    with pytest.raises(ValueError, match="current_a"):
+        cell.step(float("nan"))
+    with pytest.raises(ValueError, match="dt_s"):
+        cell.step(1.0, dt_s=-1.0)
+    with pytest.raises(ValueError, match="controller"):
+        fastcharge.charge("bang-bang")
+
+
+def test_simulate_returns_numpy_columns():
+    r = fastcharge.simulate(current_a=6.0, until_soc=0.3, grid="paper")
+    assert isinstance(r.voltage_v, np.ndarray) and len(r) == len(r.time_s) > 100
+    assert r.summary["end_reason"]["reason"] == "soc_target"
+    assert np.all(np.isfinite(r.voltage_v))
+    assert abs(r.soc[-1] - 0.3) < 2e-3
+
+
+def test_cccv_holds_the_voltage():
+    r = fastcharge.simulate(cccv=(15.0, 4.2), until_soc=0.8, grid="paper")
+    # the CV current comes from the controller's own prediction model; the plant integrates
+    # with its own error control, so the hold is exact to integration error (µV)
+    assert r.voltage_v.max() <= 4.2 + 1e-4
+    assert r.voltage_v[-1] >= 4.2 - 1e-4
+    assert r.current_a[-1] < 15.0
+
+
+def test_mpc_and_pid_charge_within_limits():
+    mpc = fastcharge.charge("mpc", grid="paper", soc_start=0.5, soc_target=0.6, mode="rti")
+    pid = fastcharge.charge("pid", grid="paper", soc_start=0.5, soc_target=0.6)
+    for r in (mpc, pid):
+        assert r.summary["end_reason"]["reason"] == "soc_target"
+    assert mpc.anode_potential_v.min() >= 0.044
+    assert mpc.voltage_v.max() <= 4.201
+    assert mpc.summary["step_ms_median"] > 0.0
+    # from rest the MPC ramps (β = 10) while the PID jumps to 15 A: on so short a charge the
+    # PID is a few seconds faster; both end at the target
+    assert pid.summary["charge_time_s"] < 200 and mpc.summary["charge_time_s"] < 200
+
+
+def test_to_pandas_when_available():
+    pd = pytest.importorskip("pandas")
+    r = fastcharge.simulate(current_a=2.0, duration_s=10.0, grid="paper")
+    df = r.to_pandas()
+    assert list(df.columns) == list(fastcharge.COLUMNS)
+    assert math.isclose(df["time_s"].iloc[-1], 10.0)
+
+
+def test_own_controller_example_runs():
+    import pathlib
+    import subprocess
+    import sys
+
+    ex = pathlib.Path(__file__).resolve().parents[3] / "examples" / "own_controller.py"
+    out = subprocess.run([sys.executable, str(ex)], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert "to SOC" in out.stdout
