@@ -271,3 +271,82 @@ mod tests {
         assert_eq!(super::parse_case_name("ocv-balancing.csv"), None);
     }
 }
+
+/// Comparison with one PyBaMM reference run (`shared/reference/pybamm/<set>/<tag>_<case>.csv`).
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct PybammComparison {
+    pub run: String,
+    pub samples: usize,
+    pub voltage_rmse_v: f64,
+    pub voltage_max_error_v: f64,
+    /// Against PyBaMM's anode potential extrapolated to the separator interface.
+    pub anode_potential_rmse_v: f64,
+    pub anode_potential_max_error_v: f64,
+    pub temperature_max_error_k: f64,
+}
+
+/// Runs our SPMe on the PyBaMM set `params` with PyBaMM's own current of the run (piecewise
+/// linear at 1 s) from its initial SOC and temperature; isothermal runs hold the temperature,
+/// lumped runs use the lumped-equivalent two-node model.
+pub fn compare_pybamm(dir: &Path, params: &CellParameters, run: &str, grid: GridSpec) -> Result<PybammComparison, String> {
+    let meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join(format!("{run}.json"))).map_err(|e| format!("{run}.json: {e}"))?).map_err(|e| e.to_string())?;
+    let soc0 = meta["initial_soc"].as_f64().ok_or("no initial_soc")?;
+    let t0 = meta["initial_temperature_K"].as_f64().ok_or("no initial_temperature_K")?;
+    let amb = meta["ambient_temperature_K"].as_f64().unwrap_or(t0);
+    let text = std::fs::read_to_string(dir.join(format!("{run}.csv"))).map_err(|e| format!("{run}.csv: {e}"))?;
+    let prof = Profile::parse(&text)?;
+    let cols = column_values(&text, &["voltage_V", "anode_potential_sep_interface_V", "temperature_K"])?;
+    let mode = if run.contains("isothermal") { ThermalMode::Isothermal } else { ThermalMode::TwoNode };
+    let model = Model::new(params.clone(), grid, mode)?;
+    let r_out = params.thermal.r_out_min_k_per_w;
+    let mut st = Stepper::new(model);
+    let mut state = st.initial_state(soc0, t0)?;
+    let (samples, err) = run_profile(&mut st, &mut state, &prof, r_out, amb, |_| false);
+    if let Some(e) = err {
+        if samples.len() + 2 < prof.time_s.len() {
+            return Err(format!("{run}: {e} after {} of {} samples", samples.len(), prof.time_s.len()));
+        }
+    }
+    let (mut sv, mut sp, mut mv, mut mp, mut mt) = (0.0, 0.0, 0.0f64, 0.0f64, 0.0f64);
+    for (k, s) in samples.iter().enumerate() {
+        let dv = s.outputs.voltage_v - cols[0][k];
+        let dp = s.outputs.anode_potential_v - cols[1][k];
+        sv += dv * dv;
+        sp += dp * dp;
+        mv = mv.max(dv.abs());
+        mp = mp.max(dp.abs());
+        mt = mt.max((s.outputs.core_temperature_k - cols[2][k]).abs());
+    }
+    let n = samples.len().max(1) as f64;
+    Ok(PybammComparison {
+        run: run.to_string(),
+        samples: samples.len(),
+        voltage_rmse_v: (sv / n).sqrt(),
+        voltage_max_error_v: mv,
+        anode_potential_rmse_v: (sp / n).sqrt(),
+        anode_potential_max_error_v: mp,
+        temperature_max_error_k: mt,
+    })
+}
+
+/// Named numeric columns of a CSV (`#` comments skipped).
+fn column_values(text: &str, names: &[&str]) -> Result<Vec<Vec<f64>>, String> {
+    let mut lines = text.lines().filter(|l| !l.starts_with('#') && !l.trim().is_empty());
+    let header: Vec<&str> = lines.next().ok_or("empty")?.split(',').collect();
+    let idx: Vec<usize> = names.iter().map(|n| header.iter().position(|h| h == n).ok_or_else(|| format!("no column {n}"))).collect::<Result<_, _>>()?;
+    let mut out = vec![vec![]; names.len()];
+    let mut last_t = f64::NEG_INFINITY;
+    for l in lines {
+        let f: Vec<&str> = l.split(',').collect();
+        // keep the rows the profile reader keeps (strictly increasing time)
+        let t: f64 = f[0].parse().map_err(|e| format!("{e}"))?;
+        if t <= last_t {
+            continue;
+        }
+        last_t = t;
+        for (k, &i) in idx.iter().enumerate() {
+            out[k].push(f[i].parse::<f64>().unwrap_or(f64::NAN));
+        }
+    }
+    Ok(out)
+}

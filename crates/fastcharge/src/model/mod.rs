@@ -29,6 +29,8 @@ pub enum ThermalMode {
     /// T_c = T_amb + P (R_in + R_out).
     #[default]
     TwoNode,
+    /// Temperature held at its initial value (like-for-like comparison with isothermal models).
+    Isothermal,
     /// The surface temperature is a measured input (TUM validation): the core node carries the
     /// whole-cell heat capacity and exchanges heat with the given surface through R_in.
     MeasuredSurface,
@@ -113,6 +115,8 @@ struct Derived {
     x_per_a: [f64; 2],
     /// Film resistances R_f/(a L A) in Ω (negative includes the ageing multiplier).
     r_film: [f64; 2],
+    /// Solid-phase ohmic resistance (L⁻/σ⁻ + L⁺/σ⁺)/(3A) in Ω (0 for an ideal matrix).
+    r_solid: f64,
     /// Electrolyte source (1 − t⁺) a j/ε per ampere in each region, mol/(m³ s A).
     ce_src_per_a: [f64; 3],
     /// (L⁻/2, L_s, L⁺/2)/(A ε^brug) in 1/m: V_cond = I Σ geom/κ(c̄).
@@ -222,6 +226,7 @@ impl Model {
                 params.thermal.core_heat_capacity_j_per_k,
                 params.thermal.surface_heat_capacity_j_per_k,
             ),
+            ThermalMode::Isothermal => (f64::INFINITY, f64::INFINITY, f64::INFINITY),
             ThermalMode::MeasuredSurface => (
                 params.thermal.r_in_k_per_w,
                 params.thermal.whole_cell_heat_capacity_j_per_k,
@@ -248,6 +253,11 @@ impl Model {
                     / (a_n * ln * area),
                 pos.film_resistance_ohm_m2 / (a_p * lp * area),
             ],
+            r_solid: [(neg.conductivity_s_per_m, ln), (pos.conductivity_s_per_m, lp)]
+                .iter()
+                .map(|(s, l)| s.map(|s| l / s).unwrap_or(0.0))
+                .sum::<f64>()
+                / (3.0 * area),
             ce_src_per_a: [
                 (1.0 - tplus) * a_n * j_per_a[0] / neg.porosity,
                 0.0,
@@ -471,8 +481,8 @@ impl Model {
             v.ce_avg[k] += -i * term * dk / kv;
             v.t += -i * term * darr / arr;
         }
-        v.value += res * i;
-        v.i += res;
+        v.value += (res + d.r_solid) * i;
+        v.i += res + d.r_solid;
         // concentration overpotential (2RT/F)(1 − t⁺) Σ tf_k Δ ln c_e
         let tf = &p.electrolyte.thermodynamic_factor;
         let pref = 2.0 * d.r * t / d.f * d.one_minus_t;
@@ -513,8 +523,14 @@ impl Model {
             *o = *o * pt.arr_de.0 + d.ce_src_per_a[*reg as usize] * u.current_a;
         }
         let (tc, ts) = (pt.t_core, pt.t_surface);
+        if self.thermal_mode == ThermalMode::Isothermal {
+            out[self.n - 2] = 0.0;
+            out[self.n - 1] = 0.0;
+            return;
+        }
         out[self.n - 2] = ((ts - tc) / d.r_in + pt.heat_w) / d.c_core;
         out[self.n - 1] = match self.thermal_mode {
+            ThermalMode::Isothermal => 0.0,
             ThermalMode::TwoNode => {
                 ((u.ambient_k - ts) / u.r_out_k_per_w - (ts - tc) / d.r_in) / d.c_surface
             }

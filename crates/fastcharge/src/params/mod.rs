@@ -4,6 +4,7 @@
 //! or the doc comment says "dimensionless".
 
 pub mod functions;
+pub mod pybamm;
 mod vtc5a;
 
 use serde::{Deserialize, Serialize};
@@ -60,6 +61,10 @@ pub struct Electrode {
     pub stoichiometry_at_soc100: f64,
     /// Film (SEI) resistance R_f in Ω m².
     pub film_resistance_ohm_m2: f64,
+    /// Electronic conductivity of the solid matrix σ in S/m; absent = ideal (no solid-phase
+    /// ohmic drop, as in the TUM model). SPMe term: U += I (L⁻/σ⁻ + L⁺/σ⁺)/(3A).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub conductivity_s_per_m: Option<f64>,
     /// Open-circuit potential U(θ) in V vs Li/Li⁺ (θ clipped to [0, 1]).
     pub ocp: StoichFunction,
     /// Solid diffusivity D_s(θ̄, T) in m²/s, θ̄ the bulk stoichiometry.
@@ -420,6 +425,9 @@ fn check_electrode(name: &str, e: &Electrode) -> Result<(), String> {
         0.0,
         10.0,
     )?;
+    if let Some(s) = e.conductivity_s_per_m {
+        in_range(&format!("{name}.conductivity_s_per_m"), s, 1e-6, 1e9)?;
+    }
     e.ocp.check(&format!("{name}.ocp"))?;
     e.diffusivity.check(&format!("{name}.diffusivity"))?;
     e.rate_constant.check(&format!("{name}.rate_constant"))?;

@@ -80,6 +80,7 @@ pub(super) fn vtc5a() -> CellParameters {
             stoichiometry_at_soc0: 0.004232371881376179,
             stoichiometry_at_soc100: 0.8300559070467192,
             film_resistance_ohm_m2: 4.4e-3,
+            conductivity_s_per_m: None,
             ocp: StoichFunction::ExpTanh {
                 p: ANODE_OCP.to_vec(),
             },
@@ -132,6 +133,7 @@ pub(super) fn vtc5a() -> CellParameters {
             stoichiometry_at_soc0: 0.8776537182375312,
             stoichiometry_at_soc100: 0.007262824387559652,
             film_resistance_ohm_m2: 0.0,
+            conductivity_s_per_m: None,
             ocp: StoichFunction::Polynomial {
                 variable: StoichVariable::OneMinusStoichiometry,
                 coefficients: CATHODE_OCP.to_vec(),
