@@ -279,7 +279,8 @@ pub struct PybammComparison {
     pub samples: usize,
     pub voltage_rmse_v: f64,
     pub voltage_max_error_v: f64,
-    /// Against PyBaMM's anode potential extrapolated to the separator interface.
+    /// Against PyBaMM's x-averaged anode potential (φ_s − φ_e over the negative electrode),
+    /// which is what the single-particle φ⁻ = U⁻ + η⁻ represents.
     pub anode_potential_rmse_v: f64,
     pub anode_potential_max_error_v: f64,
     pub temperature_max_error_k: f64,
@@ -295,7 +296,7 @@ pub fn compare_pybamm(dir: &Path, params: &CellParameters, run: &str, grid: Grid
     let amb = meta["ambient_temperature_K"].as_f64().unwrap_or(t0);
     let text = std::fs::read_to_string(dir.join(format!("{run}.csv"))).map_err(|e| format!("{run}.csv: {e}"))?;
     let prof = Profile::parse(&text)?;
-    let cols = column_values(&text, &["voltage_V", "anode_potential_sep_interface_V", "temperature_K"])?;
+    let cols = column_values(&text, &["voltage_V", "anode_potential_xavg_V", "temperature_K"])?;
     let mode = if run.contains("isothermal") { ThermalMode::Isothermal } else { ThermalMode::TwoNode };
     let model = Model::new(params.clone(), grid, mode)?;
     let r_out = params.thermal.r_out_min_k_per_w;

@@ -11,7 +11,7 @@
 pub mod grid;
 
 use crate::linalg::BandedLowRank;
-use crate::params::{CellParameters, CoefValue};
+use crate::params::{CellParameters, CoefValue, VoltageForm};
 use grid::{ElectrolyteGrid, GridSpec, ParticleGrid, RegionGeometry};
 use serde::{Deserialize, Serialize};
 
@@ -263,11 +263,19 @@ impl Model {
                 0.0,
                 (1.0 - tplus) * a_p * j_per_a[1] / pos.porosity,
             ],
-            cond_geom: [
-                ln / 2.0 / (area * neg.porosity.powf(brug)),
-                ls / (area * params.separator.porosity.powf(brug)),
-                lp / 2.0 / (area * pos.porosity.powf(brug)),
-            ],
+            // electrode regions weigh L/2 in the TUM/Moura form and L/3 in PyBaMM's SPMe
+            // (the x-average of the electrolyte potential across an electrode)
+            cond_geom: {
+                let w = match params.voltage_form {
+                    VoltageForm::Tum => 0.5,
+                    VoltageForm::Pybamm => 1.0 / 3.0,
+                };
+                [
+                    ln * w / (area * neg.porosity.powf(brug)),
+                    ls / (area * params.separator.porosity.powf(brug)),
+                    lp * w / (area * pos.porosity.powf(brug)),
+                ]
+            },
             one_minus_t: 1.0 - tplus,
             solid_volume: [
                 neg.active_volume_fraction * area * ln,
@@ -400,12 +408,18 @@ impl Model {
             d.r,
         );
         self.electrochemistry(&mut pt);
-        let (un, dun) = p.negative.ocp.eval(pt.theta_heat[0].clamp(0.0, 1.0));
-        let (up, dup) = p.positive.ocp.eval(pt.theta_heat[1].clamp(0.0, 1.0));
+        // heat P = I (U − U_OCV): U_OCV at the bulk stoichiometry (TUM, paper eq. 4), or at the
+        // surface (PyBaMM's heat: the concentration gradient's energy is not heat yet)
+        let th_ocv: [f64; 2] = match p.voltage_form {
+            VoltageForm::Tum => pt.theta_heat,
+            VoltageForm::Pybamm => [pt.css[0] / d.cmax[0], pt.css[1] / d.cmax[1]],
+        };
+        let (un, dun) = p.negative.ocp.eval(th_ocv[0].clamp(0.0, 1.0));
+        let (up, dup) = p.positive.ocp.eval(th_ocv[1].clamp(0.0, 1.0));
         pt.uocv = up - un;
         pt.du_heat = [
-            clip_slope(pt.theta_heat[0], dun),
-            clip_slope(pt.theta_heat[1], dup),
+            clip_slope(th_ocv[0], dun),
+            clip_slope(th_ocv[1], dup),
         ];
         pt.heat_w = u.current_a * (pt.v.value - pt.uocv);
         pt
@@ -483,18 +497,33 @@ impl Model {
         }
         v.value += (res + d.r_solid) * i;
         v.i += res + d.r_solid;
-        // concentration overpotential (2RT/F)(1 − t⁺) Σ tf_k Δ ln c_e
+        // concentration overpotential (2RT/F)(1 − t⁺) Σ tf_k Δ ln c_e: across the whole cell
+        // (collector to collector, TUM) or between the electrode averages (PyBaMM's SPMe)
         let tf = &p.electrolyte.thermodynamic_factor;
         let pref = 2.0 * d.r * t / d.f * d.one_minus_t;
-        let lc: [f64; 4] = std::array::from_fn(|b| pt.ce_b[b].max(1e-9).ln());
         let mut pol = 0.0;
-        for k in 0..3 {
-            let (f, df) = tf.eval(pt.ce_avg[k].max(1e-9));
-            let dl = lc[k + 1] - lc[k];
-            pol += f * dl;
-            v.ce_avg[k] += pref * df * dl;
-            v.ce_b[k + 1] += pref * f / pt.ce_b[k + 1].max(1e-9);
-            v.ce_b[k] -= pref * f / pt.ce_b[k].max(1e-9);
+        match p.voltage_form {
+            VoltageForm::Tum => {
+                let lc: [f64; 4] = std::array::from_fn(|b| pt.ce_b[b].max(1e-9).ln());
+                for k in 0..3 {
+                    let (f, df) = tf.eval(pt.ce_avg[k].max(1e-9));
+                    let dl = lc[k + 1] - lc[k];
+                    pol += f * dl;
+                    v.ce_avg[k] += pref * df * dl;
+                    v.ce_b[k + 1] += pref * f / pt.ce_b[k + 1].max(1e-9);
+                    v.ce_b[k] -= pref * f / pt.ce_b[k].max(1e-9);
+                }
+            }
+            VoltageForm::Pybamm => {
+                let (cn, cp) = (pt.ce_avg[0].max(1e-9), pt.ce_avg[2].max(1e-9));
+                let (fnn, dfn) = tf.eval(cn);
+                let (fp, dfp) = tf.eval(cp);
+                let fm = 0.5 * (fnn + fp);
+                let dl = cp.ln() - cn.ln();
+                pol = fm * dl;
+                v.ce_avg[0] += pref * (0.5 * dfn * dl - fm / cn);
+                v.ce_avg[2] += pref * (0.5 * dfp * dl + fm / cp);
+            }
         }
         v.value += pref * pol;
         v.t += pref * pol / t;
@@ -650,8 +679,12 @@ impl Model {
             let dcss_di = grid.surf_j * d.j_per_a[e] / ds.value;
             // OCV(heat bulk): θ_h = (bulk_heat·c + ss css)/cmax, sign −/+ for n/p
             let s = if e == 0 { -1.0 } else { 1.0 };
-            let ocv_coef = s * pt.du_heat[e] / d.cmax[e];
-            let ocv_css = ocv_coef * grid.bulk_heat_ss;
+            let du = s * pt.du_heat[e] / d.cmax[e];
+            // weights of the OCV's stoichiometry: bulk (+ c_ss in the TUM trapezoid) or c_ss
+            let (ocv_coef, ocv_css) = match self.params.voltage_form {
+                VoltageForm::Tum => (du, du * grid.bulk_heat_ss),
+                VoltageForm::Pybamm => (0.0, du),
+            };
             for (out, part) in [(&mut g.voltage, &pt.v), (&mut g.phi, &pt.phi)] {
                 let a = part.css[e];
                 let b = (a * dcss_dth + part.k[e] * kk.d_theta) / d.cmax[e];

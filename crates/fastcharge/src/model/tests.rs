@@ -5,7 +5,11 @@ use crate::integrate::Stepper;
 
 /// A mid-charge state with non-uniform profiles (a few seconds into a 10 A charge).
 fn charged_state(grid: GridSpec, mode: ThermalMode) -> (Model, Vec<f64>, Inputs) {
-    let model = Model::new(CellParameters::vtc5a(), grid, mode).unwrap();
+    charged_state_with(CellParameters::vtc5a(), grid, mode)
+}
+
+fn charged_state_with(params: CellParameters, grid: GridSpec, mode: ThermalMode) -> (Model, Vec<f64>, Inputs) {
+    let model = Model::new(params, grid, mode).unwrap();
     let mut st = Stepper::new(model.clone());
     let mut s = st.initial_state(0.3, 288.15).unwrap();
     let u = Inputs {
@@ -168,5 +172,53 @@ fn output_gradients_match_finite_differences() {
         );
         assert!(((vp - vm) / (2.0 * h) - g.voltage_d_current).abs() < 1e-6);
         assert!(((pp - pm) / (2.0 * h) - g.anode_potential_d_current).abs() < 1e-6);
+    }
+}
+
+/// The PyBaMM voltage form, solid conductivities and the isothermal mode have exact gradients too.
+#[test]
+fn pybamm_form_gradients_match_finite_differences() {
+    let mut p = CellParameters::vtc5a();
+    p.voltage_form = crate::params::VoltageForm::Pybamm;
+    p.negative.conductivity_s_per_m = Some(100.0);
+    p.positive.conductivity_s_per_m = Some(0.5);
+    for mode in [ThermalMode::TwoNode, ThermalMode::Isothermal] {
+        let (model, x, u) = charged_state_with(p.clone(), GridSpec::converged(), mode);
+        let pt = model.point(&x, &u);
+        let g = model.output_gradients(&x, &pt);
+        let scale = model.state_scale();
+        for j in 0..model.n_states() {
+            let h = 1e-4 * scale[j];
+            let v = |d: f64| {
+                let mut xd = x.clone();
+                xd[j] += d;
+                let p = model.point(&xd, &u);
+                model.outputs(&xd, &p).voltage_v
+            };
+            let fd = (8.0 * (v(h) - v(-h)) - (v(2.0 * h) - v(-2.0 * h))) / (12.0 * h);
+            let tol = 1e-5 * (fd.abs() + g.voltage[j].abs()) + 1e-11 / h;
+            assert!((fd - g.voltage[j]).abs() <= tol, "{mode:?} dU/dx[{j}] {} vs {fd}", g.voltage[j]);
+        }
+        let mut jac = BandedLowRank::zeros(model.n_states(), 4);
+        let mut fu = [vec![], vec![]];
+        model.jacobian(&x, &u, &pt, &mut jac, &mut fu);
+        let dense = jac.to_dense();
+        let ic = model.core_index();
+        if mode == ThermalMode::Isothermal {
+            assert!(dense[ic].iter().chain(&dense[ic + 1]).all(|v| *v == 0.0));
+        } else {
+            // the heat row with the surface-OCV heat of the PyBaMM form
+            let rowmax = (0..model.n_states()).map(|j| dense[ic][j].abs() * scale[j]).fold(0.0, f64::max);
+            for j in 0..model.n_states() {
+                let h = 1e-5 * scale[j];
+                let mut xp = x.clone();
+                let mut xm = x.clone();
+                xp[j] += h;
+                xm[j] -= h;
+                let fd = (rhs_of(&model, &xp, &u)[ic] - rhs_of(&model, &xm, &u)[ic]) / (2.0 * h);
+                let tol = 1e-5 * (fd.abs() + dense[ic][j].abs()) + 1e-6 * rowmax / scale[j];
+                assert!((fd - dense[ic][j]).abs() <= tol, "heat row [{j}]: {} vs {fd}", dense[ic][j]);
+            }
+        }
     }
 }

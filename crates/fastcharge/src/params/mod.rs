@@ -166,6 +166,19 @@ pub struct Limits {
     pub min_voltage_v: f64,
 }
 
+/// Which SPMe voltage formulation the set was made for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum VoltageForm {
+    /// Moura / TUM: electrolyte ohmic drop with L/2 per electrode, concentration
+    /// overpotential from collector to collector (the VTC5A set was fitted with it).
+    #[default]
+    Tum,
+    /// PyBaMM's SPMe: L/3 per electrode and the concentration overpotential between the
+    /// electrode averages of c_e.
+    Pybamm,
+}
+
 /// A complete cell parameter set.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CellParameters {
@@ -186,6 +199,13 @@ pub struct CellParameters {
     pub thermal: Thermal,
     pub ageing: Ageing,
     pub limits: Limits,
+    /// SPMe voltage formulation (default `tum`).
+    #[serde(default, skip_serializing_if = "is_tum")]
+    pub voltage_form: VoltageForm,
+}
+
+fn is_tum(v: &VoltageForm) -> bool {
+    *v == VoltageForm::Tum
 }
 
 impl CellParameters {

@@ -297,6 +297,7 @@ fn map(v: &Value) -> Result<CellParameters, String> {
         },
         ageing: Ageing { capacity_fraction: 1.0, film_resistance_multiplier: 1.0 },
         limits: Limits { max_voltage_v: s.num("Upper voltage cut-off [V]")?, min_voltage_v: s.num("Lower voltage cut-off [V]")? },
+        voltage_form: VoltageForm::Pybamm,
     };
     let pa = s.num_or("Positive electrode charge transfer coefficient", 0.5)?;
     if (pa - cell.charge_transfer_coefficient).abs() > 1e-12 {

@@ -218,6 +218,7 @@ pub(super) fn vtc5a() -> CellParameters {
             capacity_fraction: 1.0,
             film_resistance_multiplier: 1.0,
         },
+        voltage_form: VoltageForm::Tum,
         limits: Limits {
             max_voltage_v: 4.2,
             // manufacturer discharge cut-off
