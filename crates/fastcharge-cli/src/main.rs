@@ -59,7 +59,8 @@ enum Command {
 
 #[derive(Args, Clone)]
 struct CellArgs {
-    /// Cell parameters: a built-in set (vtc5a) or a TOML file.
+    /// Cell parameters: a built-in set (vtc5a), a TOML file, or a PyBaMM JSON export as
+    /// `pybamm:FILE.json` (then --soc-start is on PyBaMM's SOC scale, 1C its nominal capacity).
     #[arg(long, default_value = "vtc5a")]
     cell: String,
     /// Spatial grid: `tum` (the published TUM finite-difference scheme, Nr 20, Nx 10/5/10),
@@ -97,6 +98,10 @@ struct SimulateArgs {
     /// Take the surface temperature from the profile's T_surf_C column (TUM validation mode).
     #[arg(long)]
     measured_surface_temperature: bool,
+    /// Hold the temperature at the ambient (for like-for-like comparisons with isothermal
+    /// models).
+    #[arg(long, conflicts_with = "measured_surface_temperature")]
+    isothermal: bool,
     /// Stop at this SOC (fraction).
     #[arg(long)]
     until_soc: Option<f64>,
@@ -156,6 +161,9 @@ pub fn parse_grid(s: &str) -> Result<GridSpec> {
 fn load_cell(a: &CellArgs) -> Result<CellParameters> {
     let mut p = match CellParameters::builtin(&a.cell) {
         Some(p) => p,
+        None if a.cell.starts_with("pybamm:") => {
+            fastcharge::params::pybamm::load_pybamm(Path::new(&a.cell["pybamm:".len()..]))?
+        }
         None => {
             let path = Path::new(&a.cell);
             if !path.exists() {
@@ -176,6 +184,8 @@ fn run_simulate(a: SimulateArgs) -> Result<()> {
     let grid = parse_grid(&a.cell.grid)?;
     let mode = if a.measured_surface_temperature {
         ThermalMode::MeasuredSurface
+    } else if a.isothermal {
+        ThermalMode::Isothermal
     } else {
         ThermalMode::TwoNode
     };

@@ -63,6 +63,23 @@ impl PyParameters {
             .map_err(value_error)
     }
 
+    /// Maps a PyBaMM parameter-set export (JSON: numbers, and functions as tables; the format of
+    /// `fastcharge.export_pybamm`). Refuses, naming the parameter, what cannot be mapped.
+    #[staticmethod]
+    fn from_pybamm_json(path: &str) -> PyResult<Self> {
+        fastcharge::params::pybamm::load_pybamm(std::path::Path::new(path))
+            .map(|inner| Self { inner })
+            .map_err(value_error)
+    }
+
+    /// As `from_pybamm_json`, from the JSON text.
+    #[staticmethod]
+    fn from_pybamm_json_str(text: &str) -> PyResult<Self> {
+        fastcharge::params::pybamm::from_pybamm_json(text, "<string>")
+            .map(|inner| Self { inner })
+            .map_err(value_error)
+    }
+
     /// The set as TOML text (round trip exact).
     fn to_toml(&self) -> PyResult<String> {
         self.inner.to_toml_string().map_err(value_error)
@@ -176,8 +193,9 @@ fn thermal_mode(s: &str) -> PyResult<ThermalMode> {
     match s {
         "two_node" => Ok(ThermalMode::TwoNode),
         "measured_surface" => Ok(ThermalMode::MeasuredSurface),
+        "isothermal" => Ok(ThermalMode::Isothermal),
         _ => Err(PyValueError::new_err(format!(
-            "thermal: value {s:?} (allowed: \"two_node\", \"measured_surface\")"
+            "thermal: value {s:?} (allowed: \"two_node\", \"measured_surface\", \"isothermal\")"
         ))),
     }
 }
@@ -203,21 +221,37 @@ struct PyCell {
     time_s: f64,
     ambient_k: f64,
     last_current_a: f64,
+    /// Adaptive error-controlled plant integration, or the fixed TR-BDF2 map.
+    fixed_map: bool,
 }
 
 #[pymethods]
 impl PyCell {
-    /// `Cell(parameters=None, grid="converged", soc=0.1, ambient_c=20.0, thermal="two_node")`.
-    /// The cell starts at rest at `soc` (fraction) and the ambient temperature.
+    /// `Cell(parameters=None, grid="converged", soc=0.1, ambient_c=20.0, thermal="two_node",
+    /// method="adaptive")`. The cell starts at rest at `soc` (fraction) and the ambient
+    /// temperature. `thermal`: "two_node", "isothermal" or "measured_surface". `method`:
+    /// "adaptive" (error-controlled Rosenbrock, the plant) or "map" (the fixed TR-BDF2 map the
+    /// MPC predicts with: 1 s substeps, within ≈ 1 mV of "adaptive", faster when the current
+    /// changes every step).
     #[new]
-    #[pyo3(signature = (parameters=None, grid="converged", soc=0.1, ambient_c=20.0, thermal="two_node"))]
+    #[pyo3(signature = (parameters=None, grid="converged", soc=0.1, ambient_c=20.0, thermal="two_node", method="adaptive"))]
     fn new(
         parameters: Option<PyRef<'_, PyParameters>>,
         grid: &str,
         soc: f64,
         ambient_c: f64,
         thermal: &str,
+        method: &str,
     ) -> PyResult<Self> {
+        let fixed_map = match method {
+            "adaptive" => false,
+            "map" => true,
+            _ => {
+                return Err(PyValueError::new_err(format!(
+                    "method: value {method:?} (allowed: \"adaptive\" error-controlled, \"map\" the fixed TR-BDF2 map)"
+                )))
+            }
+        };
         let g = GridSpec::parse(grid).map_err(value_error)?;
         let model = Model::new(params_or_default(parameters), g, thermal_mode(thermal)?)
             .map_err(value_error)?;
@@ -230,6 +264,7 @@ impl PyCell {
             time_s: 0.0,
             ambient_k,
             last_current_a: 0.0,
+            fixed_map,
         })
     }
 
@@ -259,7 +294,13 @@ impl PyCell {
             ambient_k: self.ambient_k,
         };
         let (s, y) = py
-            .detach(|| self.stepper.step(&self.state, &u, dt_s))
+            .detach(|| {
+                if self.fixed_map {
+                    self.stepper.step_discrete(&self.state, &u, dt_s)
+                } else {
+                    self.stepper.step(&self.state, &u, dt_s)
+                }
+            })
             .map_err(model_error)?;
         self.state = s;
         self.time_s += dt_s;
@@ -373,7 +414,7 @@ fn result_dict<'py>(
 /// Open-loop simulation (the protocols of `fastcharge simulate`). Exactly one of
 /// `current_a`, `cccv` = (A, V) or `profile` (CSV path) is required.
 #[pyfunction]
-#[pyo3(signature = (current_a=None, cccv=None, profile=None, parameters=None, grid="converged", soc_start=0.1, ambient_c=20.0, r_out_k_per_w=14.0, measured_surface_temperature=false, until_soc=None, until_voltage_v=None, duration_s=None))]
+#[pyo3(signature = (current_a=None, cccv=None, profile=None, parameters=None, grid="converged", soc_start=0.1, ambient_c=20.0, r_out_k_per_w=14.0, measured_surface_temperature=false, until_soc=None, until_voltage_v=None, duration_s=None, isothermal=false))]
 #[allow(clippy::too_many_arguments)]
 fn _simulate<'py>(
     py: Python<'py>,
@@ -389,6 +430,7 @@ fn _simulate<'py>(
     until_soc: Option<f64>,
     until_voltage_v: Option<f64>,
     duration_s: Option<f64>,
+    isothermal: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
     let n = current_a.is_some() as u8 + cccv.is_some() as u8 + profile.is_some() as u8;
     if n != 1 {
@@ -407,10 +449,15 @@ fn _simulate<'py>(
         let path = profile.unwrap_or_default();
         Protocol::Profile(Profile::load(std::path::Path::new(&path)).map_err(value_error)?)
     };
-    let mode = if measured_surface_temperature {
-        ThermalMode::MeasuredSurface
-    } else {
-        ThermalMode::TwoNode
+    let mode = match (measured_surface_temperature, isothermal) {
+        (true, true) => {
+            return Err(PyValueError::new_err(
+                "isothermal: cannot be combined with measured_surface_temperature",
+            ))
+        }
+        (true, false) => ThermalMode::MeasuredSurface,
+        (false, true) => ThermalMode::Isothermal,
+        _ => ThermalMode::TwoNode,
     };
     let model = Model::new(
         params_or_default(parameters),

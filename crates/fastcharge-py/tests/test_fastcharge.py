@@ -110,3 +110,50 @@ def test_own_controller_example_runs():
     out = subprocess.run([sys.executable, str(ex)], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert "to SOC" in out.stdout
+
+
+def test_fixed_map_method_agrees_with_adaptive():
+    a = fastcharge.Cell(soc=0.3)
+    b = fastcharge.Cell(soc=0.3, method="map")
+    for i in [2.0, 10.0, 5.0, 12.0, 0.0, 7.0]:
+        ya, yb = a.step(i), b.step(i)
+        assert abs(ya["voltage_v"] - yb["voltage_v"]) < 2e-3
+        assert abs(ya["anode_potential_v"] - yb["anode_potential_v"]) < 2e-3
+    with pytest.raises(ValueError, match="method"):
+        fastcharge.Cell(method="euler")
+
+
+import os
+import pathlib
+
+_REF = pathlib.Path(os.environ.get("FASTCHARGE_REFERENCE", pathlib.Path(__file__).resolve().parents[4] / "shared" / "reference"))
+_CHEN = _REF / "pybamm" / "Chen2020"
+
+
+@pytest.mark.skipif(not (_CHEN / "parameters.json").exists(), reason="PyBaMM reference data absent")
+def test_chen2020_export_matches_pybamm_spme_csv():
+    """Reads the reference CSV (always runs where the data are): PyBaMM's SPMe, isothermal, 1C
+    charge; fastcharge driven by the same current stays within 5 mV RMSE."""
+    import csv
+
+    p = fastcharge.Parameters.from_pybamm_json(str(_CHEN / "parameters.json"))
+    rows = list(csv.DictReader(open(_CHEN / "SPMe_isothermal_a_cc_charge_1C.csv")))
+    cell = fastcharge.Cell(parameters=p, soc=0.1, ambient_c=25.0, thermal="isothermal")
+    err = []
+    for r0, r1 in zip(rows[:-2], rows[1:-1]):
+        i = 0.5 * (float(r0["current_A"]) + float(r1["current_A"]))
+        y = cell.step(i, r_out_k_per_w=p.get("thermal.r_out_min_k_per_w"), dt_s=float(r1["time_s"]) - float(r0["time_s"]))
+        err.append(y["voltage_v"] - float(r1["voltage_V"]))
+    rmse = float(np.sqrt(np.mean(np.square(err))))
+    assert len(err) > 2000 and rmse < 5e-3, rmse
+
+
+def test_from_pybamm_when_pybamm_is_importable():
+    pybamm = pytest.importorskip("pybamm")
+    p = fastcharge.from_pybamm(pybamm.ParameterValues("Chen2020"))
+    assert abs(p.get("capacity.capacity_ah") - 5.1532) < 1e-3
+    assert p.get("voltage_form") == "pybamm"
+    with pytest.raises(ValueError, match="entropic"):
+        pv = pybamm.ParameterValues("Chen2020")
+        pv["Negative electrode OCP entropic change [V.K-1]"] = -1e-4
+        fastcharge.from_pybamm(pv)

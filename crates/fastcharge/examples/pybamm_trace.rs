@@ -4,13 +4,27 @@ use fastcharge::profile::{run_profile, Profile};
 use fastcharge::reference::reference_dir;
 use fastcharge::{GridSpec, Model, Stepper, ThermalMode};
 fn main() {
-    let run = std::env::args().nth(1).unwrap_or("SPMe_isothermal_a_cc_charge_1C".into());
+    let run = std::env::args()
+        .nth(1)
+        .unwrap_or("SPMe_isothermal_a_cc_charge_1C".into());
     let dir = reference_dir(std::path::Path::new("../shared/reference")).join("pybamm/Chen2020");
     let p = load_pybamm(&dir.join("parameters.json")).unwrap();
     let text = std::fs::read_to_string(dir.join(format!("{run}.csv"))).unwrap();
     let prof = Profile::parse(&text).unwrap();
-    let rows: Vec<Vec<f64>> = text.lines().skip(1).map(|l| l.split(',').map(|v| v.parse().unwrap_or(f64::NAN)).collect()).collect();
-    let mode = if run.contains("lumped") { ThermalMode::TwoNode } else { ThermalMode::Isothermal };
+    let rows: Vec<Vec<f64>> = text
+        .lines()
+        .skip(1)
+        .map(|l| {
+            l.split(',')
+                .map(|v| v.parse().unwrap_or(f64::NAN))
+                .collect()
+        })
+        .collect();
+    let mode = if run.contains("lumped") {
+        ThermalMode::TwoNode
+    } else {
+        ThermalMode::Isothermal
+    };
     let r_out = p.thermal.r_out_min_k_per_w;
     let mut st = Stepper::new(Model::new(p, GridSpec::converged(), mode).unwrap());
     let mut s = st.initial_state(0.1, 298.15).unwrap();

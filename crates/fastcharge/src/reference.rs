@@ -289,15 +289,34 @@ pub struct PybammComparison {
 /// Runs our SPMe on the PyBaMM set `params` with PyBaMM's own current of the run (piecewise
 /// linear at 1 s) from its initial SOC and temperature; isothermal runs hold the temperature,
 /// lumped runs use the lumped-equivalent two-node model.
-pub fn compare_pybamm(dir: &Path, params: &CellParameters, run: &str, grid: GridSpec) -> Result<PybammComparison, String> {
-    let meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join(format!("{run}.json"))).map_err(|e| format!("{run}.json: {e}"))?).map_err(|e| e.to_string())?;
+pub fn compare_pybamm(
+    dir: &Path,
+    params: &CellParameters,
+    run: &str,
+    grid: GridSpec,
+) -> Result<PybammComparison, String> {
+    let meta: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.join(format!("{run}.json")))
+            .map_err(|e| format!("{run}.json: {e}"))?,
+    )
+    .map_err(|e| e.to_string())?;
     let soc0 = meta["initial_soc"].as_f64().ok_or("no initial_soc")?;
-    let t0 = meta["initial_temperature_K"].as_f64().ok_or("no initial_temperature_K")?;
+    let t0 = meta["initial_temperature_K"]
+        .as_f64()
+        .ok_or("no initial_temperature_K")?;
     let amb = meta["ambient_temperature_K"].as_f64().unwrap_or(t0);
-    let text = std::fs::read_to_string(dir.join(format!("{run}.csv"))).map_err(|e| format!("{run}.csv: {e}"))?;
+    let text = std::fs::read_to_string(dir.join(format!("{run}.csv")))
+        .map_err(|e| format!("{run}.csv: {e}"))?;
     let prof = Profile::parse(&text)?;
-    let cols = column_values(&text, &["voltage_V", "anode_potential_xavg_V", "temperature_K"])?;
-    let mode = if run.contains("isothermal") { ThermalMode::Isothermal } else { ThermalMode::TwoNode };
+    let cols = column_values(
+        &text,
+        &["voltage_V", "anode_potential_xavg_V", "temperature_K"],
+    )?;
+    let mode = if run.contains("isothermal") {
+        ThermalMode::Isothermal
+    } else {
+        ThermalMode::TwoNode
+    };
     let model = Model::new(params.clone(), grid, mode)?;
     let r_out = params.thermal.r_out_min_k_per_w;
     let mut st = Stepper::new(model);
@@ -305,7 +324,11 @@ pub fn compare_pybamm(dir: &Path, params: &CellParameters, run: &str, grid: Grid
     let (samples, err) = run_profile(&mut st, &mut state, &prof, r_out, amb, |_| false);
     if let Some(e) = err {
         if samples.len() + 2 < prof.time_s.len() {
-            return Err(format!("{run}: {e} after {} of {} samples", samples.len(), prof.time_s.len()));
+            return Err(format!(
+                "{run}: {e} after {} of {} samples",
+                samples.len(),
+                prof.time_s.len()
+            ));
         }
     }
     let (mut sv, mut sp, mut mv, mut mp, mut mt) = (0.0, 0.0, 0.0f64, 0.0f64, 0.0f64);
@@ -332,9 +355,19 @@ pub fn compare_pybamm(dir: &Path, params: &CellParameters, run: &str, grid: Grid
 
 /// Named numeric columns of a CSV (`#` comments skipped).
 fn column_values(text: &str, names: &[&str]) -> Result<Vec<Vec<f64>>, String> {
-    let mut lines = text.lines().filter(|l| !l.starts_with('#') && !l.trim().is_empty());
+    let mut lines = text
+        .lines()
+        .filter(|l| !l.starts_with('#') && !l.trim().is_empty());
     let header: Vec<&str> = lines.next().ok_or("empty")?.split(',').collect();
-    let idx: Vec<usize> = names.iter().map(|n| header.iter().position(|h| h == n).ok_or_else(|| format!("no column {n}"))).collect::<Result<_, _>>()?;
+    let idx: Vec<usize> = names
+        .iter()
+        .map(|n| {
+            header
+                .iter()
+                .position(|h| h == n)
+                .ok_or_else(|| format!("no column {n}"))
+        })
+        .collect::<Result<_, _>>()?;
     let mut out = vec![vec![]; names.len()];
     let mut last_t = f64::NEG_INFINITY;
     for l in lines {

@@ -20,7 +20,7 @@ import numpy as np
 
 from ._core import Cell, Parameters, _charge, _simulate
 
-__all__ = ["Cell", "Parameters", "Result", "simulate", "charge", "vtc5a"]
+__all__ = ["Cell", "Parameters", "Result", "simulate", "charge", "vtc5a", "export_pybamm", "from_pybamm"]
 
 #: Time-series columns of a result, with their units in the names.
 COLUMNS = (
@@ -82,6 +82,7 @@ def simulate(
     until_soc: Optional[float] = None,
     until_voltage_v: Optional[float] = None,
     duration_s: Optional[float] = None,
+    isothermal: bool = False,
 ) -> Result:
     """Open-loop simulation, as ``fastcharge simulate``: a constant current (A), CCCV
     ``(A, V)`` or a profile CSV (``time_s,current_A[,T_surf_C]``). Raises ``ValueError``
@@ -100,6 +101,7 @@ def simulate(
             until_soc=until_soc,
             until_voltage_v=until_voltage_v,
             duration_s=duration_s,
+            isothermal=isothermal,
         )
     )
 
@@ -111,3 +113,87 @@ def charge(controller: str = "mpc", **settings: Any) -> Result:
     (``"sqp"``/``"rti"``), ``beta``, ``gamma``, ``n_fine``, ``n_coarse``, ``dt_coarse_s``;
     PID ``core_temperature_target_c``."""
     return Result(_charge(controller, **settings))
+
+
+_T_TABLES_K = (273.15, 298.15, 318.15)
+
+
+def export_pybamm(parameter_values) -> Dict[str, Any]:
+    """A ``pybamm.ParameterValues`` as the JSON-able export that
+    ``Parameters.from_pybamm_json_str`` reads: numbers as numbers, functions as tables on 101
+    points (sto in [0, 1] with c_s_surf = sto c_s_max; c_e in [0, 4000] mol/m3), functions of T
+    at 273.15, 298.15 and 318.15 K, plus PyBaMM's eSOH stoichiometry window. Needs pybamm."""
+    import inspect
+    import json
+    import numbers
+
+    import pybamm
+
+    pv = parameter_values
+    sto = np.linspace(0.0, 1.0, 101)
+    ce = np.linspace(0.0, 4000.0, 101)
+
+    def value(fn, **kw):
+        try:
+            args = [pybamm.Scalar(float(kw[a])) for a in inspect.signature(fn).parameters]
+            v = fn(*args)
+            v = v.evaluate() if isinstance(v, pybamm.Symbol) else v
+            v = float(np.asarray(v).reshape(-1)[0])
+            return v if np.isfinite(v) else None
+        except Exception:
+            return None
+
+    def tables(key, fn):
+        names = list(inspect.signature(fn).parameters)
+        side = "negative" if key.startswith("Negative") else "positive"
+        cmax = pv.get(f"Maximum concentration in {side} electrode [mol.m-3]", 1.0)
+        out = []
+        if names == ["sto"]:
+            out.append({"vary": "sto", "fixed": {}, "x": sto.tolist(), "y": [value(fn, sto=x) for x in sto]})
+        elif names == ["sto", "T"]:
+            for t in _T_TABLES_K:
+                out.append({"vary": "sto", "fixed": {"T": t}, "x": sto.tolist(), "y": [value(fn, sto=x, T=t) for x in sto]})
+        elif names == ["c_e", "c_s_surf", "c_s_max", "T"]:
+            for t in _T_TABLES_K:
+                out.append({"vary": "sto", "fixed": {"T": t, "c_e": 1000.0}, "x": sto.tolist(),
+                            "y": [value(fn, c_e=1000.0, c_s_surf=x * cmax, c_s_max=cmax, T=t) for x in sto]})
+            for t in _T_TABLES_K:
+                out.append({"vary": "c_e", "fixed": {"T": t, "sto": 0.5}, "x": ce.tolist(),
+                            "y": [value(fn, c_e=c, c_s_surf=0.5 * cmax, c_s_max=cmax, T=t) for c in ce]})
+        elif names == ["c_e", "T"]:
+            for t in _T_TABLES_K:
+                out.append({"vary": "c_e", "fixed": {"T": t}, "x": ce.tolist(), "y": [value(fn, c_e=c, T=t) for c in ce]})
+        elif names == ["c_e"]:
+            out.append({"vary": "c_e", "fixed": {}, "x": ce.tolist(), "y": [value(fn, c_e=c) for c in ce]})
+        return out
+
+    params: Dict[str, Any] = {}
+    for key in pv.keys():
+        v = pv[key]
+        if isinstance(v, numbers.Number):
+            params[key] = float(v)
+        elif callable(v):
+            params[key] = {"type": "function", "name": getattr(v, "__name__", ""), "tables": tables(key, v)}
+    x0, x100, y100, y0 = (float(a) for a in pybamm.lithium_ion.get_min_max_stoichiometries(pv))
+    export = {
+        "parameter_set": "pybamm",
+        "pybamm_version": pybamm.__version__,
+        "esoh": {
+            "x_0 (negative sto at 0% SOC)": x0,
+            "x_100 (negative sto at 100% SOC)": x100,
+            "y_0 (positive sto at 0% SOC)": y0,
+            "y_100 (positive sto at 100% SOC)": y100,
+        },
+        "parameters": params,
+    }
+    json.dumps(export)  # fail here, not later, if anything is not serialisable
+    return export
+
+
+def from_pybamm(parameter_values) -> Parameters:
+    """fastcharge parameters from a ``pybamm.ParameterValues`` (e.g.
+    ``pybamm.ParameterValues("Chen2020")``): exported with ``export_pybamm`` and mapped;
+    ``ValueError`` names any parameter that cannot be mapped."""
+    import json
+
+    return Parameters.from_pybamm_json_str(json.dumps(export_pybamm(parameter_values)))

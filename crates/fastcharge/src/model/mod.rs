@@ -253,10 +253,13 @@ impl Model {
                     / (a_n * ln * area),
                 pos.film_resistance_ohm_m2 / (a_p * lp * area),
             ],
-            r_solid: [(neg.conductivity_s_per_m, ln), (pos.conductivity_s_per_m, lp)]
-                .iter()
-                .map(|(s, l)| s.map(|s| l / s).unwrap_or(0.0))
-                .sum::<f64>()
+            r_solid: [
+                (neg.conductivity_s_per_m, ln),
+                (pos.conductivity_s_per_m, lp),
+            ]
+            .iter()
+            .map(|(s, l)| s.map(|s| l / s).unwrap_or(0.0))
+            .sum::<f64>()
                 / (3.0 * area),
             ce_src_per_a: [
                 (1.0 - tplus) * a_n * j_per_a[0] / neg.porosity,
@@ -417,10 +420,7 @@ impl Model {
         let (un, dun) = p.negative.ocp.eval(th_ocv[0].clamp(0.0, 1.0));
         let (up, dup) = p.positive.ocp.eval(th_ocv[1].clamp(0.0, 1.0));
         pt.uocv = up - un;
-        pt.du_heat = [
-            clip_slope(th_ocv[0], dun),
-            clip_slope(th_ocv[1], dup),
-        ];
+        pt.du_heat = [clip_slope(th_ocv[0], dun), clip_slope(th_ocv[1], dup)];
         pt.heat_w = u.current_a * (pt.v.value - pt.uocv);
         pt
     }

@@ -8,7 +8,11 @@ fn charged_state(grid: GridSpec, mode: ThermalMode) -> (Model, Vec<f64>, Inputs)
     charged_state_with(CellParameters::vtc5a(), grid, mode)
 }
 
-fn charged_state_with(params: CellParameters, grid: GridSpec, mode: ThermalMode) -> (Model, Vec<f64>, Inputs) {
+fn charged_state_with(
+    params: CellParameters,
+    grid: GridSpec,
+    mode: ThermalMode,
+) -> (Model, Vec<f64>, Inputs) {
     let model = Model::new(params, grid, mode).unwrap();
     let mut st = Stepper::new(model.clone());
     let mut s = st.initial_state(0.3, 288.15).unwrap();
@@ -197,7 +201,11 @@ fn pybamm_form_gradients_match_finite_differences() {
             };
             let fd = (8.0 * (v(h) - v(-h)) - (v(2.0 * h) - v(-2.0 * h))) / (12.0 * h);
             let tol = 1e-5 * (fd.abs() + g.voltage[j].abs()) + 1e-11 / h;
-            assert!((fd - g.voltage[j]).abs() <= tol, "{mode:?} dU/dx[{j}] {} vs {fd}", g.voltage[j]);
+            assert!(
+                (fd - g.voltage[j]).abs() <= tol,
+                "{mode:?} dU/dx[{j}] {} vs {fd}",
+                g.voltage[j]
+            );
         }
         let mut jac = BandedLowRank::zeros(model.n_states(), 4);
         let mut fu = [vec![], vec![]];
@@ -208,7 +216,9 @@ fn pybamm_form_gradients_match_finite_differences() {
             assert!(dense[ic].iter().chain(&dense[ic + 1]).all(|v| *v == 0.0));
         } else {
             // the heat row with the surface-OCV heat of the PyBaMM form
-            let rowmax = (0..model.n_states()).map(|j| dense[ic][j].abs() * scale[j]).fold(0.0, f64::max);
+            let rowmax = (0..model.n_states())
+                .map(|j| dense[ic][j].abs() * scale[j])
+                .fold(0.0, f64::max);
             for j in 0..model.n_states() {
                 let h = 1e-5 * scale[j];
                 let mut xp = x.clone();
@@ -217,7 +227,11 @@ fn pybamm_form_gradients_match_finite_differences() {
                 xm[j] -= h;
                 let fd = (rhs_of(&model, &xp, &u)[ic] - rhs_of(&model, &xm, &u)[ic]) / (2.0 * h);
                 let tol = 1e-5 * (fd.abs() + dense[ic][j].abs()) + 1e-6 * rowmax / scale[j];
-                assert!((fd - dense[ic][j]).abs() <= tol, "heat row [{j}]: {} vs {fd}", dense[ic][j]);
+                assert!(
+                    (fd - dense[ic][j]).abs() <= tol,
+                    "heat row [{j}]: {} vs {fd}",
+                    dense[ic][j]
+                );
             }
         }
     }

@@ -20,7 +20,10 @@ use serde_json::Value;
 
 /// Parses the JSON text of a PyBaMM export into a validated parameter set.
 pub fn from_pybamm_json(text: &str, origin: &str) -> Result<CellParameters, ParameterError> {
-    let v: Value = serde_json::from_str(text).map_err(|e| ParameterError::Parse { path: origin.into(), message: e.to_string() })?;
+    let v: Value = serde_json::from_str(text).map_err(|e| ParameterError::Parse {
+        path: origin.into(),
+        message: e.to_string(),
+    })?;
     let p = map(&v).map_err(|m| ParameterError::Invalid(format!("{m} (PyBaMM set {origin})")))?;
     p.validate()?;
     Ok(p)
@@ -28,7 +31,10 @@ pub fn from_pybamm_json(text: &str, origin: &str) -> Result<CellParameters, Para
 
 /// Loads a PyBaMM export file.
 pub fn load_pybamm(path: &Path) -> Result<CellParameters, ParameterError> {
-    let text = std::fs::read_to_string(path).map_err(|e| ParameterError::Io { path: path.display().to_string(), source: e })?;
+    let text = std::fs::read_to_string(path).map_err(|e| ParameterError::Io {
+        path: path.display().to_string(),
+        source: e,
+    })?;
     from_pybamm_json(&text, &path.display().to_string())
 }
 
@@ -38,30 +44,45 @@ struct Set<'a> {
 
 impl<'a> Set<'a> {
     fn raw(&self, k: &str) -> Result<&'a Value, String> {
-        self.p.get(k).ok_or_else(|| format!("PyBaMM parameter {k:?}: missing"))
+        self.p
+            .get(k)
+            .ok_or_else(|| format!("PyBaMM parameter {k:?}: missing"))
     }
 
     fn num(&self, k: &str) -> Result<f64, String> {
-        self.raw(k)?.as_f64().ok_or_else(|| format!("PyBaMM parameter {k:?}: expected a number"))
+        self.raw(k)?
+            .as_f64()
+            .ok_or_else(|| format!("PyBaMM parameter {k:?}: expected a number"))
     }
 
     fn num_or(&self, k: &str, default: f64) -> Result<f64, String> {
         match self.p.get(k) {
             None => Ok(default),
-            Some(v) => v.as_f64().ok_or_else(|| format!("PyBaMM parameter {k:?}: expected a number, found a function (not mapped)")),
+            Some(v) => v.as_f64().ok_or_else(|| {
+                format!("PyBaMM parameter {k:?}: expected a number, found a function (not mapped)")
+            }),
         }
     }
 
     /// The tables of a function parameter.
     fn tables(&self, k: &str) -> Result<Vec<Table>, String> {
-        let t = self.raw(k)?.get("tables").and_then(|t| t.as_array()).ok_or_else(|| format!("PyBaMM parameter {k:?}: a function without tables"))?;
+        let t = self
+            .raw(k)?
+            .get("tables")
+            .and_then(|t| t.as_array())
+            .ok_or_else(|| format!("PyBaMM parameter {k:?}: a function without tables"))?;
         t.iter()
             .map(|t| {
                 let vary = t["vary"].as_str().unwrap_or("").to_string();
                 let fixed_t = t["fixed"].get("T").and_then(|v| v.as_f64());
                 let mut x = vec![];
                 let mut y = vec![];
-                for (a, b) in t["x"].as_array().into_iter().flatten().zip(t["y"].as_array().into_iter().flatten()) {
+                for (a, b) in t["x"]
+                    .as_array()
+                    .into_iter()
+                    .flatten()
+                    .zip(t["y"].as_array().into_iter().flatten())
+                {
                     if let (Some(a), Some(b)) = (a.as_f64(), b.as_f64()) {
                         if b.is_finite() {
                             x.push(a);
@@ -69,7 +90,12 @@ impl<'a> Set<'a> {
                         }
                     }
                 }
-                Ok(Table { vary, temperature_k: fixed_t, x, y })
+                Ok(Table {
+                    vary,
+                    temperature_k: fixed_t,
+                    x,
+                    y,
+                })
             })
             .collect()
     }
@@ -85,29 +111,47 @@ struct Table {
 const T_REF: f64 = 298.15;
 
 fn pick<'t>(tables: &'t [Table], vary: &str, t: f64) -> Option<&'t Table> {
-    tables.iter().find(|x| x.vary == vary && x.temperature_k.map(|v| (v - t).abs() < 1e-6).unwrap_or(true))
+    tables.iter().find(|x| {
+        x.vary == vary
+            && x.temperature_k
+                .map(|v| (v - t).abs() < 1e-6)
+                .unwrap_or(true)
+    })
 }
 
 /// Activation energy from the ratio of a function at 273.15 and 318.15 K at the same argument,
 /// checked against the 298.15 K value (Arrhenius-separable within 0.5 %).
-fn arrhenius_energy(name: &str, tables: &[Table], vary: &str, at: f64, r: f64) -> Result<f64, String> {
+fn arrhenius_energy(
+    name: &str,
+    tables: &[Table],
+    vary: &str,
+    at: f64,
+    r: f64,
+) -> Result<f64, String> {
     let val = |t: f64| -> Result<f64, String> {
-        let tab = pick(tables, vary, t).ok_or_else(|| format!("PyBaMM parameter {name:?}: no table at {t} K"))?;
+        let tab = pick(tables, vary, t)
+            .ok_or_else(|| format!("PyBaMM parameter {name:?}: no table at {t} K"))?;
         Ok(functions::interp(&tab.x, &tab.y, at).0)
     };
     let (a, b, c) = (val(273.15)?, val(T_REF)?, val(318.15)?);
     if !(a > 0.0 && b > 0.0 && c > 0.0) {
-        return Err(format!("PyBaMM parameter {name:?}: not positive at {vary} = {at}"));
+        return Err(format!(
+            "PyBaMM parameter {name:?}: not positive at {vary} = {at}"
+        ));
     }
     let e = r * (c / a).ln() / (1.0 / 273.15 - 1.0 / 318.15);
     let predicted = a * (e / r * (1.0 / 273.15 - 1.0 / T_REF)).exp();
     if ((predicted - b) / b).abs() > 5e-3 {
-        return Err(format!("PyBaMM parameter {name:?}: temperature dependence is not Arrhenius (not mapped)"));
+        return Err(format!(
+            "PyBaMM parameter {name:?}: temperature dependence is not Arrhenius (not mapped)"
+        ));
     }
     // separability: the same factor at other arguments
     for t in [273.15, 318.15] {
-        let tab = pick(tables, vary, t).ok_or_else(|| format!("PyBaMM parameter {name:?}: no table at {t} K"))?;
-        let tr = pick(tables, vary, T_REF).ok_or_else(|| format!("PyBaMM parameter {name:?}: no table at {T_REF} K"))?;
+        let tab = pick(tables, vary, t)
+            .ok_or_else(|| format!("PyBaMM parameter {name:?}: no table at {t} K"))?;
+        let tr = pick(tables, vary, T_REF)
+            .ok_or_else(|| format!("PyBaMM parameter {name:?}: no table at {T_REF} K"))?;
         let f = (e / r * (1.0 / T_REF - 1.0 / t)).exp();
         for (x, y) in tab.x.iter().zip(&tab.y) {
             let yr = functions::interp(&tr.x, &tr.y, *x).0;
@@ -120,14 +164,21 @@ fn arrhenius_energy(name: &str, tables: &[Table], vary: &str, at: f64, r: f64) -
 }
 
 fn stoich_table(t: &Table) -> StoichFunction {
-    StoichFunction::Table { variable: StoichVariable::Stoichiometry, x: t.x.clone(), y: t.y.clone() }
+    StoichFunction::Table {
+        variable: StoichVariable::Stoichiometry,
+        x: t.x.clone(),
+        y: t.y.clone(),
+    }
 }
 
 fn particle_diffusivity(s: &Set, k: &str, r: f64) -> Result<ArrheniusFunction, String> {
     let raw = s.raw(k)?;
     if let Some(d) = raw.as_f64() {
         return Ok(ArrheniusFunction {
-            base: StoichFunction::Polynomial { variable: StoichVariable::Stoichiometry, coefficients: vec![d] },
+            base: StoichFunction::Polynomial {
+                variable: StoichVariable::Stoichiometry,
+                coefficients: vec![d],
+            },
             multiplier: 1.0,
             activation_energy_j_per_mol: 0.0,
             reference_temperature_k: T_REF,
@@ -135,16 +186,33 @@ fn particle_diffusivity(s: &Set, k: &str, r: f64) -> Result<ArrheniusFunction, S
         });
     }
     let tables = s.tables(k)?;
-    let tr = pick(&tables, "sto", T_REF).ok_or_else(|| format!("PyBaMM parameter {k:?}: no sto table at {T_REF} K"))?;
-    let e = if tables.iter().any(|t| t.temperature_k.is_some()) { arrhenius_energy(k, &tables, "sto", 0.5, r)? } else { 0.0 };
-    let min = tr.y.iter().cloned().fold(f64::INFINITY, f64::min).max(1e-20) * 1e-3;
-    Ok(ArrheniusFunction { base: stoich_table(tr), multiplier: 1.0, activation_energy_j_per_mol: e, reference_temperature_k: T_REF, minimum: min })
+    let tr = pick(&tables, "sto", T_REF)
+        .ok_or_else(|| format!("PyBaMM parameter {k:?}: no sto table at {T_REF} K"))?;
+    let e = if tables.iter().any(|t| t.temperature_k.is_some()) {
+        arrhenius_energy(k, &tables, "sto", 0.5, r)?
+    } else {
+        0.0
+    };
+    let min =
+        tr.y.iter()
+            .cloned()
+            .fold(f64::INFINITY, f64::min)
+            .max(1e-20)
+            * 1e-3;
+    Ok(ArrheniusFunction {
+        base: stoich_table(tr),
+        multiplier: 1.0,
+        activation_energy_j_per_mol: e,
+        reference_temperature_k: T_REF,
+        minimum: min,
+    })
 }
 
 /// k(T) of i0 = k √(c_e c_s (c_max − c_s)), recovered from the tables and checked.
 fn rate_constant(s: &Set, k: &str, cmax: f64, r: f64) -> Result<ArrheniusFunction, String> {
     let tables = s.tables(k)?;
-    let tr = pick(&tables, "sto", T_REF).ok_or_else(|| format!("PyBaMM parameter {k:?}: no sto table at {T_REF} K"))?;
+    let tr = pick(&tables, "sto", T_REF)
+        .ok_or_else(|| format!("PyBaMM parameter {k:?}: no sto table at {T_REF} K"))?;
     let ce = 1000.0;
     let mut ks = vec![];
     for (x, y) in tr.x.iter().zip(&tr.y) {
@@ -155,7 +223,9 @@ fn rate_constant(s: &Set, k: &str, cmax: f64, r: f64) -> Result<ArrheniusFunctio
     }
     let k0 = ks.iter().sum::<f64>() / ks.len().max(1) as f64;
     if ks.is_empty() || ks.iter().any(|v| ((v - k0) / k0).abs() > 1e-3) {
-        return Err(format!("PyBaMM parameter {k:?}: not of the form k·√(c_e c_s (c_max − c_s)) (not mapped)"));
+        return Err(format!(
+            "PyBaMM parameter {k:?}: not of the form k·√(c_e c_s (c_max − c_s)) (not mapped)"
+        ));
     }
     // c_e dependence must be √c_e
     if let Some(tc) = pick(&tables, "c_e", T_REF) {
@@ -164,14 +234,19 @@ fn rate_constant(s: &Set, k: &str, cmax: f64, r: f64) -> Result<ArrheniusFunctio
             if *x > 10.0 {
                 let pred = k0 * (x * c * (cmax - c)).sqrt();
                 if ((y - pred) / pred).abs() > 1e-3 {
-                    return Err(format!("PyBaMM parameter {k:?}: electrolyte dependence is not √c_e (not mapped)"));
+                    return Err(format!(
+                        "PyBaMM parameter {k:?}: electrolyte dependence is not √c_e (not mapped)"
+                    ));
                 }
             }
         }
     }
     let e = arrhenius_energy(k, &tables, "sto", 0.5, r)?;
     Ok(ArrheniusFunction {
-        base: StoichFunction::Polynomial { variable: StoichVariable::Stoichiometry, coefficients: vec![k0] },
+        base: StoichFunction::Polynomial {
+            variable: StoichVariable::Stoichiometry,
+            coefficients: vec![k0],
+        },
         multiplier: 1.0,
         activation_energy_j_per_mol: e,
         reference_temperature_k: T_REF,
@@ -182,14 +257,34 @@ fn rate_constant(s: &Set, k: &str, cmax: f64, r: f64) -> Result<ArrheniusFunctio
 fn electrolyte_property(s: &Set, k: &str, r: f64) -> Result<ElectrolyteProperty, String> {
     let raw = s.raw(k)?;
     if let Some(v) = raw.as_f64() {
-        return Ok(ElectrolyteProperty { function: ConcentrationFunction::Polynomial { coefficients: vec![v] }, activation_energy_j_per_mol: 0.0, reference_temperature_k: T_REF });
+        return Ok(ElectrolyteProperty {
+            function: ConcentrationFunction::Polynomial {
+                coefficients: vec![v],
+            },
+            activation_energy_j_per_mol: 0.0,
+            reference_temperature_k: T_REF,
+        });
     }
     let tables = s.tables(k)?;
-    let tr = pick(&tables, "c_e", T_REF).ok_or_else(|| format!("PyBaMM parameter {k:?}: no c_e table at {T_REF} K"))?;
+    let tr = pick(&tables, "c_e", T_REF)
+        .ok_or_else(|| format!("PyBaMM parameter {k:?}: no c_e table at {T_REF} K"))?;
     // drop the non-positive end point (κ(0) = 0) so the interpolant stays positive
-    let (x, y): (Vec<f64>, Vec<f64>) = tr.x.iter().zip(&tr.y).filter(|(_, y)| **y > 0.0).map(|(a, b)| (*a, *b)).unzip();
-    let e = if tables.iter().any(|t| t.temperature_k.is_some()) { arrhenius_energy(k, &tables, "c_e", 1000.0, r)? } else { 0.0 };
-    Ok(ElectrolyteProperty { function: ConcentrationFunction::Table { x_mol_per_m3: x, y }, activation_energy_j_per_mol: e, reference_temperature_k: T_REF })
+    let (x, y): (Vec<f64>, Vec<f64>) =
+        tr.x.iter()
+            .zip(&tr.y)
+            .filter(|(_, y)| **y > 0.0)
+            .map(|(a, b)| (*a, *b))
+            .unzip();
+    let e = if tables.iter().any(|t| t.temperature_k.is_some()) {
+        arrhenius_energy(k, &tables, "c_e", 1000.0, r)?
+    } else {
+        0.0
+    };
+    Ok(ElectrolyteProperty {
+        function: ConcentrationFunction::Table { x_mol_per_m3: x, y },
+        activation_energy_j_per_mol: e,
+        reference_temperature_k: T_REF,
+    })
 }
 
 fn electrode(s: &Set, side: &str, esoh: &Value, r: f64) -> Result<Electrode, String> {
@@ -202,15 +297,31 @@ fn electrode(s: &Set, side: &str, esoh: &Value, r: f64) -> Result<Electrode, Str
     if ent != 0.0 {
         return Err(format!("PyBaMM parameter \"{side} electrode OCP entropic change [V.K-1]\": value {ent} (mapped: 0 only; fastcharge has no entropic heat)"));
     }
-    let cmax = s.num(&format!("Maximum concentration in {} electrode [mol.m-3]", side.to_lowercase()))?;
+    let cmax = s.num(&format!(
+        "Maximum concentration in {} electrode [mol.m-3]",
+        side.to_lowercase()
+    ))?;
     let (k0, k100) = if side == "Negative" {
-        ("x_0 (negative sto at 0% SOC)", "x_100 (negative sto at 100% SOC)")
+        (
+            "x_0 (negative sto at 0% SOC)",
+            "x_100 (negative sto at 100% SOC)",
+        )
     } else {
-        ("y_0 (positive sto at 0% SOC)", "y_100 (positive sto at 100% SOC)")
+        (
+            "y_0 (positive sto at 0% SOC)",
+            "y_100 (positive sto at 100% SOC)",
+        )
     };
-    let sto = |k: &str| esoh.get(k).and_then(|v| v.as_f64()).ok_or_else(|| format!("PyBaMM export: esoh {k:?} missing"));
+    let sto = |k: &str| {
+        esoh.get(k)
+            .and_then(|v| v.as_f64())
+            .ok_or_else(|| format!("PyBaMM export: esoh {k:?} missing"))
+    };
     let ocp = s.tables(&cap("electrode OCP [V]"))?;
-    let ocp = ocp.iter().find(|t| t.vary == "sto").ok_or_else(|| format!("PyBaMM parameter \"{side} electrode OCP [V]\": no sto table"))?;
+    let ocp = ocp
+        .iter()
+        .find(|t| t.vary == "sto")
+        .ok_or_else(|| format!("PyBaMM parameter \"{side} electrode OCP [V]\": no sto table"))?;
     Ok(Electrode {
         thickness_m: s.num(&cap("electrode thickness [m]"))?,
         particle_radius_m: s.num(&cap("particle radius [m]"))?,
@@ -223,20 +334,36 @@ fn electrode(s: &Set, side: &str, esoh: &Value, r: f64) -> Result<Electrode, Str
         conductivity_s_per_m: Some(s.num(&cap("electrode conductivity [S.m-1]"))?),
         ocp: stoich_table(ocp),
         diffusivity: particle_diffusivity(s, &cap("particle diffusivity [m2.s-1]"), r)?,
-        rate_constant: rate_constant(s, &cap("electrode exchange-current density [A.m-2]"), cmax, r)?,
+        rate_constant: rate_constant(
+            s,
+            &cap("electrode exchange-current density [A.m-2]"),
+            cmax,
+            r,
+        )?,
     })
 }
 
 fn map(v: &Value) -> Result<CellParameters, String> {
-    let p = v.get("parameters").and_then(|p| p.as_object()).ok_or("not a PyBaMM export: no \"parameters\" object")?;
-    let esoh = v.get("esoh").ok_or("not a PyBaMM export: no \"esoh\" window")?;
-    let name = v.get("parameter_set").and_then(|s| s.as_str()).unwrap_or("pybamm").to_string();
+    let p = v
+        .get("parameters")
+        .and_then(|p| p.as_object())
+        .ok_or("not a PyBaMM export: no \"parameters\" object")?;
+    let esoh = v
+        .get("esoh")
+        .ok_or("not a PyBaMM export: no \"esoh\" window")?;
+    let name = v
+        .get("parameter_set")
+        .and_then(|s| s.as_str())
+        .unwrap_or("pybamm")
+        .to_string();
     let s = Set { p };
     // PyBaMM's constants (pybamm.constants)
     let (f, r) = (96485.33212, 8.314462618);
     let contact = s.num_or("Contact resistance [Ohm]", 0.0)?;
     if contact != 0.0 {
-        return Err(format!("PyBaMM parameter \"Contact resistance [Ohm]\": value {contact} (mapped: 0 only)"));
+        return Err(format!(
+            "PyBaMM parameter \"Contact resistance [Ohm]\": value {contact} (mapped: 0 only)"
+        ));
     }
     let brug: Vec<f64> = ["Negative electrode", "Separator", "Positive electrode"]
         .iter()
@@ -251,21 +378,30 @@ fn map(v: &Value) -> Result<CellParameters, String> {
     // lumped thermal: C_th = V_cell × thickness-weighted ρ c_p of the layers (PyBaMM's lumped
     // model), h A with the cooling area
     let layers = [
-        ("Negative current collector", "Negative current collector thickness [m]"),
+        (
+            "Negative current collector",
+            "Negative current collector thickness [m]",
+        ),
         ("Negative electrode", "Negative electrode thickness [m]"),
         ("Separator", "Separator thickness [m]"),
         ("Positive electrode", "Positive electrode thickness [m]"),
-        ("Positive current collector", "Positive current collector thickness [m]"),
+        (
+            "Positive current collector",
+            "Positive current collector thickness [m]",
+        ),
     ];
     let mut rho_cp_l = 0.0;
     let mut l_tot = 0.0;
     for (layer, thick) in layers {
         let l = s.num(thick)?;
-        rho_cp_l += l * s.num(&format!("{layer} density [kg.m-3]"))? * s.num(&format!("{layer} specific heat capacity [J.kg-1.K-1]"))?;
+        rho_cp_l += l
+            * s.num(&format!("{layer} density [kg.m-3]"))?
+            * s.num(&format!("{layer} specific heat capacity [J.kg-1.K-1]"))?;
         l_tot += l;
     }
     let c_th = s.num("Cell volume [m3]")? * rho_cp_l / l_tot;
-    let ha = s.num("Total heat transfer coefficient [W.m-2.K-1]")? * s.num("Cell cooling surface area [m2]")?;
+    let ha = s.num("Total heat transfer coefficient [W.m-2.K-1]")?
+        * s.num("Cell cooling surface area [m2]")?;
     let r_out = 1.0 / ha;
     let mut cell = CellParameters {
         name: name.clone(),

@@ -1,0 +1,110 @@
+//! fastcharge's SPMe on PyBaMM's Chen2020 set against PyBaMM's own SPMe and DFN runs
+//! (`shared/reference/pybamm`), driven by PyBaMM's current of each run. Tolerances per case
+//! (voltage RMSE over the run): SPMe ≤ 5 mV at 1C and ≤ 10 mV at 2C (isothermal, the issue's
+//! targets; lumped 2C ≤ 12 mV), DFN ≤ 20 mV at 1C; the anode potential is compared with PyBaMM's
+//! x-average (what φ⁻ = U⁻ + η⁻ of a single particle is), the lumped temperature within
+//! 0.5 K at 1C and 1.5 K at 2C.
+use fastcharge::params::pybamm::load_pybamm;
+use fastcharge::reference::{compare_pybamm, reference_dir};
+use fastcharge::GridSpec;
+use std::path::PathBuf;
+
+#[test]
+fn chen2020_against_pybamm() {
+    let dir =
+        reference_dir(&PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/reference"))
+            .join("pybamm/Chen2020");
+    if !dir.join("parameters.json").exists() {
+        eprintln!(
+            "NOTICE: PyBaMM reference data not found at {}: test skipped",
+            dir.display()
+        );
+        return;
+    }
+    let p = load_pybamm(&dir.join("parameters.json")).unwrap();
+    // (run, voltage RMSE tolerance V, anode potential RMSE tolerance V, temperature tolerance K)
+    let cases: [(&str, f64, f64, f64); 13] = [
+        ("SPMe_isothermal_a_cc_charge_1C", 5e-3, 5e-3, 0.0),
+        ("SPMe_isothermal_b_cc_charge_2C", 10e-3, 20e-3, 0.0),
+        ("SPMe_isothermal_d_cccv_charge_1C", 5e-3, 5e-3, 0.0),
+        ("SPMe_isothermal_e_cc_discharge_1C", 5e-3, 5e-3, 0.0),
+        ("DFN_isothermal_a_cc_charge_1C", 20e-3, 20e-3, 0.0),
+        ("DFN_isothermal_d_cccv_charge_1C", 20e-3, 20e-3, 0.0),
+        ("DFN_isothermal_e_cc_discharge_1C", 20e-3, 20e-3, 0.0),
+        ("SPMe_lumped_a_cc_charge_1C", 5e-3, 5e-3, 0.5),
+        ("SPMe_lumped_b_cc_charge_2C", 12e-3, 20e-3, 1.5),
+        ("SPMe_lumped_d_cccv_charge_1C", 5e-3, 5e-3, 0.5),
+        ("SPMe_lumped_e_cc_discharge_1C", 5e-3, 5e-3, 0.5),
+        ("DFN_lumped_a_cc_charge_1C", 20e-3, 20e-3, 1.0),
+        ("DFN_lumped_e_cc_discharge_1C", 20e-3, 20e-3, 1.0),
+    ];
+    for (run, tv, tp, tt) in cases {
+        let c = compare_pybamm(&dir, &p, run, GridSpec::converged()).unwrap();
+        println!(
+            "{run}: U RMSE {:.2} mV (max {:.2}), φ⁻ RMSE {:.2} mV, T max {:.2} K",
+            c.voltage_rmse_v * 1e3,
+            c.voltage_max_error_v * 1e3,
+            c.anode_potential_rmse_v * 1e3,
+            c.temperature_max_error_k
+        );
+        assert!(c.samples > 100, "{run}: {} samples", c.samples);
+        assert!(
+            c.voltage_rmse_v <= tv,
+            "{run}: voltage RMSE {} > {tv}",
+            c.voltage_rmse_v
+        );
+        assert!(
+            c.anode_potential_rmse_v <= tp,
+            "{run}: anode potential RMSE {} > {tp}",
+            c.anode_potential_rmse_v
+        );
+        if tt > 0.0 {
+            assert!(
+                c.temperature_max_error_k <= tt,
+                "{run}: temperature error {} > {tt}",
+                c.temperature_max_error_k
+            );
+        }
+    }
+}
+
+/// What cannot be mapped is refused with the parameter's name.
+#[test]
+fn unmappable_pybamm_parameters_are_refused() {
+    let dir =
+        reference_dir(&PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/reference"))
+            .join("pybamm/Chen2020");
+    let Ok(text) = std::fs::read_to_string(dir.join("parameters.json")) else {
+        eprintln!("NOTICE: PyBaMM reference data not found: test skipped");
+        return;
+    };
+    for (key, value, needle) in [
+        (
+            "Negative electrode OCP entropic change [V.K-1]",
+            serde_json::json!(-1e-4),
+            "entropic",
+        ),
+        (
+            "Contact resistance [Ohm]",
+            serde_json::json!(0.01),
+            "Contact resistance",
+        ),
+        (
+            "Separator Bruggeman coefficient (electrolyte)",
+            serde_json::json!(2.0),
+            "Bruggeman",
+        ),
+        (
+            "Positive electrode Bruggeman coefficient (electrode)",
+            serde_json::json!(1.5),
+            "electrode Bruggeman",
+        ),
+    ] {
+        let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        v["parameters"][key] = value;
+        let e = fastcharge::params::pybamm::from_pybamm_json(&v.to_string(), "test")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(needle), "{key}: {e}");
+    }
+}
