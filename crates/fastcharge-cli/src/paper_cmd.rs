@@ -89,73 +89,120 @@ fn violations(r: &RunResult) -> String {
     v.join("; ")
 }
 
-fn summary_tables(runs: &[RunResult], wall: f64) -> (String, String) {
-    let mut csv = String::from("scenario,controller,variant,ambient_C,charge_time_s,min_anode_potential_V,max_voltage_V,max_core_temperature_C,mean_current_A,step_ms_mean,step_ms_median,step_ms_p99,step_ms_max,softened_steps,qp_solves_mean,sqp_capped_steps,paper_charge_time_s,end_reason,limit_violations\n");
-    let mut md = String::from("| scenario | controller | variant | ambient [°C] | charge time [s] | min φ⁻ [mV] | max U [V] | max T_c [°C] | mean I [A] | step ms mean / median / p99 / max | softened | QPs per step (capped) | paper [s] | limits broken |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
-    for r in runs {
-        let s = r.result.summary();
-        let t = r.step_ms;
-        let paper = r
-            .scenario
-            .paper_charge_time_s
-            .map(|v| format!("{v:.0}"))
-            .unwrap_or_default();
-        let viol = violations(r);
-        let ended = matches!(s.end_reason, fastcharge::sim::EndReason::SocTarget { .. });
-        let time = if ended {
-            format!("{:.0}", s.charge_time_s)
-        } else {
-            format!("not reached ({})", s.end_reason_text)
-        };
-        csv.push_str(&format!(
-            "{},{},{},{},{},{:.5},{:.5},{:.3},{:.3},{:.4},{:.4},{:.4},{:.4},{},{:.2},{},{},{},\"{}\"\n",
-            r.scenario.scenario,
+/// One row of the summary: (column, CSV value, Markdown value) from one set of numbers, so the
+/// two tables cannot drift apart.
+fn summary_row(r: &RunResult) -> Vec<(&'static str, String, String)> {
+    let s = r.result.summary();
+    let t = r.step_ms;
+    let ended = matches!(s.end_reason, fastcharge::sim::EndReason::SocTarget { .. });
+    let num = |v: f64, csv: usize, md: usize| (format!("{v:.csv$}"), format!("{v:.md$}"));
+    let mut row = vec![
+        (
+            "scenario",
+            r.scenario.scenario.clone(),
+            r.scenario.scenario.clone(),
+        ),
+        (
+            "controller",
             r.scenario.controller.label(),
-            r.scenario.variant,
-            r.scenario.ambient_c,
+            r.scenario.controller.label(),
+        ),
+        (
+            "variant",
+            r.scenario.variant.clone(),
+            r.scenario.variant.clone(),
+        ),
+        (
+            "ambient_C",
+            r.scenario.ambient_c.to_string(),
+            r.scenario.ambient_c.to_string(),
+        ),
+        (
+            "charge_time_s",
             if ended {
                 format!("{:.0}", s.charge_time_s)
             } else {
                 String::new()
             },
-            s.min_anode_potential_v,
-            s.max_voltage_v,
+            if ended {
+                format!("{:.0}", s.charge_time_s)
+            } else {
+                format!("not reached ({})", s.end_reason_text)
+            },
+        ),
+    ];
+    let (a, b) = num(s.min_anode_potential_v, 5, 4);
+    row.push(("min_anode_potential_V", a, b));
+    for (name, v, csv, md) in [
+        ("max_voltage_V", s.max_voltage_v, 5, 4),
+        (
+            "max_core_temperature_C",
             s.max_core_temperature_k - 273.15,
-            s.mean_current_a,
-            t.mean,
-            t.median,
-            t.p99,
-            t.max,
-            r.softened_steps,
-            r.qp_solves_mean,
-            r.sqp_capped_steps,
-            paper,
-            s.end_reason_text,
-            viol
-        ));
+            3,
+            2,
+        ),
+        ("mean_current_A", s.mean_current_a, 3, 2),
+        ("step_ms_mean", t.mean, 4, 3),
+        ("step_ms_median", t.median, 4, 3),
+        ("step_ms_p99", t.p99, 4, 3),
+        ("step_ms_max", t.max, 4, 3),
+    ] {
+        let (a, b) = num(v, csv, md);
+        row.push((name, a, b));
+    }
+    let (a, b) = num(r.qp_solves_mean, 2, 2);
+    row.push((
+        "softened_steps",
+        r.softened_steps.to_string(),
+        r.softened_steps.to_string(),
+    ));
+    row.push(("qp_solves_mean", a, b));
+    row.push((
+        "sqp_capped_steps",
+        r.sqp_capped_steps.to_string(),
+        r.sqp_capped_steps.to_string(),
+    ));
+    let paper = r
+        .scenario
+        .paper_charge_time_s
+        .map(|v| format!("{v:.0}"))
+        .unwrap_or_default();
+    row.push(("paper_charge_time_s", paper.clone(), paper));
+    row.push((
+        "end_reason",
+        format!("\"{}\"", s.end_reason_text.replace('"', "'")),
+        s.end_reason_text.clone(),
+    ));
+    let viol = violations(r);
+    row.push(("limit_violations", format!("\"{viol}\""), viol));
+    row
+}
+
+fn summary_tables(runs: &[RunResult], wall: f64) -> (String, String) {
+    let head: Vec<&str> = runs
+        .first()
+        .map(|r| summary_row(r).iter().map(|c| c.0).collect())
+        .unwrap_or_default();
+    let mut csv = head.join(",") + "\n";
+    let mut md = format!("| {} |\n|{}\n", head.join(" | "), "---|".repeat(head.len()));
+    for r in runs {
+        let row = summary_row(r);
+        csv.push_str(
+            &row.iter()
+                .map(|c| c.1.as_str())
+                .collect::<Vec<_>>()
+                .join(","),
+        );
+        csv.push('\n');
         md.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {:.1} | {:.4} | {:.2} | {:.2} | {:.3} / {:.3} / {:.3} / {:.3} | {} | {:.2} ({}) | {} | {} |\n",
-            r.scenario.scenario,
-            r.scenario.controller.label(),
-            r.scenario.variant,
-            r.scenario.ambient_c,
-            time,
-            s.min_anode_potential_v * 1e3,
-            s.max_voltage_v,
-            s.max_core_temperature_k - 273.15,
-            s.mean_current_a,
-            t.mean,
-            t.median,
-            t.p99,
-            t.max,
-            r.softened_steps,
-            r.qp_solves_mean,
-            r.sqp_capped_steps,
-            paper,
-            viol
+            "| {} |\n",
+            row.iter()
+                .map(|c| c.2.as_str())
+                .collect::<Vec<_>>()
+                .join(" | ")
         ));
     }
-    md.push_str(&format!("\nWall time of the whole study: {wall:.1} s. Limits: U ≤ 4.2 V, φ⁻ ≥ 45 mV, T_c ≤ 45 °C (a run is flagged beyond 1 mV, 1 mV, 0.1 K).\n"));
+    md.push_str(&format!("\nWall time of the whole study: {wall:.1} s. Limits: U ≤ 4.2 V, φ⁻ ≥ 45 mV, T_c ≤ 45 °C (a run is flagged beyond 1 mV, 1 mV, 0.1 K). Times in s, potentials in V, temperatures in °C, controller compute per step in ms.\n"));
     (csv, md)
 }
 
