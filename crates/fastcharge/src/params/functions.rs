@@ -137,10 +137,16 @@ pub fn interp(x: &[f64], y: &[f64], xx: f64) -> (f64, f64) {
     if xx >= x[n - 1] {
         return (y[n - 1], 0.0);
     }
-    // binary search for the interval [x[i], x[i+1]] containing xx
-    let i = match x.binary_search_by(|v| v.partial_cmp(&xx).unwrap_or(std::cmp::Ordering::Less)) {
-        Ok(i) => i.min(n - 2),
-        Err(i) => i - 1,
+    // the interval [x[i], x[i+1]] containing xx: guessed as for a uniform table (exported
+    // tables are uniform, so this is O(1)), else found by binary search
+    let g = (((xx - x[0]) / (x[n - 1] - x[0])) * (n - 1) as f64) as usize;
+    let i = if g < n - 1 && x[g] <= xx && xx < x[g + 1] {
+        g
+    } else {
+        match x.binary_search_by(|v| v.partial_cmp(&xx).unwrap_or(std::cmp::Ordering::Less)) {
+            Ok(i) => i.min(n - 2),
+            Err(i) => i - 1,
+        }
     };
     let s = (y[i + 1] - y[i]) / (x[i + 1] - x[i]);
     (y[i] + s * (xx - x[i]), s)
@@ -429,6 +435,10 @@ mod tests {
         assert_eq!(f.eval(0.25), (1.5, 2.0));
         assert_eq!(f.eval(0.75), (1.0, -4.0));
         assert_eq!(f.eval(1.5).0, 0.0);
+        // a non-uniform table falls back to the search
+        let (v, d) = interp(&[0.0, 0.1, 1.0], &[0.0, 1.0, 10.0], 0.55);
+        assert!((v - 5.5).abs() < 1e-12 && (d - 10.0).abs() < 1e-12);
+        assert_eq!(interp(&[0.0, 0.1, 1.0], &[0.0, 1.0, 10.0], 0.1).0, 1.0);
         assert!(f.check("t").is_ok());
         let bad = StoichFunction::Table {
             variable: StoichVariable::Stoichiometry,
