@@ -387,8 +387,11 @@ fn result_dict<'py>(
         ));
     }
     let d = PyDict::new(py);
-    let col =
-        |f: &dyn Fn(&fastcharge::sim::Record) -> f64| r.records.iter().map(f).collect::<Vec<f64>>();
+    // columns as little-endian f64 bytes: numpy reads them without one Python float per value
+    let col = |f: &dyn Fn(&fastcharge::sim::Record) -> f64| {
+        let bytes: Vec<u8> = r.records.iter().flat_map(|x| f(x).to_le_bytes()).collect();
+        pyo3::types::PyBytes::new(py, &bytes)
+    };
     d.set_item("time_s", col(&|x| x.time_s))?;
     d.set_item("current_a", col(&|x| x.current_a))?;
     d.set_item("voltage_v", col(&|x| x.outputs.voltage_v))?;

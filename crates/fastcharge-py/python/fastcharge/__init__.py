@@ -50,7 +50,8 @@ class Result:
     def __init__(self, raw: Dict[str, Any]):
         self.summary: Dict[str, Any] = raw["summary"]
         for c in COLUMNS:
-            setattr(self, c, np.asarray(raw[c], dtype=float))
+            # the core hands each column over as little-endian float64 bytes
+            setattr(self, c, np.frombuffer(raw[c], dtype="<f8").copy())
 
     def __len__(self) -> int:
         return len(self.time_s)
