@@ -35,9 +35,9 @@ enum Command {
         /// Output directory.
         #[arg(long, default_value = "out/paper")]
         out: PathBuf,
-        /// Runs in parallel (default: one per core). With --jobs 1 the per-step controller
-        /// timings are not disturbed by a second run sharing the cores.
-        #[arg(long)]
+        /// Runs in parallel, 1..=256 (default: one per core). With --jobs 1 the per-step
+        /// controller timings are not disturbed by a second run sharing the cores.
+        #[arg(long, value_parser = parse_jobs)]
         jobs: Option<usize>,
     },
     /// Simulate a charge (constant current, CCCV or a current profile) and write
@@ -69,7 +69,7 @@ struct CellArgs {
     #[arg(long, default_value = "converged")]
     grid: String,
     /// Usable capacity of the fresh cell in A h (scales the electrode thicknesses).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     capacity_ah: Option<f64>,
 }
 
@@ -78,16 +78,16 @@ struct SimulateArgs {
     #[command(flatten)]
     cell: CellArgs,
     /// Initial state of charge, fraction 0..1.
-    #[arg(long, default_value_t = 0.1)]
+    #[arg(long, default_value_t = 0.1, allow_negative_numbers = true)]
     soc_start: f64,
     /// Ambient (coolant) temperature in °C; the cell starts at it.
     #[arg(long, default_value_t = 20.0, allow_negative_numbers = true)]
     ambient_c: f64,
     /// Outer thermal resistance R_out in K/W (4.2 forced … 14 natural convection).
-    #[arg(long, default_value_t = 14.0)]
+    #[arg(long, default_value_t = 14.0, allow_negative_numbers = true)]
     r_out: f64,
-    /// Constant charging current in A (> 0 charges).
-    #[arg(long, group = "protocol")]
+    /// Constant current in A (> 0 charges, < 0 discharges).
+    #[arg(long, group = "protocol", allow_negative_numbers = true)]
     current: Option<f64>,
     /// CCCV: constant current A until V volts, then constant voltage: `--cccv 6,4.2`.
     #[arg(long, group = "protocol", value_name = "A,V")]
@@ -103,14 +103,19 @@ struct SimulateArgs {
     #[arg(long, conflicts_with = "measured_surface_temperature")]
     isothermal: bool,
     /// Stop at this SOC (fraction).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     until_soc: Option<f64>,
-    /// Stop at this voltage in V (constant current; default the cell's maximum, 4.2 V).
-    #[arg(long)]
+    /// Stop at this voltage in V (every protocol; a constant current stops at the cell's
+    /// maximum, 4.2 V, when this is not given).
+    #[arg(long, allow_negative_numbers = true)]
     until_voltage: Option<f64>,
-    /// Stop after this many seconds.
-    #[arg(long)]
+    /// Stop after this many seconds (default: 48 h, named in the end reason when reached).
+    #[arg(long, allow_negative_numbers = true)]
     duration: Option<f64>,
+    /// CCCV: end the CV phase when the current falls below this C-rate (1C = the cell's
+    /// nominal capacity in A).
+    #[arg(long, default_value_t = 0.05, allow_negative_numbers = true)]
+    cv_cutoff_c_rate: f64,
     /// Output directory.
     #[arg(long, default_value = "out/simulate")]
     out: PathBuf,
@@ -118,9 +123,10 @@ struct SimulateArgs {
 
 #[derive(Args)]
 struct ValidateArgs {
-    /// Reference data directory (holds vtc5a-measured/ and tum-model/).
-    #[arg(long, default_value = "../shared/reference")]
-    reference: PathBuf,
+    /// Reference data directory (holds vtc5a-measured/ and tum-model/); default
+    /// $FASTCHARGE_REFERENCE, else ../shared/reference.
+    #[arg(long)]
+    reference: Option<PathBuf>,
     /// Grid for the second column of errors (the TUM scheme is always run too).
     #[arg(long, default_value = "converged")]
     grid: String,
@@ -135,11 +141,8 @@ fn main() {
         Command::Paper { cell, out, jobs } => load_cell(&cell)
             .and_then(|p| paper_cmd::run_paper(&p, parse_grid(&cell.grid)?, &out, jobs)),
         Command::Simulate(a) => run_simulate(a),
-        Command::Validate(a) => output::run_validate(
-            &a.reference,
-            &parse_grid(&a.grid).unwrap_or_else(|e| fail(e)),
-            &a.out,
-        ),
+        Command::Validate(a) => parse_grid(&a.grid)
+            .and_then(|g| output::run_validate(a.reference.as_deref(), &g, &a.out)),
         Command::ExportCell { cell, out } => export_cell(&cell, &out),
     };
     if let Err(e) = r {
@@ -148,8 +151,32 @@ fn main() {
 }
 
 fn fail(e: anyhow::Error) -> ! {
-    eprintln!("error: {e:#}");
+    eprintln!("error: {}", error_chain(&e));
     std::process::exit(2)
+}
+
+/// The error and its causes, each once: a cause whose text its parent already shows (an I/O
+/// error a library error names in its own message) is not repeated.
+fn error_chain(e: &anyhow::Error) -> String {
+    let mut out = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if !out.contains(&text) {
+            if !out.is_empty() {
+                out.push_str(": ");
+            }
+            out.push_str(&text);
+        }
+    }
+    out
+}
+
+/// Parses `--jobs`: a count in 1..=256, refused by value and range (a huge count spawned
+/// thousands of threads).
+fn parse_jobs(s: &str) -> std::result::Result<usize, String> {
+    let n: i64 = s.trim().parse().unwrap_or(i64::MAX);
+    fastcharge::error::count_in_range("jobs", n, 1, 256)
+        .map_err(|_| format!("value {s} (allowed: integers in [1, 256])"))
 }
 
 /// Parses `--grid` (see [`GridSpec::parse`]).
@@ -168,6 +195,16 @@ fn load_cell(a: &CellArgs) -> Result<CellParameters> {
             let path = Path::new(&a.cell);
             if !path.exists() {
                 bail!("--cell: value {:?} is neither a built-in set (vtc5a) nor an existing TOML file", a.cell);
+            }
+            if path
+                .extension()
+                .is_some_and(|x| x.eq_ignore_ascii_case("json"))
+            {
+                bail!(
+                    "--cell: value {:?} is a JSON file; a PyBaMM export is given as pybamm:{} (a fastcharge parameter set is TOML)",
+                    a.cell,
+                    a.cell
+                );
             }
             CellParameters::load(path)?
         }
@@ -229,6 +266,7 @@ fn run_simulate(a: SimulateArgs) -> Result<()> {
     spec.until_soc = a.until_soc;
     spec.until_voltage_v = a.until_voltage;
     spec.duration_s = a.duration;
+    spec.cv_cutoff_c_rate = a.cv_cutoff_c_rate;
     if let Protocol::Profile(p) = &spec.protocol {
         if let Some(ts) = &p.surface_temperature_k {
             if a.measured_surface_temperature {
@@ -236,14 +274,13 @@ fn run_simulate(a: SimulateArgs) -> Result<()> {
             }
         }
     }
-    let model = Model::new(params, grid, mode).map_err(|e| anyhow!(e))?;
+    let model = Model::new(params, grid, mode)?;
     let mut stepper = Stepper::new(model);
     let t0 = std::time::Instant::now();
-    let res = simulate(&mut stepper, &spec).map_err(|e| anyhow!(e))?;
+    let res = simulate(&mut stepper, &spec)
+        .and_then(|r| r.checked())
+        .context("nothing written")?;
     let wall = t0.elapsed().as_secs_f64();
-    if !res.all_finite() {
-        bail!("the simulation produced a non-finite value; nothing written");
-    }
     output::write_simulation(&a.out, &res, &stepper.model, wall)?;
     let s = res.summary();
     println!(
@@ -266,8 +303,7 @@ fn export_cell(name: &str, out: &Path) -> Result<()> {
     let p = CellParameters::builtin(name)
         .ok_or_else(|| anyhow!("--cell: value {name:?} (allowed: vtc5a)"))?;
     let text = p.to_toml_string()?;
-    output::write_atomic(out, text.as_bytes())
-        .with_context(|| format!("writing {}", out.display()))?;
+    output::write_atomic(out, text.as_bytes())?;
     println!("wrote {}", out.display());
     Ok(())
 }

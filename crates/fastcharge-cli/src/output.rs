@@ -1,7 +1,12 @@
-//! Result files: written to a temporary name and renamed, so no half-written file is left.
+//! Result files. A result directory holds one run's complete set or nothing new: every file is
+//! written into a temporary directory beside it, which is renamed into place when all are
+//! written ([`ResultDir`]); single files go through a temporary file and a rename
+//! ([`write_atomic`]). Temporaries are removed on every error path, nothing that is not a
+//! regular file (or a result directory) is replaced, and every I/O error names its file.
 
 use crate::plot::{figure, Panel, Series, COLORS};
 use anyhow::{anyhow, bail, Context, Result};
+use fastcharge::columns;
 use fastcharge::model::grid::GridSpec;
 use fastcharge::reference::{
     compare_tum, parse_case_name, validate_measured, CaseResult, TUM_CASES,
@@ -11,76 +16,206 @@ use fastcharge::Model;
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use std::io::Write;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
-/// Writes `bytes` to `path` via a temporary file in the same directory.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    if let Some(d) = path.parent() {
-        if !d.as_os_str().is_empty() {
-            std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
-        }
-    }
-    let tmp = path.with_extension("tmp-write");
-    {
-        let mut f =
-            std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-        f.write_all(bytes)?;
-        f.sync_all().ok();
-    }
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming to {}", path.display()))?;
-    Ok(())
+/// The file that marks a directory as one fastcharge wrote (so it may be replaced).
+const MARKER: &str = ".fastcharge-result";
+
+/// A name beside `path` for a temporary of this process (hidden, unique per call).
+fn temporary_beside(path: &Path, what: &str) -> PathBuf {
+    static COUNTER: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = COUNTER.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let name = path
+        .file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "out".into());
+    path.with_file_name(format!(".{name}.{what}-{}-{n}", std::process::id()))
 }
 
-/// The time-series CSV of `fastcharge simulate` (SI units, 1 row per record); closed-loop runs
-/// add the controller's wall time per step (`controller_ms`) and the softened flag.
+fn parent_of(path: &Path) -> Option<&Path> {
+    path.parent().filter(|d| !d.as_os_str().is_empty())
+}
+
+/// Writes `bytes` to a new file at `path` (the parent must exist); the error names the file.
+pub fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
+    let write = || -> std::io::Result<()> {
+        let mut f = std::fs::File::create(path)?;
+        f.write_all(bytes)?;
+        f.sync_all()
+    };
+    write().with_context(|| format!("writing {}", path.display()))
+}
+
+/// Writes `bytes` to `path` via a temporary file in the same directory and a rename. Refuses
+/// to replace anything but a regular file (a directory, a symlink, a device); the temporary is
+/// removed on every error.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    if let Ok(m) = std::fs::symlink_metadata(path) {
+        if !m.file_type().is_file() {
+            bail!(
+                "{}: exists and is not a regular file (a directory, symlink or device); refusing to replace it",
+                path.display()
+            );
+        }
+    }
+    if let Some(d) = parent_of(path) {
+        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+    }
+    let tmp = temporary_beside(path, "tmp-write");
+    let r = write_file(&tmp, bytes).and_then(|_| {
+        std::fs::rename(&tmp, path)
+            .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
+    });
+    if r.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    r
+}
+
+/// A result directory being written: files go into a temporary directory beside `out`, which
+/// [`commit`](Self::commit) renames into place (replacing an earlier result directory as a
+/// whole). Dropped without a commit, the temporary directory is removed.
+pub struct ResultDir {
+    out: PathBuf,
+    tmp: PathBuf,
+    committed: bool,
+}
+
+impl ResultDir {
+    /// Starts a result directory at `out`. Refuses an `out` that exists and is not a directory
+    /// fastcharge wrote (a file, a symlink, a directory with other content).
+    pub fn create(out: &Path) -> Result<Self> {
+        check_replaceable(out)?;
+        if let Some(d) = parent_of(out) {
+            std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+        }
+        let tmp = temporary_beside(out, "partial");
+        std::fs::create_dir(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+        let dir = Self {
+            out: out.to_path_buf(),
+            tmp,
+            committed: false,
+        };
+        dir.write(
+            MARKER,
+            b"written by fastcharge; the directory is replaced as a whole by the next run\n",
+        )?;
+        Ok(dir)
+    }
+
+    /// Where a file of the result is written now (inside the temporary directory).
+    pub fn path(&self, name: &str) -> PathBuf {
+        self.tmp.join(name)
+    }
+
+    /// Writes one file of the result (sub-directories are made as needed).
+    pub fn write(&self, name: &str, bytes: &[u8]) -> Result<()> {
+        let p = self.path(name);
+        if let Some(d) = p.parent() {
+            std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+        }
+        write_file(&p, bytes)
+    }
+
+    /// Renames the complete result into place; an earlier result directory is replaced.
+    pub fn commit(mut self) -> Result<()> {
+        check_replaceable(&self.out)?;
+        let old = temporary_beside(&self.out, "old");
+        let had_old = self.out.exists();
+        if had_old {
+            std::fs::rename(&self.out, &old).with_context(|| {
+                format!("moving the earlier result {} aside", self.out.display())
+            })?;
+        }
+        if let Err(e) = std::fs::rename(&self.tmp, &self.out) {
+            if had_old {
+                let _ = std::fs::rename(&old, &self.out);
+            }
+            return Err(e).with_context(|| {
+                format!("renaming {} to {}", self.tmp.display(), self.out.display())
+            });
+        }
+        self.committed = true;
+        if had_old {
+            std::fs::remove_dir_all(&old)
+                .with_context(|| format!("removing the earlier result {}", old.display()))?;
+        }
+        Ok(())
+    }
+}
+
+impl Drop for ResultDir {
+    fn drop(&mut self) {
+        if !self.committed {
+            let _ = std::fs::remove_dir_all(&self.tmp);
+        }
+    }
+}
+
+/// Whether `out` may be replaced by a result directory: absent, an empty directory, or a
+/// directory with fastcharge's marker (or, from versions before the marker, a summary file of
+/// fastcharge's and nothing but its files).
+fn check_replaceable(out: &Path) -> Result<()> {
+    let Ok(m) = std::fs::symlink_metadata(out) else {
+        return Ok(());
+    };
+    if !m.file_type().is_dir() {
+        bail!(
+            "--out {}: exists and is not a directory (a file, symlink or device); refusing to replace it",
+            out.display()
+        );
+    }
+    let names: Vec<String> = std::fs::read_dir(out)
+        .with_context(|| format!("reading {}", out.display()))?
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    let ours = |n: &String| {
+        n == MARKER
+            || n == "runs"
+            || n.starts_with("summary.")
+            || n.starts_with("timeseries.")
+            || n.starts_with("validation.")
+            || n.starts_with("plot.")
+            || n.starts_with("fig")
+            || n.starts_with("overlay_")
+    };
+    let marked = names.iter().any(|n| n == MARKER)
+        || (names
+            .iter()
+            .any(|n| n.starts_with("summary.") || n.starts_with("validation."))
+            && names.iter().all(ours));
+    if names.is_empty() || marked {
+        Ok(())
+    } else {
+        bail!(
+            "--out {}: exists and holds files fastcharge did not write; choose a new directory or remove it (a result directory is replaced as a whole)",
+            out.display()
+        )
+    }
+}
+
+/// The time-series CSV (SI units, 1 row per record, the columns of [`columns::COLUMNS`]);
+/// closed-loop runs add the controller's columns.
 pub fn timeseries_csv(res: &SimulationResult, closed_loop: bool) -> Result<Vec<u8>> {
     let mut w = csv::Writer::from_writer(Vec::new());
-    let mut head = vec![
-        "time_s",
-        "current_A",
-        "voltage_V",
-        "anode_potential_V",
-        "core_temperature_K",
-        "surface_temperature_K",
-        "soc",
-        "r_out_K_per_W",
-        "heat_W",
-    ];
-    if closed_loop {
-        head.extend(["controller_ms", "softened"]);
-    }
-    w.write_record(&head)?;
+    let cols: Vec<_> = columns::of_run(closed_loop).collect();
+    w.write_record(cols.iter().map(|c| c.name))?;
     for r in &res.records {
-        let o = &r.outputs;
-        let mut row = vec![
-            format!("{}", r.time_s),
-            format!("{:.6}", r.current_a),
-            format!("{:.6}", o.voltage_v),
-            format!("{:.6}", o.anode_potential_v),
-            format!("{:.4}", o.core_temperature_k),
-            format!("{:.4}", o.surface_temperature_k),
-            format!("{:.6}", o.soc),
-            format!("{:.4}", r.r_out_k_per_w),
-            format!("{:.6}", o.heat_w),
-        ];
-        if closed_loop {
-            row.push(format!("{:.4}", r.controller_ms));
-            row.push((r.softened as u8).to_string());
-        }
-        w.write_record(&row)?;
+        w.write_record(cols.iter().map(|c| c.format(r)))?;
     }
     w.into_inner().map_err(|e| anyhow!("{e}"))
 }
 
-/// timeseries.csv, summary.json and plot.png (+ .svg) of one run.
+/// timeseries.csv, summary.json and plot.png (+ .svg) of one run, as one result directory.
 pub fn write_simulation(
     dir: &Path,
     res: &SimulationResult,
     model: &Model,
     wall_s: f64,
 ) -> Result<()> {
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    write_atomic(&dir.join("timeseries.csv"), &timeseries_csv(res, false)?)?;
+    let out = ResultDir::create(dir)?;
+    out.write("timeseries.csv", &timeseries_csv(res, false)?)?;
     let s = res.summary();
     let json = serde_json::json!({
         "summary": s,
@@ -91,20 +226,23 @@ pub fn write_simulation(
         "n_states": model.n_states(),
         "wall_time_s": wall_s,
         "units": "SI: s, A, V, K, W; soc fraction",
+        "columns": columns::of_run(false)
+            .map(|c| serde_json::json!({"name": c.name, "unit": c.unit, "doc": c.doc}))
+            .collect::<Vec<_>>(),
     });
-    write_atomic(
-        &dir.join("summary.json"),
+    out.write(
+        "summary.json",
         serde_json::to_string_pretty(&json)?.as_bytes(),
     )?;
     let title = format!("{} — {}", model.params.name, s.end_reason_text);
     figure(
-        &dir.join("plot"),
+        &out.path("plot"),
         &title,
         "time [s]",
         &simulation_panels(res, model),
         true,
     )?;
-    Ok(())
+    out.commit()
 }
 
 fn simulation_panels(res: &SimulationResult, model: &Model) -> Vec<Panel> {
@@ -156,8 +294,11 @@ fn simulation_panels(res: &SimulationResult, model: &Model) -> Vec<Panel> {
 }
 
 /// `fastcharge validate`.
-pub fn run_validate(reference: &Path, grid: &GridSpec, out: &Path) -> Result<()> {
-    let reference = fastcharge::reference::reference_dir(reference);
+/// `fastcharge validate`: `reference` is the `--reference` flag (it wins over
+/// `$FASTCHARGE_REFERENCE`, which wins over `../shared/reference`).
+pub fn run_validate(reference: Option<&Path>, grid: &GridSpec, out: &Path) -> Result<()> {
+    let reference =
+        fastcharge::reference::resolve_reference_dir(reference, Path::new("../shared/reference"));
     let mdir = reference.join("vtc5a-measured");
     if !mdir.is_dir() {
         bail!(
@@ -165,7 +306,8 @@ pub fn run_validate(reference: &Path, grid: &GridSpec, out: &Path) -> Result<()>
             reference.display()
         );
     }
-    let mut files: Vec<_> = std::fs::read_dir(&mdir)?
+    let mut files: Vec<_> = std::fs::read_dir(&mdir)
+        .with_context(|| format!("reading {}", mdir.display()))?
         .filter_map(|e| e.ok())
         .map(|e| e.path())
         .filter(|p| {
@@ -180,6 +322,13 @@ pub fn run_validate(reference: &Path, grid: &GridSpec, out: &Path) -> Result<()>
             parse_case_name(p.file_name().and_then(|n| n.to_str()).unwrap_or("")).unwrap_or((0, 0));
         (t, c)
     });
+    if files.is_empty() {
+        bail!(
+            "--reference: {} holds no measured charges (files named like US18650VTC5A_3C_25deg.csv)",
+            mdir.display()
+        );
+    }
+    let out_dir = ResultDir::create(out)?;
     let pb = ProgressBar::new(2 * files.len() as u64);
     pb.set_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} cases {elapsed}")
@@ -205,6 +354,10 @@ pub fn run_validate(reference: &Path, grid: &GridSpec, out: &Path) -> Result<()>
             .map(|c| compare_tum(&tdir, c, GridSpec::tum()).map_err(|e| anyhow!(e)))
             .collect::<Result<_>>()?
     } else {
+        eprintln!(
+            "NOTICE: {} has no summary.json: the comparison with the published TUM model is skipped",
+            tdir.display()
+        );
         vec![]
     };
     let tum_rmse = |case: &str| tum.iter().find(|t| t.case == case).map(|t| t.tum_rmse_v);
@@ -223,7 +376,11 @@ pub fn run_validate(reference: &Path, grid: &GridSpec, out: &Path) -> Result<()>
         "target_mV",
         "within_target",
     ])?;
-    let mut md = String::from("# Validation against the 48 measured CC charges of the VTC5A\n\nMeasured current and surface temperature as inputs, capacity from each file's header, start at 0 % SOC. Voltage errors over t ≥ 5 s. `TUM scheme` = the published finite differences (Nr 20, Nx 10/5/10); `default grid` = ");
+    let mut md = format!(
+        "# Validation against the {} measured CC charges of the VTC5A\n\nMeasured",
+        results.len()
+    );
+    md.push_str(" current and surface temperature as inputs, capacity from each file's header, start at 0 % SOC. Voltage errors over t ≥ 5 s. `TUM scheme` = the published finite differences (Nr 20, Nx 10/5/10); `default grid` = ");
     md.push_str(&format!("{grid:?}.\nTarget: the TUM model's RMSE + 3 mV on its nine cases; else ≤ 30 mV at 1C–4C and 10–50 °C, ≤ 60 mV elsewhere.\n\n| case | C-rate | T [°C] | RMSE TUM scheme [mV] | RMSE default grid [mV] | max error [mV] | end-time error [s] | TUM published RMSE [mV] | target [mV] | within |\n|---|---|---|---|---|---|---|---|---|---|\n"));
     let mut within = 0;
     for (a, b) in &results {
@@ -280,12 +437,11 @@ pub fn run_validate(reference: &Path, grid: &GridSpec, out: &Path) -> Result<()>
             ));
         }
     }
-    std::fs::create_dir_all(out)?;
-    write_atomic(
-        &out.join("validation.csv"),
+    out_dir.write(
+        "validation.csv",
         &w.into_inner().map_err(|e| anyhow!("{e}"))?,
     )?;
-    write_atomic(&out.join("validation.md"), md.as_bytes())?;
+    out_dir.write("validation.md", md.as_bytes())?;
     // one overlay figure per temperature: measured (dashed) and model voltage per C-rate
     let mut temps: Vec<i32> = results.iter().map(|r| r.1.ambient_c).collect();
     temps.dedup();
@@ -311,7 +467,7 @@ pub fn run_validate(reference: &Path, grid: &GridSpec, out: &Path) -> Result<()>
             format!("overlay_{t}C")
         };
         figure(
-            &out.join(name),
+            &out_dir.path(&name),
             &format!("VTC5A CC charges at {t} °C: measured (dashed) vs model"),
             "time [s]",
             &[Panel {
@@ -322,6 +478,7 @@ pub fn run_validate(reference: &Path, grid: &GridSpec, out: &Path) -> Result<()>
             false,
         )?;
     }
+    out_dir.commit()?;
     println!("{within}/{} cases within target; wall {:.1} s; wrote {}/validation.md, validation.csv, overlay_*.png", results.len(), t0.elapsed().as_secs_f64(), out.display());
     Ok(())
 }

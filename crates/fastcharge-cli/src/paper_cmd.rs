@@ -1,7 +1,7 @@
 //! `fastcharge paper`: every scenario of the paper's study in parallel, then the summary table,
 //! one time series per run and the figures (Fig. 2, 5, 6, 7 and the β sweep).
 
-use crate::output::{timeseries_csv, write_atomic};
+use crate::output::{timeseries_csv, ResultDir};
 use crate::plot::{bar_chart, figure, Panel, Series, COLORS};
 use anyhow::{anyhow, Result};
 use fastcharge::control::Limits;
@@ -20,8 +20,8 @@ pub fn run_paper(
     out: &Path,
     jobs: Option<usize>,
 ) -> Result<()> {
-    if jobs == Some(0) {
-        anyhow::bail!("--jobs: value 0 (allowed: ≥ 1)");
+    if let Some(j) = jobs {
+        fastcharge::error::count_in_range("--jobs", j as i64, 1, 256)?;
     }
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(jobs.unwrap_or(0))
@@ -36,6 +36,7 @@ fn run_all(params: &CellParameters, grid: GridSpec, out: &Path) -> Result<()> {
         ProgressStyle::with_template("{bar:40} {pos}/{len} runs {elapsed} {msg}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
+    let dir = ResultDir::create(out)?;
     let t0 = std::time::Instant::now();
     let runs: Vec<Result<RunResult>> = list
         .par_iter()
@@ -49,17 +50,17 @@ fn run_all(params: &CellParameters, grid: GridSpec, out: &Path) -> Result<()> {
     pb.finish_and_clear();
     let wall = t0.elapsed().as_secs_f64();
     let runs: Vec<RunResult> = runs.into_iter().collect::<Result<_>>()?;
-    std::fs::create_dir_all(out.join("runs"))?;
     for r in &runs {
-        write_atomic(
-            &out.join("runs").join(format!("{}.csv", r.scenario.id())),
+        dir.write(
+            &format!("runs/{}.csv", r.scenario.id()),
             &timeseries_csv(&r.result, true)?,
         )?;
     }
     let (csv, md) = summary_tables(&runs, wall);
-    write_atomic(&out.join("summary.csv"), csv.as_bytes())?;
-    write_atomic(&out.join("summary.md"), md.as_bytes())?;
-    figures(&runs, out)?;
+    dir.write("summary.csv", csv.as_bytes())?;
+    dir.write("summary.md", md.as_bytes())?;
+    figures(&runs, &dir.path(""))?;
+    dir.commit()?;
     print!("{md}");
     println!(
         "\nwrote {}/summary.csv, summary.md, runs/*.csv, fig*.png/svg ({} runs, wall {wall:.1} s)",

@@ -2,7 +2,7 @@
 //! plotters without its default features and with a font shipped in the repository, so no
 //! system library is needed.
 
-use anyhow::{anyhow, Result};
+use anyhow::{anyhow, Context, Result};
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 use std::path::Path;
@@ -59,16 +59,20 @@ pub fn figure(stem: &Path, title: &str, x_label: &str, panels: &[Panel], svg: bo
     init_font();
     let h = 260 * panels.len() as u32 + 60;
     let png = stem.with_extension("png");
-    {
+    let draw_png = || -> Result<()> {
         let root = BitMapBackend::new(&png, (1000, h)).into_drawing_area();
         draw(&root, title, x_label, panels)?;
-        root.present().map_err(|e| anyhow!("{e}"))?;
-    }
+        root.present().map_err(|e| anyhow!("{e}"))
+    };
+    draw_png().with_context(|| format!("writing {}", png.display()))?;
     if svg {
         let p = stem.with_extension("svg");
-        let root = SVGBackend::new(&p, (1000, h)).into_drawing_area();
-        draw(&root, title, x_label, panels)?;
-        root.present().map_err(|e| anyhow!("{e}"))?;
+        let draw_svg = || -> Result<()> {
+            let root = SVGBackend::new(&p, (1000, h)).into_drawing_area();
+            draw(&root, title, x_label, panels)?;
+            root.present().map_err(|e| anyhow!("{e}"))
+        };
+        draw_svg().with_context(|| format!("writing {}", p.display()))?;
     }
     Ok(())
 }
@@ -96,6 +100,9 @@ where
             }
         }
     }
+    if !(x0.is_finite() && x1.is_finite()) {
+        (x0, x1) = (0.0, 1.0);
+    }
     if x1.partial_cmp(&x0) != Some(std::cmp::Ordering::Greater) {
         x1 = x0 + 1.0;
     }
@@ -112,6 +119,10 @@ where
         for (l, _) in &p.limits {
             y0 = y0.min(*l);
             y1 = y1.max(*l);
+        }
+        if !(y0.is_finite() && y1.is_finite()) {
+            // a panel with nothing to draw (an infinite range would never end the axis)
+            (y0, y1) = (0.0, 1.0);
         }
         if y1.partial_cmp(&y0) != Some(std::cmp::Ordering::Greater) {
             y0 -= 0.5;
@@ -158,8 +169,14 @@ where
                     .draw_series(DashedLineSeries::new(pts, 8, 5, c.stroke_width(2)))
                     .map_err(|e| anyhow!("{e:?}"))?
             } else {
+                // one path element per segment: a wide polyline is drawn with mitred joins,
+                // and at the sharp turns of a chattering trace (15 A ↔ 0 A every second) the
+                // miters reach far outside the panel, into the ones above and the title
                 chart
-                    .draw_series(LineSeries::new(pts, c.stroke_width(2)))
+                    .draw_series(
+                        pts.windows(2)
+                            .map(|w| PathElement::new(vec![w[0], w[1]], c.stroke_width(2))),
+                    )
                     .map_err(|e| anyhow!("{e:?}"))?
             };
             if !s.label.is_empty() {
@@ -193,16 +210,19 @@ pub fn bar_chart(
 ) -> Result<()> {
     init_font();
     let png = stem.with_extension("png");
-    {
+    let draw_png = || -> Result<()> {
         let root = BitMapBackend::new(&png, (1000, 520)).into_drawing_area();
         draw_bars(&root, title, y_label, categories, series)?;
-        root.present().map_err(|e| anyhow!("{e}"))?;
-    }
+        root.present().map_err(|e| anyhow!("{e}"))
+    };
+    draw_png().with_context(|| format!("writing {}", png.display()))?;
     let svg = stem.with_extension("svg");
-    let root = SVGBackend::new(&svg, (1000, 520)).into_drawing_area();
-    draw_bars(&root, title, y_label, categories, series)?;
-    root.present().map_err(|e| anyhow!("{e}"))?;
-    Ok(())
+    let draw_svg = || -> Result<()> {
+        let root = SVGBackend::new(&svg, (1000, 520)).into_drawing_area();
+        draw_bars(&root, title, y_label, categories, series)?;
+        root.present().map_err(|e| anyhow!("{e}"))
+    };
+    draw_svg().with_context(|| format!("writing {}", svg.display()))
 }
 
 fn draw_bars<DB: DrawingBackend>(
@@ -300,4 +320,51 @@ where
         .draw()
         .map_err(|e| anyhow!("{e:?}"))?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A trace that jumps between its panel's extremes every pixel stays inside its panel:
+    /// nothing of its colour appears in the (empty) panel above it.
+    #[test]
+    fn a_chattering_series_stays_in_its_panel() {
+        init_font();
+        let (w, h) = (400u32, 400u32);
+        let mut buf = vec![255u8; (w * h * 3) as usize];
+        let zigzag: Vec<(f64, f64)> = (0..300)
+            .map(|k| (k as f64, if k % 2 == 0 { 0.0 } else { 15.0 }))
+            .collect();
+        let panels = [
+            Panel::new("empty"),
+            Panel {
+                y_label: "current [A]".into(),
+                series: vec![Series {
+                    label: String::new(),
+                    points: zigzag,
+                    color: COLORS[1],
+                    dashed: false,
+                }],
+                limits: vec![],
+            },
+        ];
+        {
+            let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+            draw(&root, "t", "x", &panels).unwrap();
+            root.present().unwrap();
+        }
+        let c = COLORS[1];
+        let is_series = |px: &[u8]| {
+            (px[0] as i32 - c.0 as i32).abs() < 40
+                && (px[1] as i32 - c.1 as i32).abs() < 40
+                && (px[2] as i32 - c.2 as i32).abs() < 40
+        };
+        let upper_half = &buf[..(w * h / 2 * 3) as usize];
+        let stray = upper_half.chunks(3).filter(|px| is_series(px)).count();
+        let lower_half = &buf[(w * h / 2 * 3) as usize..];
+        let drawn = lower_half.chunks(3).filter(|px| is_series(px)).count();
+        assert!(drawn > 1000, "the series is drawn ({drawn} pixels)");
+        assert_eq!(stray, 0, "pixels of the series above its panel");
+    }
 }

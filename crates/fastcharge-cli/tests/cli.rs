@@ -29,7 +29,10 @@ fn simulate_writes_timeseries_summary_and_plot() {
     );
     let csv = std::fs::read_to_string(dir.join("timeseries.csv")).unwrap();
     let mut lines = csv.lines();
-    assert_eq!(lines.next().unwrap(), "time_s,current_A,voltage_V,anode_potential_V,core_temperature_K,surface_temperature_K,soc,r_out_K_per_W,heat_W");
+    // the header is the one table of columns (its open-loop part)
+    let header: Vec<&str> = fastcharge::columns::of_run(false).map(|c| c.name).collect();
+    assert_eq!(lines.next().unwrap(), header.join(","));
+    assert_eq!(header[6], "soc");
     let rows: Vec<Vec<f64>> = lines
         .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
         .collect();
@@ -67,6 +70,29 @@ fn bad_input_is_named_and_writes_nothing() {
             vec!["simulate", "--current", "6", "--capacity-ah", "0"],
             "capacity.capacity_ah",
         ),
+        // issue 8 item 5: out of the model's physical range at t = 0
+        (vec!["simulate", "--current", "1000"], "nothing written"),
+        (
+            vec!["simulate", "--current", "6", "--capacity-ah", "1e-4"],
+            "capacity.capacity_ah",
+        ),
+        (
+            vec!["simulate", "--current", "6", "--capacity-ah", "1e4"],
+            "capacity.capacity_ah",
+        ),
+        // item 8: negative numbers are values, named by the check that refuses them
+        (
+            vec!["simulate", "--current", "6", "--r-out", "-1"],
+            "r_out_k_per_w",
+        ),
+        (
+            vec!["simulate", "--current", "6", "--duration", "-5"],
+            "duration_s",
+        ),
+        (
+            vec!["simulate", "--current", "6", "--duration", "1e308"],
+            "1e308",
+        ),
     ] {
         let out = fc().args(&args).arg("--out").arg(&dir).output().unwrap();
         assert!(!out.status.success());
@@ -75,4 +101,219 @@ fn bad_input_is_named_and_writes_nothing() {
         assert!(!err.contains("panicked"), "{err}");
         assert!(!dir.join("timeseries.csv").exists());
     }
+    // a JSON file given without `pybamm:` says what was expected
+    let json = std::env::temp_dir().join(format!("fc-cli-set-{}.json", std::process::id()));
+    std::fs::write(&json, "{}").unwrap();
+    let out = fc()
+        .args(["simulate", "--current", "6", "--cell"])
+        .arg(&json)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("pybamm:"), "{err}");
+    std::fs::remove_file(&json).ok();
+}
+
+fn tmp(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("fc-cli-{name}-{}", std::process::id()));
+    std::fs::remove_dir_all(&d).ok();
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn run(args: &[&str], dir: &std::path::Path) -> (bool, String, String) {
+    let out = fc().args(args).current_dir(dir).output().unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// Issue 8 item 1: counts are bounded by name (a huge --jobs spawned thousands of threads).
+#[test]
+fn huge_job_counts_are_refused_by_name() {
+    let d = tmp("jobs");
+    for jobs in ["18446744073709551615", "0", "257"] {
+        let (ok, _, err) = run(&["paper", "--jobs", jobs, "--out", "p"], &d);
+        assert!(
+            !ok && err.contains("--jobs") && err.contains("256"),
+            "{jobs}: {err}"
+        );
+        assert!(!d.join("p").exists());
+    }
+}
+
+/// Item 4: stop rules are checked inside a profile's rows, as for a constant current.
+#[test]
+fn profile_stop_rules_apply_inside_rows() {
+    let d = tmp("profile");
+    std::fs::write(d.join("long.csv"), "time_s,current_A\n0,6\n36000,6\n").unwrap();
+    let (ok, out, err) = run(
+        &[
+            "simulate",
+            "--profile",
+            "long.csv",
+            "--until-soc",
+            "0.8",
+            "--out",
+            "a",
+        ],
+        &d,
+    );
+    assert!(ok, "{err}");
+    assert!(out.contains("SOC target reached"), "{out}");
+    let (ok, cc, err) = run(
+        &[
+            "simulate",
+            "--current",
+            "6",
+            "--until-soc",
+            "0.8",
+            "--out",
+            "b",
+        ],
+        &d,
+    );
+    assert!(ok, "{err}");
+    let end = |dir: &str| -> f64 {
+        let s: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(d.join(dir).join("summary.json")).unwrap(),
+        )
+        .unwrap();
+        s["summary"]["charge_time_s"].as_f64().unwrap()
+    };
+    assert!(
+        (end("a") - end("b")).abs() <= 1.0,
+        "{} vs {}: {cc}",
+        end("a"),
+        end("b")
+    );
+    std::fs::write(d.join("short.csv"), "time_s,current_A\n0,1\n1000,1\n").unwrap();
+    let (ok, out, err) = run(
+        &[
+            "simulate",
+            "--profile",
+            "short.csv",
+            "--duration",
+            "10",
+            "--out",
+            "c",
+        ],
+        &d,
+    );
+    assert!(ok, "{err}");
+    assert!(out.contains("duration reached (10 s)"), "{out}");
+    assert!((end("c") - 10.0).abs() < 1e-9);
+    // a profile written with a byte-order mark (as spreadsheet programs do) reads
+    std::fs::write(d.join("bom.csv"), "\u{feff}time_s,current_A\n0,6\n100,6\n").unwrap();
+    let (ok, _, err) = run(&["simulate", "--profile", "bom.csv", "--out", "e"], &d);
+    assert!(ok, "{err}");
+}
+
+/// Item 6: a CCCV stops at --until-voltage too; the CV cut-off is a C-rate.
+#[test]
+fn cccv_honours_until_voltage() {
+    let d = tmp("cccv");
+    let (ok, out, err) = run(
+        &[
+            "simulate",
+            "--cccv",
+            "6,4.2",
+            "--until-voltage",
+            "3.5",
+            "--out",
+            "a",
+        ],
+        &d,
+    );
+    assert!(ok, "{err}");
+    assert!(out.contains("voltage limit reached (3.5"), "{out}");
+}
+
+/// Item 3: a result directory holds one run's complete set or an error; nothing but a
+/// result directory or a regular file is replaced; no temporaries are left.
+#[test]
+fn results_are_written_whole_or_not_at_all() {
+    let d = tmp("atomic");
+    let sim = |out: &str, extra: &[&str]| {
+        let mut a = vec![
+            "simulate",
+            "--current",
+            "6",
+            "--until-soc",
+            "0.2",
+            "--out",
+            out,
+        ];
+        a.extend_from_slice(extra);
+        run(&a, &d)
+    };
+    // a first run, then a second into the same directory replaces it whole
+    assert!(sim("r", &[]).0);
+    std::fs::write(d.join("r").join("plot.svg"), "stale").unwrap();
+    assert!(sim("r", &["--r-out", "4.2"]).0);
+    assert_ne!(
+        std::fs::read_to_string(d.join("r/plot.svg")).unwrap(),
+        "stale"
+    );
+    // a failing run leaves the earlier result as it was
+    let before = std::fs::read(d.join("r/timeseries.csv")).unwrap();
+    let (ok, _, _) = run(&["simulate", "--current", "1000", "--out", "r"], &d);
+    assert!(!ok);
+    assert_eq!(std::fs::read(d.join("r/timeseries.csv")).unwrap(), before);
+    // a directory with other files, a regular file: refused, untouched
+    std::fs::create_dir_all(d.join("mine")).unwrap();
+    std::fs::write(d.join("mine/notes.txt"), "keep").unwrap();
+    let (ok, _, err) = sim("mine", &[]);
+    assert!(!ok && err.contains("did not write"), "{err}");
+    assert_eq!(
+        std::fs::read_to_string(d.join("mine/notes.txt")).unwrap(),
+        "keep"
+    );
+    std::fs::write(d.join("file"), "keep").unwrap();
+    let (ok, _, err) = sim("file", &[]);
+    assert!(!ok && err.contains("not a directory"), "{err}");
+    // export-cell: a symlink or a directory is not replaced, no temporary is left
+    std::os::unix::fs::symlink("file", d.join("link")).unwrap();
+    let (ok, _, err) = run(&["export-cell", "--out", "link"], &d);
+    assert!(!ok && err.contains("not a regular file"), "{err}");
+    assert!(std::fs::symlink_metadata(d.join("link"))
+        .unwrap()
+        .file_type()
+        .is_symlink());
+    let (ok, _, err) = run(&["export-cell", "--out", "mine"], &d);
+    assert!(!ok && err.contains("mine"), "{err}");
+    assert!(run(&["export-cell", "--out", "cell.toml"], &d).0);
+    let leftovers: Vec<String> = std::fs::read_dir(&d)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with('.'))
+        .collect();
+    assert!(leftovers.is_empty(), "temporaries left: {leftovers:?}");
+}
+
+/// Items 6 and 8: validate names what is wrong with its reference folder, the flag wins
+/// over the environment, and an OS error is printed once.
+#[test]
+fn validate_refuses_empty_reference_and_the_flag_wins() {
+    let d = tmp("validate");
+    std::fs::create_dir_all(d.join("empty/vtc5a-measured")).unwrap();
+    let out = fc()
+        .args(["validate", "--reference", "empty", "--out", "v"])
+        .env("FASTCHARGE_REFERENCE", d.join("nowhere"))
+        .current_dir(&d)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("holds no measured charges") && err.contains("empty"),
+        "{err}"
+    );
+    assert!(!d.join("v").exists());
+    let (ok, _, err) = run(&["simulate", "--profile", "missing.csv", "--out", "x"], &d);
+    assert!(!ok && err.contains("missing.csv"), "{err}");
+    assert_eq!(err.matches("No such file").count(), 1, "{err}");
 }

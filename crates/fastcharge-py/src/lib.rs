@@ -4,17 +4,22 @@
 //! Errors become `ValueError` (bad input: the message names the field, value and range) or
 //! `RuntimeError` (the model cannot continue: stoichiometry, electrolyte, solver).
 
-use fastcharge::closed_loop::{run, ClosedLoopSpec, Environment};
+use fastcharge::closed_loop::{run_observed, ClosedLoopSpec, Environment};
+use fastcharge::columns::{Group, COLUMNS};
 use fastcharge::control::cccv::Cccv;
 use fastcharge::control::mpc::{Mpc, MpcMode, MpcSettings};
 use fastcharge::control::pid::{ParallelPid, PidSettings};
 use fastcharge::control::{Action, Controller, Limits, Predictor};
-use fastcharge::model::{Inputs, ModelError, Outputs};
+use fastcharge::error::{count_in_range, in_range};
+use fastcharge::model::{Inputs, ModelError};
 use fastcharge::profile::Profile;
-use fastcharge::sim::{simulate as run_simulation, Protocol, SimulationResult, SimulationSpec};
-use fastcharge::{CellParameters, CellState, GridSpec, Model, Stepper, ThermalMode};
-use pyo3::exceptions::{PyRuntimeError, PyValueError};
-use pyo3::intern;
+use fastcharge::sim::{
+    simulate_interruptible, EndReason, Protocol, Record, SimulationResult, SimulationSpec,
+};
+use fastcharge::{
+    CellParameters, CellState, Error, GridSpec, Invalid, Model, Stepper, ThermalMode,
+};
+use pyo3::exceptions::{PyKeyboardInterrupt, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 
@@ -22,11 +27,64 @@ fn value_error(e: impl std::fmt::Display) -> PyErr {
     PyValueError::new_err(e.to_string())
 }
 
+/// The library's error as a Python exception, by variant: the caller's bad value or file →
+/// `ValueError`, an interruption → `KeyboardInterrupt`, a model that cannot go on →
+/// `RuntimeError`.
+fn py_error(e: Error) -> PyErr {
+    if e.is_input() {
+        PyValueError::new_err(e.to_string())
+    } else if matches!(e, Error::Interrupted) {
+        PyKeyboardInterrupt::new_err("interrupted")
+    } else {
+        PyRuntimeError::new_err(e.to_string())
+    }
+}
+
 fn model_error(e: ModelError) -> PyErr {
-    match e {
-        // an input check failure is the caller's bad value
-        ModelError::Solver(m) if m.starts_with("input ") => PyValueError::new_err(m),
-        e => PyRuntimeError::new_err(e.to_string()),
+    py_error(Error::Model(e))
+}
+
+fn invalid(e: Invalid) -> PyErr {
+    PyValueError::new_err(e.to_string())
+}
+
+/// Asks Python, every `every`-th call, whether a signal (Ctrl-C) is pending; remembers the
+/// exception it raised. Used from inside `detach` (the GIL is taken back for the check).
+struct SignalCheck {
+    calls: u64,
+    every: u64,
+    raised: Option<PyErr>,
+}
+
+impl SignalCheck {
+    fn new(every: u64) -> Self {
+        Self {
+            calls: 0,
+            every,
+            raised: None,
+        }
+    }
+
+    fn interrupted(&mut self) -> bool {
+        self.calls += 1;
+        if self.raised.is_none() && self.calls % self.every == 0 {
+            if let Err(e) = Python::attach(|py| py.check_signals()) {
+                self.raised = Some(e);
+            }
+        }
+        self.raised.is_some()
+    }
+
+    /// The run's result, or the exception the signal handler raised.
+    fn finish(self, r: Result<SimulationResult, Error>) -> PyResult<SimulationResult> {
+        if let Some(e) = self.raised {
+            return Err(e);
+        }
+        let r = r.map_err(py_error)?;
+        if r.end == EndReason::Interrupted {
+            return Err(PyKeyboardInterrupt::new_err("interrupted"));
+        }
+        r.checked().map_err(py_error)
     }
 }
 
@@ -101,6 +159,13 @@ impl PyParameters {
     /// Sets a numeric field and re-validates the whole set (the error names field, value and
     /// allowed range; the set is unchanged on error).
     fn set(&mut self, field: &str, value: f64) -> PyResult<()> {
+        if !value.is_finite() {
+            return Err(invalid(Invalid::number(
+                format!("parameter {field}"),
+                value,
+                "a finite number (each field's range is checked on set)",
+            )));
+        }
         let mut v = serde_json::to_value(&self.inner).map_err(value_error)?;
         let mut cur = &mut v;
         for part in field.split('.') {
@@ -114,7 +179,8 @@ impl PyParameters {
             )));
         }
         *cur = serde_json::Value::from(value);
-        let p: CellParameters = serde_json::from_value(v).map_err(value_error)?;
+        let p: CellParameters = serde_json::from_value(v)
+            .map_err(|e| PyValueError::new_err(format!("parameter {field}: value {value}: {e}")))?;
         p.validate().map_err(value_error)?;
         self.inner = p;
         Ok(())
@@ -201,34 +267,37 @@ fn thermal_mode(s: &str) -> PyResult<ThermalMode> {
     }
 }
 
-/// An ambient temperature given in °C, checked against the model's temperature range.
+/// An ambient temperature given in °C, checked against the one ambient range of the model
+/// (the CLI's too).
 fn ambient_kelvin(ambient_c: f64) -> PyResult<f64> {
-    let range = fastcharge::model::TEMPERATURE_RANGE_K;
-    let k = ambient_c + 273.15;
-    if !range.contains(&k) {
-        return Err(PyValueError::new_err(format!(
-            "ambient_c: value {ambient_c} (allowed: [{:.2}, {:.2}] °C)",
-            range.start() - 273.15,
-            range.end() - 273.15
-        )));
-    }
-    Ok(k)
+    let range = fastcharge::model::AMBIENT_RANGE_K;
+    in_range(
+        "ambient_c",
+        ambient_c,
+        range.start() - 273.15,
+        range.end() - 273.15,
+    )
+    .map_err(invalid)?;
+    Ok(ambient_c + 273.15)
 }
 
-fn outputs_dict<'py>(py: Python<'py>, y: &Outputs, time_s: f64) -> PyResult<Bound<'py, PyDict>> {
-    // interned keys: a step builds this dict every call, the key strings are made once
+/// The inputs and outputs of one instant as a dict keyed by the columns of the one table
+/// ([`COLUMNS`]; the controller's columns do not apply to a step).
+fn outputs_dict<'py>(py: Python<'py>, r: &Record) -> PyResult<Bound<'py, PyDict>> {
+    // the key strings are made once (a step builds this dict every call)
+    type Keys = Vec<(Py<pyo3::types::PyString>, fn(&Record) -> f64)>;
+    static KEYS: pyo3::sync::PyOnceLock<Keys> = pyo3::sync::PyOnceLock::new();
+    let keys = KEYS.get_or_init(py, || {
+        COLUMNS
+            .iter()
+            .filter(|c| c.group != Group::Controller)
+            .map(|c| (pyo3::types::PyString::intern(py, c.name).unbind(), c.get))
+            .collect()
+    });
     let d = PyDict::new(py);
-    d.set_item(intern!(py, "time_s"), time_s)?;
-    d.set_item(intern!(py, "voltage_v"), y.voltage_v)?;
-    d.set_item(intern!(py, "anode_potential_v"), y.anode_potential_v)?;
-    d.set_item(intern!(py, "core_temperature_k"), y.core_temperature_k)?;
-    d.set_item(
-        intern!(py, "surface_temperature_k"),
-        y.surface_temperature_k,
-    )?;
-    d.set_item(intern!(py, "soc"), y.soc)?;
-    d.set_item(intern!(py, "heat_w"), y.heat_w)?;
-    d.set_item(intern!(py, "ocv_v"), y.ocv_v)?;
+    for (k, get) in keys {
+        d.set_item(k.bind(py), get(r))?;
+    }
     Ok(d)
 }
 
@@ -279,13 +348,13 @@ impl PyCell {
                 )))
             }
         };
-        let g = GridSpec::parse(grid).map_err(value_error)?;
+        let g = GridSpec::parse(grid).map_err(invalid)?;
         let model = Model::new(params_or_default(parameters), g, thermal_mode(thermal)?)
-            .map_err(value_error)?;
+            .map_err(py_error)?;
         let mut stepper = Stepper::new(model);
         stepper.plant.rtol = rtol;
         let ambient_k = ambient_kelvin(ambient_c)?;
-        let state = stepper.initial_state(soc, ambient_k).map_err(value_error)?;
+        let state = stepper.initial_state(soc, ambient_k).map_err(invalid)?;
         Ok(Self {
             stepper,
             state,
@@ -333,7 +402,7 @@ impl PyCell {
         self.state = s;
         self.time_s += dt_s;
         self.last_current_a = current_a;
-        outputs_dict(py, &y, self.time_s)
+        outputs_dict(py, &Record::at(self.time_s, current_a, r_out_k_per_w, y))
     }
 
     /// The outputs now, evaluated at the last applied current.
@@ -343,7 +412,11 @@ impl PyCell {
             r_out_k_per_w: 14.0,
             ambient_k: self.ambient_k,
         };
-        outputs_dict(py, &self.stepper.outputs(&self.state.x, &u), self.time_s)
+        let y = self.stepper.outputs(&self.state.x, &u);
+        outputs_dict(
+            py,
+            &Record::at(self.time_s, u.current_a, u.r_out_k_per_w, y),
+        )
     }
 
     /// A snapshot to restore with `set_state` (dict: `x` state vector, `time_s`, …).
@@ -367,18 +440,7 @@ impl PyCell {
                 .ok_or_else(|| PyValueError::new_err(format!("state: missing key {k:?}")))
         };
         let x: Vec<f64> = get("x")?.extract()?;
-        if x.len() != self.stepper.model.n_states() {
-            return Err(PyValueError::new_err(format!(
-                "state x: length {} (allowed: {} for this cell and grid)",
-                x.len(),
-                self.stepper.model.n_states()
-            )));
-        }
-        if let Some(v) = x.iter().find(|v| !v.is_finite()) {
-            return Err(PyValueError::new_err(format!(
-                "state x: value {v} (allowed: finite)"
-            )));
-        }
+        self.stepper.model.check_state(&x).map_err(invalid)?;
         // the integrator's memory is optional (a snapshot without it steps on from scratch)
         let opt = |k: &str| -> PyResult<f64> {
             match state.get_item(k)? {
@@ -401,7 +463,8 @@ impl PyCell {
             ("jump_step", s.jump_step, 0.0),
             ("plant_last_current_a", s.last_current_a, f64::NEG_INFINITY),
         ] {
-            let usable = v.is_nan() || (v.is_finite() && v > lo);
+            let bounded = v.abs() <= fastcharge::integrate::MAX_CURRENT_A.max(1e4);
+            let usable = v.is_nan() || (v.is_finite() && v > lo && bounded);
             if !usable {
                 return Err(PyValueError::new_err(format!(
                     "state {k}: value {v} (allowed: NaN or finite{})",
@@ -409,10 +472,18 @@ impl PyCell {
                 )));
             }
         }
+        let time_s: f64 = get("time_s")?.extract()?;
+        in_range("state time_s", time_s, 0.0, 1e10).map_err(invalid)?;
+        let amb = fastcharge::model::AMBIENT_RANGE_K;
+        let ambient_k: f64 = get("ambient_k")?.extract()?;
+        in_range("state ambient_k", ambient_k, *amb.start(), *amb.end()).map_err(invalid)?;
+        let imax = fastcharge::integrate::MAX_CURRENT_A;
+        let last_current_a: f64 = get("last_current_a")?.extract()?;
+        in_range("state last_current_a", last_current_a, -imax, imax).map_err(invalid)?;
         self.state = s;
-        self.time_s = get("time_s")?.extract()?;
-        self.ambient_k = get("ambient_k")?.extract()?;
-        self.last_current_a = get("last_current_a")?.extract()?;
+        self.time_s = time_s;
+        self.ambient_k = ambient_k;
+        self.last_current_a = last_current_a;
         Ok(())
     }
 
@@ -432,36 +503,23 @@ impl PyCell {
     }
 }
 
-/// Columns (lists) and summary of a run, as a dict.
+/// Columns (every column of the one table, as little-endian f64 bytes: numpy reads them
+/// without one Python float per value) and summary of a run, as a dict. The run has been
+/// checked for non-finite values.
 fn result_dict<'py>(
     py: Python<'py>,
     r: &SimulationResult,
     extra: Option<&Bound<'py, PyDict>>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    if !r.all_finite() {
-        return Err(PyRuntimeError::new_err(
-            "the run produced a non-finite value",
-        ));
-    }
     let d = PyDict::new(py);
-    // columns as little-endian f64 bytes: numpy reads them without one Python float per value
-    let col = |f: &dyn Fn(&fastcharge::sim::Record) -> f64| {
-        let bytes: Vec<u8> = r.records.iter().flat_map(|x| f(x).to_le_bytes()).collect();
-        pyo3::types::PyBytes::new(py, &bytes)
-    };
-    d.set_item("time_s", col(&|x| x.time_s))?;
-    d.set_item("current_a", col(&|x| x.current_a))?;
-    d.set_item("voltage_v", col(&|x| x.outputs.voltage_v))?;
-    d.set_item("anode_potential_v", col(&|x| x.outputs.anode_potential_v))?;
-    d.set_item("core_temperature_k", col(&|x| x.outputs.core_temperature_k))?;
-    d.set_item(
-        "surface_temperature_k",
-        col(&|x| x.outputs.surface_temperature_k),
-    )?;
-    d.set_item("soc", col(&|x| x.outputs.soc))?;
-    d.set_item("r_out_k_per_w", col(&|x| x.r_out_k_per_w))?;
-    d.set_item("heat_w", col(&|x| x.outputs.heat_w))?;
-    d.set_item("controller_ms", col(&|x| x.controller_ms))?;
+    for c in COLUMNS {
+        let bytes: Vec<u8> = r
+            .records
+            .iter()
+            .flat_map(|x| (c.get)(x).to_le_bytes())
+            .collect();
+        d.set_item(c.name, pyo3::types::PyBytes::new(py, &bytes))?;
+    }
     let s = serde_json::to_value(r.summary()).map_err(value_error)?;
     let summary = json_to_py(py, &s)?;
     if let Some(e) = extra {
@@ -519,12 +577,17 @@ fn _simulate<'py>(
         (false, true) => ThermalMode::Isothermal,
         _ => ThermalMode::TwoNode,
     };
+    if measured_surface_temperature && !matches!(protocol, Protocol::Profile(_)) {
+        return Err(PyValueError::new_err(
+            "measured_surface_temperature: needs profile=PATH with a T_surf_C column (the measured surface temperature is an input)",
+        ));
+    }
     let model = Model::new(
         params_or_default(parameters),
-        GridSpec::parse(grid).map_err(value_error)?,
+        GridSpec::parse(grid).map_err(invalid)?,
         mode,
     )
-    .map_err(value_error)?;
+    .map_err(py_error)?;
     let mut spec = SimulationSpec::new(protocol);
     spec.soc_start = soc_start;
     spec.ambient_k = ambient_kelvin(ambient_c)?;
@@ -541,9 +604,9 @@ fn _simulate<'py>(
         spec.initial_temperature_k = Some(ts[0]);
     }
     let mut st = Stepper::new(model);
-    let r = py
-        .detach(|| run_simulation(&mut st, &spec))
-        .map_err(value_error)?;
+    let mut signals = SignalCheck::new(64);
+    let r = py.detach(|| simulate_interruptible(&mut st, &spec, &mut || signals.interrupted()));
+    let r = signals.finish(r)?;
     result_dict(py, &r, None)
 }
 
@@ -564,26 +627,24 @@ fn _charge<'py>(
     mode: &str,
     beta: f64,
     gamma: f64,
-    n_fine: usize,
-    n_coarse: usize,
+    n_fine: i64,
+    n_coarse: i64,
     dt_coarse_s: f64,
     core_temperature_target_c: f64,
     max_duration_s: f64,
 ) -> PyResult<Bound<'py, PyDict>> {
-    if !(0.0..=1.0).contains(&soc_target) {
-        return Err(PyValueError::new_err(format!(
-            "soc_target: value {soc_target} (allowed: [0, 1])"
-        )));
-    }
+    in_range("soc_target", soc_target, 0.0, 1.0).map_err(invalid)?;
+    let n_fine = count_in_range("n_fine", n_fine, 1, 50).map_err(invalid)?;
+    let n_coarse = count_in_range("n_coarse", n_coarse, 0, 50).map_err(invalid)?;
     let model = Model::new(
         params_or_default(parameters),
-        GridSpec::parse(grid).map_err(value_error)?,
+        GridSpec::parse(grid).map_err(invalid)?,
         ThermalMode::TwoNode,
     )
-    .map_err(value_error)?;
+    .map_err(py_error)?;
     let mut plant = Stepper::new(model);
     let amb = ambient_kelvin(ambient_c)?;
-    let state = plant.initial_state(soc_start, amb).map_err(value_error)?;
+    let state = plant.initial_state(soc_start, amb).map_err(invalid)?;
     let predictor = Predictor::new(plant.clone(), state.clone());
     let mut ctl: Box<dyn Controller> = match controller {
         "cccv" => Box::new(
@@ -621,7 +682,7 @@ fn _charge<'py>(
                 dt_coarse_s,
                 ..Default::default()
             };
-            Box::new(Mpc::new(s, predictor).map_err(value_error)?)
+            Box::new(Mpc::new(s, predictor).map_err(invalid)?)
         }
         _ => {
             return Err(PyValueError::new_err(format!(
@@ -639,7 +700,14 @@ fn _charge<'py>(
             r_out_k_per_w: Limits::default().max_r_out_k_per_w,
         },
     };
-    let r = py.detach(|| run(&mut plant, state, ctl.as_mut(), &spec));
+    spec.validate().map_err(invalid)?;
+    let mut signals = SignalCheck::new(16);
+    let r = py.detach(|| {
+        run_observed(&mut plant, state, ctl.as_mut(), &spec, &mut |_| {
+            signals.interrupted().then_some(EndReason::Interrupted)
+        })
+    });
+    let r = signals.finish(r)?;
     let ms: Vec<f64> = r.records.iter().skip(1).map(|x| x.controller_ms).collect();
     let t = fastcharge::paper::StepTimes::of(&ms);
     let extra = PyDict::new(py);
@@ -647,10 +715,6 @@ fn _charge<'py>(
     extra.set_item("step_ms_median", t.median)?;
     extra.set_item("step_ms_p99", t.p99)?;
     extra.set_item("step_ms_max", t.max)?;
-    extra.set_item(
-        "softened_steps",
-        r.records.iter().filter(|x| x.softened).count(),
-    )?;
     result_dict(py, &r, Some(&extra))
 }
 
@@ -660,5 +724,18 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyCell>()?;
     m.add_function(wrap_pyfunction!(_simulate, m)?)?;
     m.add_function(wrap_pyfunction!(_charge, m)?)?;
+    // the one table of output columns: (name, unit, meaning, group)
+    let cols: Vec<(&str, &str, &str, &str)> = COLUMNS
+        .iter()
+        .map(|c| {
+            let g = match c.group {
+                Group::Input => "input",
+                Group::Output => "output",
+                Group::Controller => "controller",
+            };
+            (c.name, c.unit, c.doc, g)
+        })
+        .collect();
+    m.add("COLUMNS", pyo3::types::PyTuple::new(m.py(), cols)?)?;
     Ok(())
 }

@@ -232,3 +232,114 @@ def test_unmappable_pybamm_sets_are_refused_by_name():
     # a composite electrode (two phases) is not mapped
     with pytest.raises(ValueError, match="not mapped"):
         fastcharge.from_pybamm(pybamm.ParameterValues("Chen2020_composite"))
+
+
+# --- issue 8: hardening (each case is the issue's reproduction) -------------------------
+
+
+@pytest.mark.parametrize("duration", [float("inf"), float("nan"), -1.0, 1e12])
+def test_charge_needs_a_finite_horizon(duration):
+    with pytest.raises(ValueError, match="max_duration_s"):
+        fastcharge.charge("cccv", current_a=0.0, max_duration_s=duration)
+
+
+def test_charge_that_cannot_end_names_its_horizon():
+    r = fastcharge.charge("cccv", current_a=0.0, max_duration_s=20.0)
+    assert r.summary["end_reason"]["reason"] == "duration"
+    assert "duration reached (20 s)" in r.summary["end_reason_text"]
+
+
+def test_a_long_call_honours_ctrl_c():
+    import signal
+    import time
+
+    def interrupt(*_):
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGALRM, interrupt)
+    try:
+        signal.setitimer(signal.ITIMER_REAL, 0.2)
+        t0 = time.perf_counter()
+        with pytest.raises(KeyboardInterrupt):
+            # ~1 h of MPC steps at 0 A: far longer than 0.2 s
+            fastcharge.charge("mpc", soc_target=1.0, max_duration_s=3600.0, ambient_c=0.0)
+        assert time.perf_counter() - t0 < 5.0
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
+
+
+@pytest.mark.parametrize(
+    "key,value",
+    [
+        ("time_s", float("nan")),
+        ("last_current_a", float("nan")),
+        ("last_current_a", 1e300),
+        ("ambient_k", float("nan")),
+        ("ambient_k", -10.0),
+    ],
+)
+def test_set_state_checks_every_field(key, value):
+    cell = fastcharge.Cell(soc=0.3)
+    snap = cell.state()
+    snap[key] = value
+    with pytest.raises(ValueError, match=key):
+        cell.set_state(snap)
+
+
+@pytest.mark.parametrize("index,value", [(0, -5.0), (-1, -10.0), (-2, 1e4)])
+def test_set_state_checks_the_state_vector(index, value):
+    cell = fastcharge.Cell(soc=0.3)
+    snap = cell.state()
+    x = list(snap["x"])
+    x[index] = value
+    snap["x"] = x
+    with pytest.raises(ValueError, match="state x"):
+        cell.set_state(snap)
+    # the cell is unchanged and steps on
+    y = cell.step(6.0)
+    assert all(math.isfinite(v) for v in y.values())
+
+
+@pytest.mark.parametrize("value", [float("nan"), float("inf")])
+def test_parameters_set_non_finite_names_the_field(value):
+    p = fastcharge.vtc5a()
+    with pytest.raises(ValueError, match="negative.thickness_m"):
+        p.set("negative.thickness_m", value)
+
+
+def test_measured_surface_temperature_needs_a_profile():
+    with pytest.raises(ValueError, match="measured_surface_temperature"):
+        fastcharge.simulate(current_a=6.0, measured_surface_temperature=True)
+
+
+def test_negative_horizon_counts_are_value_errors():
+    with pytest.raises(ValueError, match="n_fine"):
+        fastcharge.charge("mpc", n_fine=-1)
+
+
+def test_ambient_range_is_the_models_one():
+    # the one range, −70 … 150 °C, everywhere; the upper end runs
+    fastcharge.Cell(ambient_c=150.0).step(1.0)
+    with pytest.raises(ValueError, match="ambient_c"):
+        fastcharge.Cell(ambient_c=150.1)
+
+
+def test_nonsense_inputs_are_errors_not_results():
+    with pytest.raises((ValueError, RuntimeError)):
+        fastcharge.simulate(current_a=1000.0)
+
+
+def test_columns_are_the_one_table():
+    r = fastcharge.simulate(current_a=6.0, until_soc=0.2)
+    names = [c[0] for c in fastcharge._core.COLUMNS]
+    assert list(fastcharge.COLUMNS) == names
+    for c in names:
+        assert len(getattr(r, c)) == len(r)
+    y = fastcharge.Cell().step(2.0)
+    groups = {c[0]: c[3] for c in fastcharge._core.COLUMNS}
+    assert set(y) == {n for n, g in groups.items() if g != "controller"}
+    m = fastcharge.charge("mpc", soc_target=0.15)
+    for k in ("softened_steps", "fallback_steps", "unchecked_warm_start_steps"):
+        assert m.summary[k] >= 0
+    assert m.summary["fallback_steps"] == int(m.fallback.sum())

@@ -64,7 +64,7 @@ fn main() {
     for c in ctls.iter_mut() {
         let mut p = plant.clone();
         let t0 = std::time::Instant::now();
-        let r = run(&mut p, s0.clone(), c.as_mut(), &spec);
+        let r = run(&mut p, s0.clone(), c.as_mut(), &spec).expect("closed loop");
         let s = r.summary();
         let mut ms: Vec<f64> = r.records.iter().skip(1).map(|r| r.controller_ms).collect();
         ms.sort_by(|a, b| a.partial_cmp(b).unwrap());

@@ -3,8 +3,10 @@
 //! plant and records everything. Stops at the target SOC or with a reason.
 
 use crate::control::{Action, Controller, Measurement};
+use crate::error::{in_range, num, Error, Invalid};
 use crate::integrate::{CellState, Stepper};
-use crate::sim::{EndReason, Record, SimulationResult};
+use crate::model::ModelError;
+use crate::sim::{end_or_error, EndReason, Record, SimulationResult, MAX_HORIZON_S, MAX_RECORDS};
 use serde::Serialize;
 use std::time::Instant;
 
@@ -46,13 +48,75 @@ pub struct ClosedLoopSpec {
     pub initial_action: Action,
 }
 
-/// Runs `controller` on the plant from `state` until the target SOC or an event.
+impl ClosedLoopSpec {
+    /// Checks the settings; the error names the field, value and range.
+    pub fn validate(&self) -> Result<(), Invalid> {
+        in_range("soc_target", self.soc_target, 0.0, 1.0)?;
+        in_range("dt_s", self.dt_s, 1e-3, 3600.0)?;
+        in_range("max_duration_s", self.max_duration_s, 0.0, MAX_HORIZON_S)?;
+        if self.max_duration_s / self.dt_s > MAX_RECORDS {
+            return Err(Invalid::number(
+                "max_duration_s",
+                self.max_duration_s,
+                format!(
+                    "≤ {} s at dt_s = {} s (at most {} records)",
+                    num(MAX_RECORDS * self.dt_s),
+                    num(self.dt_s),
+                    num(MAX_RECORDS)
+                ),
+            ));
+        }
+        let amb = crate::model::AMBIENT_RANGE_K;
+        in_range(
+            "ambient_k",
+            self.environment.ambient_k,
+            *amb.start(),
+            *amb.end(),
+        )?;
+        for (k, s) in self.environment.steps.iter().enumerate() {
+            in_range(
+                &format!("ambient_steps[{k}].ambient_k"),
+                s.ambient_k,
+                *amb.start(),
+                *amb.end(),
+            )?;
+            in_range(
+                &format!("ambient_steps[{k}].from_soc"),
+                s.from_soc,
+                0.0,
+                1.0,
+            )?;
+            in_range(
+                &format!("ambient_steps[{k}].duration_s"),
+                s.duration_s,
+                0.0,
+                MAX_HORIZON_S,
+            )?;
+        }
+        Ok(())
+    }
+}
+
+/// Runs `controller` on the plant from `state` until the target SOC, the horizon or an event.
 pub fn run(
+    plant: &mut Stepper,
+    state: CellState,
+    controller: &mut dyn Controller,
+    spec: &ClosedLoopSpec,
+) -> Result<SimulationResult, Error> {
+    run_observed(plant, state, controller, spec, &mut |_| None)
+}
+
+/// [`run`], offering every new record to `observe`, which may end the run with a reason (a
+/// protocol's own stop rule, a binding's interrupt).
+pub fn run_observed(
     plant: &mut Stepper,
     mut state: CellState,
     controller: &mut dyn Controller,
     spec: &ClosedLoopSpec,
-) -> SimulationResult {
+    observe: &mut dyn FnMut(&Record) -> Option<EndReason>,
+) -> Result<SimulationResult, Error> {
+    spec.validate()?;
     let mut t = 0.0;
     let mut last = spec.initial_action;
     let mut started: Vec<Option<f64>> = vec![None; spec.environment.steps.len()];
@@ -71,22 +135,17 @@ pub fn run(
         a
     };
     let u0 = last.inputs(spec.environment.ambient_k);
-    let mut y = plant.outputs(&state.x, &u0);
-    let mut records = vec![Record {
-        time_s: 0.0,
-        current_a: last.current_a,
-        r_out_k_per_w: last.r_out_k_per_w,
-        outputs: y,
-        controller_ms: 0.0,
-        softened: false,
-        qp_solves: 0,
-    }];
+    let mut y = plant.checked_outputs(&state.x, &u0)?;
+    let mut records = vec![Record::at(0.0, last.current_a, last.r_out_k_per_w, y)];
     let end = loop {
         if y.soc >= spec.soc_target {
             break EndReason::SocTarget { soc: y.soc };
         }
         if t >= spec.max_duration_s {
-            break EndReason::Duration;
+            break EndReason::Duration {
+                limit_s: spec.max_duration_s,
+                default_horizon: false,
+            };
         }
         let ambient_k = ambient_at(t, y.soc, &mut started);
         let m = Measurement {
@@ -110,9 +169,11 @@ pub fn run(
             && action.r_out_k_per_w.is_finite()
             && action.r_out_k_per_w > 0.0)
         {
-            break EndReason::ModelEvent {
-                message: format!("controller returned a non-finite action {action:?}"),
-            };
+            return Err(Error::Model(ModelError::Solver(format!(
+                "controller {} returned a non-finite action {action:?} at t = {} s",
+                controller.name(),
+                num(t)
+            ))));
         }
         let u = action.inputs(ambient_k);
         match plant.step(&state, &u, spec.dt_s) {
@@ -120,23 +181,22 @@ pub fn run(
                 state = s;
                 y = yy;
             }
-            Err(e) => {
-                break EndReason::ModelEvent {
-                    message: e.to_string(),
-                }
-            }
+            Err(e) => break end_or_error(e, records.len() > 1)?,
         }
         t += spec.dt_s;
         last = action;
-        records.push(Record {
-            time_s: t,
-            current_a: action.current_a,
-            r_out_k_per_w: action.r_out_k_per_w,
-            outputs: y,
+        let rec = Record {
             controller_ms: ms,
             softened: info.softened,
             qp_solves: info.qp_solves as u32,
-        });
+            fallback: info.fallback,
+            unchecked_warm_start: info.unchecked_warm_start,
+            ..Record::at(t, action.current_a, action.r_out_k_per_w, y)
+        };
+        records.push(rec);
+        if let Some(end) = observe(&rec) {
+            break end;
+        }
     };
-    SimulationResult { records, end }
+    Ok(SimulationResult { records, end })
 }

@@ -693,10 +693,23 @@ impl Stepper {
     }
 
     /// Initial state at `soc` and uniform temperature.
-    pub fn initial_state(&self, soc: f64, temperature_k: f64) -> Result<CellState, String> {
+    pub fn initial_state(
+        &self,
+        soc: f64,
+        temperature_k: f64,
+    ) -> Result<CellState, crate::error::Invalid> {
         Ok(CellState::new(
             self.model.initial_state(soc, temperature_k)?,
         ))
+    }
+
+    /// Outputs of a state under inputs u, checked against the model's range (the first record
+    /// of a run is checked as every step is).
+    pub fn checked_outputs(&self, x: &[f64], u: &Inputs) -> Result<Outputs, ModelError> {
+        check_inputs(&self.model, u)?;
+        let pt = self.model.point(x, u);
+        self.model.check(&pt)?;
+        Ok(self.model.outputs(x, &pt))
     }
 
     /// Outputs of a state under inputs u.
@@ -765,21 +778,17 @@ impl Stepper {
 
 /// Input sanity (a NaN current must never enter the solver).
 pub fn check_inputs(model: &Model, u: &Inputs) -> Result<(), ModelError> {
-    let bad = |f: &str, v: f64, r: &str| {
-        Err(ModelError::Solver(format!(
-            "input {f}: value {v} (allowed: {r})"
-        )))
-    };
-    if !u.current_a.is_finite() || u.current_a.abs() > 1e3 {
-        return bad("current_a", u.current_a, "finite, |I| ≤ 1000 A");
+    use crate::error::{in_range, positive};
+    let bad = ModelError::InvalidInput;
+    in_range("current_a", u.current_a, -MAX_CURRENT_A, MAX_CURRENT_A).map_err(bad)?;
+    if model.thermal_mode == crate::model::ThermalMode::TwoNode {
+        positive("r_out_k_per_w", u.r_out_k_per_w).map_err(bad)?;
     }
-    if model.thermal_mode == crate::model::ThermalMode::TwoNode
-        && !(u.r_out_k_per_w.is_finite() && u.r_out_k_per_w > 0.0)
-    {
-        return bad("r_out_k_per_w", u.r_out_k_per_w, "> 0, finite");
-    }
-    if !(u.ambient_k.is_finite() && (150.0..=500.0).contains(&u.ambient_k)) {
-        return bad("ambient_k", u.ambient_k, "[150, 500] K");
-    }
+    let t = crate::model::AMBIENT_RANGE_K;
+    in_range("ambient_k", u.ambient_k, *t.start(), *t.end()).map_err(bad)?;
     Ok(())
 }
+
+/// Largest current magnitude any input may ask for, A (beyond any cylindrical cell's rating;
+/// the model's own voltage range refuses what is physically out of reach below it).
+pub const MAX_CURRENT_A: f64 = 1e3;

@@ -9,11 +9,14 @@
 //! - [`sim`]: protocols, the closed-loop simulator, stopping events and results.
 //! - [`reference`]: readers for measured and published reference data, and validation.
 
+pub mod columns;
+pub mod error;
 pub mod integrate;
 pub mod linalg;
 pub mod model;
 pub mod params;
 
+pub use error::{Error, Invalid};
 pub use integrate::{CellState, Stepper};
 pub use model::{grid::GridSpec, Inputs, Model, ModelError, Outputs, ThermalMode};
 pub use params::CellParameters;

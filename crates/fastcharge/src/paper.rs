@@ -273,7 +273,7 @@ pub fn controller(
     spec: &ControllerSpec,
     plant: &Stepper,
     state: &crate::CellState,
-) -> Result<Box<dyn Controller>, String> {
+) -> Result<Box<dyn Controller>, crate::Error> {
     let predictor = || Predictor::new(plant.clone(), state.clone());
     Ok(match spec {
         ControllerSpec::Cccv {
@@ -296,7 +296,7 @@ pub fn run_scenario(
     params: &CellParameters,
     grid: GridSpec,
     s: &Scenario,
-) -> Result<RunResult, String> {
+) -> Result<RunResult, crate::Error> {
     let mut p = params.clone();
     p.ageing.capacity_fraction = s.capacity_fraction;
     p.ageing.film_resistance_multiplier = s.film_resistance_multiplier;
@@ -317,10 +317,7 @@ pub fn run_scenario(
             r_out_k_per_w: Limits::default().max_r_out_k_per_w,
         },
     };
-    let result = run(&mut plant, state, ctl.as_mut(), &spec);
-    if !result.all_finite() {
-        return Err(format!("{}: non-finite value in the results", s.id()));
-    }
+    let result = run(&mut plant, state, ctl.as_mut(), &spec)?.checked()?;
     let ms: Vec<f64> = result
         .records
         .iter()

@@ -46,6 +46,8 @@ impl Profile {
 
     /// Parses the CSV text.
     pub fn parse(text: &str) -> Result<Self, String> {
+        // a byte-order mark (spreadsheet programs write one) is not part of the first name
+        let text = text.strip_prefix('\u{feff}').unwrap_or(text);
         let mut header = Vec::new();
         let mut columns: Option<Vec<String>> = None;
         let mut rows: Vec<Vec<f64>> = Vec::new();
@@ -87,9 +89,13 @@ impl Profile {
             }
         }
         let cols = columns.ok_or("no header line")?;
-        let find = |name: &str| cols.iter().position(|c| c == name);
-        let ti = find("time_s").ok_or("missing column time_s")?;
-        let ci = find("current_A").ok_or("missing column current_A")?;
+        // names are matched without regard to case: `current_A` (the measured files) and
+        // `current_a` (fastcharge's own time series) are the same column
+        let find = |name: &str| cols.iter().position(|c| c.eq_ignore_ascii_case(name));
+        let ti = find("time_s")
+            .ok_or_else(|| format!("missing column time_s (the header has {cols:?})"))?;
+        let ci = find("current_A")
+            .ok_or_else(|| format!("missing column current_A (the header has {cols:?})"))?;
         // rows with a repeated time stamp (logger artefacts in some measured files) are
         // dropped, keeping the first, as the TUM preprocessing does with unique(…, 'first')
         let mut keep = vec![true; rows.len()];
@@ -121,6 +127,9 @@ impl Profile {
             find("T_surf_meas_K").map(col)
         };
         let voltage_v = find("voltage_V").or(find("voltage_meas_V")).map(col);
+        if let Some(v) = ts_or_current_out_of_range(&rows, ci) {
+            return Err(v);
+        }
         Ok(Self {
             time_s,
             current_a: col(ci),
@@ -139,6 +148,21 @@ impl Profile {
     }
 }
 
+/// A current beyond what any input may ask for (named with its row).
+fn ts_or_current_out_of_range(rows: &[Vec<f64>], ci: usize) -> Option<String> {
+    let imax = crate::integrate::MAX_CURRENT_A;
+    rows.iter().enumerate().find_map(|(k, r)| {
+        (r[ci].abs() > imax).then(|| {
+            format!(
+                "current_A at data row {}: value {} (allowed: |I| ≤ {} A)",
+                k + 1,
+                crate::error::num(r[ci]),
+                crate::error::num(imax)
+            )
+        })
+    })
+}
+
 /// One output row of an open-loop run.
 #[derive(Clone, Copy, Debug)]
 pub struct Sample {
@@ -148,43 +172,104 @@ pub struct Sample {
     pub outputs: Outputs,
 }
 
-/// Drives `stepper` through the profile from `state`; with [`ThermalMode::MeasuredSurface`]
-/// the surface temperature follows the profile's. Stops early (returning what it has and the
-/// reason) when `stop` says so or the model cannot continue.
+/// How a profile run ended.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ProfileStop {
+    /// The last row was reached.
+    End,
+    /// `stop` asked to stop at the last sample.
+    Stopped,
+    /// The end time was reached.
+    Horizon,
+    /// The model could not continue (the samples end at its last good state).
+    Error(ModelError),
+}
+
+/// Drives `stepper` through the profile from `state`, sampling at the profile's rows only; with
+/// [`ThermalMode::MeasuredSurface`] the surface temperature follows the profile's. Stops early
+/// (returning what it has and the reason) when `stop` says so or the model cannot continue.
 pub fn run_profile(
     stepper: &mut Stepper,
     state: &mut CellState,
     profile: &Profile,
     r_out_k_per_w: f64,
     ambient_k: f64,
-    mut stop: impl FnMut(&Sample) -> bool,
+    stop: impl FnMut(&Sample) -> bool,
 ) -> (Vec<Sample>, Option<ModelError>) {
+    let opts = ProfileRun {
+        r_out_k_per_w,
+        ambient_k,
+        sample_every_s: f64::INFINITY,
+        end_time_s: f64::INFINITY,
+    };
+    let (samples, how) = run_profile_sampled(stepper, state, profile, &opts, stop);
+    let err = match how {
+        ProfileStop::Error(e) => Some(e),
+        _ => None,
+    };
+    (samples, err)
+}
+
+/// Settings of [`run_profile_sampled`].
+#[derive(Clone, Copy, Debug)]
+pub struct ProfileRun {
+    pub r_out_k_per_w: f64,
+    pub ambient_k: f64,
+    /// A sample at least this often between rows, s (from the plant's dense output; every
+    /// sample is offered to `stop`, so a stop rule is seen inside a long row too).
+    pub sample_every_s: f64,
+    /// Stop at this profile time, s.
+    pub end_time_s: f64,
+}
+
+/// [`run_profile`] with samples between rows and an end time.
+pub fn run_profile_sampled(
+    stepper: &mut Stepper,
+    state: &mut CellState,
+    profile: &Profile,
+    opts: &ProfileRun,
+    mut stop: impl FnMut(&Sample) -> bool,
+) -> (Vec<Sample>, ProfileStop) {
     let measured = stepper.model.thermal_mode == ThermalMode::MeasuredSurface;
     let ts_idx = stepper.model.surface_index();
     let tsurf = profile.surface_temperature_k.as_deref();
+    let r_out_k_per_w = opts.r_out_k_per_w;
+    let ambient_k = opts.ambient_k;
     let mut out = Vec::with_capacity(profile.time_s.len());
-    let u0 = Inputs {
-        current_a: profile.current_a[0],
-        r_out_k_per_w,
-        ambient_k,
+    let sample = |stepper: &Stepper, x: &[f64], t: f64, i: f64| {
+        let u = Inputs {
+            current_a: i,
+            r_out_k_per_w,
+            ambient_k,
+        };
+        Sample {
+            time_s: t,
+            current_a: i,
+            r_out_k_per_w,
+            outputs: stepper.outputs(x, &u),
+        }
     };
-    out.push(Sample {
-        time_s: profile.time_s[0],
-        current_a: u0.current_a,
-        r_out_k_per_w,
-        outputs: stepper.outputs(&state.x, &u0),
-    });
+    let s0 = sample(stepper, &state.x, profile.time_s[0], profile.current_a[0]);
+    out.push(s0);
+    if stop(&s0) {
+        return (out, ProfileStop::Stopped);
+    }
     for k in 0..profile.time_s.len() - 1 {
-        let dt = profile.time_s[k + 1] - profile.time_s[k];
+        let t_k = profile.time_s[k];
+        if t_k >= opts.end_time_s {
+            return (out, ProfileStop::Horizon);
+        }
+        let row_dt = profile.time_s[k + 1] - t_k;
+        let dt = row_dt.min(opts.end_time_s - t_k);
         let (i0, i1) = (profile.current_a[k], profile.current_a[k + 1]);
         let mut ramp = Ramp {
-            current_a_per_s: (i1 - i0) / dt,
+            current_a_per_s: (i1 - i0) / row_dt,
             surface_k_per_s: 0.0,
         };
         if measured {
             if let Some(ts) = tsurf {
                 state.x[ts_idx] = ts[k];
-                ramp.surface_k_per_s = (ts[k + 1] - ts[k]) / dt;
+                ramp.surface_k_per_s = (ts[k + 1] - ts[k]) / row_dt;
             }
         }
         let u = Inputs {
@@ -192,22 +277,45 @@ pub fn run_profile(
             r_out_k_per_w,
             ambient_k,
         };
-        if let Err(e) = stepper.plant.advance(&stepper.model, state, &u, &ramp, dt) {
-            return (out, Some(e));
-        }
-        let u1 = Inputs { current_a: i1, ..u };
-        let s = Sample {
-            time_s: profile.time_s[k + 1],
-            current_a: i1,
-            r_out_k_per_w,
-            outputs: stepper.outputs(&state.x, &u1),
+        // observation times inside the row (the row's end is always one)
+        let n_inner = if opts.sample_every_s.is_finite() {
+            ((dt / opts.sample_every_s).ceil() as usize).max(1)
+        } else {
+            1
         };
-        out.push(s);
-        if stop(&s) {
-            break;
+        let obs: Vec<f64> = (1..=n_inner)
+            .map(|j| (j as f64 * opts.sample_every_s).min(dt))
+            .map(|t| if n_inner == 1 { dt } else { t })
+            .collect();
+        let mut stopped = false;
+        let model = &stepper.model;
+        let r = stepper
+            .plant
+            .advance_observed(model, state, &u, &ramp, dt, &obs, |tau, x| {
+                let i = i0 + ramp.current_a_per_s * tau;
+                let uu = Inputs { current_a: i, ..u };
+                let pt = model.point(x, &uu);
+                let s = Sample {
+                    time_s: t_k + tau,
+                    current_a: i,
+                    r_out_k_per_w,
+                    outputs: model.outputs(x, &pt),
+                };
+                out.push(s);
+                stopped = stop(&s);
+                !stopped
+            });
+        if stopped {
+            return (out, ProfileStop::Stopped);
+        }
+        if let Err(e) = r {
+            return (out, ProfileStop::Error(e));
+        }
+        if dt < row_dt {
+            return (out, ProfileStop::Horizon);
         }
     }
-    (out, None)
+    (out, ProfileStop::End)
 }
 
 #[cfg(test)]

@@ -11,9 +11,19 @@ use std::path::{Path, PathBuf};
 
 /// The reference directory: `$FASTCHARGE_REFERENCE` if set, else `default`.
 pub fn reference_dir(default: &Path) -> PathBuf {
-    std::env::var_os("FASTCHARGE_REFERENCE")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| default.to_path_buf())
+    resolve_reference_dir(None, default)
+}
+
+/// The reference directory a user asked for: an explicit `flag` wins, then
+/// `$FASTCHARGE_REFERENCE`, then `default`.
+pub fn resolve_reference_dir(flag: Option<&Path>, default: &Path) -> PathBuf {
+    match flag {
+        Some(f) => f.to_path_buf(),
+        None => std::env::var_os("FASTCHARGE_REFERENCE")
+            .filter(|v| !v.is_empty())
+            .map(PathBuf::from)
+            .unwrap_or_else(|| default.to_path_buf()),
+    }
 }
 
 /// C-rate and chamber temperature (°C) from a name like `US18650VTC5A_6C_m10deg`.
@@ -52,23 +62,28 @@ pub struct CaseResult {
 pub fn case_model(grid: GridSpec, capacity_ah: f64) -> Result<Model, String> {
     let mut p = CellParameters::vtc5a();
     p.capacity.capacity_ah = capacity_ah;
-    Model::new(p, grid, ThermalMode::MeasuredSurface)
+    Model::new(p, grid, ThermalMode::MeasuredSurface).map_err(|e| e.to_string())
 }
 
 /// Runs a measured profile with its measured current and surface temperature as inputs, from
 /// 0 % SOC and the measured initial temperature, until the profile ends or U reaches 4.2 V
 /// (then continues at the last current if the model has not reached 4.2 V, to find its end).
+/// Errors name the file.
 pub fn validate_measured(path: &Path, grid: GridSpec) -> Result<CaseResult, String> {
+    validate_measured_file(path, grid).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+fn validate_measured_file(path: &Path, grid: GridSpec) -> Result<CaseResult, String> {
     let name = path
         .file_name()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_default();
-    let (c_rate, ambient_c) =
-        parse_case_name(&name).ok_or_else(|| format!("{name}: not a case name"))?;
-    let prof = Profile::load(path).map_err(|e| e.to_string())?;
+    let (c_rate, ambient_c) = parse_case_name(&name).ok_or("not a case name (NC_TT.csv)")?;
+    let text = std::fs::read_to_string(path).map_err(|e| e.to_string())?;
+    let prof = Profile::parse(&text)?;
     let cap = prof
         .header_number("capacity_Ah_from_preceding_discharge")
-        .ok_or_else(|| format!("{name}: no capacity in the header"))?;
+        .ok_or("no capacity_Ah_from_preceding_discharge in the header")?;
     let meas_v = prof.voltage_v.clone().ok_or("no voltage_V column")?;
     let ts = prof
         .surface_temperature_k
@@ -77,13 +92,13 @@ pub fn validate_measured(path: &Path, grid: GridSpec) -> Result<CaseResult, Stri
     let model = case_model(grid, cap)?;
     let vmax = model.params.limits.max_voltage_v;
     let mut st = Stepper::new(model);
-    let mut state = st.initial_state(0.0, ts[0])?;
+    let mut state = st.initial_state(0.0, ts[0]).map_err(|e| e.to_string())?;
     // the whole measured charge is compared (the model may pass 4.2 V before the cell does)
     // R_out and ambient do not enter the measured-surface mode (T_s is the input)
     let (samples, err) = run_profile(&mut st, &mut state, &prof, 14.0, ts[0], |_| false);
     if let Some(e) = &err {
         if !matches!(e, ModelError::StoichiometryOutOfRange { .. }) {
-            return Err(format!("{name}: {e}"));
+            return Err(e.to_string());
         }
     }
     let measured_end = *prof.time_s.last().unwrap_or(&0.0);
@@ -166,16 +181,28 @@ pub struct TumComparison {
 
 /// Runs a TUM reference case (its own 1 Hz inputs: current with sample 0 at 0 A, measured
 /// surface temperature) with `grid` and compares with its voltage and anode potential.
+/// Errors name the file.
 pub fn compare_tum(dir: &Path, case: &str, grid: GridSpec) -> Result<TumComparison, String> {
+    let sp = dir.join("summary.json");
+    let in_file = |p: &Path, e: String| format!("{}: {e}", p.display());
     let summary: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(dir.join("summary.json")).map_err(|e| e.to_string())?,
+        &std::fs::read_to_string(&sp).map_err(|e| in_file(&sp, e.to_string()))?,
     )
-    .map_err(|e| e.to_string())?;
+    .map_err(|e| in_file(&sp, e.to_string()))?;
     let cap = summary["cases"][case]["capacity_Ah"]
         .as_f64()
-        .ok_or_else(|| format!("summary.json: no capacity for {case}"))?;
-    let text =
-        std::fs::read_to_string(dir.join(format!("{case}.csv"))).map_err(|e| e.to_string())?;
+        .ok_or_else(|| in_file(&sp, format!("no capacity for {case}")))?;
+    let cp = dir.join(format!("{case}.csv"));
+    compare_tum_case(&cp, case, cap, grid).map_err(|e| in_file(&cp, e))
+}
+
+fn compare_tum_case(
+    path: &Path,
+    case: &str,
+    cap: f64,
+    grid: GridSpec,
+) -> Result<TumComparison, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| e.to_string())?;
     let prof = Profile::parse(&text)?;
     let tum = tum_columns(&text)?;
     let ts = prof
@@ -184,10 +211,17 @@ pub fn compare_tum(dir: &Path, case: &str, grid: GridSpec) -> Result<TumComparis
         .ok_or("no T_surf_meas_K column")?;
     let model = case_model(grid, cap)?;
     let mut st = Stepper::new(model);
-    let mut state = st.initial_state(0.0, ts[0])?;
+    let mut state = st.initial_state(0.0, ts[0]).map_err(|e| e.to_string())?;
     let (samples, err) = run_profile(&mut st, &mut state, &prof, 14.0, ts[0], |_| false);
     if let Some(e) = err {
         return Err(format!("{case}: {e} after {} samples", samples.len()));
+    }
+    if tum.0.len() < samples.len() {
+        return Err(format!(
+            "{} TUM model rows for {} profile rows",
+            tum.0.len(),
+            samples.len()
+        ));
     }
     let mut dv: f64 = 0.0;
     let mut dp: f64 = 0.0;
@@ -237,8 +271,13 @@ fn tum_columns(text: &str) -> Result<(Vec<f64>, Vec<f64>), String> {
     let mut p = Vec::new();
     for l in lines {
         let f: Vec<&str> = l.split(',').collect();
-        v.push(f[iv].parse::<f64>().map_err(|e| e.to_string())?);
-        p.push(f[ip].parse::<f64>().map_err(|e| e.to_string())?);
+        let field = |i: usize| {
+            f.get(i)
+                .ok_or_else(|| format!("row {l:?} has {} fields", f.len()))
+                .and_then(|x| x.trim().parse::<f64>().map_err(|e| format!("{e} in {l:?}")))
+        };
+        v.push(field(iv)?);
+        p.push(field(ip)?);
     }
     Ok((v, p))
 }
@@ -317,10 +356,10 @@ pub fn compare_pybamm(
     } else {
         ThermalMode::TwoNode
     };
-    let model = Model::new(params.clone(), grid, mode)?;
+    let model = Model::new(params.clone(), grid, mode).map_err(|e| e.to_string())?;
     let r_out = params.thermal.r_out_min_k_per_w;
     let mut st = Stepper::new(model);
-    let mut state = st.initial_state(soc0, t0)?;
+    let mut state = st.initial_state(soc0, t0).map_err(|e| e.to_string())?;
     let (samples, err) = run_profile(&mut st, &mut state, &prof, r_out, amb, |_| false);
     if let Some(e) = err {
         if samples.len() + 2 < prof.time_s.len() {
@@ -373,13 +412,17 @@ fn column_values(text: &str, names: &[&str]) -> Result<Vec<Vec<f64>>, String> {
     for l in lines {
         let f: Vec<&str> = l.split(',').collect();
         // keep the rows the profile reader keeps (strictly increasing time)
-        let t: f64 = f[0].parse().map_err(|e| format!("{e}"))?;
+        let t: f64 = f[0].trim().parse().map_err(|e| format!("{e} in {l:?}"))?;
         if t <= last_t {
             continue;
         }
         last_t = t;
         for (k, &i) in idx.iter().enumerate() {
-            out[k].push(f[i].parse::<f64>().unwrap_or(f64::NAN));
+            out[k].push(
+                f.get(i)
+                    .and_then(|x| x.trim().parse().ok())
+                    .unwrap_or(f64::NAN),
+            );
         }
     }
     Ok(out)

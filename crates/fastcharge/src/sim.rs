@@ -1,9 +1,10 @@
 //! Simulation of charging protocols on the plant: the simulator owns time, applies the
 //! protocol's inputs every control interval, records the outputs and stops with a reason.
 
+use crate::error::{in_range, num, Error, Invalid};
 use crate::integrate::{CellState, Stepper};
-use crate::model::{Inputs, Outputs};
-use crate::profile::{run_profile, Profile};
+use crate::model::{Inputs, ModelError, Outputs};
+use crate::profile::{run_profile_sampled, Profile, ProfileRun, ProfileStop};
 use serde::Serialize;
 
 /// What drives the current.
@@ -17,6 +18,16 @@ pub enum Protocol {
     Profile(Profile),
 }
 
+/// Horizon of a run that names none, s (two days: far beyond any charge, short enough that a
+/// charge that cannot end — zero current, say — ends with this named reason).
+pub const DEFAULT_HORIZON_S: f64 = 48.0 * 3600.0;
+
+/// Longest horizon a run may ask for, s (30 days).
+pub const MAX_HORIZON_S: f64 = 30.0 * 86400.0;
+
+/// Most records a run may produce (horizon / interval): bounds a run's memory (≈ 150 MB).
+pub const MAX_RECORDS: f64 = 1e6;
+
 /// A simulation: initial condition, environment, protocol and stopping rules. SI units.
 #[derive(Clone, Debug)]
 pub struct SimulationSpec {
@@ -28,14 +39,17 @@ pub struct SimulationSpec {
     pub protocol: Protocol,
     /// Stop when the SOC reaches this fraction.
     pub until_soc: Option<f64>,
-    /// Stop when the voltage reaches this (constant current only; default the cell's maximum).
+    /// Stop when the voltage reaches this (default the cell's maximum for constant current;
+    /// CCCV and profiles stop only when it is given).
     pub until_voltage_v: Option<f64>,
-    /// Stop after this many seconds.
+    /// Stop after this many seconds (default [`DEFAULT_HORIZON_S`]; a profile also ends with
+    /// its last row).
     pub duration_s: Option<f64>,
     /// Control / output interval in s.
     pub dt_s: f64,
-    /// CCCV ends when the CV current falls below this (A).
-    pub cv_cutoff_a: f64,
+    /// CCCV ends when the CV current falls below this C-rate (1C = the cell's nominal capacity
+    /// in A); default C/20.
+    pub cv_cutoff_c_rate: f64,
 }
 
 impl SimulationSpec {
@@ -50,47 +64,76 @@ impl SimulationSpec {
             until_voltage_v: None,
             duration_s: None,
             dt_s: 1.0,
-            // C/20 of the VTC5A's 2.5 A h nominal capacity
-            cv_cutoff_a: 0.125,
+            cv_cutoff_c_rate: 0.05,
         }
     }
 
+    /// The horizon: the given duration or the default one, s.
+    pub fn horizon_s(&self) -> f64 {
+        self.duration_s.unwrap_or(DEFAULT_HORIZON_S)
+    }
+
     /// Checks the settings; the error names the field, value and range.
-    pub fn validate(&self, stepper: &Stepper) -> Result<(), String> {
+    pub fn validate(&self, stepper: &Stepper) -> Result<(), Invalid> {
         let p = &stepper.model.params;
-        let chk = |f: &str, v: f64, lo: f64, hi: f64| -> Result<(), String> {
-            if v.is_finite() && v >= lo && v <= hi {
-                Ok(())
-            } else {
-                Err(format!("{f}: value {v} (allowed: [{lo}, {hi}])"))
-            }
-        };
-        chk("soc_start", self.soc_start, 0.0, 1.0)?;
-        chk("ambient_c", self.ambient_k - 273.15, -70.0, 150.0)?;
-        chk(
+        in_range("soc_start", self.soc_start, 0.0, 1.0)?;
+        let amb = crate::model::AMBIENT_RANGE_K;
+        in_range("ambient_k", self.ambient_k, *amb.start(), *amb.end())?;
+        if let Some(t) = self.initial_temperature_k {
+            in_range("initial_temperature_k", t, *amb.start(), *amb.end())?;
+        }
+        in_range(
             "r_out_k_per_w",
             self.r_out_k_per_w,
             p.thermal.r_out_min_k_per_w.min(0.01),
             1e4,
         )?;
-        chk("dt_s", self.dt_s, 1e-3, 3600.0)?;
+        in_range("dt_s", self.dt_s, 1e-3, 3600.0)?;
         if let Some(s) = self.until_soc {
-            chk("until_soc", s, 0.0, 1.0)?;
+            in_range("until_soc", s, 0.0, 1.0)?;
         }
         if let Some(v) = self.until_voltage_v {
-            chk("until_voltage_v", v, 0.0, 10.0)?;
+            in_range("until_voltage_v", v, 0.0, 10.0)?;
         }
         if let Some(d) = self.duration_s {
-            chk("duration_s", d, 0.0, 1e7)?;
+            in_range("duration_s", d, 0.0, MAX_HORIZON_S)?;
         }
+        if self.horizon_s() / self.dt_s > MAX_RECORDS {
+            return Err(Invalid::number(
+                "duration_s",
+                self.horizon_s(),
+                format!(
+                    "at most {} records: ≤ {} s at dt_s = {} s",
+                    num(MAX_RECORDS),
+                    num(MAX_RECORDS * self.dt_s),
+                    num(self.dt_s)
+                ),
+            ));
+        }
+        in_range("cv_cutoff_c_rate", self.cv_cutoff_c_rate, 1e-4, 1.0)?;
+        let imax = crate::integrate::MAX_CURRENT_A;
         match &self.protocol {
-            Protocol::ConstantCurrent { current_a } => chk("current_a", *current_a, -1e3, 1e3)?,
+            Protocol::ConstantCurrent { current_a } => {
+                in_range("current_a", *current_a, -imax, imax)?;
+            }
             Protocol::Cccv {
                 current_a,
                 voltage_v,
             } => {
-                chk("cccv current_a", *current_a, 0.0, 1e3)?;
-                chk(
+                let cutoff = self.cv_cutoff_a(stepper);
+                if !(current_a.is_finite() && *current_a > cutoff && *current_a <= imax) {
+                    return Err(Invalid::number(
+                        "cccv current_a",
+                        *current_a,
+                        format!(
+                            "({}, {}] A: above the CV cut-off {} A",
+                            num(cutoff),
+                            num(imax),
+                            num(cutoff)
+                        ),
+                    ));
+                }
+                in_range(
                     "cccv voltage_v",
                     *voltage_v,
                     p.limits.min_voltage_v,
@@ -98,14 +141,21 @@ impl SimulationSpec {
                 )?;
             }
             Protocol::Profile(pr) => {
-                if let Some(v) = pr.current_a.iter().find(|v| v.abs() > 1e3) {
-                    return Err(format!(
-                        "profile current_A: value {v} (allowed: |I| ≤ 1000 A)"
+                if let Some(v) = pr.current_a.iter().find(|v| v.abs() > imax) {
+                    return Err(Invalid::number(
+                        "profile current_a",
+                        *v,
+                        format!("|I| ≤ {} A", num(imax)),
                     ));
                 }
             }
         }
         Ok(())
+    }
+
+    /// The CV cut-off current in A.
+    pub fn cv_cutoff_a(&self, stepper: &Stepper) -> f64 {
+        self.cv_cutoff_c_rate * stepper.model.params.capacity.nominal_capacity_ah
     }
 }
 
@@ -123,6 +173,27 @@ pub struct Record {
     pub softened: bool,
     /// QPs the controller solved for this interval (MPC SQP iterations; 0 otherwise).
     pub qp_solves: u32,
+    /// The optimiser failed and the controller applied its safe fallback action.
+    pub fallback: bool,
+    /// The MPC applied its warm start although its line search accepted no step.
+    pub unchecked_warm_start: bool,
+}
+
+impl Record {
+    /// A record without controller diagnostics (open loop, or the first instant).
+    pub fn at(time_s: f64, current_a: f64, r_out_k_per_w: f64, outputs: Outputs) -> Self {
+        Self {
+            time_s,
+            current_a,
+            r_out_k_per_w,
+            outputs,
+            controller_ms: 0.0,
+            softened: false,
+            qp_solves: 0,
+            fallback: false,
+            unchecked_warm_start: false,
+        }
+    }
 }
 
 /// Why a run ended.
@@ -138,12 +209,19 @@ pub enum EndReason {
     CvCurrentCutoff {
         current_a: f64,
     },
-    Duration,
+    /// The horizon was reached: the one given, or the default one.
+    Duration {
+        limit_s: f64,
+        default_horizon: bool,
+    },
     ProfileEnd,
-    /// The model cannot continue: the error says why (stoichiometry, electrolyte, solver).
+    /// The cell reached a physical end of its range (a particle full or empty, electrolyte
+    /// depleted): the message says which.
     ModelEvent {
         message: String,
     },
+    /// The caller stopped the run (a binding's interrupt).
+    Interrupted,
 }
 
 impl std::fmt::Display for EndReason {
@@ -156,10 +234,45 @@ impl std::fmt::Display for EndReason {
             EndReason::CvCurrentCutoff { current_a } => {
                 write!(f, "CV current below cut-off ({current_a:.3} A)")
             }
-            EndReason::Duration => write!(f, "duration reached"),
+            EndReason::Duration {
+                limit_s,
+                default_horizon,
+            } => {
+                write!(f, "duration reached ({} s", num(*limit_s))?;
+                if *default_horizon {
+                    write!(f, ", the default horizon")?;
+                }
+                write!(f, ")")
+            }
             EndReason::ProfileEnd => write!(f, "end of profile"),
             EndReason::ModelEvent { message } => write!(f, "model event: {message}"),
+            EndReason::Interrupted => write!(f, "interrupted"),
         }
+    }
+}
+
+/// The stop rules every protocol checks at every record.
+#[derive(Clone, Copy, Debug)]
+struct StopRules {
+    until_soc: Option<f64>,
+    until_voltage_v: Option<f64>,
+}
+
+impl StopRules {
+    fn check(&self, y: &Outputs) -> Option<EndReason> {
+        if let Some(target) = self.until_soc {
+            if y.soc >= target {
+                return Some(EndReason::SocTarget { soc: y.soc });
+            }
+        }
+        if let Some(v) = self.until_voltage_v {
+            if y.voltage_v >= v {
+                return Some(EndReason::VoltageLimit {
+                    voltage_v: y.voltage_v,
+                });
+            }
+        }
+        None
     }
 }
 
@@ -170,37 +283,76 @@ pub struct SimulationResult {
     pub end: EndReason,
 }
 
-/// Runs the specification on the stepper's model.
-pub fn simulate(stepper: &mut Stepper, spec: &SimulationSpec) -> Result<SimulationResult, String> {
+/// What the plant's error means for a run: a physical end of the cell's range ends it with a
+/// reason; anything else (outputs outside the model's physical range, a solver failure, a bad
+/// input) is an error, so nonsense never becomes a result.
+/// `started`: the run has records beyond its first (an end at the first step is an error: the
+/// run never ran).
+pub(crate) fn end_or_error(e: ModelError, started: bool) -> Result<EndReason, Error> {
+    match e {
+        ModelError::StoichiometryOutOfRange { .. } | ModelError::ElectrolyteDepleted { .. }
+            if started =>
+        {
+            Ok(EndReason::ModelEvent {
+                message: e.to_string(),
+            })
+        }
+        e => Err(Error::Model(e)),
+    }
+}
+
+/// Runs the specification on the stepper's model. `interrupt` is asked between intervals
+/// whether the caller wants to stop (a binding's Ctrl-C); `|| false` never stops.
+pub fn simulate(stepper: &mut Stepper, spec: &SimulationSpec) -> Result<SimulationResult, Error> {
+    simulate_interruptible(stepper, spec, &mut || false)
+}
+
+/// [`simulate`], asking `interrupt()` every record whether to stop (then the run ends with
+/// [`EndReason::Interrupted`]).
+pub fn simulate_interruptible(
+    stepper: &mut Stepper,
+    spec: &SimulationSpec,
+    interrupt: &mut dyn FnMut() -> bool,
+) -> Result<SimulationResult, Error> {
     spec.validate(stepper)?;
     let t0 = spec.initial_temperature_k.unwrap_or(spec.ambient_k);
     let mut state = stepper.initial_state(spec.soc_start, t0)?;
+    let rules = StopRules {
+        until_soc: spec.until_soc,
+        until_voltage_v: match spec.protocol {
+            Protocol::ConstantCurrent { .. } => Some(
+                spec.until_voltage_v
+                    .unwrap_or(stepper.model.params.limits.max_voltage_v),
+            ),
+            _ => spec.until_voltage_v,
+        },
+    };
     if let Protocol::Profile(p) = &spec.protocol {
-        return Ok(simulate_profile(stepper, &mut state, spec, p));
+        return simulate_profile(stepper, &mut state, spec, p, rules, interrupt);
     }
-    let vmax = stepper.model.params.limits.max_voltage_v;
-    let until_v = spec.until_voltage_v.unwrap_or(vmax);
-    let max_t = spec.duration_s.unwrap_or(48.0 * 3600.0);
     let u = Inputs {
         current_a: match spec.protocol {
-            Protocol::ConstantCurrent { current_a } | Protocol::Cccv { current_a, .. } => current_a,
-            Protocol::Profile(_) => 0.0,
+            Protocol::ConstantCurrent { current_a } => current_a,
+            _ => 0.0,
         },
         r_out_k_per_w: spec.r_out_k_per_w,
         ambient_k: spec.ambient_k,
     };
-    let mut records = vec![Record {
-        time_s: 0.0,
-        current_a: u.current_a,
-        r_out_k_per_w: u.r_out_k_per_w,
-        outputs: stepper.outputs(&state.x, &u),
-        controller_ms: 0.0,
-        softened: false,
-        qp_solves: 0,
-    }];
     if let Protocol::ConstantCurrent { .. } = spec.protocol {
-        let end =
-            constant_current_dense(stepper, &mut state, spec, &u, until_v, max_t, &mut records);
+        let y = stepper.checked_outputs(&state.x, &u)?;
+        let mut records = vec![Record::at(0.0, u.current_a, u.r_out_k_per_w, y)];
+        if let Some(end) = rules.check(&y) {
+            return Ok(SimulationResult { records, end });
+        }
+        let end = constant_current_dense(
+            stepper,
+            &mut state,
+            spec,
+            &u,
+            rules,
+            &mut records,
+            interrupt,
+        )?;
         return Ok(SimulationResult { records, end });
     }
     // CCCV: the closed loop with the CCCV controller on its own prediction model
@@ -218,27 +370,33 @@ pub fn simulate(stepper: &mut Stepper, spec: &SimulationSpec) -> Result<Simulati
         environment: crate::closed_loop::Environment::constant(spec.ambient_k),
         soc_target: spec.until_soc.unwrap_or(1.0),
         dt_s: spec.dt_s,
-        max_duration_s: max_t,
+        max_duration_s: spec.horizon_s(),
         initial_action: crate::control::Action {
             current_a: 0.0,
             r_out_k_per_w: spec.r_out_k_per_w,
         },
     };
-    let mut res = crate::closed_loop::run(stepper, state, &mut ctl, &cl);
-    if let Some(k) = res
-        .records
-        .iter()
-        .position(|r| ctl.cv && r.time_s > 0.0 && r.current_a < spec.cv_cutoff_a)
-    {
-        res.records.truncate(k + 1);
-        res.end = EndReason::CvCurrentCutoff {
-            current_a: res.records[k].current_a,
+    let cutoff = spec.cv_cutoff_a(stepper);
+    let default_horizon = spec.duration_s.is_none();
+    let mut res = crate::closed_loop::run_observed(stepper, state, &mut ctl, &cl, &mut |r| {
+        if interrupt() {
+            return Some(EndReason::Interrupted);
+        }
+        // the current falls below the CC current only in the CV phase
+        if r.time_s > 0.0 && r.current_a < cutoff && r.current_a < current_a {
+            return Some(EndReason::CvCurrentCutoff {
+                current_a: r.current_a,
+            });
+        }
+        rules.check(&r.outputs)
+    })?;
+    if let EndReason::Duration { limit_s, .. } = res.end {
+        res.end = EndReason::Duration {
+            limit_s,
+            default_horizon,
         };
     }
-    records.clear();
-    records.extend(res.records);
-    let end = res.end;
-    Ok(SimulationResult { records, end })
+    Ok(res)
 }
 
 /// Constant current with records every `dt_s` from the plant's dense output: the integrator
@@ -248,20 +406,25 @@ fn constant_current_dense(
     state: &mut CellState,
     spec: &SimulationSpec,
     u: &Inputs,
-    until_v: f64,
-    max_t: f64,
+    rules: StopRules,
     records: &mut Vec<Record>,
-) -> EndReason {
+    interrupt: &mut dyn FnMut() -> bool,
+) -> Result<EndReason, Error> {
     let dt = spec.dt_s;
+    let max_t = spec.horizon_s();
     let mut t = 0.0;
     let mut end = None;
     while end.is_none() {
         if t >= max_t - 1e-9 {
-            return EndReason::Duration;
+            break;
         }
-        // chunks of up to 3600 records (the observation times are a vector); the integrator
-        // stops at the end of the internal step in which the run ends
-        let n = 3600usize.min(((max_t - t) / dt).ceil().max(1.0) as usize);
+        if interrupt() {
+            return Ok(EndReason::Interrupted);
+        }
+        // chunks of up to 600 records (the observation times are a vector; an interrupt is
+        // seen between chunks); the integrator stops at the end of the internal step in which
+        // the run ends
+        let n = 600usize.min(((max_t - t) / dt).ceil().max(1.0) as usize);
         let obs: Vec<f64> = (1..=n).map(|k| (k as f64 * dt).min(max_t - t)).collect();
         let span = *obs.last().unwrap_or(&dt);
         let model = &stepper.model;
@@ -276,98 +439,71 @@ fn constant_current_dense(
             |tau, x| {
                 let pt = model.point(x, u);
                 let y = model.outputs(x, &pt);
-                records.push(Record {
-                    time_s: t_chunk + tau,
-                    current_a: u.current_a,
-                    r_out_k_per_w: u.r_out_k_per_w,
-                    outputs: y,
-                    controller_ms: 0.0,
-                    softened: false,
-                    qp_solves: 0,
-                });
-                if let Some(target) = spec.until_soc {
-                    if y.soc >= target {
-                        end = Some(EndReason::SocTarget { soc: y.soc });
-                        return false;
-                    }
-                }
-                if y.voltage_v >= until_v {
-                    end = Some(EndReason::VoltageLimit {
-                        voltage_v: y.voltage_v,
-                    });
-                }
+                records.push(Record::at(t_chunk + tau, u.current_a, u.r_out_k_per_w, y));
+                end = rules.check(&y);
                 end.is_none()
             },
         );
         if let Err(e) = r {
             // keep the records up to the event (those after its last good step are dropped)
-            return end.unwrap_or(EndReason::ModelEvent {
-                message: e.to_string(),
-            });
+            return match end {
+                Some(end) => Ok(end),
+                None => end_or_error(e, records.len() > 1),
+            };
         }
         t += span;
     }
-    end.unwrap_or(EndReason::Duration)
+    Ok(end.unwrap_or(EndReason::Duration {
+        limit_s: max_t,
+        default_horizon: spec.duration_s.is_none(),
+    }))
 }
 
+/// A profile driven open loop: records at every profile row and every `dt_s` between rows
+/// (from the plant's dense output), so that every stop rule is checked inside long rows too.
 fn simulate_profile(
     stepper: &mut Stepper,
     state: &mut CellState,
     spec: &SimulationSpec,
     profile: &Profile,
-) -> SimulationResult {
-    let until_v = spec.until_voltage_v;
-    let until_soc = spec.until_soc;
-    let max_t = spec.duration_s.unwrap_or(f64::INFINITY);
-    let mut reason = EndReason::ProfileEnd;
-    let (samples, err) = run_profile(
-        stepper,
-        state,
-        profile,
-        spec.r_out_k_per_w,
-        spec.ambient_k,
-        |s| {
-            if let Some(t) = until_soc {
-                if s.outputs.soc >= t {
-                    reason = EndReason::SocTarget { soc: s.outputs.soc };
-                    return true;
-                }
-            }
-            if let Some(v) = until_v {
-                if s.outputs.voltage_v >= v {
-                    reason = EndReason::VoltageLimit {
-                        voltage_v: s.outputs.voltage_v,
-                    };
-                    return true;
-                }
-            }
-            if s.time_s - profile.time_s[0] >= max_t {
-                reason = EndReason::Duration;
-                return true;
-            }
-            false
+    rules: StopRules,
+    interrupt: &mut dyn FnMut() -> bool,
+) -> Result<SimulationResult, Error> {
+    let t_first = profile.time_s[0];
+    let u0 = Inputs {
+        current_a: profile.current_a[0],
+        r_out_k_per_w: spec.r_out_k_per_w,
+        ambient_k: spec.ambient_k,
+    };
+    stepper.checked_outputs(&state.x, &u0)?;
+    let opts = ProfileRun {
+        r_out_k_per_w: spec.r_out_k_per_w,
+        ambient_k: spec.ambient_k,
+        sample_every_s: spec.dt_s,
+        end_time_s: spec.duration_s.map_or(f64::INFINITY, |d| t_first + d),
+    };
+    let mut end = None;
+    let (samples, how) = run_profile_sampled(stepper, state, profile, &opts, |s| {
+        end = rules.check(&s.outputs);
+        if end.is_none() && interrupt() {
+            end = Some(EndReason::Interrupted);
+        }
+        end.is_some()
+    });
+    let records: Vec<Record> = samples
+        .iter()
+        .map(|s| Record::at(s.time_s, s.current_a, s.r_out_k_per_w, s.outputs))
+        .collect();
+    let end = match (end, how) {
+        (Some(end), _) => end,
+        (None, ProfileStop::Error(e)) => end_or_error(e, records.len() > 1)?,
+        (None, ProfileStop::Horizon) => EndReason::Duration {
+            limit_s: spec.duration_s.unwrap_or(0.0),
+            default_horizon: false,
         },
-    );
-    if let Some(e) = err {
-        reason = EndReason::ModelEvent {
-            message: e.to_string(),
-        };
-    }
-    SimulationResult {
-        records: samples
-            .into_iter()
-            .map(|s| Record {
-                time_s: s.time_s,
-                current_a: s.current_a,
-                r_out_k_per_w: s.r_out_k_per_w,
-                outputs: s.outputs,
-                controller_ms: 0.0,
-                softened: false,
-                qp_solves: 0,
-            })
-            .collect(),
-        end: reason,
-    }
+        (None, _) => EndReason::ProfileEnd,
+    };
+    Ok(SimulationResult { records, end })
 }
 
 /// Extremes and totals of a run, for summaries.
@@ -386,6 +522,12 @@ pub struct Summary {
     pub max_surface_temperature_k: f64,
     pub mean_current_a: f64,
     pub max_current_a: f64,
+    /// Intervals in which the controller softened an output constraint.
+    pub softened_steps: usize,
+    /// Intervals in which the controller applied its safe fallback action.
+    pub fallback_steps: usize,
+    /// Intervals in which the MPC applied an unchecked warm start.
+    pub unchecked_warm_start_steps: usize,
 }
 
 impl SimulationResult {
@@ -424,26 +566,32 @@ impl SimulationResult {
             ),
             mean_current_a: ah * 3600.0 / dur,
             max_current_a: fold(&|x| x.current_a, f64::NEG_INFINITY, true),
+            softened_steps: r.iter().filter(|x| x.softened).count(),
+            fallback_steps: r.iter().filter(|x| x.fallback).count(),
+            unchecked_warm_start_steps: r.iter().filter(|x| x.unchecked_warm_start).count(),
         }
     }
 
     /// True when every recorded number is finite (a NaN never reaches a result file).
     pub fn all_finite(&self) -> bool {
-        self.records.iter().all(|r| {
-            let o = &r.outputs;
-            [
-                r.time_s,
-                r.current_a,
-                r.r_out_k_per_w,
-                o.voltage_v,
-                o.anode_potential_v,
-                o.core_temperature_k,
-                o.surface_temperature_k,
-                o.soc,
-                o.heat_w,
-            ]
+        self.first_non_finite().is_none()
+    }
+
+    /// The first record and column holding a non-finite number, for the error that says so.
+    pub fn first_non_finite(&self) -> Option<(f64, &'static str)> {
+        self.records
             .iter()
-            .all(|v| v.is_finite())
-        })
+            .find_map(|r| crate::columns::first_non_finite(r).map(|c| (r.time_s, c.name)))
+    }
+
+    /// The run, or an error naming where it holds a non-finite number.
+    pub fn checked(self) -> Result<Self, Error> {
+        match self.first_non_finite() {
+            None => Ok(self),
+            Some((t, c)) => Err(Error::Model(ModelError::Solver(format!(
+                "the run produced a non-finite {c} at t = {} s",
+                num(t)
+            )))),
+        }
     }
 }

@@ -128,7 +128,7 @@ fn mpc_keeps_the_limits_on_the_plant() {
                 r_out_k_per_w: 14.0,
             },
         };
-        let r = run(&mut st.clone(), s.clone(), &mut mpc, &spec);
+        let r = run(&mut st.clone(), s.clone(), &mut mpc, &spec).unwrap();
         let sm = r.summary();
         println!(
             "{mode:?}: {:.0} s, min phi {:.2} mV, max U {:.4} V, max Tc {:.2} °C",
@@ -276,10 +276,11 @@ fn bad_controller_settings_are_named() {
     ];
     for (settings, field) in cases {
         let e = Mpc::new(settings, p()).unwrap_err();
-        assert!(e.contains(field) && e.contains("value"), "{e}");
+        assert_eq!(e.field, field, "{e}");
+        assert!(e.to_string().contains("value"), "{e}");
     }
     let e = Cccv::new(f64::NAN, 4.2, 14.0, p()).unwrap_err();
-    assert!(e.contains("cccv.current_a"), "{e}");
+    assert_eq!(e.field, "cccv.current_a", "{e}");
 }
 
 /// When no input can satisfy the output constraints the MPC softens them, records it, and still
@@ -319,4 +320,74 @@ fn infeasible_limits_are_softened_with_a_safe_action() {
     assert!((4.2..=14.0).contains(&a.r_out_k_per_w));
     // the least-violating action is to stop charging quickly (within the smoothing allowed)
     assert!(a.current_a < 10.0, "{}", a.current_a);
+}
+
+/// Issue 8 item 12: the PID does not chatter at 0 °C. With integrator tracking that drove
+/// the voltage loop's integral to 15 − 42 A at t = 0, the ohmic jump's fall of the P term made
+/// that loop command below zero one second later, and the current alternated 15 A ↔ 0 A for
+/// the first minute. Every scenario's PID (cold, warm, hot) is checked.
+#[test]
+fn pid_does_not_chatter_in_any_scenario() {
+    use fastcharge::paper::scenarios;
+    let params = fastcharge::CellParameters::vtc5a();
+    for s in scenarios()
+        .into_iter()
+        .filter(|s| s.controller.label() == "PID" && s.scenario.starts_with("ambient_"))
+    {
+        let r = run_scenario(&params, GridSpec::converged(), &s).unwrap();
+        let i: Vec<f64> = r.result.records.iter().map(|x| x.current_a).collect();
+        // a reversal: the current falls by more than 3 A and rises by more than 3 A again
+        // within the next two seconds
+        let reversals = (1..i.len().saturating_sub(2))
+            .filter(|&k| {
+                let fall = i[k - 1] - i[k];
+                let rise = i[k + 1].max(i[k + 2]) - i[k];
+                fall > 3.0 && rise > 3.0
+            })
+            .count();
+        assert_eq!(
+            reversals,
+            0,
+            "{}: {reversals} reversals, first 20 s {:?}",
+            s.id(),
+            &i[..20]
+        );
+    }
+}
+
+/// Issue 8 item 1: a closed loop cannot run without a finite horizon, and a run that cannot
+/// reach its target ends with the horizon named.
+#[test]
+fn closed_loop_horizon_is_checked_and_named() {
+    let mut st = Stepper::new(
+        Model::new(
+            fastcharge::CellParameters::vtc5a(),
+            GridSpec::paper(),
+            ThermalMode::TwoNode,
+        )
+        .unwrap(),
+    );
+    let s0 = st.initial_state(0.1, 293.15).unwrap();
+    let spec = |d: f64| ClosedLoopSpec {
+        environment: Environment::constant(293.15),
+        soc_target: 0.8,
+        dt_s: 1.0,
+        max_duration_s: d,
+        initial_action: Action {
+            current_a: 0.0,
+            r_out_k_per_w: 14.0,
+        },
+    };
+    for d in [f64::INFINITY, f64::NAN, -1.0, 1e12] {
+        let mut c = Cccv::new(0.0, 4.2, 14.0, Predictor::new(st.clone(), s0.clone())).unwrap();
+        let e = run(&mut st, s0.clone(), &mut c, &spec(d)).unwrap_err();
+        assert!(
+            e.is_input() && e.to_string().contains("max_duration_s"),
+            "{d}: {e}"
+        );
+    }
+    let mut c = Cccv::new(0.0, 4.2, 14.0, Predictor::new(st.clone(), s0.clone())).unwrap();
+    let r = run(&mut st, s0.clone(), &mut c, &spec(30.0)).unwrap();
+    assert_eq!(r.records.len(), 31);
+    assert_eq!(r.end.to_string(), "duration reached (30 s)");
 }

@@ -328,7 +328,11 @@ fn bad_inputs_are_named_errors() {
         let e = st.step(&s, &u, 1.0).unwrap_err().to_string();
         assert!(e.contains(field), "{e}");
     }
-    assert!(st.initial_state(1.5, 293.15).unwrap_err().contains("soc"));
+    assert!(st
+        .initial_state(1.5, 293.15)
+        .unwrap_err()
+        .to_string()
+        .contains("soc"));
     // driving past full charge ends with a stoichiometry event, not a panic
     let mut s = st.initial_state(0.95, 293.15).unwrap();
     let mut ended = None;

@@ -20,21 +20,26 @@ import numpy as np
 
 from ._core import Cell, Parameters, _charge, _simulate
 
-__all__ = ["Cell", "Parameters", "Result", "simulate", "charge", "vtc5a", "export_pybamm", "from_pybamm"]
+__all__ = [
+    "Cell",
+    "Parameters",
+    "Result",
+    "COLUMNS",
+    "COLUMN_UNITS",
+    "simulate",
+    "charge",
+    "vtc5a",
+    "export_pybamm",
+    "from_pybamm",
+]
 
-#: Time-series columns of a result, with their units in the names.
-COLUMNS = (
-    "time_s",
-    "current_a",
-    "voltage_v",
-    "anode_potential_v",
-    "core_temperature_k",
-    "surface_temperature_k",
-    "soc",
-    "r_out_k_per_w",
-    "heat_w",
-    "controller_ms",
-)
+from ._core import COLUMNS as _COLUMN_TABLE
+
+#: Time-series columns of a result, with their units in the names: the one table of the
+#: compiled core (``COLUMN_UNITS`` and ``COLUMN_DOCS`` give each one's unit and meaning).
+COLUMNS = tuple(c[0] for c in _COLUMN_TABLE)
+COLUMN_UNITS = {c[0]: c[1] for c in _COLUMN_TABLE}
+COLUMN_DOCS = {c[0]: c[2] for c in _COLUMN_TABLE}
 
 
 def vtc5a() -> Parameters:

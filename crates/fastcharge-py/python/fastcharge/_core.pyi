@@ -40,8 +40,8 @@ class Cell:
         dt_s: float = 1.0,
         ambient_c: Optional[float] = None,
     ) -> Dict[str, float]:
-        """Outputs at the end of the step: time_s, voltage_v, anode_potential_v,
-        core_temperature_k, surface_temperature_k, soc, heat_w, ocv_v."""
+        """Inputs and outputs at the end of the step: the ``input`` and ``output`` columns
+        of ``COLUMNS`` (below), SI units."""
     def outputs(self) -> Dict[str, float]: ...
     def state(self) -> Dict[str, Any]: ...
     def set_state(self, state: Dict[str, Any]) -> None: ...
@@ -51,6 +51,27 @@ class Cell:
     def n_states(self) -> int: ...
     @property
     def capacity_ah(self) -> float: ...
+
+#: The one table of output columns: (name, unit, meaning, group); group "input" and "output"
+#: columns are in every result and each Cell.step dict, "controller" ones in closed-loop runs.
+COLUMNS: Tuple[Tuple[str, str, str, str], ...]
+# BEGIN COLUMNS (written from fastcharge::columns::COLUMNS; a test compares)
+#   time_s [s] (input): time since the start of the run
+#   current_a [A] (input): current applied over the interval that ends here (> 0 charges)
+#   voltage_v [V] (output): terminal voltage
+#   anode_potential_v [V] (output): anode potential vs Li/Li+ (paper eq. 1); below 0 V lithium plates
+#   core_temperature_k [K] (output): core temperature
+#   surface_temperature_k [K] (output): surface temperature
+#   soc [1] (output): state of charge (fraction)
+#   r_out_k_per_w [K/W] (input): outer thermal resistance applied over the interval
+#   heat_w [W] (output): heat generation (paper eq. 4, plus reversible heat)
+#   ocv_v [V] (output): open-circuit voltage at the core temperature
+#   controller_ms [ms] (controller): wall time of the controller call that chose this interval's inputs
+#   qp_solves [1] (controller): QPs the controller solved for this interval (MPC SQP iterations)
+#   softened [1] (controller): 1 when an output constraint needed its slack
+#   fallback [1] (controller): 1 when the optimiser failed and the safe fallback action was applied
+#   unchecked_warm_start [1] (controller): 1 when the MPC applied its warm start without an accepted improvement (line search failed at the first iteration)
+# END COLUMNS
 
 # columns are little-endian float64 bytes (see fastcharge.Result)
 def _simulate(**kwargs: Any) -> Dict[str, Any]: ...

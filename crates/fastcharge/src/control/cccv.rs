@@ -2,6 +2,7 @@
 //! the controller's own one-step prediction (exact dU/dI from the discrete map).
 
 use super::{Action, ControlInfo, Controller, Measurement, Predictor};
+use crate::error::{in_range, Invalid};
 use crate::model::{Inputs, ModelError};
 
 #[derive(Clone, Debug)]
@@ -24,16 +25,15 @@ impl Cccv {
         voltage_v: f64,
         r_out_k_per_w: f64,
         predictor: Predictor,
-    ) -> Result<Self, String> {
-        for (f, v, lo, hi) in [
-            ("cccv.current_a", current_a, 0.0, 1e3),
-            ("cccv.voltage_v", voltage_v, 2.0, 5.0),
-            ("cccv.r_out_k_per_w", r_out_k_per_w, 1e-3, 1e4),
-        ] {
-            if !(v.is_finite() && v >= lo && v <= hi) {
-                return Err(format!("{f}: value {v} (allowed: [{lo}, {hi}])"));
-            }
-        }
+    ) -> Result<Self, Invalid> {
+        in_range(
+            "cccv.current_a",
+            current_a,
+            0.0,
+            crate::integrate::MAX_CURRENT_A,
+        )?;
+        in_range("cccv.voltage_v", voltage_v, 2.0, 5.0)?;
+        in_range("cccv.r_out_k_per_w", r_out_k_per_w, 1e-3, 1e4)?;
         Ok(Self {
             name: format!("CCCV {current_a:.0} A"),
             current_a,

@@ -11,6 +11,7 @@ pub mod pid;
 pub mod qp;
 pub mod schedule;
 
+use crate::error::{in_range, Invalid};
 use crate::integrate::{CellState, Stepper};
 use crate::model::{Inputs, ModelError, Outputs};
 use serde::{Deserialize, Serialize};
@@ -48,14 +49,8 @@ impl Default for Limits {
 
 impl Limits {
     /// Checks the limits; the error names the field, value and allowed range.
-    pub fn validate(&self) -> Result<(), String> {
-        let chk = |f: &str, v: f64, lo: f64, hi: f64| {
-            if v.is_finite() && v >= lo && v <= hi {
-                Ok(())
-            } else {
-                Err(format!("limits.{f}: value {v} (allowed: [{lo}, {hi}])"))
-            }
-        };
+    pub fn validate(&self) -> Result<(), Invalid> {
+        let chk = |f: &str, v: f64, lo: f64, hi: f64| in_range(&format!("limits.{f}"), v, lo, hi);
         chk("max_voltage_v", self.max_voltage_v, 2.0, 5.0)?;
         chk(
             "min_anode_potential_v",
@@ -77,7 +72,8 @@ impl Limits {
             self.max_r_out_k_per_w,
             self.min_r_out_k_per_w,
             1e4,
-        )
+        )?;
+        Ok(())
     }
 }
 
@@ -123,6 +119,9 @@ pub struct ControlInfo {
     pub max_slack: f64,
     /// The optimiser failed and the safe fallback action was applied.
     pub fallback: bool,
+    /// The MPC applied its warm start although its line search accepted no step at the first
+    /// iteration (the plan was not improved or checked by a QP step).
+    pub unchecked_warm_start: bool,
 }
 
 /// A charging controller.

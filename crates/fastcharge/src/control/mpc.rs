@@ -27,6 +27,7 @@
 
 use super::qp::DenseQp;
 use super::{Action, ControlInfo, Controller, Limits, Measurement, Predictor};
+use crate::error::{count_in_range, in_range, Invalid};
 use crate::model::{Inputs, ModelError, Outputs};
 use serde::{Deserialize, Serialize};
 
@@ -87,27 +88,24 @@ impl Default for MpcSettings {
 }
 
 impl MpcSettings {
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), Invalid> {
         self.limits.validate()?;
-        let chk = |f: &str, v: f64, lo: f64, hi: f64| {
-            if v.is_finite() && v >= lo && v <= hi {
-                Ok(())
-            } else {
-                Err(format!("mpc.{f}: value {v} (allowed: [{lo}, {hi}])"))
-            }
+        let chk = |f: &str, v: f64, lo: f64, hi: f64| in_range(&format!("mpc.{f}"), v, lo, hi);
+        let count = |f: &str, n: usize, lo: i64, hi: i64| {
+            count_in_range(
+                &format!("mpc.{f}"),
+                i64::try_from(n).unwrap_or(i64::MAX),
+                lo,
+                hi,
+            )
         };
-        chk("n_fine", self.n_fine as f64, 1.0, 50.0)?;
-        chk("n_coarse", self.n_coarse as f64, 0.0, 50.0)?;
+        count("n_fine", self.n_fine, 1, 50)?;
+        count("n_coarse", self.n_coarse, 0, 50)?;
         chk("dt_fine_s", self.dt_fine_s, 0.01, 60.0)?;
         chk("dt_coarse_s", self.dt_coarse_s, self.dt_fine_s, 600.0)?;
         chk("beta", self.beta, 0.0, 1e6)?;
         chk("gamma", self.gamma, 0.0, 1e6)?;
-        chk(
-            "sqp_max_iterations",
-            self.sqp_max_iterations as f64,
-            1.0,
-            1000.0,
-        )?;
+        count("sqp_max_iterations", self.sqp_max_iterations, 1, 1000)?;
         chk("sqp_tolerance", self.sqp_tolerance, 1e-12, 1.0)?;
         chk("slack_linear_weight", self.slack_linear_weight, 0.0, 1e9)?;
         chk(
@@ -116,7 +114,8 @@ impl MpcSettings {
             1e-9,
             1e12,
         )?;
-        chk("coarse_substeps", self.coarse_substeps as f64, 1.0, 100.0)
+        count("coarse_substeps", self.coarse_substeps, 1, 100)?;
+        Ok(())
     }
 
     fn horizon(&self) -> usize {
@@ -159,7 +158,7 @@ pub struct Mpc {
 }
 
 impl Mpc {
-    pub fn new(settings: MpcSettings, mut predictor: Predictor) -> Result<Self, String> {
+    pub fn new(settings: MpcSettings, mut predictor: Predictor) -> Result<Self, Invalid> {
         settings.validate()?;
         predictor.stepper.map.max_substep_s = settings
             .dt_fine_s
@@ -470,6 +469,9 @@ impl Mpc {
                 alpha *= 0.5;
             }
             let Some((zt, pt, has_tangents)) = accepted else {
+                // no step improved the merit: at the first iteration the plan applied is the
+                // shifted warm start, which no QP has checked
+                info.unchecked_warm_start = it == 0;
                 break;
             };
             let step = zt
@@ -543,10 +545,8 @@ impl Controller for Mpc {
                 self.warm = false;
                 let l = self.settings.limits;
                 let info = ControlInfo {
-                    qp_solves: 0,
-                    softened: true,
-                    max_slack: 0.0,
                     fallback: true,
+                    ..ControlInfo::default()
                 };
                 Ok((
                     Action {

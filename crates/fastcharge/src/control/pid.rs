@@ -11,13 +11,16 @@
 //! - anti-windup by integrator tracking: after the min-selection every current loop with
 //!   integral action has its integrator reset so that its output equals the applied current
 //!   whenever it is not the one setting it (or the current is clamped), so no loop winds up and
-//!   a take-over is bumpless (P/PD loops hold no state and are left alone);
+//!   a take-over is bumpless (P/PD loops hold no state and are left alone); tracking never
+//!   makes an integral negative ([`Loop::track`]), so a loop whose P term alone exceeds the
+//!   applied current cannot command below zero when that P term falls;
 //! - the R_out loop is r = R_max + K_P e_R + K_D de_R/dt with e_R = T_target − T_c: natural
 //!   convection below the target, forced convection from ~1 K above it. The target is
 //!   T_c,lim − 3 K = 42 °C: a warm cell has faster kinetics (more anode-potential margin), and
 //!   3 K is what the core overshoots by after cooling starts (core–surface lag C_c R_in ≈ 107 s).
 
 use super::{Action, ControlInfo, Controller, Limits, Measurement};
+use crate::error::{in_range, num, Invalid};
 use crate::model::ModelError;
 use serde::{Deserialize, Serialize};
 
@@ -50,7 +53,7 @@ impl PidSettings {
     /// The gains exactly as printed in the paper's Table I. With the voltage loop's
     /// K_D = 3 acting on a voltage that jumps with the current (ohmic feed-through), every
     /// current step kicks the derivative and the current chatters between 0 and 15 A: the
-    /// 10 → 80 % charge at 20 °C takes 2641 s instead of ≈ 570 s (`fastcharge paper`
+    /// 10 → 80 % charge at 20 °C takes 1881 s instead of ≈ 570 s (`fastcharge paper`
     /// reports it as the `PID-Table-I` run). In volts instead of millivolts the voltage loop
     /// would command 0.04 A. Hence the retuned [`Default`].
     pub fn paper_table1() -> Self {
@@ -98,7 +101,7 @@ impl Default for PidSettings {
 }
 
 impl PidSettings {
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), Invalid> {
         self.limits.validate()?;
         for (name, g) in [
             ("voltage", self.voltage),
@@ -107,16 +110,16 @@ impl PidSettings {
             ("r_out", self.r_out),
         ] {
             for (k, v) in [("kp", g.kp), ("ki", g.ki), ("kd", g.kd)] {
-                if !(v.is_finite() && (0.0..=1e6).contains(&v)) {
-                    return Err(format!("pid.{name}.{k}: value {v} (allowed: [0, 1e6])"));
-                }
+                in_range(&format!("pid.{name}.{k}"), v, 0.0, 1e6)?;
             }
         }
         let t = self.core_temperature_target_k;
-        if !(t.is_finite() && t > 200.0 && t <= self.limits.max_core_temperature_k) {
-            return Err(format!(
-                "pid.core_temperature_target_k: value {t} (allowed: (200, limits.max_core_temperature_k = {}])",
-                self.limits.max_core_temperature_k
+        let hi = self.limits.max_core_temperature_k;
+        if !(t.is_finite() && t > 200.0 && t <= hi) {
+            return Err(Invalid::number(
+                "pid.core_temperature_target_k",
+                t,
+                format!("(200, limits.max_core_temperature_k = {}]", num(hi)),
             ));
         }
         Ok(())
@@ -143,9 +146,16 @@ impl Loop {
         self.p + self.integral + self.d
     }
 
-    /// Anti-windup: make this loop's output equal `applied`.
+    /// Anti-windup for a loop that does not set the current: its integral is reset so that its
+    /// output equals `applied` (bumpless take-over), but tracking never drives the integral
+    /// below zero. A loop whose proportional (and derivative) action alone exceeds the applied
+    /// current keeps a zero integral instead of a negative one: otherwise, when its P term
+    /// falls (the ohmic voltage jump after a current step on a cold cell cut e_U from 839 to
+    /// 380 mV in one second), the negative integral left by the clamp made it command below
+    /// zero and the current chattered 15 A ↔ 0 A (fig5_0C). Only the loop's own integration
+    /// of a negative error can make its integral negative.
     pub fn track(&mut self, applied: f64) {
-        self.integral = applied - self.p - self.d;
+        self.integral = (applied - self.p - self.d).max(0.0);
     }
 }
 
@@ -162,7 +172,7 @@ pub struct ParallelPid {
 }
 
 impl ParallelPid {
-    pub fn new(settings: PidSettings) -> Result<Self, String> {
+    pub fn new(settings: PidSettings) -> Result<Self, Invalid> {
         settings.validate()?;
         Ok(Self {
             settings,
@@ -259,14 +269,21 @@ mod tests {
         assert!(applied > 0.0 && applied < 15.0, "{applied}");
         let phi_out = 0.05 * 2.0 + pid.integrals()[1];
         assert!((applied - phi_out).abs() < 1e-9);
-        // the not-selected loop with integral action tracks the applied value (no wind-up),
+        // the not-selected loop with integral action does not wind up: its P term alone (25 A)
+        // exceeds the applied current, so its integral is held at zero, not driven negative;
         // the P-only temperature loop holds no state …
         let [iu, _, it] = pid.integrals();
-        assert!((iu - (applied - 0.05 * 500.0)).abs() < 1e-9, "{iu}");
+        assert_eq!(iu, 0.0);
         assert_eq!(it, 0.0);
-        // … so when the voltage error collapses the U loop takes over at once (bumpless:
+        // … a smaller voltage error whose P term still exceeds the applied current leaves the
+        // φ loop in charge (a negative integral would have made the U loop command < 0 A) …
+        let held = pid.select([100.0, 2.0, 20.0], 1.0);
+        assert_eq!(pid.active, 1, "{:?}", pid.outputs);
+        assert!(held > applied, "{held} vs {applied}");
+        // … and when the voltage error collapses the U loop takes over at once (bumpless:
         // no accumulated integral to unwind first)
-        let next = pid.select([100.0, 2.0, 20.0], 1.0);
+        let applied = held;
+        let next = pid.select([20.0, 2.0, 20.0], 1.0);
         assert!(
             pid.outputs[0] < pid.outputs[1] && pid.outputs[0] < pid.outputs[2],
             "{:?}",
@@ -303,6 +320,7 @@ mod tests {
         s.anode_potential.ki = -1.0;
         assert!(ParallelPid::new(s)
             .unwrap_err()
+            .to_string()
             .contains("pid.anode_potential.ki"));
         let s = PidSettings {
             core_temperature_target_k: 400.0,
@@ -310,11 +328,13 @@ mod tests {
         };
         assert!(ParallelPid::new(s)
             .unwrap_err()
+            .to_string()
             .contains("core_temperature_target_k"));
         let mut s = PidSettings::default();
         s.limits.max_current_a = -1.0;
         assert!(ParallelPid::new(s)
             .unwrap_err()
+            .to_string()
             .contains("limits.max_current_a"));
     }
 }

@@ -12,6 +12,7 @@
 //! Both give the same linear structure for a particle, dc/dt = D_s·L·c + s·j, which the model
 //! and the Jacobian use without knowing the scheme.
 
+use crate::error::{in_range, Invalid};
 use crate::linalg::band_add;
 use crate::params::functions::OfConcentration;
 use serde::{Deserialize, Serialize};
@@ -92,7 +93,7 @@ impl GridSpec {
 
     /// Parses a grid name: `tum`, `converged` (or `default`), `paper`, or `NR,NXN,NXS,NXP`
     /// interval counts for uniform finite volumes. Errors name the value and what is allowed.
-    pub fn parse(s: &str) -> Result<Self, String> {
+    pub fn parse(s: &str) -> Result<Self, Invalid> {
         let g = match s {
             "tum" => Self::tum(),
             "converged" | "default" => Self::converged(),
@@ -102,11 +103,18 @@ impl GridSpec {
                     .split(',')
                     .map(|x| x.trim().parse::<usize>())
                     .collect::<Result<_, _>>()
-                    .map_err(|_| format!("grid: value {s:?} (allowed: tum, converged, paper, or NR,NXN,NXS,NXP as positive integers)"))?;
+                    .map_err(|_| {
+                        Invalid::new(
+                            "grid",
+                            format!("{s:?}"),
+                            "tum, converged, paper, or NR,NXN,NXS,NXP as positive integers",
+                        )
+                    })?;
                 if v.len() != 4 {
-                    return Err(format!(
-                        "grid: value {s:?} has {} numbers (allowed: 4, NR,NXN,NXS,NXP)",
-                        v.len()
+                    return Err(Invalid::new(
+                        "grid",
+                        format!("{s:?} ({} numbers)", v.len()),
+                        "4 numbers NR,NXN,NXS,NXP",
                     ));
                 }
                 Self::finite_volume(v[0], v[1], v[2], v[3])
@@ -130,7 +138,7 @@ impl GridSpec {
     }
 
     /// Checks the counts; the error names the field, value and allowed range.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), Invalid> {
         let min = match self.scheme {
             // the TUM boundary conditions need two interior nodes on each side of a boundary
             Scheme::Tum => 3,
@@ -143,22 +151,19 @@ impl GridSpec {
             ("positive_intervals", self.positive_intervals),
         ] {
             if !(min..=2000).contains(&v) {
-                return Err(format!(
-                    "grid.{name}: value {v} (allowed: {min}..=2000 for the {:?} scheme)",
-                    self.scheme
+                return Err(Invalid::new(
+                    format!("grid.{name}"),
+                    v,
+                    format!("{min}..=2000 for the {:?} scheme", self.scheme),
                 ));
             }
         }
-        if !(self.radial_growth.is_finite() && (1.0..=1.5).contains(&self.radial_growth)) {
-            return Err(format!(
-                "grid.radial_growth: value {} (allowed: [1, 1.5])",
-                self.radial_growth
-            ));
-        }
+        in_range("grid.radial_growth", self.radial_growth, 1.0, 1.5)?;
         if self.scheme == Scheme::Tum && self.radial_growth != 1.0 {
-            return Err(format!(
-                "grid.radial_growth: value {} (allowed: 1 for the TUM scheme, which is uniform)",
-                self.radial_growth
+            return Err(Invalid::number(
+                "grid.radial_growth",
+                self.radial_growth,
+                "1 for the TUM scheme, which is uniform",
             ));
         }
         Ok(())

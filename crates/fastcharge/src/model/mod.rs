@@ -95,6 +95,11 @@ pub struct Outputs {
 /// and the thermal model are not meant to be used (a run leaving the range is a model event).
 pub const TEMPERATURE_RANGE_K: std::ops::RangeInclusive<f64> = 200.0..=450.0;
 
+/// Ambient (and initial) temperatures a run may ask for, K: −70 … 150 °C, inside
+/// [`TEMPERATURE_RANGE_K`] with room for the cell's self-heating. The CLI, the Python package
+/// and the model's input check all read this one range.
+pub const AMBIENT_RANGE_K: std::ops::RangeInclusive<f64> = 203.15..=423.15;
+
 /// Why the model cannot continue from a state.
 #[derive(Debug, Clone, PartialEq, thiserror::Error, Serialize)]
 pub enum ModelError {
@@ -104,9 +109,19 @@ pub enum ModelError {
     ElectrolyteDepleted { value: f64 },
     #[error("temperature {value:.2} K outside the model's range [200, 450] K")]
     TemperatureOutOfRange { value: f64 },
+    #[error("terminal voltage {value:.4} V outside the model's physical range [0, {high:.2}] V (the cell's voltage limit + {margin} V): the inputs or parameters are beyond what the model describes", margin = VOLTAGE_MARGIN_V)]
+    VoltageOutOfRange { value: f64, high: f64 },
+    /// An input outside its range (the caller's value, not the model's state).
+    #[error("input {0}")]
+    InvalidInput(crate::error::Invalid),
     #[error("solver failure: {0}")]
     Solver(String),
 }
+
+/// How far above the cell's upper voltage limit the terminal voltage may go before the model is
+/// outside what it describes, V (a charge controller stops at the limit; overshoot at a current
+/// step on a cold cell stays well below this).
+pub const VOLTAGE_MARGIN_V: f64 = 1.5;
 
 /// Gradients of the constrained outputs with respect to the state and the inputs.
 #[derive(Clone, Debug)]
@@ -243,8 +258,8 @@ impl Model {
         params: CellParameters,
         grid_spec: GridSpec,
         thermal_mode: ThermalMode,
-    ) -> Result<Self, String> {
-        params.validate().map_err(|e| e.to_string())?;
+    ) -> Result<Self, crate::error::Error> {
+        params.validate()?;
         grid_spec.validate()?;
         let scale = params.thickness_scale();
         let ln = params.negative.thickness_m * scale;
@@ -402,21 +417,67 @@ impl Model {
         self.offsets[e]..self.offsets[e] + self.particles[e].n
     }
 
+    /// Checks a state vector given from outside (a restored snapshot): its length, solid
+    /// concentrations within (0, c_max], electrolyte concentrations > 0, temperatures in
+    /// [`TEMPERATURE_RANGE_K`]. The error names the entry, its value and the range.
+    pub fn check_state(&self, x: &[f64]) -> Result<(), crate::error::Invalid> {
+        use crate::error::{in_range, num, Invalid};
+        if x.len() != self.n {
+            return Err(Invalid::new(
+                "state x",
+                format!("length {}", x.len()),
+                format!("{} for this cell and grid", self.n),
+            ));
+        }
+        for (e, name) in [(0, "negative particle"), (1, "positive particle")] {
+            let cmax = self.d.cmax[e];
+            for i in self.block(e) {
+                let v = x[i];
+                if !(v.is_finite() && v > 0.0 && v <= cmax) {
+                    return Err(Invalid::number(
+                        format!("state x[{i}] ({name} concentration, mol/m³)"),
+                        v,
+                        format!("(0, c_max = {}]", num(cmax)),
+                    ));
+                }
+            }
+        }
+        for i in self.ce_range() {
+            let v = x[i];
+            if !(v.is_finite() && v > 0.0 && v <= 1e5) {
+                return Err(Invalid::number(
+                    format!("state x[{i}] (electrolyte concentration, mol/m³)"),
+                    v,
+                    "(0, 1e5]",
+                ));
+            }
+        }
+        let t = TEMPERATURE_RANGE_K;
+        for (i, name) in [(self.n - 2, "core"), (self.n - 1, "surface")] {
+            in_range(
+                &format!("state x[{i}] ({name} temperature, K)"),
+                x[i],
+                *t.start(),
+                *t.end(),
+            )?;
+        }
+        Ok(())
+    }
+
     fn ce_range(&self) -> std::ops::Range<usize> {
         self.offsets[2]..self.offsets[2] + self.electrolyte.n
     }
 
     /// Uniform state at a given SOC (fraction) and temperature (K), electrolyte at rest
     /// (TUM `init_SOC.m`: stoichiometries interpolated linearly between the balancing points).
-    pub fn initial_state(&self, soc: f64, temperature_k: f64) -> Result<Vec<f64>, String> {
-        if !(soc.is_finite() && (0.0..=1.0).contains(&soc)) {
-            return Err(format!("soc_start: value {soc} (allowed: [0, 1])"));
-        }
-        if !(temperature_k.is_finite() && TEMPERATURE_RANGE_K.contains(&temperature_k)) {
-            return Err(format!(
-                "initial temperature: value {temperature_k} K (allowed: [200, 450] K)"
-            ));
-        }
+    pub fn initial_state(
+        &self,
+        soc: f64,
+        temperature_k: f64,
+    ) -> Result<Vec<f64>, crate::error::Invalid> {
+        crate::error::in_range("soc_start", soc, 0.0, 1.0)?;
+        let t = TEMPERATURE_RANGE_K;
+        crate::error::in_range("initial_temperature_k", temperature_k, *t.start(), *t.end())?;
         let mut x = vec![0.0; self.n];
         let electrodes = [&self.params.negative, &self.params.positive];
         for e in 0..2 {
@@ -897,6 +958,13 @@ impl Model {
         }
         if !pt.v.value.is_finite() || !pt.phi.value.is_finite() {
             return Err(ModelError::Solver("non-finite output".into()));
+        }
+        let high = self.params.limits.max_voltage_v + VOLTAGE_MARGIN_V;
+        if !(pt.v.value > 0.0 && pt.v.value <= high) {
+            return Err(ModelError::VoltageOutOfRange {
+                value: pt.v.value,
+                high,
+            });
         }
         Ok(())
     }

@@ -28,7 +28,7 @@ impl StoichVariable {
 /// A dimensionless function of a stoichiometry θ ∈ [0, 1] (OCP in V, or the SOC-dependent
 /// base of a diffusivity / rate constant in their SI units).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case")]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum StoichFunction {
     /// Σ c_i x^(n−i), coefficients highest power first, evaluated with Horner's scheme
     /// (the degree-14 TUM cathode OCP has large cancelling coefficients, research §2.4).
@@ -267,6 +267,7 @@ fn check_table(field: &str, x: &[f64], y: &[f64]) -> Result<(), String> {
 /// The TUM VTC5A fits (research §2.6) are of this form. The floor `minimum` is where a fit turns
 /// negative (the cathode D_s poly3 at θ_p → 1) and must stay positive.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ArrheniusFunction {
     pub base: StoichFunction,
     /// Dimensionless factor on the base fit (TUM "ref_factors").
@@ -342,7 +343,7 @@ pub fn arrhenius(e_j_per_mol: f64, t_ref_k: f64, t_k: f64, gas_constant: f64) ->
 /// A function of the electrolyte concentration c (mol/m³), written in c̃ = c / 1000 (mol/L)
 /// as the published fits are.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case")]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ConcentrationFunction {
     /// a · exp(b · c̃) (D_e, Albertus 2009 / Ecker 2015 form).
     Exponential {
@@ -471,6 +472,7 @@ impl OfConcentration for ConcentrationFunction {
 /// ln(value) is interpolated linearly in 1/T, outside them extrapolated with the end
 /// segment's slope: exact for Arrhenius data, an activation energy varying piecewise else.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct TemperatureTables {
     /// Temperatures of the tables, K (increasing, at least 2).
     pub temperatures_k: Vec<f64>,
@@ -653,20 +655,18 @@ fn horner2(c: &[f64], x: f64) -> (f64, f64, f64) {
     (v, d, dd)
 }
 
+/// [`crate::error::positive`] with the message as the parameter checks carry it.
 pub(crate) fn positive(field: &str, v: f64) -> Result<(), String> {
-    if v.is_finite() && v > 0.0 {
-        Ok(())
-    } else {
-        Err(format!("{field}: value {v} (allowed: > 0, finite)"))
-    }
+    crate::error::positive(field, v)
+        .map(|_| ())
+        .map_err(|e| e.to_string())
 }
 
+/// [`crate::error::in_range`] with the message as the parameter checks carry it.
 pub(crate) fn in_range(field: &str, v: f64, lo: f64, hi: f64) -> Result<(), String> {
-    if v.is_finite() && v >= lo && v <= hi {
-        Ok(())
-    } else {
-        Err(format!("{field}: value {v} (allowed: [{lo}, {hi}])"))
-    }
+    crate::error::in_range(field, v, lo, hi)
+        .map(|_| ())
+        .map_err(|e| e.to_string())
 }
 
 #[cfg(test)]

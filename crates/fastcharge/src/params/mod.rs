@@ -15,7 +15,7 @@ pub use functions::{
     TemperatureTables,
 };
 
-use functions::{in_range, positive};
+use functions::in_range;
 
 /// Errors from loading or validating a parameter set.
 #[derive(Debug, thiserror::Error)]
@@ -36,6 +36,7 @@ pub enum ParameterError {
 
 /// Physical constants (kept in the set so a port can match its source bit for bit).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Constants {
     /// Faraday constant F in C/mol.
     pub faraday_c_per_mol: f64,
@@ -45,6 +46,7 @@ pub struct Constants {
 
 /// One porous electrode.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Electrode {
     /// Electrode thickness L in m before capacity scaling (see [`Capacity`]).
     pub thickness_m: f64,
@@ -82,6 +84,7 @@ pub struct Electrode {
 
 /// Temperature dependence of an OCP (PyBaMM's "OCP entropic change" form).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct EntropicChange {
     /// ∂U/∂T(θ) in V/K.
     pub dudt_v_per_k: StoichFunction,
@@ -100,6 +103,7 @@ impl Electrode {
 
 /// Separator.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Separator {
     /// Thickness in m.
     pub thickness_m: f64,
@@ -110,6 +114,7 @@ pub struct Separator {
 /// A concentration-dependent electrolyte property with an Arrhenius temperature factor, or
 /// tabulated over c at several temperatures where it is not separable.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ElectrolyteProperty {
     /// The property over c at the reference temperature.
     pub function: ConcentrationFunction,
@@ -147,6 +152,7 @@ impl ElectrolyteProperty {
 
 /// Electrolyte.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Electrolyte {
     /// Initial (and equilibrium) salt concentration c_e,0 in mol/m³.
     pub initial_concentration_mol_per_m3: f64,
@@ -177,6 +183,7 @@ impl Electrolyte {
 /// Capacity scaling (TUM `spmet.m`): the electrode thicknesses are scaled so that the usable
 /// capacity of the balanced cell equals `capacity_ah` × `ageing.capacity_fraction`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Capacity {
     /// Usable capacity of the fresh cell in A h (measured; scales L_n and L_p).
     pub capacity_ah: f64,
@@ -186,6 +193,7 @@ pub struct Capacity {
 
 /// Two-node lumped thermal model (Perez 2017 / Lin 2014, the sources the paper cites).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Thermal {
     /// Core-to-surface thermal resistance R_in in K/W.
     pub r_in_k_per_w: f64,
@@ -204,8 +212,16 @@ pub struct Thermal {
     pub note: String,
 }
 
-/// Ageing knobs.
+/// Ageing knobs (the paper's sweep, Fig. 7).
+///
+/// `capacity_fraction` models loss of active material: both electrodes are thinned (the TUM
+/// capacity scaling), so the interfacial area a L A falls by the same fraction. The film
+/// resistance is an area-specific R_f in Ω m², so its resistance in ohms, R_f/(a L A), rises by
+/// 1/SOH on top of `film_resistance_multiplier`: at 80 % SOH and ×2, 2.5× the fresh cell's
+/// ohms. This is intended (a film of the same thickness on less surface costs more), so the
+/// multiplier means what its name says — a factor on R_f in Ω m² — and the two knobs compose.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Ageing {
     /// State of health: usable capacity as a fraction of the fresh cell's, (0, 1].
     pub capacity_fraction: f64,
@@ -215,6 +231,7 @@ pub struct Ageing {
 
 /// Operating window of the cell.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Limits {
     /// Upper voltage limit in V.
     pub max_voltage_v: f64,
@@ -237,6 +254,7 @@ pub enum VoltageForm {
 
 /// A complete cell parameter set.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct CellParameters {
     pub name: String,
     /// Where the values come from.
@@ -282,7 +300,7 @@ impl CellParameters {
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ParameterError> {
         let p: CellParameters = toml::from_str(text).map_err(|e| ParameterError::Parse {
             path: origin.to_string(),
-            message: e.to_string(),
+            message: with_suggestion(&e.to_string()),
         })?;
         p.validate()?;
         Ok(p)
@@ -456,16 +474,145 @@ impl CellParameters {
             100.0,
         )?;
         let l = &self.limits;
-        in_range("limits.min_voltage_v", l.min_voltage_v, 0.0, 10.0)?;
+        in_range("limits.min_voltage_v", l.min_voltage_v, 0.0, 6.0)?;
         in_range(
             "limits.max_voltage_v",
             l.max_voltage_v,
             l.min_voltage_v,
-            10.0,
+            6.0,
         )?;
+        self.check_derived()
+    }
+
+    /// What the fields imply together: the electrode thicknesses the capacity scaling derives,
+    /// and OCPs (and their entropic change) within a plausible window over each electrode's
+    /// stoichiometry range, so that a set the model cannot describe is refused before a run
+    /// rather than giving a 400 V charge.
+    fn check_derived(&self) -> Result<(), String> {
+        let scale = self.thickness_scale();
+        for (name, e) in [("negative", &self.negative), ("positive", &self.positive)] {
+            let l = e.thickness_m * scale;
+            if !(l.is_finite() && (THICKNESS_RANGE_M.0..=THICKNESS_RANGE_M.1).contains(&l)) {
+                return Err(format!(
+                    "capacity.capacity_ah: value {} (allowed: a capacity whose scaled {name} electrode thickness lies in [{}, {}] m; it gives {} m, the geometry {} A h)",
+                    crate::error::num(self.capacity.capacity_ah),
+                    crate::error::num(THICKNESS_RANGE_M.0),
+                    crate::error::num(THICKNESS_RANGE_M.1),
+                    crate::error::num(l),
+                    crate::error::num(self.geometric_capacity_ah()),
+                ));
+            }
+        }
+        let window = |name: &str, e: &Electrode, lo: f64, hi: f64| -> Result<(), String> {
+            for k in 0..=50 {
+                let th = e.stoichiometry_at_soc(k as f64 / 50.0);
+                let u = e.ocp.eval(th).0;
+                if !(u.is_finite() && (lo..=hi).contains(&u)) {
+                    return Err(format!(
+                        "{name}.ocp: value {} V at θ = {th:.4} (allowed: [{lo}, {hi}] V vs Li/Li⁺ over the electrode's stoichiometry range)",
+                        crate::error::num(u)
+                    ));
+                }
+                if let Some(en) = &e.entropic_change {
+                    let d = en.dudt_v_per_k.eval(th).0;
+                    let m = ENTROPIC_LIMIT_V_PER_K;
+                    if !(d.is_finite() && d.abs() <= m) {
+                        return Err(format!(
+                            "{name}.entropic_change.dudt_v_per_k: value {} V/K at θ = {th:.4} (allowed: [−{m}, {m}] V/K)",
+                            crate::error::num(d)
+                        ));
+                    }
+                }
+            }
+            Ok(())
+        };
+        window(
+            "negative",
+            &self.negative,
+            NEGATIVE_OCP_RANGE_V.0,
+            NEGATIVE_OCP_RANGE_V.1,
+        )?;
+        window(
+            "positive",
+            &self.positive,
+            POSITIVE_OCP_RANGE_V.0,
+            POSITIVE_OCP_RANGE_V.1,
+        )?;
+        for k in 0..=50 {
+            let soc = k as f64 / 50.0;
+            let un = self
+                .negative
+                .ocp
+                .eval(self.negative.stoichiometry_at_soc(soc))
+                .0;
+            let up = self
+                .positive
+                .ocp
+                .eval(self.positive.stoichiometry_at_soc(soc))
+                .0;
+            let ocv = up - un;
+            if !(OCV_RANGE_V.0..=OCV_RANGE_V.1).contains(&ocv) {
+                return Err(format!(
+                    "positive.ocp: open-circuit voltage U⁺ − U⁻ = {} V at SOC {soc:.2} (allowed: [{}, {}] V; check both OCPs and the stoichiometry window)",
+                    crate::error::num(ocv),
+                    OCV_RANGE_V.0,
+                    OCV_RANGE_V.1
+                ));
+            }
+        }
         Ok(())
     }
 }
+
+/// A parse error naming an unknown key, with the nearest known key added ("did you mean …?"):
+/// serde lists the keys it expected; the closest by edit distance is named.
+fn with_suggestion(message: &str) -> String {
+    let Some(rest) = message.split("unknown field `").nth(1) else {
+        return message.to_string();
+    };
+    let Some((unknown, expected)) = rest.split_once('`') else {
+        return message.to_string();
+    };
+    let known: Vec<&str> = expected.split('`').skip(1).step_by(2).collect();
+    let best = known
+        .iter()
+        .map(|k| (edit_distance(unknown, k), *k))
+        .min_by_key(|(d, _)| *d);
+    match best {
+        Some((d, k)) if d <= unknown.len().max(3) / 2 + 1 => {
+            format!("{message}\ndid you mean `{k}` instead of `{unknown}`?")
+        }
+        _ => message.to_string(),
+    }
+}
+
+/// Levenshtein distance (insertions, deletions, substitutions), for key suggestions: a few
+/// lines, not worth a dependency.
+fn edit_distance(a: &str, b: &str) -> usize {
+    let b: Vec<char> = b.chars().collect();
+    let mut prev: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.chars().enumerate() {
+        let mut cur = vec![i + 1; b.len() + 1];
+        for (j, cb) in b.iter().enumerate() {
+            cur[j + 1] = (prev[j] + (ca != *cb) as usize)
+                .min(prev[j + 1] + 1)
+                .min(cur[j] + 1);
+        }
+        prev = cur;
+    }
+    prev[b.len()]
+}
+
+/// Electrode thicknesses the capacity scaling may derive, m (1 µm … 1 cm).
+pub const THICKNESS_RANGE_M: (f64, f64) = (1e-6, 1e-2);
+/// Plausible OCPs vs Li/Li⁺ over an electrode's stoichiometry window, V: anodes from lithium
+/// metal to LTO (1.55 V) with margin, cathodes from conversion materials to 5 V spinels.
+pub const NEGATIVE_OCP_RANGE_V: (f64, f64) = (-0.05, 2.5);
+pub const POSITIVE_OCP_RANGE_V: (f64, f64) = (1.0, 5.5);
+/// Open-circuit voltages a cell may have over its SOC window, V.
+pub const OCV_RANGE_V: (f64, f64) = (0.5, 5.5);
+/// Largest entropic coefficient magnitude, V/K (measured values are below ≈ 1 mV/K).
+pub const ENTROPIC_LIMIT_V_PER_K: f64 = 5e-3;
 
 fn check_electrode(name: &str, e: &Electrode) -> Result<(), String> {
     in_range(&format!("{name}.thickness_m"), e.thickness_m, 1e-7, 1e-2)?;
@@ -489,9 +636,12 @@ fn check_electrode(name: &str, e: &Electrode) -> Result<(), String> {
             1.0 - e.active_volume_fraction
         ));
     }
-    positive(
+    // graphite 31 000, NMC/NCA ≈ 50 000 mol/m³; silicon ≈ 280 000
+    in_range(
         &format!("{name}.max_concentration_mol_per_m3"),
         e.max_concentration_mol_per_m3,
+        1e2,
+        1e6,
     )?;
     in_range(
         &format!("{name}.stoichiometry_at_soc0"),
@@ -645,6 +795,83 @@ mod tests {
                 p.ageing.film_resistance_multiplier = -1.0
             }),
             ("limits.max_voltage_v", |p| p.limits.max_voltage_v = 1.0),
+        ];
+        for (field, edit) in cases {
+            let mut p = CellParameters::vtc5a();
+            edit(&mut p);
+            let msg = p.validate().unwrap_err().to_string();
+            assert!(
+                msg.contains(field) && msg.contains("value"),
+                "{field}: {msg}"
+            );
+        }
+    }
+
+    /// Unknown keys (a typo, a table that does not exist) are refused by name, with the
+    /// nearest known key.
+    #[test]
+    fn unknown_keys_are_refused_with_the_nearest_known_key() {
+        let text = CellParameters::vtc5a().to_toml_string().unwrap();
+        for (edit, unknown, nearest) in [
+            (
+                text.replace("capacity_fraction", "capacity_fractoin"),
+                "capacity_fractoin",
+                Some("capacity_fraction"),
+            ),
+            (
+                format!("voltage_forms = \"tum\"\n{text}"),
+                "voltage_forms",
+                Some("voltage_form"),
+            ),
+            (format!("{text}\n[bogus]\nx = 1\n"), "bogus", None),
+        ] {
+            let e = CellParameters::from_toml_str(&edit, "cell.toml")
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(unknown) && e.contains("cell.toml"), "{e}");
+            if let Some(k) = nearest {
+                assert!(e.contains(&format!("did you mean `{k}`")), "{e}");
+            }
+        }
+        assert_eq!(edit_distance("capacity_fractoin", "capacity_fraction"), 2);
+    }
+
+    /// Values the model cannot describe are refused when the set is checked: derived
+    /// thicknesses, OCP windows, entropic coefficients, concentrations.
+    #[test]
+    fn physically_impossible_sets_are_refused() {
+        type Edit = fn(&mut CellParameters);
+        let cases: Vec<(&str, Edit)> = vec![
+            ("capacity.capacity_ah", |p| p.capacity.capacity_ah = 1e-4),
+            ("capacity.capacity_ah", |p| p.capacity.capacity_ah = 1e4),
+            ("positive.max_concentration_mol_per_m3", |p| {
+                p.positive.max_concentration_mol_per_m3 = 1e-300
+            }),
+            ("negative.ocp", |p| {
+                if let StoichFunction::ExpTanh { p: c } = &mut p.negative.ocp {
+                    c[0] = 1e308;
+                } else {
+                    p.negative.ocp = StoichFunction::Polynomial {
+                        variable: StoichVariable::Stoichiometry,
+                        coefficients: vec![1e308],
+                    };
+                }
+            }),
+            ("positive.ocp", |p| {
+                p.positive.ocp = StoichFunction::Polynomial {
+                    variable: StoichVariable::Stoichiometry,
+                    coefficients: vec![0.2],
+                }
+            }),
+            ("negative.entropic_change.dudt_v_per_k", |p| {
+                p.negative.entropic_change = Some(EntropicChange {
+                    dudt_v_per_k: StoichFunction::Polynomial {
+                        variable: StoichVariable::Stoichiometry,
+                        coefficients: vec![-1.0],
+                    },
+                    reference_temperature_k: 298.15,
+                })
+            }),
         ];
         for (field, edit) in cases {
             let mut p = CellParameters::vtc5a();

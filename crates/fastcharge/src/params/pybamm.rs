@@ -28,8 +28,85 @@ pub fn from_pybamm_json(text: &str, origin: &str) -> Result<CellParameters, Para
         message: e.to_string(),
     })?;
     let p = map(&v).map_err(|m| ParameterError::Invalid(format!("{m} (PyBaMM set {origin})")))?;
-    p.validate()?;
+    p.validate().map_err(|e| match e {
+        ParameterError::Invalid(m) => ParameterError::Invalid(match pybamm_key_of(&m) {
+            Some(k) => format!("PyBaMM parameter {k:?} (mapped to {m}) in {origin}"),
+            None => format!("{m} (PyBaMM set {origin})"),
+        }),
+        e => e,
+    })?;
     Ok(p)
+}
+
+/// The PyBaMM parameter a mapped field comes from, for a refusal of the mapped set: the user
+/// edits the PyBaMM key, not fastcharge's field. `message` starts with the field.
+fn pybamm_key_of(message: &str) -> Option<String> {
+    let field = message.split([':', ' ']).next()?;
+    let (side, rest) = match field.split_once('.') {
+        Some(("negative", r)) => ("Negative", r),
+        Some(("positive", r)) => ("Positive", r),
+        _ => ("", field),
+    };
+    let lower = side.to_lowercase();
+    let key = match (side, rest) {
+        ("", "electrode_area_m2") => "Electrode height [m] × Electrode width [m]".into(),
+        ("", "charge_transfer_coefficient") => {
+            "Negative electrode charge transfer coefficient".into()
+        }
+        ("", "separator.thickness_m") => "Separator thickness [m]".into(),
+        ("", "separator.porosity") => "Separator porosity".into(),
+        ("", "electrolyte.initial_concentration_mol_per_m3") => {
+            "Initial concentration in electrolyte [mol.m-3]".into()
+        }
+        ("", "electrolyte.transference_number") => "Cation transference number".into(),
+        ("", f) if f.starts_with("electrolyte.bruggeman") => {
+            "Negative electrode Bruggeman coefficient (electrolyte) (and the separator's, the positive's)".into()
+        }
+        ("", f) if f.starts_with("electrolyte.diffusivity") => {
+            "Electrolyte diffusivity [m2.s-1]".into()
+        }
+        ("", f) if f.starts_with("electrolyte.conductivity") => {
+            "Electrolyte conductivity [S.m-1]".into()
+        }
+        ("", f) if f.starts_with("electrolyte.thermodynamic_factor") => {
+            "Thermodynamic factor".into()
+        }
+        ("", "capacity.nominal_capacity_ah") => "Nominal cell capacity [A.h]".into(),
+        ("", f) if f.starts_with("capacity.") => {
+            "the electrode geometry and eSOH window (the capacity they give)".into()
+        }
+        ("", f) if f.starts_with("thermal.r_out") => {
+            "Total heat transfer coefficient [W.m-2.K-1] × Cell cooling surface area [m2]".into()
+        }
+        ("", f) if f.starts_with("thermal.") => {
+            "Cell volume [m3] and the layers' density [kg.m-3] and specific heat capacity [J.kg-1.K-1]".into()
+        }
+        ("", "limits.max_voltage_v") => "Upper voltage cut-off [V]".into(),
+        ("", "limits.min_voltage_v") => "Lower voltage cut-off [V]".into(),
+        (_, "thickness_m") => format!("{side} electrode thickness [m]"),
+        (_, "particle_radius_m") => format!("{side} particle radius [m]"),
+        (_, "active_volume_fraction") => {
+            format!("{side} electrode active material volume fraction")
+        }
+        (_, "porosity") => format!("{side} electrode porosity"),
+        (_, "max_concentration_mol_per_m3") => {
+            format!("Maximum concentration in {lower} electrode [mol.m-3]")
+        }
+        (_, f) if f.starts_with("stoichiometry_at_soc") => {
+            format!("the eSOH window of the {lower} electrode (its OCP and the cut-offs)")
+        }
+        (_, "conductivity_s_per_m") => format!("{side} electrode conductivity [S.m-1]"),
+        (_, f) if f.starts_with("ocp") => format!("{side} electrode OCP [V]"),
+        (_, f) if f.starts_with("entropic_change") => {
+            format!("{side} electrode OCP entropic change [V.K-1]")
+        }
+        (_, f) if f.starts_with("diffusivity") => format!("{side} particle diffusivity [m2.s-1]"),
+        (_, f) if f.starts_with("rate_constant") => {
+            format!("{side} electrode exchange-current density [A.m-2]")
+        }
+        _ => return None,
+    };
+    Some(key)
 }
 
 /// Loads a PyBaMM export file.
@@ -39,6 +116,21 @@ pub fn load_pybamm(path: &Path) -> Result<CellParameters, ParameterError> {
         source: e,
     })?;
     from_pybamm_json(&text, &path.display().to_string())
+}
+
+/// What a JSON value is, for a message ("a function", "the string \"abc\"").
+fn kind(v: &Value) -> String {
+    match v {
+        Value::String(s) => format!("the string {s:?}"),
+        Value::Object(o) if o.get("type").and_then(|t| t.as_str()) == Some("function") => {
+            "a function (not mapped)".into()
+        }
+        Value::Object(_) => "an object".into(),
+        Value::Array(_) => "a list".into(),
+        Value::Bool(b) => format!("the boolean {b}"),
+        Value::Null => "null".into(),
+        Value::Number(n) => format!("the number {n}"),
+    }
 }
 
 struct Set<'a> {
@@ -53,17 +145,37 @@ impl<'a> Set<'a> {
     }
 
     fn num(&self, k: &str) -> Result<f64, String> {
-        self.raw(k)?
-            .as_f64()
-            .ok_or_else(|| format!("PyBaMM parameter {k:?}: expected a number"))
+        let v = self.raw(k)?;
+        v.as_f64().ok_or_else(|| {
+            format!(
+                "PyBaMM parameter {k:?}: expected a number, found {}",
+                kind(v)
+            )
+        })
     }
 
     fn num_or(&self, k: &str, default: f64) -> Result<f64, String> {
         match self.p.get(k) {
             None => Ok(default),
             Some(v) => v.as_f64().ok_or_else(|| {
-                format!("PyBaMM parameter {k:?}: expected a number, found a function (not mapped)")
+                format!(
+                    "PyBaMM parameter {k:?}: expected a number, found {}",
+                    kind(v)
+                )
             }),
+        }
+    }
+
+    /// A number that must be > 0 (a density, a heat capacity, a length).
+    fn positive(&self, k: &str) -> Result<f64, String> {
+        let v = self.num(k)?;
+        if v.is_finite() && v > 0.0 {
+            Ok(v)
+        } else {
+            Err(format!(
+                "PyBaMM parameter {k:?}: value {} (allowed: > 0)",
+                crate::error::num(v)
+            ))
         }
     }
 
@@ -77,21 +189,30 @@ impl<'a> Set<'a> {
         t.iter()
             .map(|t| {
                 let vary = t["vary"].as_str().unwrap_or("").to_string();
-                let fixed_t = t["fixed"].get("T").and_then(|v| v.as_f64());
+                let fixed = |a: &str| t["fixed"].get(a).and_then(|v| v.as_f64());
+                let (xs, ys) = (t["x"].as_array(), t["y"].as_array());
+                let (nx, ny) = (xs.map_or(0, |a| a.len()), ys.map_or(0, |a| a.len()));
+                if nx != ny {
+                    return Err(format!(
+                        "PyBaMM parameter {k:?}: its table over {vary:?} has {nx} x values and {ny} y values (allowed: as many y as x)"
+                    ));
+                }
                 let mut x = vec![];
                 let mut y = vec![];
-                for (a, b) in t["x"]
-                    .as_array()
-                    .into_iter()
-                    .flatten()
-                    .zip(t["y"].as_array().into_iter().flatten())
-                {
+                for (a, b) in xs.into_iter().flatten().zip(ys.into_iter().flatten()) {
                     if let (Some(a), Some(b)) = (a.as_f64(), b.as_f64()) {
                         if b.is_finite() {
                             x.push(a);
                             y.push(b);
                         }
                     }
+                }
+                if x.len() >= 2 && x.windows(2).all(|w| w[1] < w[0]) {
+                    return Err(format!(
+                        "PyBaMM parameter {k:?}: its table over {vary:?} is reversed (x decreases from {} to {}; allowed: increasing x)",
+                        x[0],
+                        x[x.len() - 1]
+                    ));
                 }
                 // the interpolations below need two points and an increasing argument
                 if x.len() < 2 || x.windows(2).any(|w| !(w[1] > w[0])) {
@@ -103,7 +224,9 @@ impl<'a> Set<'a> {
                 }
                 Ok(Table {
                     vary,
-                    temperature_k: fixed_t,
+                    temperature_k: fixed("T"),
+                    fixed_ce: fixed("c_e"),
+                    fixed_sto: fixed("sto"),
                     x,
                     y,
                 })
@@ -115,6 +238,10 @@ impl<'a> Set<'a> {
 struct Table {
     vary: String,
     temperature_k: Option<f64>,
+    /// The electrolyte concentration the table was taken at (mol/m³), where it says.
+    fixed_ce: Option<f64>,
+    /// The stoichiometry the table was taken at, where it says.
+    fixed_sto: Option<f64>,
     x: Vec<f64>,
     y: Vec<f64>,
 }
@@ -298,7 +425,13 @@ fn rate_constant(s: &Set, k: &str, cmax: f64, r: f64) -> Result<ArrheniusFunctio
     let tables = s.tables(k)?;
     let tr = pick(&tables, "sto", T_REF)
         .ok_or_else(|| format!("PyBaMM parameter {k:?}: no sto table at {T_REF} K"))?;
-    let ce = 1000.0;
+    // the tables say at which c_e they were taken (older exports: 1000 mol/m³)
+    let ce = tr.fixed_ce.unwrap_or(1000.0);
+    if !(ce.is_finite() && ce > 0.0) {
+        return Err(format!(
+            "PyBaMM parameter {k:?}: its sto table was taken at c_e = {ce} mol/m³ (allowed: > 0)"
+        ));
+    }
     let mut ks = vec![];
     for (x, y) in tr.x.iter().zip(&tr.y) {
         if *x > 0.02 && *x < 0.98 {
@@ -314,7 +447,7 @@ fn rate_constant(s: &Set, k: &str, cmax: f64, r: f64) -> Result<ArrheniusFunctio
     }
     // c_e dependence must be √c_e
     if let Some(tc) = pick(&tables, "c_e", T_REF) {
-        let c = 0.5 * cmax;
+        let c = tc.fixed_sto.unwrap_or(0.5) * cmax;
         for (x, y) in tc.x.iter().zip(&tc.y) {
             if *x > 10.0 {
                 let pred = k0 * (x * c * (cmax - c)).sqrt();
@@ -502,15 +635,15 @@ fn map(v: &Value) -> Result<CellParameters, String> {
     let mut rho_cp_l = 0.0;
     let mut l_tot = 0.0;
     for (layer, thick) in layers {
-        let l = s.num(thick)?;
+        let l = s.positive(thick)?;
         rho_cp_l += l
-            * s.num(&format!("{layer} density [kg.m-3]"))?
-            * s.num(&format!("{layer} specific heat capacity [J.kg-1.K-1]"))?;
+            * s.positive(&format!("{layer} density [kg.m-3]"))?
+            * s.positive(&format!("{layer} specific heat capacity [J.kg-1.K-1]"))?;
         l_tot += l;
     }
-    let c_th = s.num("Cell volume [m3]")? * rho_cp_l / l_tot;
-    let ha = s.num("Total heat transfer coefficient [W.m-2.K-1]")?
-        * s.num("Cell cooling surface area [m2]")?;
+    let c_th = s.positive("Cell volume [m3]")? * rho_cp_l / l_tot;
+    let ha = s.positive("Total heat transfer coefficient [W.m-2.K-1]")?
+        * s.positive("Cell cooling surface area [m2]")?;
     let r_out = 1.0 / ha;
     let mut cell = CellParameters {
         name: name.clone(),
@@ -581,5 +714,54 @@ mod tests {
         assert!(s.tables("E").err().unwrap().contains("increasing"));
         // a single unevaluable point is dropped
         assert_eq!(s.tables("F").unwrap()[0].x, vec![0.0, 2.0]);
+    }
+
+    /// Tables whose lengths differ or whose x runs backwards, and strings where numbers
+    /// belong, are refused saying exactly that.
+    #[test]
+    fn malformed_tables_and_values_are_named() {
+        let x: Vec<f64> = (0..101).map(|k| k as f64 / 100.0).collect();
+        let rev: Vec<f64> = x.iter().rev().copied().collect();
+        let v: Value = serde_json::json!({
+            "Short": {"type": "function", "tables": [
+                {"vary": "sto", "fixed": {}, "x": x, "y": [1.0, 2.0, 3.0]}
+            ]},
+            "Reversed": {"type": "function", "tables": [
+                {"vary": "sto", "fixed": {}, "x": rev, "y": x}
+            ]},
+            "Name": "abc",
+            "Density": -3.0,
+            "Rate": {"type": "function", "tables": [
+                {"vary": "sto", "fixed": {"T": 298.15, "c_e": 1200.0}, "x": x, "y": x}
+            ]}
+        });
+        let s = Set {
+            p: v.as_object().unwrap(),
+        };
+        let e = s.tables("Short").err().unwrap();
+        assert!(e.contains("101 x values and 3 y values"), "{e}");
+        let e = s.tables("Reversed").err().unwrap();
+        assert!(e.contains("reversed"), "{e}");
+        let e = s.num("Name").err().unwrap();
+        assert!(
+            e.contains("the string \"abc\"") && !e.contains("function"),
+            "{e}"
+        );
+        let e = s.positive("Density").err().unwrap();
+        assert!(e.contains("\"Density\"") && e.contains("-3"), "{e}");
+        assert_eq!(s.tables("Rate").unwrap()[0].fixed_ce, Some(1200.0));
+    }
+
+    /// A refusal of a mapped field names the PyBaMM key it comes from.
+    #[test]
+    fn refusals_name_the_pybamm_key() {
+        let k = pybamm_key_of("negative.max_concentration_mol_per_m3: value 1e-300 (allowed: …)");
+        assert_eq!(
+            k.as_deref(),
+            Some("Maximum concentration in negative electrode [mol.m-3]")
+        );
+        let k = pybamm_key_of("positive.ocp: value 1e308 V at θ = 0.5 (allowed: …)");
+        assert_eq!(k.as_deref(), Some("Positive electrode OCP [V]"));
+        assert!(pybamm_key_of("nonsense").is_none());
     }
 }
