@@ -258,6 +258,8 @@ fn run_simulate(a: SimulateArgs) -> Result<()> {
     if a.measured_surface_temperature && !matches!(protocol, Protocol::Profile(_)) {
         bail!("--measured-surface-temperature needs --profile with a T_surf_C column");
     }
+    use fastcharge::model::{AMBIENT_MAX_C, AMBIENT_MIN_C};
+    fastcharge::error::in_range("--ambient-c", a.ambient_c, AMBIENT_MIN_C, AMBIENT_MAX_C)?;
     let ambient_k = a.ambient_c + 273.15;
     let mut spec = SimulationSpec::new(protocol);
     spec.soc_start = a.soc_start;

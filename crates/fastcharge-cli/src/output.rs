@@ -74,7 +74,9 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
 
 /// A result directory being written: files go into a temporary directory beside `out`, which
 /// [`commit`](Self::commit) renames into place (replacing an earlier result directory as a
-/// whole). Dropped without a commit, the temporary directory is removed.
+/// whole). Dropped without a commit, the temporary directory is removed. The directory's
+/// marker file lists every file of the result, so that a later run replaces it only while it
+/// holds nothing else (a user's notes in it are never deleted).
 pub struct ResultDir {
     out: PathBuf,
     tmp: PathBuf,
@@ -83,24 +85,21 @@ pub struct ResultDir {
 
 impl ResultDir {
     /// Starts a result directory at `out`. Refuses an `out` that exists and is not a directory
-    /// fastcharge wrote (a file, a symlink, a directory with other content).
+    /// fastcharge wrote (a file, a symlink, a directory with other content). Temporaries that
+    /// runs killed before they finished left beside `out` are removed.
     pub fn create(out: &Path) -> Result<Self> {
         check_replaceable(out)?;
         if let Some(d) = parent_of(out) {
             std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
         }
+        remove_stale_temporaries(out);
         let tmp = temporary_beside(out, "partial");
         std::fs::create_dir(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-        let dir = Self {
+        Ok(Self {
             out: out.to_path_buf(),
             tmp,
             committed: false,
-        };
-        dir.write(
-            MARKER,
-            b"written by fastcharge; the directory is replaced as a whole by the next run\n",
-        )?;
-        Ok(dir)
+        })
     }
 
     /// Where a file of the result is written now (inside the temporary directory).
@@ -119,6 +118,17 @@ impl ResultDir {
 
     /// Renames the complete result into place; an earlier result directory is replaced.
     pub fn commit(mut self) -> Result<()> {
+        // the list: every file now in the temporary directory (figures add .png and .svg)
+        let mut files = vec![];
+        list_files(&self.tmp, Path::new(""), &mut files)
+            .with_context(|| format!("reading {}", self.tmp.display()))?;
+        files.sort();
+        let mut marker = String::from(MARKER_HEADER);
+        for f in &files {
+            marker.push_str(f);
+            marker.push('\n');
+        }
+        write_file(&self.tmp.join(MARKER), marker.as_bytes())?;
         check_replaceable(&self.out)?;
         let old = temporary_beside(&self.out, "old");
         let had_old = self.out.exists();
@@ -152,9 +162,54 @@ impl Drop for ResultDir {
     }
 }
 
+const MARKER_HEADER: &str =
+    "# written by fastcharge: the files of this result (the next run replaces them as a whole)\n";
+
+/// Relative paths of the regular files under `dir` (directories are walked; anything that is
+/// neither a file nor a directory is listed too, so that it is never taken for ours).
+fn list_files(dir: &Path, rel: &Path, out: &mut Vec<String>) -> std::io::Result<()> {
+    for e in std::fs::read_dir(dir.join(rel))? {
+        let e = e?;
+        let r = rel.join(e.file_name());
+        if e.file_type()?.is_dir() {
+            list_files(dir, &r, out)?;
+        } else {
+            out.push(r.to_string_lossy().into_owned());
+        }
+    }
+    Ok(())
+}
+
+/// Removes `.NAME.partial-PID-*` and `.NAME.old-PID-*` beside `out` whose process is gone
+/// (a run killed before it finished); those of live processes (a concurrent run) are kept.
+fn remove_stale_temporaries(out: &Path) {
+    let (Some(dir), Some(name)) = (
+        parent_of(out).or(Some(Path::new("."))),
+        out.file_name().map(|n| n.to_string_lossy().into_owned()),
+    ) else {
+        return;
+    };
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for e in entries.filter_map(|e| e.ok()) {
+        let f = e.file_name().to_string_lossy().into_owned();
+        let rest = ["partial-", "old-"]
+            .iter()
+            .find_map(|k| f.strip_prefix(&format!(".{name}.{k}")));
+        let Some(pid) = rest.and_then(|r| r.split('-').next()?.parse::<u32>().ok()) else {
+            continue;
+        };
+        let alive = Path::new("/proc").join(pid.to_string()).exists();
+        if Path::new("/proc/self").exists() && !alive {
+            let _ = std::fs::remove_dir_all(e.path());
+        }
+    }
+}
+
 /// Whether `out` may be replaced by a result directory: absent, an empty directory, or a
-/// directory with fastcharge's marker (or, from versions before the marker, a summary file of
-/// fastcharge's and nothing but its files).
+/// directory holding exactly the files its marker lists (or, from versions before the marker,
+/// a summary of fastcharge's and nothing but its files).
 fn check_replaceable(out: &Path) -> Result<()> {
     let Ok(m) = std::fs::symlink_metadata(out) else {
         return Ok(());
@@ -165,33 +220,65 @@ fn check_replaceable(out: &Path) -> Result<()> {
             out.display()
         );
     }
-    let names: Vec<String> = std::fs::read_dir(out)
-        .with_context(|| format!("reading {}", out.display()))?
-        .filter_map(|e| e.ok())
-        .map(|e| e.file_name().to_string_lossy().into_owned())
+    let mut names = vec![];
+    list_files(out, Path::new(""), &mut names)
+        .with_context(|| format!("reading {}", out.display()))?;
+    if names.is_empty() {
+        return Ok(());
+    }
+    let marker = std::fs::read_to_string(out.join(MARKER)).unwrap_or_default();
+    // the list of this version's marker (an earlier marker held one line of prose)
+    let listed: std::collections::HashSet<&str> = marker
+        .strip_prefix(MARKER_HEADER)
+        .unwrap_or("")
+        .lines()
+        .filter(|l| !l.is_empty())
         .collect();
-    let ours = |n: &String| {
-        n == MARKER
-            || n == "runs"
-            || n.starts_with("summary.")
-            || n.starts_with("timeseries.")
-            || n.starts_with("validation.")
-            || n.starts_with("plot.")
-            || n.starts_with("fig")
-            || n.starts_with("overlay_")
-    };
-    let marked = names.iter().any(|n| n == MARKER)
-        || (names
+    let foreign: Vec<&String> = match listed.is_empty() {
+        false => names
             .iter()
-            .any(|n| n.starts_with("summary.") || n.starts_with("validation."))
-            && names.iter().all(ours));
-    if names.is_empty() || marked {
-        Ok(())
-    } else {
-        bail!(
-            "--out {}: exists and holds files fastcharge did not write; choose a new directory or remove it (a result directory is replaced as a whole)",
-            out.display()
-        )
+            .filter(|n| n.as_str() != MARKER && !listed.contains(n.as_str()))
+            .collect(),
+        true => {
+            // a result of a version whose marker listed no files, or that had none: only
+            // its own kinds of file
+            let ours = |n: &String| {
+                let top = n.split('/').next().unwrap_or("");
+                top == MARKER
+                    || top == "runs"
+                    || [
+                        "summary.",
+                        "timeseries.",
+                        "validation.",
+                        "plot.",
+                        "fig",
+                        "overlay_",
+                    ]
+                    .iter()
+                    .any(|p| top.starts_with(p))
+            };
+            let has_summary = names
+                .iter()
+                .any(|n| n.starts_with("summary.") || n.starts_with("validation."));
+            if has_summary {
+                names.iter().filter(|n| !ours(n)).collect()
+            } else {
+                names.iter().collect()
+            }
+        }
+    };
+    match foreign.first() {
+        None => Ok(()),
+        Some(f) => bail!(
+            "--out {}: holds {} that fastcharge did not write{}; move it or choose another directory (a result directory is replaced as a whole)",
+            out.display(),
+            out.join(f).display(),
+            if foreign.len() > 1 {
+                format!(" (and {} more)", foreign.len() - 1)
+            } else {
+                String::new()
+            }
+        ),
     }
 }
 

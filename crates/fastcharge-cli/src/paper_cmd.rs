@@ -136,7 +136,14 @@ fn summary_row(r: &RunResult) -> Vec<(&'static str, String, String)> {
         let (a, b) = num(v, csv, md);
         row.push((name, a, b));
     }
-    row.push(same("softened_steps", r.softened_steps.to_string()));
+    row.push(same("softened_steps", s.softened_steps.to_string()));
+    // distinct from softened constraints: the optimiser failed (fallback action) or its warm
+    // start was applied unchecked (line search failed at the first iteration)
+    row.push(same("fallback_steps", s.fallback_steps.to_string()));
+    row.push(same(
+        "unchecked_warm_start_steps",
+        s.unchecked_warm_start_steps.to_string(),
+    ));
     let (a, b) = num(r.qp_solves_mean, 2, 2);
     row.push(("qp_solves_mean", a, b));
     row.push(same("sqp_capped_steps", r.sqp_capped_steps.to_string()));

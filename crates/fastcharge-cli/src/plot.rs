@@ -77,6 +77,42 @@ pub fn figure(stem: &Path, title: &str, x_label: &str, panels: &[Panel], svg: bo
     Ok(())
 }
 
+/// Most points a series is drawn with: a figure is 1000 px wide, and a two-day run at 1 s
+/// (172 800 records per series) would otherwise make SVGs of hundreds of megabytes.
+const MAX_POINTS: usize = 4000;
+
+/// At most `max` points of `pts` that keep its envelope: in each of `max / 2` buckets of
+/// consecutive points, the lowest and the highest in their order (a spike survives).
+fn decimate(pts: &[(f64, f64)], max: usize) -> Vec<(f64, f64)> {
+    if pts.len() <= max {
+        return pts.to_vec();
+    }
+    let buckets = max / 2;
+    let size = pts.len().div_ceil(buckets);
+    let mut out = Vec::with_capacity(max + 1);
+    for chunk in pts.chunks(size) {
+        let lo = chunk
+            .iter()
+            .enumerate()
+            .min_by(|a, b| a.1 .1.total_cmp(&b.1 .1));
+        let hi = chunk
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1 .1.total_cmp(&b.1 .1));
+        if let (Some((il, l)), Some((ih, h))) = (lo, hi) {
+            if il <= ih {
+                out.extend([*l, *h]);
+            } else {
+                out.extend([*h, *l]);
+            }
+        }
+    }
+    if let Some(last) = pts.last() {
+        out.push(*last);
+    }
+    out
+}
+
 fn draw<DB: DrawingBackend>(
     root: &DrawingArea<DB, plotters::coord::Shift>,
     title: &str,
@@ -158,12 +194,13 @@ where
         }
         for s in &p.series {
             let c = s.color;
-            let pts: Vec<(f64, f64)> = s
+            let finite: Vec<(f64, f64)> = s
                 .points
                 .iter()
                 .copied()
                 .filter(|p| p.1.is_finite())
                 .collect();
+            let pts = decimate(&finite, MAX_POINTS);
             let anno = if s.dashed {
                 chart
                     .draw_series(DashedLineSeries::new(pts, 8, 5, c.stroke_width(2)))
@@ -325,6 +362,18 @@ where
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn decimation_keeps_the_envelope() {
+        let pts: Vec<(f64, f64)> = (0..100_000)
+            .map(|k| (k as f64, if k == 77_777 { 9.0 } else { (k as f64).sin() }))
+            .collect();
+        let d = decimate(&pts, 4000);
+        assert!(d.len() <= 4001);
+        assert!(d.iter().any(|p| p.1 == 9.0), "the spike survives");
+        assert_eq!(d.last(), pts.last());
+        assert!(d.windows(2).all(|w| w[0].0 <= w[1].0), "in order");
+    }
 
     /// A trace that jumps between its panel's extremes every pixel stays inside its panel:
     /// nothing of its colour appears in the (empty) panel above it.

@@ -80,6 +80,12 @@ fn bad_input_is_named_and_writes_nothing() {
             vec!["simulate", "--current", "6", "--capacity-ah", "1e4"],
             "capacity.capacity_ah",
         ),
+        (vec!["simulate", "--current", "200"], "nothing written"),
+        (vec!["simulate", "--cccv", "500,4.2"], "nothing written"),
+        (
+            vec!["simulate", "--current", "6", "--until-soc", "0.05"],
+            "above soc_start",
+        ),
         // item 8: negative numbers are values, named by the check that refuses them
         (
             vec!["simulate", "--current", "6", "--r-out", "-1"],
@@ -316,4 +322,176 @@ fn validate_refuses_empty_reference_and_the_flag_wins() {
     let (ok, _, err) = run(&["simulate", "--profile", "missing.csv", "--out", "x"], &d);
     assert!(!ok && err.contains("missing.csv"), "{err}");
     assert_eq!(err.matches("No such file").count(), 1, "{err}");
+}
+
+/// Found by a hostile probe: a profile that ends far in the future neither crashes nor runs
+/// forever (the default horizon holds for profiles, rows are integrated in chunks).
+#[test]
+fn far_future_profiles_are_bounded() {
+    let d = tmp("far");
+    for end in ["1e12", "1e308"] {
+        std::fs::write(d.join("p.csv"), format!("time_s,current_A\n0,6\n{end},6\n")).unwrap();
+        let (ok, out, err) = run(&["simulate", "--profile", "p.csv", "--out", "o"], &d);
+        assert!(ok, "{end}: {err}");
+        assert!(out.contains("voltage limit reached"), "{end}: {out}");
+    }
+    // a profile point out of the model's temperature range is refused with its row
+    std::fs::write(
+        d.join("t.csv"),
+        "time_s,current_A,T_surf_C\n0,6,20\n10,6,1e6\n",
+    )
+    .unwrap();
+    let (ok, _, err) = run(
+        &[
+            "simulate",
+            "--profile",
+            "t.csv",
+            "--measured-surface-temperature",
+            "--out",
+            "o2",
+        ],
+        &d,
+    );
+    assert!(
+        !ok && err.contains("data row 2") && err.contains("1000000"),
+        "{err}"
+    );
+    // the ambient range's ends convert inside it
+    let (ok, _, err) = run(
+        &[
+            "simulate",
+            "--current",
+            "0.1",
+            "--duration",
+            "10",
+            "--ambient-c=-70",
+            "--out",
+            "o3",
+        ],
+        &d,
+    );
+    assert!(ok, "{err}");
+}
+
+/// A discharge stops at its targets from above, and at the cell's lower voltage by default.
+#[test]
+fn discharges_stop_at_their_targets() {
+    let d = tmp("discharge");
+    let summary = |dir: &str| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(d.join(dir).join("summary.json")).unwrap())
+            .unwrap()
+    };
+    let (ok, _, err) = run(
+        &[
+            "simulate",
+            "--current=-6",
+            "--soc-start",
+            "0.9",
+            "--until-voltage",
+            "3.6",
+            "--out",
+            "a",
+        ],
+        &d,
+    );
+    assert!(ok, "{err}");
+    let s = summary("a");
+    assert_eq!(s["summary"]["end_reason"]["reason"], "voltage_limit");
+    assert!(
+        s["summary"]["charge_time_s"].as_f64().unwrap() > 60.0,
+        "{s}"
+    );
+    let (ok, _, err) = run(
+        &[
+            "simulate",
+            "--current=-6",
+            "--soc-start",
+            "0.9",
+            "--until-soc",
+            "0.5",
+            "--out",
+            "b",
+        ],
+        &d,
+    );
+    assert!(ok, "{err}");
+    let s = summary("b");
+    assert_eq!(s["summary"]["end_reason"]["reason"], "soc_target");
+    assert!(
+        (s["summary"]["soc_end"].as_f64().unwrap() - 0.5).abs() < 2e-3,
+        "{s}"
+    );
+    let (ok, _, err) = run(
+        &[
+            "simulate",
+            "--current=-6",
+            "--soc-start",
+            "0.9",
+            "--out",
+            "c",
+        ],
+        &d,
+    );
+    assert!(ok, "{err}");
+    let s = summary("c");
+    assert_eq!(s["summary"]["end_reason"]["reason"], "voltage_limit", "{s}");
+    let v = s["summary"]["end_reason"]["voltage_v"].as_f64().unwrap();
+    assert!((2.4..=2.5).contains(&v), "stops at the cell's 2.5 V: {v}");
+}
+
+/// A user's files inside an earlier result directory are never deleted: the directory is
+/// replaced only while it holds exactly the files its marker lists.
+#[test]
+fn user_files_in_a_result_directory_are_kept() {
+    let d = tmp("userfiles");
+    let sim = || {
+        run(
+            &[
+                "simulate",
+                "--current",
+                "6",
+                "--until-soc",
+                "0.15",
+                "--out",
+                "R",
+            ],
+            &d,
+        )
+    };
+    assert!(sim().0);
+    assert!(sim().0, "a result directory is replaced by the next run");
+    std::fs::write(d.join("R/notes.txt"), "important").unwrap();
+    let (ok, _, err) = sim();
+    assert!(
+        !ok && err.contains("notes.txt") && err.contains("did not write"),
+        "{err}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(d.join("R/notes.txt")).unwrap(),
+        "important"
+    );
+    std::fs::remove_file(d.join("R/notes.txt")).unwrap();
+    std::fs::create_dir_all(d.join("R/keep")).unwrap();
+    std::fs::write(d.join("R/keep/a"), "x").unwrap();
+    let (ok, _, err) = sim();
+    assert!(!ok && err.contains("keep"), "{err}");
+    assert!(d.join("R/keep/a").exists());
+    // a temporary of a run that was killed (its process gone) is removed by the next run
+    std::fs::create_dir_all(d.join(".S.partial-999999999-0")).unwrap();
+    assert!(
+        run(
+            &[
+                "simulate",
+                "--current",
+                "6",
+                "--until-soc",
+                "0.15",
+                "--out",
+                "S"
+            ],
+            &d
+        )
+        .0
+    );
+    assert!(!d.join(".S.partial-999999999-0").exists());
 }

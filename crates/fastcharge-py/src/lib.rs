@@ -270,14 +270,8 @@ fn thermal_mode(s: &str) -> PyResult<ThermalMode> {
 /// An ambient temperature given in °C, checked against the one ambient range of the model
 /// (the CLI's too).
 fn ambient_kelvin(ambient_c: f64) -> PyResult<f64> {
-    let range = fastcharge::model::AMBIENT_RANGE_K;
-    in_range(
-        "ambient_c",
-        ambient_c,
-        range.start() - 273.15,
-        range.end() - 273.15,
-    )
-    .map_err(invalid)?;
+    use fastcharge::model::{AMBIENT_MAX_C, AMBIENT_MIN_C};
+    in_range("ambient_c", ambient_c, AMBIENT_MIN_C, AMBIENT_MAX_C).map_err(invalid)?;
     Ok(ambient_c + 273.15)
 }
 
@@ -334,11 +328,7 @@ impl PyCell {
         method: &str,
         rtol: f64,
     ) -> PyResult<Self> {
-        if !(1e-12..=1e-2).contains(&rtol) {
-            return Err(PyValueError::new_err(format!(
-                "rtol: value {rtol} (allowed: [1e-12, 1e-2])"
-            )));
-        }
+        in_range("rtol", rtol, 1e-12, 1e-2).map_err(invalid)?;
         let fixed_map = match method {
             "adaptive" => false,
             "map" => true,
@@ -378,9 +368,7 @@ impl PyCell {
         ambient_c: Option<f64>,
     ) -> PyResult<Bound<'py, PyDict>> {
         if !(dt_s.is_finite() && dt_s > 0.0 && dt_s <= 86400.0) {
-            return Err(PyValueError::new_err(format!(
-                "dt_s: value {dt_s} (allowed: (0, 86400] s)"
-            )));
+            return Err(invalid(Invalid::number("dt_s", dt_s, "(0, 86400] s")));
         }
         if let Some(a) = ambient_c {
             self.ambient_k = ambient_kelvin(a)?;

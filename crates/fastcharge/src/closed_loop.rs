@@ -157,13 +157,18 @@ pub fn run_observed(
         let t0 = Instant::now();
         let r = controller.control(&m, spec.dt_s);
         let ms = t0.elapsed().as_secs_f64() * 1e3;
+        // the controller's own prediction failing: a physical end of the cell's range ends
+        // the run with the reason; a prediction outside the model's range is an error
         let (action, info) = match r {
             Ok(v) => v,
-            Err(e) => {
-                break EndReason::ModelEvent {
-                    message: format!("controller: {e}"),
+            Err(e) => match end_or_error(e, records.len() > 1)? {
+                EndReason::ModelEvent { message } => {
+                    break EndReason::ModelEvent {
+                        message: format!("controller {}: {message}", controller.name()),
+                    }
                 }
-            }
+                end => break end,
+            },
         };
         if !(action.current_a.is_finite()
             && action.r_out_k_per_w.is_finite()

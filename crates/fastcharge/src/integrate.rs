@@ -191,8 +191,13 @@ impl Rosenbrock23 {
         // the last rejected attempt at this t (its step and error), for the order estimate
         let mut rejected_at: Option<(f64, f64)> = None;
         while t < dt_s * (1.0 - 1e-12) {
-            if self.steps + self.rejected > 1_000_000 {
-                return Err(ModelError::Solver("too many steps".into()));
+            // a bound on one call's work (≈ 1 s): a set the step control cannot get through is
+            // an error, not a hang
+            if self.steps + self.rejected > MAX_STEPS_PER_CALL {
+                return Err(ModelError::Solver(format!(
+                    "more than {MAX_STEPS_PER_CALL} internal steps in one interval of {} s (the parameters make the model too stiff or too fast to follow)",
+                    crate::error::num(dt_s)
+                )));
             }
             // tile what is left evenly instead of ending on a sliver; a piece may be up to 10 %
             // over the proposal when that saves one
@@ -788,6 +793,9 @@ pub fn check_inputs(model: &Model, u: &Inputs) -> Result<(), ModelError> {
     in_range("ambient_k", u.ambient_k, *t.start(), *t.end()).map_err(bad)?;
     Ok(())
 }
+
+/// Most internal steps of the plant in one call (an interval or a chunk of records).
+pub const MAX_STEPS_PER_CALL: usize = 100_000;
 
 /// Largest current magnitude any input may ask for, A (beyond any cylindrical cell's rating;
 /// the model's own voltage range refuses what is physically out of reach below it).

@@ -11,6 +11,7 @@
 
 pub mod columns;
 pub mod error;
+pub mod fuzzing;
 pub mod integrate;
 pub mod linalg;
 pub mod model;

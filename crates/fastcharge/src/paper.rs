@@ -261,7 +261,6 @@ pub struct RunResult {
     pub scenario: Scenario,
     pub result: SimulationResult,
     pub step_ms: StepTimes,
-    pub softened_steps: usize,
     /// Mean QPs per control step (SQP iterations for the MPC).
     pub qp_solves_mean: f64,
     /// Steps where the SQP stopped at its iteration cap before the step tolerance.
@@ -324,7 +323,6 @@ pub fn run_scenario(
         .skip(1)
         .map(|r| r.controller_ms)
         .collect();
-    let softened_steps = result.records.iter().filter(|r| r.softened).count();
     let qp: Vec<u32> = result.records.iter().skip(1).map(|r| r.qp_solves).collect();
     let qp_solves_mean = qp.iter().map(|&q| q as f64).sum::<f64>() / qp.len().max(1) as f64;
     let sqp_capped_steps = match &s.controller {
@@ -337,7 +335,6 @@ pub fn run_scenario(
     Ok(RunResult {
         scenario: s.clone(),
         step_ms: StepTimes::of(&ms),
-        softened_steps,
         qp_solves_mean,
         sqp_capped_steps,
         result,

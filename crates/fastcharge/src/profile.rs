@@ -116,16 +116,28 @@ impl Profile {
                 return Err(format!(
                     "time_s at data row {}: value {} not after {} (times must increase strictly)",
                     k + 1,
-                    time_s[k],
-                    time_s[k - 1]
+                    crate::error::num(time_s[k]),
+                    crate::error::num(time_s[k - 1])
                 ));
             }
         }
-        let surface_temperature_k = if let Some(i) = find("T_surf_C") {
+        let surface_temperature_k: Option<Vec<f64>> = if let Some(i) = find("T_surf_C") {
             Some(col(i).iter().map(|c| c + 273.15).collect())
         } else {
             find("T_surf_meas_K").map(col)
         };
+        if let Some(ts) = &surface_temperature_k {
+            let amb = crate::model::AMBIENT_RANGE_K;
+            if let Some((k, t)) = ts.iter().enumerate().find(|(_, t)| !amb.contains(t)) {
+                return Err(format!(
+                    "surface temperature at data row {}: value {} °C (allowed: [{}, {}] °C)",
+                    k + 1,
+                    crate::error::num(t - 273.15),
+                    crate::model::AMBIENT_MIN_C,
+                    crate::model::AMBIENT_MAX_C
+                ));
+            }
+        }
         let voltage_v = find("voltage_V").or(find("voltage_meas_V")).map(col);
         if let Some(v) = ts_or_current_out_of_range(&rows, ci) {
             return Err(v);
@@ -277,39 +289,63 @@ pub fn run_profile_sampled(
             r_out_k_per_w,
             ambient_k,
         };
-        // observation times inside the row (the row's end is always one)
-        let n_inner = if opts.sample_every_s.is_finite() {
-            ((dt / opts.sample_every_s).ceil() as usize).max(1)
+        // observation times inside the row (the row's end is always one), integrated in
+        // chunks of at most CHUNK samples so that a long row never needs a long vector
+        const CHUNK: usize = 600;
+        let every = opts.sample_every_s;
+        let n_row = if every.is_finite() && every > 0.0 {
+            (dt / every).ceil().clamp(1.0, 1e15) as usize
         } else {
             1
         };
-        let obs: Vec<f64> = (1..=n_inner)
-            .map(|j| (j as f64 * opts.sample_every_s).min(dt))
-            .map(|t| if n_inner == 1 { dt } else { t })
-            .collect();
-        let mut stopped = false;
-        let model = &stepper.model;
-        let r = stepper
-            .plant
-            .advance_observed(model, state, &u, &ramp, dt, &obs, |tau, x| {
-                let i = i0 + ramp.current_a_per_s * tau;
-                let uu = Inputs { current_a: i, ..u };
-                let pt = model.point(x, &uu);
-                let s = Sample {
-                    time_s: t_k + tau,
-                    current_a: i,
-                    r_out_k_per_w,
-                    outputs: model.outputs(x, &pt),
-                };
-                out.push(s);
-                stopped = stop(&s);
-                !stopped
-            });
-        if stopped {
-            return (out, ProfileStop::Stopped);
-        }
-        if let Err(e) = r {
-            return (out, ProfileStop::Error(e));
+        let at_sample = |j: usize| {
+            if j >= n_row {
+                dt
+            } else {
+                (j as f64 * every).min(dt)
+            }
+        };
+        let (mut done, mut tau0) = (0usize, 0.0f64);
+        while done < n_row {
+            let n = (n_row - done).min(CHUNK);
+            let obs: Vec<f64> = (done + 1..=done + n).map(|j| at_sample(j) - tau0).collect();
+            let span = obs.last().copied().unwrap_or(dt - tau0);
+            let u_chunk = Inputs {
+                current_a: i0 + ramp.current_a_per_s * tau0,
+                ..u
+            };
+            let mut stopped = false;
+            let model = &stepper.model;
+            let r = stepper.plant.advance_observed(
+                model,
+                state,
+                &u_chunk,
+                &ramp,
+                span,
+                &obs,
+                |tau, x| {
+                    let i = i0 + ramp.current_a_per_s * (tau0 + tau);
+                    let uu = Inputs { current_a: i, ..u };
+                    let pt = model.point(x, &uu);
+                    let s = Sample {
+                        time_s: t_k + tau0 + tau,
+                        current_a: i,
+                        r_out_k_per_w,
+                        outputs: model.outputs(x, &pt),
+                    };
+                    out.push(s);
+                    stopped = stop(&s);
+                    !stopped
+                },
+            );
+            if stopped {
+                return (out, ProfileStop::Stopped);
+            }
+            if let Err(e) = r {
+                return (out, ProfileStop::Error(e));
+            }
+            done += n;
+            tau0 += span;
         }
         if dt < row_dt {
             return (out, ProfileStop::Horizon);

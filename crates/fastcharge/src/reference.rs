@@ -36,7 +36,9 @@ pub fn parse_case_name(name: &str) -> Option<(u32, i32)> {
         Some(v) => -v.parse::<i32>().ok()?,
         None => t.parse().ok()?,
     };
-    Some((c, t))
+    // chamber temperatures the model can run at, and C-rates a cell can take
+    let ok_t = (crate::model::AMBIENT_MIN_C..=crate::model::AMBIENT_MAX_C).contains(&(t as f64));
+    (ok_t && (1..=20).contains(&c)).then_some((c, t))
 }
 
 /// Result of one validation case.

@@ -42,8 +42,8 @@ pub struct SimulationSpec {
     /// Stop when the voltage reaches this (default the cell's maximum for constant current;
     /// CCCV and profiles stop only when it is given).
     pub until_voltage_v: Option<f64>,
-    /// Stop after this many seconds (default [`DEFAULT_HORIZON_S`]; a profile also ends with
-    /// its last row).
+    /// Stop after this many seconds (default [`DEFAULT_HORIZON_S`], for profiles too; a
+    /// profile also ends with its last row).
     pub duration_s: Option<f64>,
     /// Control / output interval in s.
     pub dt_s: f64,
@@ -91,6 +91,29 @@ impl SimulationSpec {
         in_range("dt_s", self.dt_s, 1e-3, 3600.0)?;
         if let Some(s) = self.until_soc {
             in_range("until_soc", s, 0.0, 1.0)?;
+            // a charge only rises to its target, a discharge only falls to it
+            let charge = match &self.protocol {
+                Protocol::ConstantCurrent { current_a } => Some(*current_a >= 0.0),
+                Protocol::Cccv { .. } => Some(true),
+                Protocol::Profile(_) => None,
+            };
+            match charge {
+                Some(true) if s <= self.soc_start => {
+                    return Err(Invalid::number(
+                        "until_soc",
+                        s,
+                        format!("above soc_start = {} for a charge", num(self.soc_start)),
+                    ))
+                }
+                Some(false) if s >= self.soc_start => {
+                    return Err(Invalid::number(
+                        "until_soc",
+                        s,
+                        format!("below soc_start = {} for a discharge", num(self.soc_start)),
+                    ))
+                }
+                _ => {}
+            }
         }
         if let Some(v) = self.until_voltage_v {
             in_range("until_voltage_v", v, 0.0, 10.0)?;
@@ -98,10 +121,22 @@ impl SimulationSpec {
         if let Some(d) = self.duration_s {
             in_range("duration_s", d, 0.0, MAX_HORIZON_S)?;
         }
-        if self.horizon_s() / self.dt_s > MAX_RECORDS {
+        // a profile runs for its own length unless the horizon is shorter
+        let span = match &self.protocol {
+            Protocol::Profile(p) => {
+                let t = &p.time_s;
+                (t[t.len() - 1] - t[0]).min(self.horizon_s())
+            }
+            _ => self.horizon_s(),
+        };
+        if span / self.dt_s > MAX_RECORDS {
             return Err(Invalid::number(
-                "duration_s",
-                self.horizon_s(),
+                if matches!(self.protocol, Protocol::Profile(_)) && self.duration_s.is_none() {
+                    "profile time_s span"
+                } else {
+                    "duration_s"
+                },
+                span,
                 format!(
                     "at most {} records: ≤ {} s at dt_s = {} s",
                     num(MAX_RECORDS),
@@ -251,28 +286,93 @@ impl std::fmt::Display for EndReason {
     }
 }
 
-/// The stop rules every protocol checks at every record.
+/// A value a run stops at when it reaches it from the side it starts on (a charge stops when
+/// the voltage rises to it, a discharge when it falls to it).
 #[derive(Clone, Copy, Debug)]
+struct Threshold {
+    value: f64,
+    rising: bool,
+}
+
+impl Threshold {
+    fn reached(&self, y: f64) -> bool {
+        if self.rising {
+            y >= self.value
+        } else {
+            y <= self.value
+        }
+    }
+}
+
+/// The stop rules every protocol checks at every record.
+#[derive(Clone, Copy, Debug, Default)]
 struct StopRules {
-    until_soc: Option<f64>,
-    until_voltage_v: Option<f64>,
+    soc: Option<Threshold>,
+    voltage: Option<Threshold>,
+    /// The cell's voltage window [min, max] V: a profile without its own voltage stop stops
+    /// at either end, as a cycler's safety limits do.
+    window: Option<(f64, f64)>,
 }
 
 impl StopRules {
     fn check(&self, y: &Outputs) -> Option<EndReason> {
-        if let Some(target) = self.until_soc {
-            if y.soc >= target {
-                return Some(EndReason::SocTarget { soc: y.soc });
-            }
+        if self.soc.is_some_and(|t| t.reached(y.soc)) {
+            return Some(EndReason::SocTarget { soc: y.soc });
         }
-        if let Some(v) = self.until_voltage_v {
-            if y.voltage_v >= v {
-                return Some(EndReason::VoltageLimit {
-                    voltage_v: y.voltage_v,
-                });
-            }
+        let v = y.voltage_v;
+        let outside = self.window.is_some_and(|(lo, hi)| v <= lo || v >= hi);
+        if outside || self.voltage.is_some_and(|t| t.reached(v)) {
+            return Some(EndReason::VoltageLimit { voltage_v: v });
         }
         None
+    }
+
+    /// The rules of a run from its specification and its first outputs.
+    fn of(spec: &SimulationSpec, stepper: &Stepper, first: &Outputs) -> Self {
+        let lim = &stepper.model.params.limits;
+        match &spec.protocol {
+            Protocol::ConstantCurrent { current_a } => {
+                let charge = *current_a >= 0.0;
+                let default = if charge {
+                    lim.max_voltage_v
+                } else {
+                    lim.min_voltage_v
+                };
+                Self {
+                    soc: spec.until_soc.map(|value| Threshold {
+                        value,
+                        rising: charge,
+                    }),
+                    voltage: Some(Threshold {
+                        value: spec.until_voltage_v.unwrap_or(default),
+                        rising: charge,
+                    }),
+                    window: None,
+                }
+            }
+            Protocol::Cccv { .. } => Self {
+                soc: None, // the closed loop's own target
+                voltage: spec.until_voltage_v.map(|value| Threshold {
+                    value,
+                    rising: true,
+                }),
+                window: None,
+            },
+            Protocol::Profile(_) => Self {
+                soc: spec.until_soc.map(|value| Threshold {
+                    value,
+                    rising: first.soc < value,
+                }),
+                voltage: spec.until_voltage_v.map(|value| Threshold {
+                    value,
+                    rising: first.voltage_v < value,
+                }),
+                window: spec
+                    .until_voltage_v
+                    .is_none()
+                    .then_some((lim.min_voltage_v, lim.max_voltage_v)),
+            },
+        }
     }
 }
 
@@ -317,18 +417,8 @@ pub fn simulate_interruptible(
     spec.validate(stepper)?;
     let t0 = spec.initial_temperature_k.unwrap_or(spec.ambient_k);
     let mut state = stepper.initial_state(spec.soc_start, t0)?;
-    let rules = StopRules {
-        until_soc: spec.until_soc,
-        until_voltage_v: match spec.protocol {
-            Protocol::ConstantCurrent { .. } => Some(
-                spec.until_voltage_v
-                    .unwrap_or(stepper.model.params.limits.max_voltage_v),
-            ),
-            _ => spec.until_voltage_v,
-        },
-    };
     if let Protocol::Profile(p) = &spec.protocol {
-        return simulate_profile(stepper, &mut state, spec, p, rules, interrupt);
+        return simulate_profile(stepper, &mut state, spec, p, interrupt);
     }
     let u = Inputs {
         current_a: match spec.protocol {
@@ -338,8 +428,9 @@ pub fn simulate_interruptible(
         r_out_k_per_w: spec.r_out_k_per_w,
         ambient_k: spec.ambient_k,
     };
+    let y = stepper.checked_outputs(&state.x, &u)?;
+    let rules = StopRules::of(spec, stepper, &y);
     if let Protocol::ConstantCurrent { .. } = spec.protocol {
-        let y = stepper.checked_outputs(&state.x, &u)?;
         let mut records = vec![Record::at(0.0, u.current_a, u.r_out_k_per_w, y)];
         if let Some(end) = rules.check(&y) {
             return Ok(SimulationResult { records, end });
@@ -466,7 +557,6 @@ fn simulate_profile(
     state: &mut CellState,
     spec: &SimulationSpec,
     profile: &Profile,
-    rules: StopRules,
     interrupt: &mut dyn FnMut() -> bool,
 ) -> Result<SimulationResult, Error> {
     let t_first = profile.time_s[0];
@@ -475,12 +565,13 @@ fn simulate_profile(
         r_out_k_per_w: spec.r_out_k_per_w,
         ambient_k: spec.ambient_k,
     };
-    stepper.checked_outputs(&state.x, &u0)?;
+    let y0 = stepper.checked_outputs(&state.x, &u0)?;
+    let rules = StopRules::of(spec, stepper, &y0);
     let opts = ProfileRun {
         r_out_k_per_w: spec.r_out_k_per_w,
         ambient_k: spec.ambient_k,
         sample_every_s: spec.dt_s,
-        end_time_s: spec.duration_s.map_or(f64::INFINITY, |d| t_first + d),
+        end_time_s: t_first + spec.horizon_s(),
     };
     let mut end = None;
     let (samples, how) = run_profile_sampled(stepper, state, profile, &opts, |s| {
@@ -498,8 +589,8 @@ fn simulate_profile(
         (Some(end), _) => end,
         (None, ProfileStop::Error(e)) => end_or_error(e, records.len() > 1)?,
         (None, ProfileStop::Horizon) => EndReason::Duration {
-            limit_s: spec.duration_s.unwrap_or(0.0),
-            default_horizon: false,
+            limit_s: spec.horizon_s(),
+            default_horizon: spec.duration_s.is_none(),
         },
         (None, _) => EndReason::ProfileEnd,
     };

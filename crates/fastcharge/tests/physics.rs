@@ -465,3 +465,26 @@ fn a_bad_step_memory_is_ignored() {
         b.voltage_v
     );
 }
+
+/// A profile whose rows reach far beyond any charge runs to the default horizon, named, and
+/// no further (found by a hostile probe: such a profile ran for minutes and gigabytes).
+#[test]
+fn profiles_end_at_the_default_horizon() {
+    use fastcharge::profile::Profile;
+    use fastcharge::sim::{simulate, EndReason, Protocol, SimulationSpec, DEFAULT_HORIZON_S};
+    let mut st = stepper(GridSpec::paper());
+    let p = Profile::parse("time_s,current_A\n0,0.001\n1e7,0.001\n").unwrap();
+    let spec = SimulationSpec::new(Protocol::Profile(p));
+    let r = simulate(&mut st, &spec).unwrap();
+    assert_eq!(
+        r.end,
+        EndReason::Duration {
+            limit_s: DEFAULT_HORIZON_S,
+            default_horizon: true
+        }
+    );
+    assert!(r.end.to_string().contains("the default horizon"));
+    let last = r.records.last().unwrap().time_s;
+    assert!((last - DEFAULT_HORIZON_S).abs() < 1e-6, "{last}");
+    assert!(r.all_finite());
+}

@@ -127,7 +127,9 @@ _T_TABLES_K = (273.15, 298.15, 318.15)
 def export_pybamm(parameter_values) -> Dict[str, Any]:
     """A ``pybamm.ParameterValues`` as the JSON-able export that
     ``Parameters.from_pybamm_json_str`` reads: numbers as numbers, functions as tables on 101
-    points (sto in [0, 1] with c_s_surf = sto c_s_max; c_e in [0, 4000] mol/m3), functions of T
+    points (sto in [0, 1] with c_s_surf = sto c_s_max; c_e in [0, 4000] mol/m3), each table saying
+    in ``fixed`` at which values the other arguments were held (c_e at the set's initial
+    electrolyte concentration, sto at 0.5), functions of T
     at 273.15, 298.15 and 318.15 K, plus PyBaMM's eSOH stoichiometry window. Needs pybamm."""
     import inspect
     import json
@@ -165,9 +167,11 @@ def export_pybamm(parameter_values) -> Dict[str, Any]:
             for t in _T_TABLES_K:
                 out.append({"vary": "sto", "fixed": {"T": t}, "x": sto.tolist(), "y": [value(fn, sto=x, T=t) for x in sto]})
         elif names == ["c_e", "c_s_surf", "c_s_max", "T"]:
+            # at the set's initial electrolyte concentration (the mapper reads it from "fixed")
+            ce0 = float(pv.get("Initial concentration in electrolyte [mol.m-3]", 1000.0))
             for t in _T_TABLES_K:
-                out.append({"vary": "sto", "fixed": {"T": t, "c_e": 1000.0}, "x": sto.tolist(),
-                            "y": [value(fn, c_e=1000.0, c_s_surf=x * cmax, c_s_max=cmax, T=t) for x in sto]})
+                out.append({"vary": "sto", "fixed": {"T": t, "c_e": ce0}, "x": sto.tolist(),
+                            "y": [value(fn, c_e=ce0, c_s_surf=x * cmax, c_s_max=cmax, T=t) for x in sto]})
             for t in _T_TABLES_K:
                 out.append({"vary": "c_e", "fixed": {"T": t, "sto": 0.5}, "x": ce.tolist(),
                             "y": [value(fn, c_e=c, c_s_surf=0.5 * cmax, c_s_max=cmax, T=t) for c in ce]})

@@ -98,7 +98,12 @@ pub const TEMPERATURE_RANGE_K: std::ops::RangeInclusive<f64> = 200.0..=450.0;
 /// Ambient (and initial) temperatures a run may ask for, K: −70 … 150 °C, inside
 /// [`TEMPERATURE_RANGE_K`] with room for the cell's self-heating. The CLI, the Python package
 /// and the model's input check all read this one range.
-pub const AMBIENT_RANGE_K: std::ops::RangeInclusive<f64> = 203.15..=423.15;
+pub const AMBIENT_RANGE_K: std::ops::RangeInclusive<f64> =
+    (AMBIENT_MIN_C + 273.15 - 1e-9)..=(AMBIENT_MAX_C + 273.15 + 1e-9);
+/// The ambient range in °C (the K range is these plus 273.15, with 1 nK of slack so that a
+/// value given in °C at the bound converts inside).
+pub const AMBIENT_MIN_C: f64 = -70.0;
+pub const AMBIENT_MAX_C: f64 = 150.0;
 
 /// Why the model cannot continue from a state.
 #[derive(Debug, Clone, PartialEq, thiserror::Error, Serialize)]
@@ -109,8 +114,8 @@ pub enum ModelError {
     ElectrolyteDepleted { value: f64 },
     #[error("temperature {value:.2} K outside the model's range [200, 450] K")]
     TemperatureOutOfRange { value: f64 },
-    #[error("terminal voltage {value:.4} V outside the model's physical range [0, {high:.2}] V (the cell's voltage limit + {margin} V): the inputs or parameters are beyond what the model describes", margin = VOLTAGE_MARGIN_V)]
-    VoltageOutOfRange { value: f64, high: f64 },
+    #[error("terminal voltage {value:.4} V outside the model's physical range [{low:.2}, {high:.2}] V (the cell's voltage window ± {margin} V): the inputs or parameters are beyond what the model describes", margin = VOLTAGE_MARGIN_V)]
+    VoltageOutOfRange { value: f64, low: f64, high: f64 },
     /// An input outside its range (the caller's value, not the model's state).
     #[error("input {0}")]
     InvalidInput(crate::error::Invalid),
@@ -121,7 +126,7 @@ pub enum ModelError {
 /// How far above the cell's upper voltage limit the terminal voltage may go before the model is
 /// outside what it describes, V (a charge controller stops at the limit; overshoot at a current
 /// step on a cold cell stays well below this).
-pub const VOLTAGE_MARGIN_V: f64 = 1.5;
+pub const VOLTAGE_MARGIN_V: f64 = 1.0;
 
 /// Gradients of the constrained outputs with respect to the state and the inputs.
 #[derive(Clone, Debug)]
@@ -941,6 +946,11 @@ impl Model {
     pub fn check(&self, pt: &Point) -> Result<(), ModelError> {
         for (e, name) in [(0, "negative"), (1, "positive")] {
             let th = pt.css[e] / self.d.cmax[e];
+            if !th.is_finite() {
+                return Err(ModelError::Solver(format!(
+                    "{name} surface stoichiometry is not a number (the solver diverged)"
+                )));
+            }
             if !(th > 0.0 && th < 1.0) {
                 return Err(ModelError::StoichiometryOutOfRange {
                     electrode: name,
@@ -960,9 +970,11 @@ impl Model {
             return Err(ModelError::Solver("non-finite output".into()));
         }
         let high = self.params.limits.max_voltage_v + VOLTAGE_MARGIN_V;
-        if !(pt.v.value > 0.0 && pt.v.value <= high) {
+        let low = (self.params.limits.min_voltage_v - VOLTAGE_MARGIN_V).max(0.0);
+        if !(pt.v.value >= low && pt.v.value <= high) {
             return Err(ModelError::VoltageOutOfRange {
                 value: pt.v.value,
+                low,
                 high,
             });
         }

@@ -226,7 +226,10 @@ fn interval(x: &[f64], xx: f64) -> usize {
 fn check_finite(field: &str, v: &[f64]) -> Result<(), String> {
     for (i, a) in v.iter().enumerate() {
         if !a.is_finite() {
-            return Err(format!("{field}[{i}]: value {a} (must be finite)"));
+            return Err(format!(
+                "{field}[{i}]: value {} (allowed: finite)",
+                crate::error::num(*a)
+            ));
         }
     }
     Ok(())
@@ -507,7 +510,10 @@ impl TemperatureTables {
         for (k, row) in self.y.iter().enumerate() {
             check_table(&format!("{field}.y[{k}]"), &self.x_mol_per_m3, row)?;
             if let Some(v) = row.iter().find(|v| !(**v > 0.0)) {
-                return Err(format!("{field}.y[{k}]: value {v} (allowed: > 0)"));
+                return Err(format!(
+                    "{field}.y[{k}]: value {} (allowed: > 0)",
+                    crate::error::num(*v)
+                ));
             }
         }
         Ok(())

@@ -32,6 +32,9 @@ pub enum ParameterError {
     Parse { path: String, message: String },
     #[error("cannot write parameters: {0}")]
     Serialize(String),
+    /// A PyBaMM export that cannot be mapped; the message names the PyBaMM parameter.
+    #[error("{0}")]
+    Pybamm(String),
 }
 
 /// Physical constants (kept in the set so a port can match its source bit for bit).
@@ -426,7 +429,8 @@ impl CellParameters {
             let v = f.eval(c0).0;
             if !(v.is_finite() && v > 0.0) {
                 return Err(format!(
-                    "{field}: value {v} at the initial concentration {c0} mol/m³ (allowed: > 0)"
+                    "{field}: value {} at the initial concentration {c0} mol/m³ (allowed: > 0)",
+                    crate::error::num(v)
                 ));
             }
         }
@@ -526,6 +530,7 @@ impl CellParameters {
             }
             Ok(())
         };
+        self.check_transport()?;
         window(
             "negative",
             &self.negative,
@@ -538,6 +543,58 @@ impl CellParameters {
             POSITIVE_OCP_RANGE_V.0,
             POSITIVE_OCP_RANGE_V.1,
         )?;
+        let ocv_at = |soc: f64| {
+            self.positive
+                .ocp
+                .eval(self.positive.stoichiometry_at_soc(soc))
+                .0
+                - self
+                    .negative
+                    .ocp
+                    .eval(self.negative.stoichiometry_at_soc(soc))
+                    .0
+        };
+        let rise = ocv_at(1.0) - ocv_at(0.0);
+        if !(rise >= MIN_OCV_RISE_V) {
+            return Err(format!(
+                "positive.ocp: rise of the open-circuit voltage from 0 to 100 % SOC, value {} V (allowed: ≥ {MIN_OCV_RISE_V} V; an OCP table or the stoichiometry window runs the wrong way)",
+                crate::error::num(rise)
+            ));
+        }
+        // the voltage limits frame the OCV window (at 0 and 100 % SOC the OCV is near them)
+        let l = &self.limits;
+        let (o0, o1) = (ocv_at(0.0), ocv_at(1.0));
+        let m = LIMITS_OCV_MARGIN_V;
+        // (the lower end loosely: PyBaMM's eSOH window of NCA_Kim2011 puts 0 % SOC at 2.34 V
+        // below its 2.7 V cut-off)
+        if !(l.max_voltage_v >= o1 - m && l.min_voltage_v <= o0 + 1.0) {
+            return Err(format!(
+                "limits.max_voltage_v: value {} with limits.min_voltage_v {} (allowed: a window that frames the OCV, {:.3} V at 0 % and {:.3} V at 100 % SOC: max ≥ the latter − {m} V, min ≤ the former + 1 V)",
+                crate::error::num(l.max_voltage_v),
+                crate::error::num(l.min_voltage_v),
+                o0,
+                o1
+            ));
+        }
+        let q = &self.capacity;
+        let ratio = q.nominal_capacity_ah / q.capacity_ah;
+        if !(0.5..=2.0).contains(&ratio) {
+            return Err(format!(
+                "capacity.nominal_capacity_ah: value {} (allowed: within [0.5, 2] × capacity.capacity_ah = {} A h; 1C is the nominal capacity in A)",
+                crate::error::num(q.nominal_capacity_ah),
+                crate::error::num(q.capacity_ah)
+            ));
+        }
+        let th = &self.thermal;
+        let two = th.core_heat_capacity_j_per_k + th.surface_heat_capacity_j_per_k;
+        let ratio = th.whole_cell_heat_capacity_j_per_k / two;
+        if !(0.5..=2.0).contains(&ratio) {
+            return Err(format!(
+                "thermal.whole_cell_heat_capacity_j_per_k: value {} (allowed: within [0.5, 2] × core + surface = {} J/K; the same cell's heat capacity)",
+                crate::error::num(th.whole_cell_heat_capacity_j_per_k),
+                crate::error::num(two)
+            ));
+        }
         for k in 0..=50 {
             let soc = k as f64 / 50.0;
             let un = self
@@ -563,6 +620,85 @@ impl CellParameters {
         Ok(())
     }
 }
+
+impl CellParameters {
+    /// Transport properties within physical bounds where the model runs (−20 … 60 °C; the
+    /// electrolyte at ¼ … 2× its initial concentration, the particles over their window): a
+    /// diffusivity of 1 m²/s (a table point off by ten orders) is refused, not integrated for
+    /// minutes on a stiff electrolyte.
+    fn check_transport(&self) -> Result<(), String> {
+        use functions::OfConcentration;
+        let r = self.constants.gas_constant_j_per_mol_k;
+        let c0 = self.electrolyte.initial_concentration_mol_per_m3;
+        let e = &self.electrolyte;
+        for t in CHECK_TEMPERATURES_K {
+            for (field, prop, hi) in [
+                (
+                    "electrolyte.diffusivity",
+                    &e.diffusivity,
+                    MAX_ELECTROLYTE_DIFFUSIVITY_M2_PER_S,
+                ),
+                (
+                    "electrolyte.conductivity",
+                    &e.conductivity,
+                    MAX_CONDUCTIVITY_S_PER_M,
+                ),
+            ] {
+                let at = prop.at(t, r);
+                for k in 0..=20 {
+                    let c = c0 * (0.25 + 1.75 * k as f64 / 20.0);
+                    let v = at.eval(c).0;
+                    if !(v.is_finite() && v > 0.0 && v <= hi) {
+                        return Err(format!(
+                            "{field}: value {} at c = {c:.0} mol/m³, T = {t} K (allowed: (0, {}])",
+                            crate::error::num(v),
+                            crate::error::num(hi)
+                        ));
+                    }
+                }
+            }
+            for (name, el) in [("negative", &self.negative), ("positive", &self.positive)] {
+                let cmax = el.max_concentration_mol_per_m3;
+                for k in 0..=20 {
+                    let th = el.stoichiometry_at_soc(k as f64 / 20.0);
+                    // i₀ = k ((c_max − c) c c_e)^½ at the electrolyte's initial concentration
+                    let kk = el.rate_constant.eval(th, t, r).value;
+                    let i0 = kk * ((cmax - th * cmax) * th * cmax * c0).max(0.0).sqrt();
+                    let (lo, hi) = EXCHANGE_CURRENT_RANGE_A_PER_M2;
+                    if !(i0.is_finite() && (lo..=hi).contains(&i0)) {
+                        return Err(format!(
+                            "{name}.rate_constant: exchange-current density value {} A/m² at θ = {th:.4}, T = {t} K (allowed: [{}, {}] A/m²)",
+                            crate::error::num(i0),
+                            crate::error::num(lo),
+                            crate::error::num(hi)
+                        ));
+                    }
+                    let d = el.diffusivity.eval(th, t, r).value;
+                    let hi = MAX_PARTICLE_DIFFUSIVITY_M2_PER_S;
+                    if !(d.is_finite() && d > 0.0 && d <= hi) {
+                        return Err(format!(
+                            "{name}.diffusivity: value {} m²/s at θ = {th:.4}, T = {t} K (allowed: (0, {}])",
+                            crate::error::num(d),
+                            crate::error::num(hi)
+                        ));
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Temperatures at which transport properties are checked, K (−20, 25, 60 °C).
+pub const CHECK_TEMPERATURES_K: [f64; 3] = [253.15, 298.15, 333.15];
+/// Upper bounds of transport properties: 50× water's self-diffusion, 100× a good liquid
+/// electrolyte's conductivity, and 10⁴× the fastest intercalation diffusivities.
+pub const MAX_ELECTROLYTE_DIFFUSIVITY_M2_PER_S: f64 = 1e-7;
+pub const MAX_CONDUCTIVITY_S_PER_M: f64 = 1e2;
+pub const MAX_PARTICLE_DIFFUSIVITY_M2_PER_S: f64 = 1e-8;
+/// Exchange-current densities the kinetics may have, A/m² (measured ≈ 0.1 … 100; a zero or
+/// negative rate constant would give an infinite overpotential).
+pub const EXCHANGE_CURRENT_RANGE_A_PER_M2: (f64, f64) = (1e-6, 1e5);
 
 /// A parse error naming an unknown key, with the nearest known key added ("did you mean …?"):
 /// serde lists the keys it expected; the closest by edit distance is named.
@@ -609,6 +745,10 @@ pub const THICKNESS_RANGE_M: (f64, f64) = (1e-6, 1e-2);
 /// metal to LTO (1.55 V) with margin, cathodes from conversion materials to 5 V spinels.
 pub const NEGATIVE_OCP_RANGE_V: (f64, f64) = (-0.05, 2.5);
 pub const POSITIVE_OCP_RANGE_V: (f64, f64) = (1.0, 5.5);
+/// How far inside the OCV window the voltage limits may lie, V.
+pub const LIMITS_OCV_MARGIN_V: f64 = 0.3;
+/// Least rise of the OCV from 0 to 100 % SOC, V (a charge raises the OCV).
+pub const MIN_OCV_RISE_V: f64 = 0.1;
 /// Open-circuit voltages a cell may have over its SOC window, V.
 pub const OCV_RANGE_V: (f64, f64) = (0.5, 5.5);
 /// Largest entropic coefficient magnitude, V/K (measured values are below ≈ 1 mV/K).
@@ -862,6 +1002,31 @@ mod tests {
                     variable: StoichVariable::Stoichiometry,
                     coefficients: vec![0.2],
                 }
+            }),
+            ("electrolyte.diffusivity", |p| {
+                p.electrolyte.diffusivity.function = ConcentrationFunction::Polynomial {
+                    coefficients: vec![1.0],
+                }
+            }),
+            ("positive.diffusivity", |p| {
+                p.positive.diffusivity.multiplier = 1e12;
+            }),
+            ("positive.ocp", |p| {
+                // a cathode OCP that rises with lithiation: the OCV falls on charge
+                p.positive.ocp = StoichFunction::Polynomial {
+                    variable: StoichVariable::Stoichiometry,
+                    coefficients: vec![1.0, 3.0],
+                }
+            }),
+            ("limits.max_voltage_v", |p| p.limits.max_voltage_v = 3.0),
+            ("capacity.nominal_capacity_ah", |p| {
+                p.capacity.nominal_capacity_ah = 1000.0
+            }),
+            ("thermal.whole_cell_heat_capacity_j_per_k", |p| {
+                p.thermal.whole_cell_heat_capacity_j_per_k = 1000.0
+            }),
+            ("negative.rate_constant", |p| {
+                p.negative.rate_constant.multiplier = 0.0
             }),
             ("negative.entropic_change.dudt_v_per_k", |p| {
                 p.negative.entropic_change = Some(EntropicChange {

@@ -27,9 +27,9 @@ pub fn from_pybamm_json(text: &str, origin: &str) -> Result<CellParameters, Para
         path: origin.into(),
         message: e.to_string(),
     })?;
-    let p = map(&v).map_err(|m| ParameterError::Invalid(format!("{m} (PyBaMM set {origin})")))?;
+    let p = map(&v).map_err(|m| ParameterError::Pybamm(format!("{m} (PyBaMM set {origin})")))?;
     p.validate().map_err(|e| match e {
-        ParameterError::Invalid(m) => ParameterError::Invalid(match pybamm_key_of(&m) {
+        ParameterError::Invalid(m) => ParameterError::Pybamm(match pybamm_key_of(&m) {
             Some(k) => format!("PyBaMM parameter {k:?} (mapped to {m}) in {origin}"),
             None => format!("{m} (PyBaMM set {origin})"),
         }),
@@ -750,6 +750,39 @@ mod tests {
         let e = s.positive("Density").err().unwrap();
         assert!(e.contains("\"Density\"") && e.contains("-3"), "{e}");
         assert_eq!(s.tables("Rate").unwrap()[0].fixed_ce, Some(1200.0));
+    }
+
+    /// The exchange-current rate constant is recovered at the c_e its tables were taken at
+    /// (their `fixed` values), not at an assumed 1000 mol/m³.
+    #[test]
+    fn rate_constant_uses_the_tables_fixed_concentration() {
+        let (k0, cmax, ce) = (2e-11, 30_000.0f64, 1200.0f64);
+        let sto: Vec<f64> = (0..=100).map(|k| k as f64 / 100.0).collect();
+        let ce_x: Vec<f64> = (0..=100).map(|k| k as f64 * 40.0).collect();
+        let i0 = |x: f64, c: f64| k0 * (c * x * cmax * (cmax - x * cmax)).sqrt();
+        let mut tables = vec![];
+        for t in [273.15, 298.15, 318.15] {
+            tables.push(
+                serde_json::json!({"vary": "sto", "fixed": {"T": t, "c_e": ce},
+                "x": sto, "y": sto.iter().map(|&x| i0(x, ce)).collect::<Vec<_>>()}),
+            );
+            tables.push(
+                serde_json::json!({"vary": "c_e", "fixed": {"T": t, "sto": 0.3},
+                "x": ce_x, "y": ce_x.iter().map(|&c| i0(0.3, c)).collect::<Vec<_>>()}),
+            );
+        }
+        let v = serde_json::json!({"i0": {"type": "function", "tables": tables}});
+        let s = Set {
+            p: v.as_object().unwrap(),
+        };
+        let k = rate_constant(&s, "i0", cmax, 8.314).unwrap();
+        let StoichFunction::Polynomial { coefficients, .. } = &k.base else {
+            panic!("{k:?}")
+        };
+        assert!(
+            ((coefficients[0] - k0) / k0).abs() < 1e-9,
+            "{coefficients:?}"
+        );
     }
 
     /// A refusal of a mapped field names the PyBaMM key it comes from.
