@@ -127,6 +127,12 @@ fn tmp(name: &str) -> std::path::PathBuf {
     d
 }
 
+/// A run's summary.json under `d`.
+fn summary_of(d: &std::path::Path, dir: &str) -> serde_json::Value {
+    let text = std::fs::read_to_string(d.join(dir).join("summary.json")).unwrap();
+    serde_json::from_str(&text).unwrap()
+}
+
 fn run(args: &[&str], dir: &std::path::Path) -> (bool, String, String) {
     let out = fc().args(args).current_dir(dir).output().unwrap();
     (
@@ -182,12 +188,10 @@ fn profile_stop_rules_apply_inside_rows() {
         &d,
     );
     assert!(ok, "{err}");
-    let end = |dir: &str| -> f64 {
-        let s: serde_json::Value = serde_json::from_str(
-            &std::fs::read_to_string(d.join(dir).join("summary.json")).unwrap(),
-        )
-        .unwrap();
-        s["summary"]["charge_time_s"].as_f64().unwrap()
+    let end = |dir: &str| {
+        summary_of(&d, dir)["summary"]["charge_time_s"]
+            .as_f64()
+            .unwrap()
     };
     assert!(
         (end("a") - end("b")).abs() <= 1.0,
@@ -377,10 +381,7 @@ fn far_future_profiles_are_bounded() {
 #[test]
 fn discharges_stop_at_their_targets() {
     let d = tmp("discharge");
-    let summary = |dir: &str| -> serde_json::Value {
-        serde_json::from_str(&std::fs::read_to_string(d.join(dir).join("summary.json")).unwrap())
-            .unwrap()
-    };
+    let summary = |dir: &str| summary_of(&d, dir);
     let (ok, _, err) = run(
         &[
             "simulate",

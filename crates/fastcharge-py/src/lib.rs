@@ -715,14 +715,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     // the one table of output columns: (name, unit, meaning, group)
     let cols: Vec<(&str, &str, &str, &str)> = COLUMNS
         .iter()
-        .map(|c| {
-            let g = match c.group {
-                Group::Input => "input",
-                Group::Output => "output",
-                Group::Controller => "controller",
-            };
-            (c.name, c.unit, c.doc, g)
-        })
+        .map(|c| (c.name, c.unit, c.doc, c.group.name()))
         .collect();
     m.add("COLUMNS", pyo3::types::PyTuple::new(m.py(), cols)?)?;
     Ok(())

@@ -17,6 +17,17 @@ pub enum Group {
     Controller,
 }
 
+impl Group {
+    /// The group's name as the Python table and the stub write it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Group::Input => "input",
+            Group::Output => "output",
+            Group::Controller => "controller",
+        }
+    }
+}
+
 /// One output column.
 #[derive(Clone, Copy, Debug)]
 pub struct Column {
@@ -190,12 +201,13 @@ pub fn stub_block() -> String {
     COLUMNS
         .iter()
         .map(|c| {
-            let g = match c.group {
-                Group::Input => "input",
-                Group::Output => "output",
-                Group::Controller => "controller",
-            };
-            format!("#   {} [{}] ({g}): {}\n", c.name, c.unit, c.doc)
+            format!(
+                "#   {} [{}] ({}): {}\n",
+                c.name,
+                c.unit,
+                c.group.name(),
+                c.doc
+            )
         })
         .collect()
 }
