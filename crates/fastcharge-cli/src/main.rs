@@ -90,7 +90,12 @@ struct SimulateArgs {
     #[arg(long, group = "protocol", allow_negative_numbers = true)]
     current: Option<f64>,
     /// CCCV: constant current A until V volts, then constant voltage: `--cccv 6,4.2`.
-    #[arg(long, group = "protocol", value_name = "A,V")]
+    #[arg(
+        long,
+        group = "protocol",
+        value_name = "A,V",
+        allow_hyphen_values = true
+    )]
     cccv: Option<String>,
     /// Current profile CSV (`time_s,current_A[,T_surf_C]`, `#` comments); piecewise linear.
     #[arg(long, group = "protocol", value_name = "FILE.csv")]

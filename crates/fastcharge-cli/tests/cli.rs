@@ -496,3 +496,60 @@ fn user_files_in_a_result_directory_are_kept() {
     );
     assert!(!d.join(".S.partial-999999999-0").exists());
 }
+
+/// Found by a second probe: input files that are not regular files are refused at once (a
+/// FIFO blocked, /dev/zero filled the memory); a CCCV discharge is named; a step written as
+/// two rows at one time is refused; a discharge never reports a voltage outside the window.
+#[test]
+fn odd_files_and_protocols_are_named() {
+    let d = tmp("odd");
+    assert!(Command::new("mkfifo")
+        .arg(d.join("fifo"))
+        .status()
+        .unwrap()
+        .success());
+    let (ok, _, err) = run(&["simulate", "--profile", "fifo", "--out", "a"], &d);
+    assert!(!ok && err.contains("not a regular file"), "{err}");
+    let (ok, _, err) = run(&["simulate", "--current", "6", "--cell", "/dev/zero"], &d);
+    assert!(!ok && err.contains("not a regular file"), "{err}");
+    let (ok, _, err) = run(&["simulate", "--cccv", "-6,2.5", "--out", "b"], &d);
+    assert!(
+        !ok && err.contains("cccv current_a") && err.contains("-6"),
+        "{err}"
+    );
+    std::fs::write(
+        d.join("s.csv"),
+        "time_s,current_A\n0,5\n100,5\n100,-5\n200,-5\n",
+    )
+    .unwrap();
+    let (ok, _, err) = run(&["simulate", "--profile", "s.csv", "--out", "c"], &d);
+    assert!(!ok && err.contains("data row 3"), "{err}");
+    let (ok, _, err) = run(
+        &[
+            "simulate",
+            "--current=-5",
+            "--soc-start",
+            "0.9",
+            "--grid",
+            "2,2,2,2",
+            "--out",
+            "e",
+        ],
+        &d,
+    );
+    if ok {
+        let s = summary_of(&d, "e");
+        let csv = std::fs::read_to_string(d.join("e/timeseries.csv")).unwrap();
+        let min_v = csv
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').nth(2).unwrap().parse::<f64>().unwrap())
+            .fold(f64::INFINITY, f64::min);
+        assert!(min_v >= 1.5, "{min_v} V in a result: {s}");
+    } else {
+        assert!(
+            err.contains("terminal voltage") || err.contains("stoichiometry"),
+            "{err}"
+        );
+    }
+}

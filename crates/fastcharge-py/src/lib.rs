@@ -181,7 +181,14 @@ impl PyParameters {
         *cur = serde_json::Value::from(value);
         let p: CellParameters = serde_json::from_value(v)
             .map_err(|e| PyValueError::new_err(format!("parameter {field}: value {value}: {e}")))?;
-        p.validate().map_err(value_error)?;
+        // the check may name another field (a range set by two fields, a derived quantity):
+        // say which value was set as well
+        p.validate().map_err(|e| {
+            PyValueError::new_err(format!(
+                "parameter {field} = {}: the set would not be valid: {e}",
+                fastcharge::error::num(value)
+            ))
+        })?;
         self.inner = p;
         Ok(())
     }
@@ -295,6 +302,18 @@ fn outputs_dict<'py>(py: Python<'py>, r: &Record) -> PyResult<Bound<'py, PyDict>
     Ok(d)
 }
 
+/// The keys of a `Cell.state()` snapshot.
+const STATE_KEYS: &[&str] = &[
+    "x",
+    "step_hint_s",
+    "jump_step",
+    "plant_last_current_a",
+    "time_s",
+    "ambient_k",
+    "last_current_a",
+    "last_r_out_k_per_w",
+];
+
 /// A cell you step yourself, one control interval at a time.
 #[pyclass(name = "Cell", module = "fastcharge")]
 struct PyCell {
@@ -303,6 +322,8 @@ struct PyCell {
     time_s: f64,
     ambient_k: f64,
     last_current_a: f64,
+    /// R_out of the last step, K/W (what `outputs()` reports).
+    last_r_out_k_per_w: f64,
     /// Adaptive error-controlled plant integration, or the fixed TR-BDF2 map.
     fixed_map: bool,
 }
@@ -351,6 +372,7 @@ impl PyCell {
             time_s: 0.0,
             ambient_k,
             last_current_a: 0.0,
+            last_r_out_k_per_w: 14.0,
             fixed_map,
         })
     }
@@ -390,6 +412,7 @@ impl PyCell {
         self.state = s;
         self.time_s += dt_s;
         self.last_current_a = current_a;
+        self.last_r_out_k_per_w = r_out_k_per_w;
         outputs_dict(py, &Record::at(self.time_s, current_a, r_out_k_per_w, y))
     }
 
@@ -397,7 +420,7 @@ impl PyCell {
     fn outputs<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let u = Inputs {
             current_a: self.last_current_a,
-            r_out_k_per_w: 14.0,
+            r_out_k_per_w: self.last_r_out_k_per_w,
             ambient_k: self.ambient_k,
         };
         let y = self.stepper.outputs(&self.state.x, &u);
@@ -412,11 +435,14 @@ impl PyCell {
         let d = PyDict::new(py);
         d.set_item("x", self.state.x.clone())?;
         d.set_item("step_hint_s", self.state.step_hint_s)?;
-        d.set_item("jump_step", self.state.jump_step)?;
-        d.set_item("plant_last_current_a", self.state.last_current_a)?;
+        // "not known yet" is None (JSON-safe), not NaN
+        let known = |v: f64| (!v.is_nan()).then_some(v);
+        d.set_item("jump_step", known(self.state.jump_step))?;
+        d.set_item("plant_last_current_a", known(self.state.last_current_a))?;
         d.set_item("time_s", self.time_s)?;
         d.set_item("ambient_k", self.ambient_k)?;
         d.set_item("last_current_a", self.last_current_a)?;
+        d.set_item("last_r_out_k_per_w", self.last_r_out_k_per_w)?;
         Ok(d)
     }
 
@@ -430,8 +456,21 @@ impl PyCell {
         let x: Vec<f64> = get("x")?.extract()?;
         self.stepper.model.check_state(&x).map_err(invalid)?;
         // the integrator's memory is optional (a snapshot without it steps on from scratch)
+        // every key must be one of a snapshot's (a misspelled key is not silently ignored)
+        for k in state.keys() {
+            let k: String = k.extract()?;
+            if !STATE_KEYS.contains(&k.as_str()) {
+                return Err(invalid(Invalid::new(
+                    "state",
+                    format!("key {k:?}"),
+                    format!("the keys of Cell.state(): {}", STATE_KEYS.join(", ")),
+                )));
+            }
+        }
+        // the integrator's memory: None (or absent) is "not known yet"
         let opt = |k: &str| -> PyResult<f64> {
             match state.get_item(k)? {
+                Some(v) if v.is_none() => Ok(f64::NAN),
                 Some(v) => v.extract(),
                 None => Ok(f64::NAN),
             }
@@ -447,31 +486,37 @@ impl PyCell {
             )));
         }
         // NaN is "not known yet"; anything else must be a usable number
-        for (k, v, lo) in [
-            ("jump_step", s.jump_step, 0.0),
-            ("plant_last_current_a", s.last_current_a, f64::NEG_INFINITY),
-        ] {
-            let bounded = v.abs() <= fastcharge::integrate::MAX_CURRENT_A.max(1e4);
-            let usable = v.is_nan() || (v.is_finite() && v > lo && bounded);
-            if !usable {
-                return Err(PyValueError::new_err(format!(
-                    "state {k}: value {v} (allowed: NaN or finite{})",
-                    if lo == 0.0 { ", > 0" } else { "" }
-                )));
-            }
+        let imax = fastcharge::integrate::MAX_CURRENT_A;
+        if !(s.jump_step.is_nan() || (s.jump_step > 0.0 && s.jump_step <= 1e7)) {
+            return Err(invalid(Invalid::number(
+                "state jump_step",
+                s.jump_step,
+                "None or in (0, 1e7] s",
+            )));
+        }
+        if !(s.last_current_a.is_nan() || s.last_current_a.abs() <= imax) {
+            return Err(invalid(Invalid::number(
+                "state plant_last_current_a",
+                s.last_current_a,
+                format!("None or |I| ≤ {imax} A"),
+            )));
         }
         let time_s: f64 = get("time_s")?.extract()?;
         in_range("state time_s", time_s, 0.0, 1e10).map_err(invalid)?;
         let amb = fastcharge::model::AMBIENT_RANGE_K;
         let ambient_k: f64 = get("ambient_k")?.extract()?;
         in_range("state ambient_k", ambient_k, *amb.start(), *amb.end()).map_err(invalid)?;
-        let imax = fastcharge::integrate::MAX_CURRENT_A;
         let last_current_a: f64 = get("last_current_a")?.extract()?;
         in_range("state last_current_a", last_current_a, -imax, imax).map_err(invalid)?;
         self.state = s;
         self.time_s = time_s;
         self.ambient_k = ambient_k;
         self.last_current_a = last_current_a;
+        if let Some(r) = state.get_item("last_r_out_k_per_w")? {
+            let r: f64 = r.extract()?;
+            self.last_r_out_k_per_w =
+                in_range("state last_r_out_k_per_w", r, 1e-3, 1e4).map_err(invalid)?;
+        }
         Ok(())
     }
 
@@ -622,6 +667,32 @@ fn _charge<'py>(
     max_duration_s: f64,
 ) -> PyResult<Bound<'py, PyDict>> {
     in_range("soc_target", soc_target, 0.0, 1.0).map_err(invalid)?;
+    if soc_target <= soc_start {
+        return Err(invalid(Invalid::number(
+            "soc_target",
+            soc_target,
+            format!("above soc_start = {soc_start} (a charge)"),
+        )));
+    }
+    // the PID and the MPC hold T_c ≤ its limit: from an ambient at or above it they could
+    // never charge
+    let t_lim_c = Limits::default().max_core_temperature_k - 273.15;
+    if controller != "cccv" && ambient_c >= t_lim_c {
+        return Err(invalid(Invalid::number(
+            "ambient_c",
+            ambient_c,
+            format!(
+                "below the core temperature limit {t_lim_c} °C for the {controller} controller"
+            ),
+        )));
+    }
+    if controller == "cccv" && (current_a.is_nan() || current_a <= 0.0) {
+        return Err(invalid(Invalid::number(
+            "current_a",
+            current_a,
+            "> 0 A (the CC phase of a charge)",
+        )));
+    }
     let n_fine = count_in_range("n_fine", n_fine, 1, 50).map_err(invalid)?;
     let n_coarse = count_in_range("n_coarse", n_coarse, 0, 50).map_err(invalid)?;
     let model = Model::new(

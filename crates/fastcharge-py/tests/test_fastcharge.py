@@ -240,11 +240,11 @@ def test_unmappable_pybamm_sets_are_refused_by_name():
 @pytest.mark.parametrize("duration", [float("inf"), float("nan"), -1.0, 1e12])
 def test_charge_needs_a_finite_horizon(duration):
     with pytest.raises(ValueError, match="max_duration_s"):
-        fastcharge.charge("cccv", current_a=0.0, max_duration_s=duration)
+        fastcharge.charge("cccv", current_a=1.0, max_duration_s=duration)
 
 
 def test_charge_that_cannot_end_names_its_horizon():
-    r = fastcharge.charge("cccv", current_a=0.0, max_duration_s=20.0)
+    r = fastcharge.charge("cccv", current_a=1.0, max_duration_s=20.0)
     assert r.summary["end_reason"]["reason"] == "duration"
     assert "duration reached (20 s)" in r.summary["end_reason_text"]
 
@@ -343,3 +343,54 @@ def test_columns_are_the_one_table():
     for k in ("softened_steps", "fallback_steps", "unchecked_warm_start_steps"):
         assert m.summary[k] >= 0
     assert m.summary["fallback_steps"] == int(m.fallback.sum())
+
+
+# --- found by a second hostile probe ------------------------------------------------------
+
+
+def test_map_steps_outside_the_range_are_errors():
+    # a 20 A step from 85 % took the fixed map to 6.96 V; now the step is refused
+    c = fastcharge.Cell(soc=0.85, method="map")
+    with pytest.raises(RuntimeError):
+        c.step(20.0, dt_s=10.0)
+    # random stepping never returns a voltage outside the cell's window ± 1 V
+    rng = np.random.default_rng(3)
+    for method in ("map", "adaptive"):
+        c = fastcharge.Cell(soc=0.5, method=method)
+        for _ in range(400):
+            try:
+                y = c.step(float(rng.uniform(-20, 20)), dt_s=float(rng.uniform(0.1, 30)))
+            except RuntimeError:
+                break
+            assert 1.5 <= y["voltage_v"] <= 5.2, y
+
+
+def test_outputs_report_the_last_r_out_and_state_is_json_safe():
+    import json
+
+    c = fastcharge.Cell()
+    c.step(5.0, r_out_k_per_w=4.2)
+    assert c.outputs()["r_out_k_per_w"] == 4.2
+    snap = json.loads(json.dumps(fastcharge.Cell().state(), allow_nan=False))
+    c2 = fastcharge.Cell()
+    c2.set_state(snap)
+    bad = dict(snap)
+    bad["time_S"] = 1.0
+    with pytest.raises(ValueError, match="time_S"):
+        c2.set_state(bad)
+
+
+def test_charge_targets_and_ambients_that_cannot_charge_are_refused():
+    with pytest.raises(ValueError, match="soc_target"):
+        fastcharge.charge("mpc", soc_start=0.5, soc_target=0.3)
+    with pytest.raises(ValueError, match="ambient_c"):
+        fastcharge.charge("pid", ambient_c=45.0)
+    with pytest.raises(ValueError, match="current_a"):
+        fastcharge.charge("cccv", current_a=0.0)
+
+
+def test_a_step_written_as_two_rows_at_one_time_is_refused(tmp_path):
+    p = tmp_path / "step.csv"
+    p.write_text("time_s,current_A\n0,5\n100,5\n100,-5\n200,-5\n")
+    with pytest.raises(ValueError, match="data row 3"):
+        fastcharge.simulate(profile=str(p))

@@ -53,7 +53,12 @@ impl ClosedLoopSpec {
     pub fn validate(&self) -> Result<(), Invalid> {
         in_range("soc_target", self.soc_target, 0.0, 1.0)?;
         in_range("dt_s", self.dt_s, 1e-3, 3600.0)?;
-        in_range("max_duration_s", self.max_duration_s, 0.0, MAX_HORIZON_S)?;
+        in_range(
+            "max_duration_s",
+            self.max_duration_s,
+            0.0,
+            MAX_HORIZON_S.min(MAX_RECORDS * self.dt_s),
+        )?;
         if self.max_duration_s / self.dt_s > MAX_RECORDS {
             return Err(Invalid::number(
                 "max_duration_s",
@@ -97,6 +102,9 @@ impl ClosedLoopSpec {
     }
 }
 
+/// How long a closed loop may apply no current before it ends as stalled, s.
+pub const STALL_S: f64 = 600.0;
+
 /// Runs `controller` on the plant from `state` until the target SOC, the horizon or an event.
 pub fn run(
     plant: &mut Stepper,
@@ -137,6 +145,7 @@ pub fn run_observed(
     let u0 = last.inputs(spec.environment.ambient_k);
     let mut y = plant.checked_outputs(&state.x, &u0)?;
     let mut records = vec![Record::at(0.0, last.current_a, last.r_out_k_per_w, y)];
+    let mut idle_since: Option<f64> = None;
     let end = loop {
         if y.soc >= spec.soc_target {
             break EndReason::SocTarget { soc: y.soc };
@@ -201,6 +210,15 @@ pub fn run_observed(
         records.push(rec);
         if let Some(end) = observe(&rec) {
             break end;
+        }
+        // a controller that applies nothing for long will not reach the target
+        if action.current_a.abs() < 1e-9 {
+            let since = *idle_since.get_or_insert(t - spec.dt_s);
+            if t - since >= STALL_S {
+                break EndReason::Stalled { seconds: t - since };
+            }
+        } else {
+            idle_since = None;
         }
     };
     Ok(SimulationResult { records, end })

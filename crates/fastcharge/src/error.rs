@@ -115,6 +115,29 @@ pub fn count_in_range(field: &str, n: i64, lo: i64, hi: i64) -> Result<usize, In
     }
 }
 
+/// Largest input file read, bytes (a parameter set, a profile, an export: far below this).
+pub const MAX_INPUT_BYTES: u64 = 256 << 20;
+
+/// Reads a text input file: a regular file (not a FIFO, a device such as /dev/zero or a
+/// directory, which would block or never end) of at most [`MAX_INPUT_BYTES`].
+pub fn read_input_file(path: &std::path::Path) -> std::io::Result<String> {
+    use std::io::{Error as E, ErrorKind};
+    let m = std::fs::metadata(path)?;
+    if !m.is_file() {
+        return Err(E::new(
+            ErrorKind::InvalidInput,
+            "not a regular file (a directory, FIFO or device)",
+        ));
+    }
+    if m.len() > MAX_INPUT_BYTES {
+        return Err(E::new(
+            ErrorKind::InvalidInput,
+            format!("{} bytes (allowed: at most {MAX_INPUT_BYTES})", m.len()),
+        ));
+    }
+    std::fs::read_to_string(path)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -717,6 +717,14 @@ impl Stepper {
         Ok(self.model.outputs(x, &pt))
     }
 
+    /// Outputs at the end of a step, checked against the model's range (inputs were checked
+    /// when the step began).
+    fn checked_end(&self, x: &[f64], u: &Inputs) -> Result<Outputs, ModelError> {
+        let pt = self.model.point(x, u);
+        self.model.check(&pt)?;
+        Ok(self.model.outputs(x, &pt))
+    }
+
     /// Outputs of a state under inputs u.
     pub fn outputs(&self, x: &[f64], u: &Inputs) -> Outputs {
         let pt = self.model.point(x, u);
@@ -734,7 +742,9 @@ impl Stepper {
         let mut s = state.clone();
         self.plant
             .advance(&self.model, &mut s, u, &Ramp::default(), dt_s)?;
-        let y = self.outputs(&s.x, u);
+        // the state reached is checked as the next step's start would be (a step that ends
+        // outside the model's range is an error, never a result)
+        let y = self.checked_end(&s.x, u)?;
         Ok((s, y))
     }
 
@@ -748,7 +758,9 @@ impl Stepper {
         check_inputs(&self.model, u)?;
         let mut s = state.clone();
         self.map.step(&self.model, &mut s.x, u, dt_s)?;
-        let y = self.outputs(&s.x, u);
+        // the state reached is checked as the next step's start would be (a step that ends
+        // outside the model's range is an error, never a result)
+        let y = self.checked_end(&s.x, u)?;
         Ok((s, y))
     }
 

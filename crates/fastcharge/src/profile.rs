@@ -18,6 +18,11 @@ pub struct Profile {
     pub surface_temperature_k: Option<Vec<f64>>,
     /// `key=value` pairs found in the comment lines.
     pub header: Vec<(String, String)>,
+    /// Data rows (1-based) dropped because they repeated the previous row's time with another
+    /// current: a step written as two rows at one time. The measured files' logger repeats
+    /// are dropped as the TUM preprocessing does; a simulation refuses a profile that has
+    /// such a step (it would silently become a ramp).
+    pub repeated_time_rows: Vec<usize>,
 }
 
 /// Errors reading a profile: they name the file, line and column.
@@ -34,7 +39,7 @@ pub enum ProfileError {
 
 impl Profile {
     pub fn load(path: &std::path::Path) -> Result<Self, ProfileError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ProfileError::Io {
+        let text = crate::error::read_input_file(path).map_err(|e| ProfileError::Io {
             path: path.display().to_string(),
             source: e,
         })?;
@@ -99,9 +104,13 @@ impl Profile {
         // rows with a repeated time stamp (logger artefacts in some measured files) are
         // dropped, keeping the first, as the TUM preprocessing does with unique(…, 'first')
         let mut keep = vec![true; rows.len()];
+        let mut repeated_time_rows = vec![];
         for k in 1..rows.len() {
             if rows[k][ti] == rows[k - 1][ti] {
                 keep[k] = false;
+                if rows[k][ci] != rows[k - 1][ci] {
+                    repeated_time_rows.push(k + 1);
+                }
             }
         }
         let mut it = keep.iter();
@@ -148,6 +157,7 @@ impl Profile {
             voltage_v,
             surface_temperature_k,
             header,
+            repeated_time_rows,
         })
     }
 
@@ -315,6 +325,7 @@ pub fn run_profile_sampled(
                 ..u
             };
             let mut stopped = false;
+            let mut observed_error = None;
             let model = &stepper.model;
             let r = stepper.plant.advance_observed(
                 model,
@@ -327,6 +338,11 @@ pub fn run_profile_sampled(
                     let i = i0 + ramp.current_a_per_s * (tau0 + tau);
                     let uu = Inputs { current_a: i, ..u };
                     let pt = model.point(x, &uu);
+                    // an observed instant outside the model's range ends the run
+                    if let Err(e) = model.check(&pt) {
+                        observed_error = Some(e);
+                        return false;
+                    }
                     let s = Sample {
                         time_s: t_k + tau0 + tau,
                         current_a: i,
@@ -338,6 +354,9 @@ pub fn run_profile_sampled(
                     !stopped
                 },
             );
+            if let Some(e) = observed_error {
+                return (out, ProfileStop::Error(e));
+            }
             if stopped {
                 return (out, ProfileStop::Stopped);
             }

@@ -81,7 +81,7 @@ fn validate_measured_file(path: &Path, grid: GridSpec) -> Result<CaseResult, Str
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_default();
     let (c_rate, ambient_c) = parse_case_name(&name).ok_or("not a case name (NC_TT.csv)")?;
-    let text = std::fs::read_to_string(path).map_err(|e| e.to_string())?;
+    let text = crate::error::read_input_file(path).map_err(|e| e.to_string())?;
     let prof = Profile::parse(&text)?;
     let cap = prof
         .header_number("capacity_Ah_from_preceding_discharge")

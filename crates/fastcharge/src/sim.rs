@@ -119,7 +119,13 @@ impl SimulationSpec {
             in_range("until_voltage_v", v, 0.0, 10.0)?;
         }
         if let Some(d) = self.duration_s {
-            in_range("duration_s", d, 0.0, MAX_HORIZON_S)?;
+            // at most MAX_RECORDS records at this interval
+            in_range(
+                "duration_s",
+                d,
+                0.0,
+                MAX_HORIZON_S.min(MAX_RECORDS * self.dt_s),
+            )?;
         }
         // a profile runs for its own length unless the horizon is shorter
         let span = match &self.protocol {
@@ -176,6 +182,13 @@ impl SimulationSpec {
                 )?;
             }
             Protocol::Profile(pr) => {
+                if let Some(&row) = pr.repeated_time_rows.first() {
+                    return Err(Invalid::new(
+                        "profile time_s",
+                        format!("data row {row} repeats the previous row's time with another current"),
+                        "strictly increasing times; write a step as two times, e.g. 100 and 100.001",
+                    ));
+                }
                 if let Some(v) = pr.current_a.iter().find(|v| v.abs() > imax) {
                     return Err(Invalid::number(
                         "profile current_a",
@@ -257,6 +270,11 @@ pub enum EndReason {
     },
     /// The caller stopped the run (a binding's interrupt).
     Interrupted,
+    /// A closed loop applied no current for this long before reaching its target (the
+    /// controller cannot charge: a core temperature at its limit, a voltage at its limit).
+    Stalled {
+        seconds: f64,
+    },
 }
 
 impl std::fmt::Display for EndReason {
@@ -282,6 +300,11 @@ impl std::fmt::Display for EndReason {
             EndReason::ProfileEnd => write!(f, "end of profile"),
             EndReason::ModelEvent { message } => write!(f, "model event: {message}"),
             EndReason::Interrupted => write!(f, "interrupted"),
+            EndReason::Stalled { seconds } => write!(
+                f,
+                "stalled: no current for {} s before the target (the controller cannot charge)",
+                num(*seconds)
+            ),
         }
     }
 }
@@ -520,6 +543,7 @@ fn constant_current_dense(
         let span = *obs.last().unwrap_or(&dt);
         let model = &stepper.model;
         let t_chunk = t;
+        let mut observed_error = None;
         let r = stepper.plant.advance_observed(
             model,
             state,
@@ -529,12 +553,21 @@ fn constant_current_dense(
             &obs,
             |tau, x| {
                 let pt = model.point(x, u);
+                // an observed instant outside the model's range ends the run with its error
+                if let Err(e) = model.check(&pt) {
+                    observed_error = Some(e);
+                    return false;
+                }
                 let y = model.outputs(x, &pt);
                 records.push(Record::at(t_chunk + tau, u.current_a, u.r_out_k_per_w, y));
                 end = rules.check(&y);
                 end.is_none()
             },
         );
+        let r = match observed_error.take() {
+            Some(e) => Err(e),
+            None => r,
+        };
         if let Err(e) = r {
             // keep the records up to the event (those after its last good step are dropped)
             return match end {

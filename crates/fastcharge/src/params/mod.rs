@@ -311,7 +311,7 @@ impl CellParameters {
 
     /// Loads and validates a TOML file.
     pub fn load(path: &Path) -> Result<Self, ParameterError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ParameterError::Io {
+        let text = crate::error::read_input_file(path).map_err(|e| ParameterError::Io {
             path: path.display().to_string(),
             source: e,
         })?;

@@ -111,7 +111,7 @@ fn pybamm_key_of(message: &str) -> Option<String> {
 
 /// Loads a PyBaMM export file.
 pub fn load_pybamm(path: &Path) -> Result<CellParameters, ParameterError> {
-    let text = std::fs::read_to_string(path).map_err(|e| ParameterError::Io {
+    let text = crate::error::read_input_file(path).map_err(|e| ParameterError::Io {
         path: path.display().to_string(),
         source: e,
     })?;
