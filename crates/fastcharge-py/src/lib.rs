@@ -379,7 +379,9 @@ impl PyCell {
 
     /// Advances by `dt_s` with constant `current_a` (A, > 0 charges) and `r_out_k_per_w`
     /// (K/W); returns the outputs at the end (dict, SI units). `ambient_c` changes the
-    /// ambient from now on.
+    /// ambient from now on (in the two-node mode; an isothermal cell stays at its initial
+    /// temperature and a measured-surface cell at its surface temperature). A step whose end
+    /// lies outside the model's range raises `RuntimeError` and leaves the cell as it was.
     #[pyo3(signature = (current_a, r_out_k_per_w=14.0, dt_s=1.0, ambient_c=None))]
     fn step<'py>(
         &mut self,

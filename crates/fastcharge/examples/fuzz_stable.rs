@@ -4,7 +4,8 @@
 //! is reported (a hang shows as one that never returns: the run is watched by `timeout`).
 //!
 //! `cargo run --release -p fastcharge --example fuzz_stable -- TARGET INPUTS [SEED]`
-//! prints one JSON line: target, inputs, crashes, slowest input in ms, wall time.
+//! prints one JSON line: target, inputs, crashes, slowest input in ms, wall time;
+//! `… -- TARGET --input FILE…` runs and times given inputs (a fuzzer's artifacts).
 use fastcharge::fuzzing::{mutate, TARGETS};
 use std::path::PathBuf;
 
@@ -23,6 +24,16 @@ fn main() {
         );
         std::process::exit(2);
     };
+    // `fuzz_stable TARGET --input FILE...`: run these inputs once each and time them
+    if args.get(2).map(String::as_str) == Some("--input") {
+        for f in &args[3..] {
+            let data = std::fs::read(f).expect("input file");
+            let t = std::time::Instant::now();
+            target(&data);
+            println!("{f}: {:.1} ms", t.elapsed().as_secs_f64() * 1e3);
+        }
+        return;
+    }
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../fuzz");
     let mut corpus: Vec<Vec<u8>> = std::fs::read_dir(root.join("corpus").join(name))
         .expect("corpus directory")
