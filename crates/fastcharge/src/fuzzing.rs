@@ -199,9 +199,16 @@ pub fn scenario(data: &[u8]) {
     spec.r_out_k_per_w = r.num(0.0, 20.0);
     spec.until_soc = r.option(0.0, 1.0);
     spec.until_voltage_v = r.option(3.0, 4.5);
-    // the horizon is kept short for throughput unless the bytes ask for a refusal
-    spec.duration_s = Some(r.option(0.0, 3600.0).unwrap_or(3600.0));
+    // the horizon is kept to 30 intervals for throughput (a closed loop costs ≈ 0.1 ms an
+    // interval; long runs are the tests' and the other targets' work) unless the bytes ask
+    // for a refusal
     spec.dt_s = r.num(1.0, 120.0);
+    let d = r.option(0.0, 3600.0).unwrap_or(3600.0);
+    spec.duration_s = Some(if spec.dt_s.is_finite() && d.is_finite() && d >= 0.0 {
+        d.min(30.0 * spec.dt_s)
+    } else {
+        d
+    });
     spec.cv_cutoff_c_rate = r.num(0.01, 0.2);
     let Ok(model) = Model::new(p, grid, mode) else {
         return;
