@@ -28,13 +28,11 @@ fn value_error(e: impl std::fmt::Display) -> PyErr {
 }
 
 /// The library's error as a Python exception, by variant: the caller's bad value or file →
-/// `ValueError`, an interruption → `KeyboardInterrupt`, a model that cannot go on →
-/// `RuntimeError`.
+/// `ValueError`, a model that cannot go on → `RuntimeError` (an interrupted run ends with
+/// `EndReason::Interrupted`, raised as `KeyboardInterrupt` by `SignalCheck::finish`).
 fn py_error(e: Error) -> PyErr {
     if e.is_input() {
         PyValueError::new_err(e.to_string())
-    } else if matches!(e, Error::Interrupted) {
-        PyKeyboardInterrupt::new_err("interrupted")
     } else {
         PyRuntimeError::new_err(e.to_string())
     }
@@ -669,13 +667,6 @@ fn _charge<'py>(
     max_duration_s: f64,
 ) -> PyResult<Bound<'py, PyDict>> {
     in_range("soc_target", soc_target, 0.0, 1.0).map_err(invalid)?;
-    if soc_target <= soc_start {
-        return Err(invalid(Invalid::number(
-            "soc_target",
-            soc_target,
-            format!("above soc_start = {soc_start} (a charge)"),
-        )));
-    }
     // the PID and the MPC hold T_c ≤ its limit: from an ambient at or above it they could
     // never charge
     let t_lim_c = Limits::default().max_core_temperature_k - 273.15;
@@ -761,7 +752,7 @@ fn _charge<'py>(
             r_out_k_per_w: Limits::default().max_r_out_k_per_w,
         },
     };
-    spec.validate().map_err(invalid)?;
+    // the closed loop checks the settings (a bad one is a ValueError through `finish`)
     let mut signals = SignalCheck::new(16);
     let r = py.detach(|| {
         run_observed(&mut plant, state, ctl.as_mut(), &spec, &mut |_| {

@@ -59,18 +59,6 @@ impl ClosedLoopSpec {
             0.0,
             MAX_HORIZON_S.min(MAX_RECORDS * self.dt_s),
         )?;
-        if self.max_duration_s / self.dt_s > MAX_RECORDS {
-            return Err(Invalid::number(
-                "max_duration_s",
-                self.max_duration_s,
-                format!(
-                    "≤ {} s at dt_s = {} s (at most {} records)",
-                    num(MAX_RECORDS * self.dt_s),
-                    num(self.dt_s),
-                    num(MAX_RECORDS)
-                ),
-            ));
-        }
         let amb = crate::model::AMBIENT_RANGE_K;
         in_range(
             "ambient_k",
@@ -144,6 +132,14 @@ pub fn run_observed(
     };
     let u0 = last.inputs(spec.environment.ambient_k);
     let mut y = plant.checked_outputs(&state.x, &u0)?;
+    // a charge to a target it already holds is a caller's mistake, not a zero-second run
+    if y.soc >= spec.soc_target {
+        return Err(Error::Invalid(Invalid::number(
+            "soc_target",
+            spec.soc_target,
+            format!("above the initial SOC {} (a charge)", num(y.soc)),
+        )));
+    }
     let mut records = vec![Record::at(0.0, last.current_a, last.r_out_k_per_w, y)];
     let mut idle_since: Option<f64> = None;
     let end = loop {

@@ -3,8 +3,8 @@
 //! Every check of a user's value goes through [`in_range`] (or its siblings), so every refusal
 //! reads the same way: `field: value V (allowed: RANGE)`. The bindings map the variants onto
 //! their own error kinds (Python: [`Error::Invalid`] and parameter errors → `ValueError`, a
-//! model that cannot continue → `RuntimeError`, an interruption → `KeyboardInterrupt`) by
-//! variant, never by reading the message.
+//! model that cannot continue → `RuntimeError`) by variant, never by reading the message; an
+//! interruption is a run's end reason (`EndReason::Interrupted`), not an error.
 
 use crate::model::ModelError;
 use crate::params::ParameterError;
@@ -56,9 +56,6 @@ pub enum Error {
     /// solver).
     #[error(transparent)]
     Model(#[from] ModelError),
-    /// The caller asked the run to stop (Ctrl-C in Python).
-    #[error("interrupted")]
-    Interrupted,
 }
 
 impl Error {
@@ -68,7 +65,6 @@ impl Error {
         match self {
             Error::Invalid(_) | Error::Parameter(_) | Error::Profile(_) => true,
             Error::Model(m) => matches!(m, ModelError::InvalidInput(_)),
-            Error::Interrupted => false,
         }
     }
 }

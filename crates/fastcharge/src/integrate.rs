@@ -806,9 +806,14 @@ pub fn check_inputs(model: &Model, u: &Inputs) -> Result<(), ModelError> {
     Ok(())
 }
 
+/// Most records one call of the plant observes: long runs are integrated in chunks of this
+/// many (the observation times are a vector, and a binding's interrupt is seen between them).
+pub const OBSERVATIONS_PER_CALL: usize = 600;
+
 /// Most internal steps of the plant in one call (an interval or a chunk of records).
 pub const MAX_STEPS_PER_CALL: usize = 100_000;
 
-/// Largest current magnitude any input may ask for, A (beyond any cylindrical cell's rating;
-/// the model's own voltage range refuses what is physically out of reach below it).
+/// Largest current magnitude any input may ask for, A (a bound chosen here, beyond any
+/// cylindrical cell's rating; the model's own voltage range refuses what is physically out of
+/// reach below it).
 pub const MAX_CURRENT_A: f64 = 1e3;

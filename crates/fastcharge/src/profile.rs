@@ -148,9 +148,6 @@ impl Profile {
             }
         }
         let voltage_v = find("voltage_V").or(find("voltage_meas_V")).map(col);
-        if let Some(v) = ts_or_current_out_of_range(&rows, ci) {
-            return Err(v);
-        }
         Ok(Self {
             time_s,
             current_a: col(ci),
@@ -168,21 +165,6 @@ impl Profile {
             .find(|(k, _)| k == key)
             .and_then(|(_, v)| v.parse().ok())
     }
-}
-
-/// A current beyond what any input may ask for (named with its row).
-fn ts_or_current_out_of_range(rows: &[Vec<f64>], ci: usize) -> Option<String> {
-    let imax = crate::integrate::MAX_CURRENT_A;
-    rows.iter().enumerate().find_map(|(k, r)| {
-        (r[ci].abs() > imax).then(|| {
-            format!(
-                "current_A at data row {}: value {} (allowed: |I| ≤ {} A)",
-                k + 1,
-                crate::error::num(r[ci]),
-                crate::error::num(imax)
-            )
-        })
-    })
 }
 
 /// One output row of an open-loop run.
@@ -301,7 +283,7 @@ pub fn run_profile_sampled(
         };
         // observation times inside the row (the row's end is always one), integrated in
         // chunks of at most CHUNK samples so that a long row never needs a long vector
-        const CHUNK: usize = 600;
+        const CHUNK: usize = crate::integrate::OBSERVATIONS_PER_CALL;
         let every = opts.sample_every_s;
         let n_row = if every.is_finite() && every > 0.0 {
             (dt / every).ceil().clamp(1.0, 1e15) as usize

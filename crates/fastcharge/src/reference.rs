@@ -204,7 +204,7 @@ fn compare_tum_case(
     cap: f64,
     grid: GridSpec,
 ) -> Result<TumComparison, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| e.to_string())?;
+    let text = crate::error::read_input_file(path).map_err(|e| e.to_string())?;
     let prof = Profile::parse(&text)?;
     let tum = tum_columns(&text)?;
     let ts = prof

@@ -189,9 +189,14 @@ impl SimulationSpec {
                         "strictly increasing times; write a step as two times, e.g. 100 and 100.001",
                     ));
                 }
-                if let Some(v) = pr.current_a.iter().find(|v| v.abs() > imax) {
+                if let Some((k, v)) = pr
+                    .current_a
+                    .iter()
+                    .enumerate()
+                    .find(|(_, v)| !(v.abs() <= imax))
+                {
                     return Err(Invalid::number(
-                        "profile current_a",
+                        format!("profile current_a at row {}", k + 1),
                         *v,
                         format!("|I| ≤ {} A", num(imax)),
                     ));
@@ -535,10 +540,11 @@ fn constant_current_dense(
         if interrupt() {
             return Ok(EndReason::Interrupted);
         }
-        // chunks of up to 600 records (the observation times are a vector; an interrupt is
+        // chunks of records (the observation times are a vector; an interrupt is
         // seen between chunks); the integrator stops at the end of the internal step in which
         // the run ends
-        let n = 600usize.min(((max_t - t) / dt).ceil().max(1.0) as usize);
+        let n = crate::integrate::OBSERVATIONS_PER_CALL
+            .min(((max_t - t) / dt).ceil().max(1.0) as usize);
         let obs: Vec<f64> = (1..=n).map(|k| (k as f64 * dt).min(max_t - t)).collect();
         let span = *obs.last().unwrap_or(&dt);
         let model = &stepper.model;

@@ -123,9 +123,10 @@ pub enum ModelError {
     Solver(String),
 }
 
-/// How far above the cell's upper voltage limit the terminal voltage may go before the model is
-/// outside what it describes, V (a charge controller stops at the limit; overshoot at a current
-/// step on a cold cell stays well below this).
+/// How far outside the cell's voltage window [min, max] the terminal voltage may go before the
+/// model is outside what it describes, V (a plausibility margin chosen here: a charge
+/// controller stops at the limit, and the overshoot of a 15 A step on the cold VTC5A stays
+/// well below it).
 pub const VOLTAGE_MARGIN_V: f64 = 1.0;
 
 /// Gradients of the constrained outputs with respect to the state and the inputs.

@@ -739,6 +739,10 @@ fn edit_distance(a: &str, b: &str) -> usize {
     prev[b.len()]
 }
 
+// The bounds below are plausibility windows chosen for these checks (wide margins around the
+// values of the VTC5A set and PyBaMM's Chen2020, Ecker2015, OKane2022, Marquis2019, Mohtat2020
+// and NCA_Kim2011, all of which pass), not values from a source.
+
 /// Electrode thicknesses the capacity scaling may derive, m (1 µm … 1 cm).
 pub const THICKNESS_RANGE_M: (f64, f64) = (1e-6, 1e-2);
 /// Plausible OCPs vs Li/Li⁺ over an electrode's stoichiometry window, V: anodes from lithium

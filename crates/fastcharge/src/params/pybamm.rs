@@ -157,12 +157,7 @@ impl<'a> Set<'a> {
     fn num_or(&self, k: &str, default: f64) -> Result<f64, String> {
         match self.p.get(k) {
             None => Ok(default),
-            Some(v) => v.as_f64().ok_or_else(|| {
-                format!(
-                    "PyBaMM parameter {k:?}: expected a number, found {}",
-                    kind(v)
-                )
-            }),
+            Some(_) => self.num(k),
         }
     }
 
