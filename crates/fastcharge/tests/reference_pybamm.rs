@@ -162,3 +162,103 @@ fn bruggeman_exponents_and_entropic_change_map() {
     };
     assert!(volt(p) > volt(base) + 1e-4);
 }
+
+/// Side reactions on PyBaMM's OKane2022 set (SEI solvent-diffusion limited, partially
+/// reversible plating, isothermal SPMe, 1C charge from 10 % for 2520 s or to 4.4 V) against
+/// PyBaMM's own SPMe (`shared/reference/pybamm-degradation`): the capacity lost to plating
+/// within 25 % and to SEI within 10 % (the targets) with the distributed potential
+/// (what PyBaMM's SPMe computes), φ⁻ at the separator and its x-average within 10 mV at their
+/// minima; the x-averaged and separator settings bracket it.
+#[test]
+fn okane2022_degradation_against_pybamm() {
+    use fastcharge::model::{Inputs, Model, ThermalMode};
+    use fastcharge::params::{SidePotential, SideReactionSet};
+    use fastcharge::Stepper;
+    let dir =
+        reference_dir(&PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/reference"))
+            .join("pybamm-degradation");
+    let Ok(index) = std::fs::read_to_string(dir.join("index.json")) else {
+        eprintln!(
+            "NOTICE: PyBaMM degradation reference not found at {}: test skipped",
+            dir.display()
+        );
+        return;
+    };
+    let index: serde_json::Value = serde_json::from_str(&index).unwrap();
+    let mut p = load_pybamm(&dir.join("OKane2022/parameters.json")).unwrap();
+    p.side_reactions.enabled = SideReactionSet::ALL;
+    let mut plated = vec![];
+    for (case, potential) in [
+        ("spme_1C_25C", SidePotential::XAverage),
+        ("spme_1C_25C", SidePotential::Distributed),
+        ("spme_1C_25C", SidePotential::Separator),
+        ("spme_1C_0C", SidePotential::XAverage),
+        ("spme_1C_0C", SidePotential::Distributed),
+        ("spme_1C_0C", SidePotential::Separator),
+    ] {
+        let meta = &index["cases"][case];
+        p.side_reactions.potential = potential;
+        let t = meta["ambient_C"].as_f64().unwrap() + 273.15;
+        let i = meta["c_rate"].as_f64().unwrap() * meta["capacity_Ah"].as_f64().unwrap();
+        let model = Model::new(p.clone(), GridSpec::converged(), ThermalMode::Isothermal).unwrap();
+        let mut st = Stepper::new(model);
+        let mut s = st.initial_state(0.1, t).unwrap();
+        let u = Inputs {
+            current_a: i,
+            r_out_k_per_w: 10.0,
+            ambient_k: t,
+        };
+        let (mut min_sep, mut min_avg) = (f64::INFINITY, f64::INFINITY);
+        let mut time = 0.0;
+        let mut y = st.outputs(&s.x, &u);
+        while time < 2520.0 - 1e-9 && y.voltage_v < 4.4 {
+            s = st.step(&s, &u, 5.0).unwrap().0;
+            time += 5.0;
+            y = st.outputs(&s.x, &u);
+            min_sep = min_sep.min(y.anode_potential_separator_v);
+            min_avg = min_avg.min(y.anode_potential_v);
+        }
+        let pl_ref = meta["plating_loss_Ah_end"].as_f64().unwrap();
+        let sei_ref = meta["sei_loss_Ah_end"].as_f64().unwrap();
+        let sep_ref = meta["phi_n_sep_V_min"].as_f64().unwrap();
+        let avg_ref = meta["phi_n_xavg_V_min"].as_f64().unwrap();
+        println!(
+            "{case} {potential:?}: {time} s; plating {:.4} Ah (PyBaMM {pl_ref:.4}), SEI {:.3e} Ah (PyBaMM {sei_ref:.3e}), min φ⁻ sep {:.1} mV ({:.1}), x-avg {:.1} mV ({:.1})",
+            y.plating_loss_ah,
+            y.sei_loss_ah,
+            min_sep * 1e3,
+            sep_ref * 1e3,
+            min_avg * 1e3,
+            avg_ref * 1e3
+        );
+        plated.push(y.plating_loss_ah);
+        if potential != SidePotential::Distributed {
+            continue;
+        }
+        assert!(
+            (y.plating_loss_ah / pl_ref - 1.0).abs() <= 0.25,
+            "{case}: plating {} vs {pl_ref}",
+            y.plating_loss_ah
+        );
+        assert!(
+            (y.sei_loss_ah / sei_ref - 1.0).abs() <= 0.10,
+            "{case}: SEI {} vs {sei_ref}",
+            y.sei_loss_ah
+        );
+        assert!(
+            (min_sep - sep_ref).abs() < 10e-3,
+            "{case}: φ⁻ sep {min_sep} vs {sep_ref}"
+        );
+        assert!(
+            (min_avg - avg_ref).abs() < 10e-3,
+            "{case}: φ⁻ avg {min_avg} vs {avg_ref}"
+        );
+    }
+    // the rate is convex in the potential: the x-average plates least, the separator most
+    for c in plated.chunks(3) {
+        assert!(
+            c[0] < c[1] && c[1] < c[2],
+            "plating by potential setting {c:?}"
+        );
+    }
+}

@@ -356,6 +356,10 @@ pub struct ElectrolyteGrid {
     pub boundaries: [Vec<(usize, f64)>; 4],
 }
 
+/// A point of a quadrature across an electrode: (ξ = x/L, weight, c_e there as a sparse
+/// combination of electrolyte states).
+pub type Sample = (f64, f64, Vec<(usize, f64)>);
+
 impl ElectrolyteGrid {
     pub fn new(scheme: Scheme, regions: [RegionGeometry; 3]) -> Self {
         match scheme {
@@ -492,6 +496,35 @@ impl ElectrolyteGrid {
             inv_cap,
             averages,
             boundaries,
+        }
+    }
+
+    /// A quadrature of the negative electrode for quantities that vary across it (the side
+    /// reactions' local rates): (ξ = x/L⁻ in [0, 1], weight, c_e there as a combination of
+    /// states). The weights are those of `averages[0]` (the TUM scheme's node means including
+    /// both end nodes; finite volumes' cell centres), so the samples' mean of c_e is c̄_e⁻.
+    pub fn negative_samples(&self) -> Vec<Sample> {
+        let nn = self.region.iter().filter(|&&r| r == 0).count();
+        match self.scheme {
+            Scheme::Tum => {
+                // states 0..nn are the interior nodes 1..=nn of nn + 1 intervals
+                let intervals = nn + 1;
+                (0..=intervals)
+                    .map(|m| {
+                        let w = 1.0 / (intervals + 1) as f64;
+                        (m as f64 / intervals as f64, w, self.nodes[m].clone())
+                    })
+                    .collect()
+            }
+            Scheme::FiniteVolume => (0..nn)
+                .map(|j| {
+                    (
+                        (j as f64 + 0.5) / nn as f64,
+                        1.0 / nn as f64,
+                        vec![(j, 1.0)],
+                    )
+                })
+                .collect(),
         }
     }
 

@@ -5,15 +5,29 @@
 //! ∂f/∂x, ∂f/∂u, and the outputs y = g(x, u) with their gradients. Time integration lives in
 //! [`crate::integrate`]; one model serves the plant and the controllers' prediction.
 //!
-//! State layout: `[c_s⁻ (n⁻), c_s⁺ (n⁺), c_e (n_e), T_core, T_surface]`, concentrations in
-//! mol/m³, temperatures in K.
+//! The model is a set of submodels over one named state layout ([`StateLayout`]): each file
+//! holds one physical role and contributes its rows of f, its Jacobian entries and its outputs.
+//! - [`kinetics`]: OCPs, Butler–Volmer, film and electrolyte drops → U, φ⁻;
+//! - [`transport`]: solid diffusion in the two particles, electrolyte diffusion;
+//! - [`thermal`]: the two-node core/surface model and its heat source;
+//! - [`side_reactions`]: SEI growth and lithium plating on the negative particles;
+//! - [`outputs`]: y = g(x, u), the constrained outputs' gradients, the validity check.
 
 pub mod grid;
+mod kinetics;
+mod layout;
+mod outputs;
+pub mod side_reactions;
+mod thermal;
+mod transport;
+
+pub use layout::StateLayout;
 
 use crate::linalg::BandedLowRank;
-use crate::params::functions::{OfConcentration, PropertyAt};
+use crate::params::functions::PropertyAt;
 use crate::params::{CellParameters, CoefValue, VoltageForm};
 use grid::{ElectrolyteGrid, GridSpec, ParticleGrid, RegionGeometry};
+use kinetics::{clip_slope, OcpParts, Partials};
 use serde::{Deserialize, Serialize};
 
 /// How the surface temperature is determined.
@@ -89,6 +103,19 @@ pub struct Outputs {
     pub theta_surface_positive: f64,
     /// Lowest electrolyte concentration in mol/m³ (nodes and boundaries).
     pub min_electrolyte_mol_per_m3: f64,
+    /// φ⁻ at the negative electrode's separator interface in V vs Li/Li⁺, where it is lowest:
+    /// φ⁻ corrected by the SPMe's solid and electrolyte potential profiles (PyBaMM's
+    /// "Negative electrode surface potential difference at separator interface").
+    pub anode_potential_separator_v: f64,
+    /// Lithium lost to SEI since the initial SEI thickness L_sei,0, in A h (0 without SEI).
+    pub sei_loss_ah: f64,
+    /// Lithium lost to plating (plated + dead) in A h (0 without plating; PyBaMM's "Loss of
+    /// capacity to negative lithium plating").
+    pub plating_loss_ah: f64,
+    /// Reversibly plated lithium on the anode now, A h (it may strip back).
+    pub plated_lithium_ah: f64,
+    /// SEI thickness in m (its initial value without SEI growth).
+    pub sei_thickness_m: f64,
 }
 
 /// Temperatures the model's parameter fits are evaluated at, K: beyond them the Arrhenius fits
@@ -138,6 +165,10 @@ pub struct OutputGradients {
     /// ∂U/∂I, ∂φ⁻/∂I in V/A (R_out does not enter them directly).
     pub voltage_d_current: f64,
     pub anode_potential_d_current: f64,
+    /// ∂φ⁻_sep/∂x and ∂φ⁻_sep/∂I: the separator-interface potential (an alternative
+    /// plating constraint).
+    pub anode_potential_separator: Vec<f64>,
+    pub anode_potential_separator_d_current: f64,
 }
 
 /// Constants derived once from the parameter set.
@@ -168,6 +199,13 @@ struct Derived {
     r_in: f64,
     c_core: f64,
     c_surface: f64,
+    /// Negative electrode: surface area a⁻ in 1/m and volume L⁻ A in m³.
+    a_neg: f64,
+    volume_neg: f64,
+    /// The SPMe's potential profile across the negative electrode (research §1.4, PyBaMM's
+    /// composite SPMe): L⁻/(A σ⁻) in Ω m² / m² (0 for an ideal matrix) and L⁻/(A ε^brug) in 1/m.
+    solid_geom_neg: f64,
+    electrolyte_geom_neg: f64,
 }
 
 /// The SPMe + thermal model on one grid.
@@ -180,8 +218,11 @@ pub struct Model {
     electrolyte: ElectrolyteGrid,
     regions: [RegionGeometry; 3],
     d: Derived,
-    offsets: [usize; 3],
-    n: usize,
+    layout: StateLayout,
+    /// The side reactions' constants (None: no side reaction enabled).
+    side: Option<side_reactions::SideDerived>,
+    /// The SPMe's potential profile across the negative electrode.
+    profile: side_reactions::Profile,
 }
 
 /// Intermediate quantities at one (x, u), shared by the right-hand side, the Jacobian and the
@@ -213,49 +254,11 @@ pub struct Point {
     du_heat: [f64; 2],
     heat_w: f64,
     min_ce: f64,
-}
-
-/// An OCP's parts at a stoichiometry (clamped to [0, 1]): U_ref and dU_ref/dθ, the entropic
-/// coefficient ∂U/∂T and its θ-slope (zero without one), and the reference temperature.
-#[derive(Clone, Copy, Debug, Default)]
-struct OcpParts {
-    u: f64,
-    du: f64,
-    dudt: f64,
-    ddudt: f64,
-    t_ref: f64,
-}
-
-impl OcpParts {
-    /// U(θ, T) = U_ref(θ) + (T − T_ref) ∂U/∂T(θ) and its θ-slope.
-    fn at(&self, t: f64) -> (f64, f64) {
-        (
-            self.u + (t - self.t_ref) * self.dudt,
-            self.du + (t - self.t_ref) * self.ddudt,
-        )
-    }
-
-    /// The enthalpic potential U − T ∂U/∂T = U_ref − T_ref ∂U/∂T (independent of T) and its
-    /// θ-slope: I (U_cell − ΔU_H) is the irreversible plus the reversible heat (Bernardi 1985).
-    fn enthalpic(&self) -> (f64, f64) {
-        (
-            self.u - self.t_ref * self.dudt,
-            self.du - self.t_ref * self.ddudt,
-        )
-    }
-}
-
-/// A scalar output and its partials with respect to the reduced variables.
-#[derive(Clone, Copy, Debug, Default)]
-struct Partials {
-    value: f64,
-    css: [f64; 2],
-    k: [f64; 2],
-    ce_avg: [f64; 3],
-    ce_b: [f64; 4],
-    t: f64,
-    /// Direct dependence on I at fixed css (the css path is added in the chain rule).
-    i: f64,
+    /// Negative film resistance in Ω: R_f plus the SEI film, and its slope per m of SEI.
+    r_film_neg: f64,
+    r_film_neg_d_sei: f64,
+    /// SEI and plating rates (zero without them).
+    side: side_reactions::SidePoint,
 }
 
 impl Model {
@@ -368,6 +371,10 @@ impl Model {
             r_in,
             c_core,
             c_surface,
+            a_neg: a_n,
+            volume_neg: ln * area,
+            solid_geom_neg: neg.conductivity_s_per_m.map_or(0.0, |s| ln / (area * s)),
+            electrolyte_geom_neg: ln / (area * regions[0].efficiency()),
         };
         let particles = [
             ParticleGrid::new(
@@ -384,8 +391,21 @@ impl Model {
             ),
         ];
         let electrolyte = ElectrolyteGrid::new(grid_spec.scheme, regions);
-        let offsets = [0, particles[0].n, particles[0].n + particles[1].n];
-        let n = offsets[2] + electrolyte.n + 2;
+        let sr = &params.side_reactions.enabled;
+        let layout = StateLayout::new(
+            [particles[0].n, particles[1].n],
+            electrolyte.n,
+            sr.sei,
+            sr.plating,
+        );
+        let side = side_reactions::SideDerived::new(
+            &params,
+            d.a_neg,
+            d.volume_neg,
+            particles[0].src,
+            &layout,
+        );
+        let profile = side_reactions::Profile::new(&electrolyte);
         Ok(Self {
             params,
             grid_spec,
@@ -394,24 +414,37 @@ impl Model {
             electrolyte,
             regions,
             d,
-            offsets,
-            n,
+            layout,
+            side,
+            profile,
         })
     }
 
     /// Number of states.
     pub fn n_states(&self) -> usize {
-        self.n
+        self.layout.n
+    }
+
+    /// The state's named blocks.
+    pub fn layout(&self) -> &StateLayout {
+        &self.layout
     }
 
     /// Index of the core temperature in the state.
     pub fn core_index(&self) -> usize {
-        self.n - 2
+        self.layout.core
     }
 
     /// Index of the surface temperature in the state.
     pub fn surface_index(&self) -> usize {
-        self.n - 1
+        self.layout.surface
+    }
+
+    /// Rank of the Jacobian's low-rank part: one per particle (D_s(θ̄)), the temperature
+    /// column, the heat row, and one per side-reaction rate (its gradient feeds the negative
+    /// particle's surface row and the reaction's own state).
+    pub fn jacobian_rank(&self) -> usize {
+        4 + self.side.as_ref().map_or(0, |s| s.rank())
     }
 
     /// Usable capacity in A h (after capacity scaling and ageing).
@@ -420,7 +453,7 @@ impl Model {
     }
 
     fn block(&self, e: usize) -> std::ops::Range<usize> {
-        self.offsets[e]..self.offsets[e] + self.particles[e].n
+        self.layout.particles[e].clone()
     }
 
     /// Checks a state vector given from outside (a restored snapshot): its length, solid
@@ -428,11 +461,12 @@ impl Model {
     /// [`TEMPERATURE_RANGE_K`]. The error names the entry, its value and the range.
     pub fn check_state(&self, x: &[f64]) -> Result<(), crate::error::Invalid> {
         use crate::error::{in_range, num, Invalid};
-        if x.len() != self.n {
+        let n = self.layout.n;
+        if x.len() != n {
             return Err(Invalid::new(
                 "state x",
                 format!("length {}", x.len()),
-                format!("{} for this cell and grid", self.n),
+                format!("{n} for this cell and grid"),
             ));
         }
         for (e, name) in [(0, "negative particle"), (1, "positive particle")] {
@@ -458,8 +492,11 @@ impl Model {
                 ));
             }
         }
+        if let Some(s) = &self.side {
+            s.check_state(&self.layout, x)?;
+        }
         let t = TEMPERATURE_RANGE_K;
-        for (i, name) in [(self.n - 2, "core"), (self.n - 1, "surface")] {
+        for (i, name) in [(self.layout.core, "core"), (self.layout.surface, "surface")] {
             in_range(
                 &format!("state x[{i}] ({name} temperature, K)"),
                 x[i],
@@ -471,7 +508,7 @@ impl Model {
     }
 
     fn ce_range(&self) -> std::ops::Range<usize> {
-        self.offsets[2]..self.offsets[2] + self.electrolyte.n
+        self.layout.electrolyte.clone()
     }
 
     /// Uniform state at a given SOC (fraction) and temperature (K), electrolyte at rest
@@ -484,7 +521,7 @@ impl Model {
         crate::error::in_range("soc_start", soc, 0.0, 1.0)?;
         let t = TEMPERATURE_RANGE_K;
         crate::error::in_range("initial_temperature_k", temperature_k, *t.start(), *t.end())?;
-        let mut x = vec![0.0; self.n];
+        let mut x = vec![0.0; self.layout.n];
         let electrodes = [&self.params.negative, &self.params.positive];
         for e in 0..2 {
             let c = electrodes[e].stoichiometry_at_soc(soc) * self.d.cmax[e];
@@ -492,8 +529,11 @@ impl Model {
         }
         let ce0 = self.params.electrolyte.initial_concentration_mol_per_m3;
         x[self.ce_range()].iter_mut().for_each(|v| *v = ce0);
-        x[self.n - 2] = temperature_k;
-        x[self.n - 1] = temperature_k;
+        if let Some(s) = &self.side {
+            s.initial_state(&self.layout, &mut x);
+        }
+        x[self.layout.core] = temperature_k;
+        x[self.layout.surface] = temperature_k;
         Ok(x)
     }
 
@@ -501,11 +541,11 @@ impl Model {
     pub fn point(&self, x: &[f64], u: &Inputs) -> Point {
         let d = &self.d;
         let p = &self.params;
-        let t = x[self.n - 2];
+        let t = x[self.layout.core];
         let mut pt = Point {
             current_a: u.current_a,
             t_core: t,
-            t_surface: x[self.n - 1],
+            t_surface: x[self.layout.surface],
             ..Default::default()
         };
         let electrodes = [&p.negative, &p.positive];
@@ -534,6 +574,12 @@ impl Model {
             PropertyAt::Separable { arr, darr, .. } => (arr, darr),
             PropertyAt::Tables { .. } => (1.0, 0.0),
         };
+        pt.r_film_neg = d.r_film[0];
+        if let Some(s) = &self.side {
+            let (r, dr) = s.film_resistance_ohm(&self.layout, x);
+            pt.r_film_neg += r;
+            pt.r_film_neg_d_sei = dr;
+        }
         self.electrochemistry(&mut pt);
         // heat P = I (U − U_OCV): U_OCV at the bulk stoichiometry (TUM, paper eq. 4), or at the
         // surface (PyBaMM's heat: the concentration gradient's energy is not heat yet)
@@ -550,6 +596,9 @@ impl Model {
         pt.ocv_at_t = parts[1].at(t).0 - parts[0].at(t).0;
         pt.du_heat = [clip_slope(th_ocv[0], dun), clip_slope(th_ocv[1], dup)];
         pt.heat_w = u.current_a * (pt.v.value - pt.uocv);
+        if let Some(s) = &self.side {
+            pt.side = s.rates(self, x, &pt);
+        }
         pt
     }
 
@@ -566,173 +615,17 @@ impl Model {
         }
     }
 
-    /// The OCP of electrode e (0 negative, 1 positive) at θ, clamped to [0, 1].
-    fn ocp_parts(&self, e: usize, theta: f64) -> OcpParts {
-        let el = [&self.params.negative, &self.params.positive][e];
-        let th = theta.clamp(0.0, 1.0);
-        let (u, du) = el.ocp.eval(th);
-        match &el.entropic_change {
-            None => OcpParts {
-                u,
-                du,
-                ..Default::default()
-            },
-            Some(en) => {
-                let (dudt, ddudt) = en.dudt_v_per_k.eval(th);
-                OcpParts {
-                    u,
-                    du,
-                    dudt,
-                    ddudt,
-                    t_ref: en.reference_temperature_k,
-                }
-            }
-        }
-    }
-
-    /// Voltage and anode potential with partials (research §1.4 / §2.1; current > 0 charges).
-    fn electrochemistry(&self, pt: &mut Point) {
-        let d = &self.d;
-        let p = &self.params;
-        let t = pt.t_core;
-        let i = pt.current_a;
-        let rt = d.rt_af * t;
-        let mut v = Partials::default();
-        let mut phi = Partials::default();
-        // sign of each electrode in U = φ⁺ − φ⁻
-        let sign = [-1.0, 1.0];
-        for e in 0..2 {
-            let cmax = d.cmax[e];
-            let css = pt.css[e];
-            let theta = css / cmax;
-            let parts = self.ocp_parts(e, theta);
-            pt.ocp_surface[e] = parts;
-            let (uo, duo) = parts.at(t);
-            let duo = clip_slope(theta, duo);
-            let ce = pt.ce_avg[2 * e].max(1e-9);
-            // i0 = k ((c_max − c_ss) c_ss c_e)^0.5
-            let q = ((cmax - css) * css * ce).max(1e-30);
-            let sq = q.sqrt();
-            let k = pt.k[e].value;
-            let i0 = k * sq;
-            let di0_dcss = k / (2.0 * sq) * (cmax - 2.0 * css) * ce;
-            let di0_dce = k / (2.0 * sq) * (cmax - css) * css;
-            // η = (RT/αF) asinh(X/i0)
-            let xx = d.x_per_a[e] * i;
-            let z = xx / i0;
-            let sz = (1.0 + z * z).sqrt();
-            // asinh z = sign(z) ln(1 + |z| + z²/(1 + √(1 + z²))), reusing √(1 + z²) (std's
-            // asinh computes it again through hypot)
-            let eta = rt * (z.abs() + z * z / (1.0 + sz)).ln_1p().copysign(z);
-            let deta_di0 = -rt * z / (i0 * sz);
-            let deta_di = rt * d.x_per_a[e] / (i0 * sz);
-            // film: −η_sei⁻ = +R_f⁻ I/(a L A); the cathode film also raises the charge voltage
-            // (TUM writes + η_sei⁺ with η_sei⁺ = −R_f⁺ I/(…), zero for the VTC5A where R_f⁺ = 0)
-            let s = sign[e];
-            v.value += s * (uo + eta);
-            v.css[e] = s * (duo / cmax + deta_di0 * di0_dcss);
-            v.k[e] = s * deta_di0 * sq;
-            v.ce_avg[2 * e] = s * deta_di0 * di0_dce;
-            v.t += s * (eta / t + parts.dudt);
-            v.i += s * deta_di + d.r_film[e];
-            v.value += d.r_film[e] * i;
-            if e == 0 {
-                // φ⁻ = U_n(θ_ss) + η_n + F R_f j_n   (paper eq. 1)
-                phi.value = uo + eta - d.r_film[0] * i;
-                phi.css[0] = duo / cmax + deta_di0 * di0_dcss;
-                phi.k[0] = deta_di0 * sq;
-                phi.ce_avg[0] = deta_di0 * di0_dce;
-                phi.t = eta / t + parts.dudt;
-                phi.i = deta_di - d.r_film[0];
-            }
-        }
-        // electrolyte ohmic drop: I Σ geom_k/κ_k(c̄_k, T)
-        let kap = p.electrolyte.conductivity.at(t, d.r);
-        let mut res = 0.0;
-        for k in 0..3 {
-            let c = pt.ce_avg[k].max(1e-9);
-            let (kv, dk) = kap.eval(c);
-            let kv = kv.max(1e-12);
-            let dkt = match kap.separable_log_slope() {
-                Some(s) => s * kv,
-                None => kap.dt().eval(c).0,
-            };
-            let term = d.cond_geom[k] / kv;
-            res += term;
-            v.ce_avg[k] += -i * term * dk / kv;
-            v.t += -i * term * dkt / kv;
-        }
-        v.value += (res + d.r_solid) * i;
-        v.i += res + d.r_solid;
-        // concentration overpotential (2RT/F)(1 − t⁺) Σ tf_k Δ ln c_e: across the whole cell
-        // (collector to collector, TUM) or between the electrode averages (PyBaMM's SPMe)
-        let tf = &p.electrolyte.thermodynamic_factor;
-        let pref = 2.0 * d.r * t / d.f * d.one_minus_t;
-        let mut pol = 0.0;
-        match p.voltage_form {
-            VoltageForm::Tum => {
-                let lc: [f64; 4] = std::array::from_fn(|b| pt.ce_b[b].max(1e-9).ln());
-                for k in 0..3 {
-                    let (f, df) = tf.eval(pt.ce_avg[k].max(1e-9));
-                    let dl = lc[k + 1] - lc[k];
-                    pol += f * dl;
-                    v.ce_avg[k] += pref * df * dl;
-                    v.ce_b[k + 1] += pref * f / pt.ce_b[k + 1].max(1e-9);
-                    v.ce_b[k] -= pref * f / pt.ce_b[k].max(1e-9);
-                }
-            }
-            VoltageForm::Pybamm => {
-                let (cn, cp) = (pt.ce_avg[0].max(1e-9), pt.ce_avg[2].max(1e-9));
-                let (fnn, dfn) = tf.eval(cn);
-                let (fp, dfp) = tf.eval(cp);
-                let fm = 0.5 * (fnn + fp);
-                let dl = cp.ln() - cn.ln();
-                pol = fm * dl;
-                v.ce_avg[0] += pref * (0.5 * dfn * dl - fm / cn);
-                v.ce_avg[2] += pref * (0.5 * dfp * dl + fm / cp);
-            }
-        }
-        v.value += pref * pol;
-        v.t += pref * pol / t;
-        pt.v = v;
-        pt.phi = phi;
-    }
-
-    /// Right-hand side dx/dt = f(x, u) given the precomputed point.
+    /// Right-hand side dx/dt = f(x, u) given the precomputed point: each submodel fills its
+    /// rows (the side reactions also take their share of the negative particle's flux).
     pub fn rhs(&self, x: &[f64], u: &Inputs, ramp: &Ramp, pt: &Point, out: &mut [f64]) {
-        let d = &self.d;
-        for e in 0..2 {
-            let g = &self.particles[e];
-            let r = self.block(e);
-            g.apply(&x[r.clone()], &mut out[r.clone()]);
-            let ds = pt.d_s[e].value;
-            out[r.clone()].iter_mut().for_each(|v| *v *= ds);
-            out[r.end - 1] += g.src * pt.j[e];
+        self.transport_rhs(x, u, pt, out);
+        if let Some(s) = &self.side {
+            s.rhs(self, x, pt, out);
         }
-        let r = self.ce_range();
-        let de = self.de_at(pt);
-        self.electrolyte
-            .transport(&x[r.clone()], &de, &mut out[r.clone()]);
-        for (o, reg) in out[r.clone()].iter_mut().zip(&self.electrolyte.region) {
-            *o += d.ce_src_per_a[*reg as usize] * u.current_a;
-        }
-        let (tc, ts) = (pt.t_core, pt.t_surface);
-        if self.thermal_mode == ThermalMode::Isothermal {
-            out[self.n - 2] = 0.0;
-            out[self.n - 1] = 0.0;
-            return;
-        }
-        out[self.n - 2] = ((ts - tc) / d.r_in + pt.heat_w) / d.c_core;
-        out[self.n - 1] = match self.thermal_mode {
-            ThermalMode::Isothermal => 0.0,
-            ThermalMode::TwoNode => {
-                ((u.ambient_k - ts) / u.r_out_k_per_w - (ts - tc) / d.r_in) / d.c_surface
-            }
-            ThermalMode::MeasuredSurface => ramp.surface_k_per_s,
-        };
+        self.thermal_rhs(u, ramp, pt, out);
     }
 
-    /// Exact Jacobians ∂f/∂x (structured) and ∂f/∂u = [∂f/∂I, ∂f/∂R_out].
+    /// Exact Jacobians ∂f/∂x (structured: band + low rank) and ∂f/∂u = [∂f/∂I, ∂f/∂R_out].
     pub fn jacobian(
         &self,
         x: &[f64],
@@ -741,265 +634,49 @@ impl Model {
         jac: &mut BandedLowRank,
         fu: &mut [Vec<f64>; 2],
     ) {
-        let d = &self.d;
-        let n = self.n;
-        let ic = n - 2;
-        let is = n - 1;
-        if jac.n != n || jac.low_rank.len() != 4 {
-            *jac = BandedLowRank::zeros(n, 4);
+        let n = self.layout.n;
+        let rank = self.jacobian_rank();
+        if jac.n != n || jac.low_rank.len() != rank {
+            *jac = BandedLowRank::zeros(n, rank);
         } else {
             jac.clear();
         }
-        // particle, particle, electrolyte and thermal blocks are not coupled in the band; the
-        // low-rank terms' supports: each particle's rank-1 term in its block, the temperature
-        // column (every state's Arrhenius factors) and the heat row (from every state)
-        if jac.blocks.len() != 5 {
-            jac.blocks = vec![0, self.offsets[1], self.offsets[2], ic, n];
-            let (b0, b1) = (self.block(0), self.block(1));
-            jac.supports = vec![
-                Some([(b0.start, b0.end), (b0.start, b0.end)]),
-                Some([(b1.start, b1.end), (b1.start, b1.end)]),
-                Some([(0, ic), (ic, ic + 1)]),
-                Some([(ic, ic + 1), (0, ic)]),
-            ];
+        if jac.blocks.len() <= 1 || jac.blocks != self.layout.band_blocks() {
+            jac.blocks = self.layout.band_blocks();
+            jac.supports = self.low_rank_supports();
         }
         for f in fu.iter_mut() {
             f.clear();
             f.resize(n, 0.0);
         }
-        // particles: D_s L (band), rank-1 through D_s(θ̄), column through D_s(T); L c is
-        // computed into the temperature column itself (no scratch allocation on this hot path)
-        for e in 0..2 {
-            let g = &self.particles[e];
-            let r = self.block(e);
-            let ds = pt.d_s[e];
-            for (k, row) in r.clone().enumerate() {
-                if k > 0 {
-                    jac.add(row, row - 1, ds.value * g.lower[k]);
-                }
-                jac.add(row, row, ds.value * g.diag[k]);
-                if k + 1 < g.n {
-                    jac.add(row, row + 1, ds.value * g.upper[k]);
-                }
-            }
-            g.apply(&x[r.clone()], &mut jac.low_rank[2].0[r.clone()]);
-            for (k, row) in r.clone().enumerate() {
-                let lc = jac.low_rank[2].0[row];
-                jac.low_rank[e].0[row] = lc * ds.d_theta / d.cmax[e];
-                jac.low_rank[e].1[row] = g.bulk_kin[k];
-                jac.low_rank[2].0[row] = lc * ds.d_temperature;
-            }
-            fu[0][r.end - 1] = g.src * d.j_per_a[e];
+        self.transport_jacobian(x, pt, jac, fu);
+        if let Some(s) = &self.side {
+            s.jacobian(self, x, pt, jac, fu);
         }
-        // electrolyte: band, and the transport's ∂/∂T into the column (the transport times
-        // d ln arr/dT for a separable D_e)
-        let r = self.ce_range();
-        let de = self.de_at(pt);
-        let (band, column) = (&mut jac.band, &mut jac.low_rank[2].0);
-        let column = &mut column[r.clone()];
-        self.electrolyte
-            .add_jacobian(&x[r.clone()], &de, band, r.start, column);
-        match de.separable_log_slope() {
-            Some(s) => column.iter_mut().for_each(|c| *c *= s),
-            None => self.electrolyte.transport(&x[r.clone()], &de.dt(), column),
-        }
-        for (k, row) in r.clone().enumerate() {
-            fu[0][row] = d.ce_src_per_a[self.electrolyte.region[k] as usize];
-        }
-        jac.low_rank[2].1[ic] = 1.0;
-        if self.thermal_mode == ThermalMode::Isothermal {
-            // the temperatures are held: no heat row, no thermal entries
-            return;
-        }
-        // heat row: ∂/∂x [I (U − U_H)]/C_c, assembled in the row itself (cleared above)
-        let i = pt.current_a;
-        jac.low_rank[3].0[ic] = 1.0;
-        let v = &mut jac.low_rank[3].1;
-        let d_current = self.add_gradient(pt, Grad::Voltage, 1.0, v)
-            + self.add_gradient(pt, Grad::HeatOcv, -1.0, v);
-        let dp_dt = i * v[ic];
-        v[ic] = 0.0;
-        v.iter_mut().for_each(|g| *g *= i / d.c_core);
-        jac.add(ic, ic, (-1.0 / d.r_in + dp_dt) / d.c_core);
-        jac.add(ic, is, 1.0 / (d.r_in * d.c_core));
-        fu[0][ic] = (pt.v.value - pt.uocv + i * d_current) / d.c_core;
-        if self.thermal_mode == ThermalMode::TwoNode {
-            jac.add(is, ic, 1.0 / (d.r_in * d.c_surface));
-            jac.add(
-                is,
-                is,
-                (-1.0 / u.r_out_k_per_w - 1.0 / d.r_in) / d.c_surface,
-            );
-            fu[1][is] =
-                -(u.ambient_k - pt.t_surface) / (u.r_out_k_per_w * u.r_out_k_per_w) / d.c_surface;
-        }
+        self.thermal_jacobian(u, pt, jac, fu);
     }
 
-    /// Adds `scale` × the gradient of one output w.r.t. the full state into `out` and returns
-    /// `scale` × its derivative w.r.t. I. Written into the caller's vector, so the Jacobian's
-    /// heat row is assembled in place (no allocation on the plant's hot path).
-    fn add_gradient(&self, pt: &Point, which: Grad, scale: f64, out: &mut [f64]) -> f64 {
-        let d = &self.d;
-        let ic = self.n - 2;
-        let part = match which {
-            Grad::Voltage => Some(&pt.v),
-            Grad::AnodePotential => Some(&pt.phi),
-            Grad::HeatOcv => None,
-        };
-        let mut d_current = 0.0;
-        for e in 0..2 {
-            let grid = &self.particles[e];
-            let r = self.block(e);
-            let ds = pt.d_s[e];
-            let kk = pt.k[e];
-            // css = lin(c) + surf_j j / D(θ̄, T)
-            let dcss_dd = -grid.surf_j * pt.j[e] / (ds.value * ds.value);
-            let dcss_dth = dcss_dd * ds.d_theta;
-            let dcss_dt = dcss_dd * ds.d_temperature;
-            let dcss_di = grid.surf_j * d.j_per_a[e] / ds.value;
-            match part {
-                Some(part) => {
-                    let a = scale * part.css[e];
-                    let b = (a * dcss_dth + scale * part.k[e] * kk.d_theta) / d.cmax[e];
-                    for (k, row) in r.clone().enumerate() {
-                        out[row] += b * grid.bulk_kin[k];
-                    }
-                    out[r.end - 2] += a * grid.surf[0];
-                    out[r.end - 1] += a * grid.surf[1];
-                    out[ic] += a * dcss_dt + scale * part.k[e] * kk.d_temperature;
-                    d_current += a * dcss_di;
-                }
-                None => {
-                    // U_H(heat bulk): θ_h = (bulk_heat·c + ss css)/cmax, sign −/+ for n/p;
-                    // weights: bulk (+ c_ss in the TUM trapezoid) or c_ss (PyBaMM form)
-                    let sgn = if e == 0 { -1.0 } else { 1.0 };
-                    let du = scale * sgn * pt.du_heat[e] / d.cmax[e];
-                    let (ocv_coef, ocv_css) = match self.params.voltage_form {
-                        VoltageForm::Tum => (du, du * grid.bulk_heat_ss),
-                        VoltageForm::Pybamm => (0.0, du),
-                    };
-                    let b = ocv_css * dcss_dth / d.cmax[e];
-                    for (k, row) in r.clone().enumerate() {
-                        out[row] += ocv_coef * grid.bulk_heat[k] + b * grid.bulk_kin[k];
-                    }
-                    out[r.end - 2] += ocv_css * grid.surf[0];
-                    out[r.end - 1] += ocv_css * grid.surf[1];
-                    out[ic] += ocv_css * dcss_dt;
-                    d_current += ocv_css * dcss_di;
-                }
-            }
+    /// Supports of the low-rank terms: each particle's rank-1 term in its block, the
+    /// temperature column (every state's Arrhenius factors) and the heat row (from every
+    /// state), then the side reactions' terms.
+    fn low_rank_supports(&self) -> Vec<Option<[(usize, usize); 2]>> {
+        let (b0, b1) = (self.block(0), self.block(1));
+        let ic = self.layout.core;
+        let mut s = vec![
+            Some([(b0.start, b0.end), (b0.start, b0.end)]),
+            Some([(b1.start, b1.end), (b1.start, b1.end)]),
+            Some([(0, ic), (ic, ic + 1)]),
+            Some([(ic, ic + 1), (0, ic)]),
+        ];
+        if let Some(side) = &self.side {
+            s.extend(side.supports(&self.layout));
         }
-        let Some(part) = part else {
-            return d_current;
-        };
-        let r = self.ce_range();
-        for k in 0..3 {
-            if part.ce_avg[k] != 0.0 {
-                for (j, w) in self.electrolyte.averages[k].iter().enumerate() {
-                    out[r.start + j] += scale * part.ce_avg[k] * w;
-                }
-            }
-        }
-        for b in 0..4 {
-            if part.ce_b[b] != 0.0 {
-                for &(j, w) in &self.electrolyte.boundaries[b] {
-                    out[r.start + j] += scale * part.ce_b[b] * w;
-                }
-            }
-        }
-        out[ic] += scale * part.t;
-        d_current + scale * part.i
-    }
-
-    /// Outputs at (x, u).
-    pub fn outputs(&self, _x: &[f64], pt: &Point) -> Outputs {
-        let d = &self.d;
-        let soc = (pt.theta_heat[0] - d.theta0[0]) / (d.theta100[0] - d.theta0[0]);
-        Outputs {
-            voltage_v: pt.v.value,
-            anode_potential_v: pt.phi.value,
-            core_temperature_k: pt.t_core,
-            surface_temperature_k: pt.t_surface,
-            soc,
-            heat_w: pt.heat_w,
-            ocv_v: pt.ocv_at_t,
-            theta_surface_negative: pt.css[0] / d.cmax[0],
-            theta_surface_positive: pt.css[1] / d.cmax[1],
-            min_electrolyte_mol_per_m3: pt.min_ce,
-        }
-    }
-
-    /// Gradients of U and φ⁻ w.r.t. x and I at (x, u).
-    pub fn output_gradients(&self, _x: &[f64], pt: &Point) -> OutputGradients {
-        let (mut voltage, mut anode_potential) = (vec![0.0; self.n], vec![0.0; self.n]);
-        let voltage_d_current = self.add_gradient(pt, Grad::Voltage, 1.0, &mut voltage);
-        let anode_potential_d_current =
-            self.add_gradient(pt, Grad::AnodePotential, 1.0, &mut anode_potential);
-        OutputGradients {
-            voltage,
-            anode_potential,
-            voltage_d_current,
-            anode_potential_d_current,
-        }
-    }
-
-    /// Checks that the model can continue from this point (stopping events).
-    pub fn check(&self, pt: &Point) -> Result<(), ModelError> {
-        for (e, name) in [(0, "negative"), (1, "positive")] {
-            let th = pt.css[e] / self.d.cmax[e];
-            if !th.is_finite() {
-                return Err(ModelError::Solver(format!(
-                    "{name} surface stoichiometry is not a number (the solver diverged)"
-                )));
-            }
-            if !(th > 0.0 && th < 1.0) {
-                return Err(ModelError::StoichiometryOutOfRange {
-                    electrode: name,
-                    value: th,
-                });
-            }
-        }
-        if !(pt.min_ce > 0.0) {
-            return Err(ModelError::ElectrolyteDepleted { value: pt.min_ce });
-        }
-        for t in [pt.t_core, pt.t_surface] {
-            if !TEMPERATURE_RANGE_K.contains(&t) {
-                return Err(ModelError::TemperatureOutOfRange { value: t });
-            }
-        }
-        if !pt.v.value.is_finite() || !pt.phi.value.is_finite() {
-            return Err(ModelError::Solver("non-finite output".into()));
-        }
-        let high = self.params.limits.max_voltage_v + VOLTAGE_MARGIN_V;
-        let low = (self.params.limits.min_voltage_v - VOLTAGE_MARGIN_V).max(0.0);
-        if !(pt.v.value >= low && pt.v.value <= high) {
-            return Err(ModelError::VoltageOutOfRange {
-                value: pt.v.value,
-                low,
-                high,
-            });
-        }
-        Ok(())
-    }
-
-    /// Cyclable lithium in the two solid phases in mol (heat-bulk weights: exact for finite
-    /// volumes, the TUM trapezoid otherwise).
-    pub fn solid_lithium_mol(&self, x: &[f64], u: &Inputs) -> f64 {
-        let pt = self.point(x, u);
-        (0..2)
-            .map(|e| pt.theta_heat[e] * self.d.cmax[e] * self.d.solid_volume[e])
-            .sum()
-    }
-
-    /// Salt in the electrolyte per plate area in mol/m².
-    pub fn electrolyte_salt_mol_per_m2(&self, x: &[f64]) -> f64 {
-        let w = self.electrolyte.inventory_weights(&self.regions);
-        ParticleGrid::dot(&w, &x[self.ce_range()])
+        s
     }
 
     /// Per-state absolute tolerance scale (concentrations vs temperatures).
     pub fn state_scale(&self) -> Vec<f64> {
-        let mut s = vec![0.0; self.n];
+        let mut s = vec![0.0; self.layout.n];
         for e in 0..2 {
             s[self.block(e)]
                 .iter_mut()
@@ -1007,26 +684,12 @@ impl Model {
         }
         let ce0 = self.params.electrolyte.initial_concentration_mol_per_m3;
         s[self.ce_range()].iter_mut().for_each(|v| *v = ce0);
-        s[self.n - 2] = 300.0;
-        s[self.n - 1] = 300.0;
+        if let Some(side) = &self.side {
+            side.state_scale(&self.layout, &mut s);
+        }
+        s[self.layout.core] = 300.0;
+        s[self.layout.surface] = 300.0;
         s
-    }
-}
-
-/// The outputs [`Model::add_gradient`] differentiates: U, φ⁻, and the heat's U_H.
-#[derive(Clone, Copy)]
-enum Grad {
-    Voltage,
-    AnodePotential,
-    HeatOcv,
-}
-
-/// The OCPs clip θ to [0, 1]; the slope is zero outside.
-fn clip_slope(theta: f64, slope: f64) -> f64 {
-    if (0.0..=1.0).contains(&theta) {
-        slope
-    } else {
-        0.0
     }
 }
 

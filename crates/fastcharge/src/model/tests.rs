@@ -165,7 +165,7 @@ fn check_jacobian(model: &Model, x: &[f64], u: &Inputs, label: &str) {
     let (model, x, u) = (model, x.to_vec(), *u);
     let n = model.n_states();
     let pt = model.point(&x, &u);
-    let mut jac = BandedLowRank::zeros(n, 4);
+    let mut jac = BandedLowRank::zeros(n, model.jacobian_rank());
     let mut fu = [vec![], vec![]];
     model.jacobian(&x, &u, &pt, &mut jac, &mut fu);
     let dense = jac.to_dense();
@@ -307,7 +307,7 @@ fn pybamm_form_gradients_match_finite_differences() {
                 g.voltage[j]
             );
         }
-        let mut jac = BandedLowRank::zeros(model.n_states(), 4);
+        let mut jac = BandedLowRank::zeros(model.n_states(), model.jacobian_rank());
         let mut fu = [vec![], vec![]];
         model.jacobian(&x, &u, &pt, &mut jac, &mut fu);
         let dense = jac.to_dense();
@@ -335,4 +335,169 @@ fn pybamm_form_gradients_match_finite_differences() {
             }
         }
     }
+}
+
+/// A set with side reactions as asked, and a charged state in which every side term is
+/// nonzero: plated and dead lithium present, the SEI grown beyond its initial thickness.
+fn side_state(
+    sei: Option<crate::params::SeiModel>,
+    plating: Option<crate::params::PlatingModel>,
+    potential: crate::params::SidePotential,
+    grid: GridSpec,
+    form: crate::params::VoltageForm,
+) -> (Model, Vec<f64>, Inputs) {
+    let mut p = CellParameters::vtc5a();
+    p.voltage_form = form;
+    p.negative.conductivity_s_per_m = Some(100.0);
+    let sr = &mut p.side_reactions;
+    sr.enabled = crate::params::SideReactionSet {
+        sei: sei.is_some(),
+        plating: plating.is_some(),
+    };
+    sr.potential = potential;
+    if let Some(m) = sei {
+        sr.sei.model = m;
+    }
+    if let Some(m) = plating {
+        sr.plating.model = m;
+        // an Arrhenius plating rate, so its T-slope is tested too
+        sr.plating.activation_energy_j_per_mol = 20e3;
+    }
+    let (model, mut x, u) = charged_state_with(p, grid, ThermalMode::TwoNode);
+    let l = model.layout().clone();
+    if let Some(k) = l.sei {
+        x[k] *= 1.2;
+    }
+    if let Some(k) = l.plating {
+        x[k] = 50.0;
+        x[k + 1] = 5.0;
+    }
+    (model, x, u)
+}
+
+#[test]
+fn side_reaction_jacobians_match_finite_differences() {
+    use crate::params::{PlatingModel as P, SeiModel as S, SidePotential as Z, VoltageForm as F};
+    let seis = [
+        S::SolventDiffusionLimited,
+        S::ReactionLimited,
+        S::EcReactionLimited,
+    ];
+    let platings = [P::PartiallyReversible, P::Reversible, P::Irreversible];
+    let mut k = 0;
+    for grid in grids() {
+        for potential in [Z::XAverage, Z::Distributed, Z::Separator] {
+            for form in [F::Tum, F::Pybamm] {
+                let (sei, plating) = (seis[k % 3], platings[(k / 3) % 3]);
+                k += 1;
+                for (s, p) in [
+                    (Some(sei), Some(plating)),
+                    (Some(sei), None),
+                    (None, Some(plating)),
+                ] {
+                    let (model, x, u) = side_state(s, p, potential, grid, form);
+                    let label = format!("{:?} {potential:?} {form:?} {s:?} {p:?}", grid.scheme);
+                    let pt = model.point(&x, &u);
+                    if p.is_some() {
+                        assert!(pt.side.plating_a_per_m2 != 0.0, "{label}");
+                    }
+                    if s.is_some() {
+                        assert!(pt.side.sei_a_per_m2 < 0.0, "{label}");
+                    }
+                    check_jacobian(&model, &x, &u, &label);
+                }
+            }
+        }
+    }
+}
+
+/// φ⁻ at the separator: below the x-average on charge, equal at rest with a uniform
+/// electrolyte, and its gradient exact (it is offered to the controllers as a constraint).
+#[test]
+fn separator_potential_and_its_gradient() {
+    use crate::params::{SidePotential as Z, VoltageForm as F};
+    for grid in grids() {
+        for form in [F::Tum, F::Pybamm] {
+            let (model, x, u) = side_state(None, None, Z::Distributed, grid, form);
+            let pt = model.point(&x, &u);
+            let y = model.outputs(&x, &pt);
+            assert!(
+                y.anode_potential_separator_v < y.anode_potential_v - 1e-3,
+                "{form:?}: {} vs {}",
+                y.anode_potential_separator_v,
+                y.anode_potential_v
+            );
+            let x0 = model.initial_state(0.5, 298.15).unwrap();
+            let rest = Inputs {
+                current_a: 0.0,
+                ..u
+            };
+            let p0 = model.point(&x0, &rest);
+            let y0 = model.outputs(&x0, &p0);
+            assert!((y0.anode_potential_separator_v - y0.anode_potential_v).abs() < 1e-12);
+            let g = model.output_gradients(&x, &pt);
+            let scale = model.state_scale();
+            let sep = |x: &[f64], u: &Inputs| {
+                let p = model.point(x, u);
+                model.outputs(x, &p).anode_potential_separator_v
+            };
+            for j in 0..model.n_states() {
+                let h = 1e-4 * scale[j];
+                let at = |d: f64| {
+                    let mut xd = x.clone();
+                    xd[j] += d;
+                    sep(&xd, &u)
+                };
+                let fd = (8.0 * (at(h) - at(-h)) - (at(2.0 * h) - at(-2.0 * h))) / (12.0 * h);
+                let gj = g.anode_potential_separator[j];
+                assert!(
+                    (fd - gj).abs() <= 1e-5 * (fd.abs() + gj.abs()) + 1e-11 / h,
+                    "{form:?} dphi_sep/dx[{j}] {gj} vs {fd}"
+                );
+            }
+            let h = 1e-5;
+            let fd = (sep(&x, &u.nudged(0, h)) - sep(&x, &u.nudged(0, -h))) / (2.0 * h);
+            assert!((fd - g.anode_potential_separator_d_current).abs() < 1e-6);
+        }
+    }
+}
+
+/// Cyclable lithium (both particles, exact finite-volume inventory) plus the lithium lost to
+/// SEI and plating stays constant through a cold fast charge that plates.
+#[test]
+fn lithium_is_conserved_with_side_reactions() {
+    use crate::params::SideReactionSet;
+    let mut p = CellParameters::vtc5a();
+    p.side_reactions.enabled = SideReactionSet::ALL;
+    let model = Model::new(
+        p,
+        GridSpec::finite_volume(12, 4, 3, 5),
+        ThermalMode::TwoNode,
+    )
+    .unwrap();
+    let mut st = Stepper::new(model.clone());
+    let mut s = st.initial_state(0.2, 273.15).unwrap();
+    let u = Inputs {
+        current_a: 12.0,
+        r_out_k_per_w: 6.0,
+        ambient_k: 273.15,
+    };
+    let total = |x: &[f64]| {
+        let y = model.outputs(x, &model.point(x, &u));
+        let f = model.params.constants.faraday_c_per_mol;
+        model.solid_lithium_mol(x, &u) + (y.sei_loss_ah + y.plating_loss_ah) * 3600.0 / f
+    };
+    let n0 = total(&s.x);
+    let mut lost = 0.0;
+    for _ in 0..400 {
+        s = st.step(&s, &u, 1.0).unwrap().0;
+        let y = st.outputs(&s.x, &u);
+        lost = y.sei_loss_ah + y.plating_loss_ah;
+    }
+    assert!(lost > 1e-4, "the cold charge should plate: lost {lost} Ah");
+    let n1 = total(&s.x);
+    assert!(
+        ((n1 - n0) / n0).abs() < 1e-10,
+        "lithium {n0} → {n1} mol (lost {lost} Ah)"
+    );
 }

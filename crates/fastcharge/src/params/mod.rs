@@ -5,6 +5,7 @@
 
 pub mod functions;
 pub mod pybamm;
+pub mod side_reactions;
 mod vtc5a;
 
 use serde::{Deserialize, Serialize};
@@ -13,6 +14,9 @@ use std::path::Path;
 pub use functions::{
     ArrheniusFunction, CoefValue, ConcentrationFunction, StoichFunction, StoichVariable,
     TemperatureTables,
+};
+pub use side_reactions::{
+    Plating, PlatingModel, Sei, SeiFilm, SeiModel, SidePotential, SideReactionSet, SideReactions,
 };
 
 use functions::in_range;
@@ -279,6 +283,10 @@ pub struct CellParameters {
     /// SPMe voltage formulation (default `tum`).
     #[serde(default, skip_serializing_if = "is_tum")]
     pub voltage_form: VoltageForm,
+    /// SEI growth and lithium plating (off by default; O'Kane 2022's kinetics when a set
+    /// does not give its own).
+    #[serde(default)]
+    pub side_reactions: SideReactions,
 }
 
 fn is_tum(v: &VoltageForm) -> bool {
@@ -485,6 +493,7 @@ impl CellParameters {
             l.min_voltage_v,
             6.0,
         )?;
+        self.side_reactions.check()?;
         self.check_derived()
     }
 

@@ -109,6 +109,103 @@ fn pybamm_key_of(message: &str) -> Option<String> {
     Some(key)
 }
 
+/// The side-reaction kinetics of a set that has them (OKane2022 and its relatives), off as
+/// the set's default, with the SEI film counted whole (PyBaMM's "SEI film resistance": its
+/// other SPMe parts have no film). Functions are accepted only in the forms the model
+/// implements (named by PyBaMM's function name); a set without them gets O'Kane 2022's values.
+fn side_reactions(s: &Set, name: &str) -> Result<super::SideReactions, String> {
+    let mut sr = super::SideReactions::okane2022();
+    sr.sei.film = super::SeiFilm::Thickness;
+    if s.p.get("SEI solvent diffusivity [m2.s-1]").is_none()
+        && s.p
+            .get("Lithium plating kinetic rate constant [m.s-1]")
+            .is_none()
+    {
+        sr.source = format!("{} (the set has none)", sr.source);
+        return Ok(sr);
+    }
+    let e = &mut sr.sei;
+    e.initial_thickness_m = s.num_or("Initial SEI thickness [m]", e.initial_thickness_m)?;
+    e.partial_molar_volume_m3_per_mol = s.num_or(
+        "SEI partial molar volume [m3.mol-1]",
+        e.partial_molar_volume_m3_per_mol,
+    )?;
+    e.lithium_per_sei = s.num_or("Ratio of lithium moles to SEI moles", e.lithium_per_sei)?;
+    e.resistivity_ohm_m = s.num_or("SEI resistivity [Ohm.m]", e.resistivity_ohm_m)?;
+    e.activation_energy_j_per_mol = s.num_or(
+        "SEI growth activation energy [J.mol-1]",
+        e.activation_energy_j_per_mol,
+    )?;
+    e.reference_temperature_k = s.num_or("Reference temperature [K]", e.reference_temperature_k)?;
+    e.solvent_diffusivity_m2_per_s = s.num_or(
+        "SEI solvent diffusivity [m2.s-1]",
+        e.solvent_diffusivity_m2_per_s,
+    )?;
+    e.solvent_concentration_mol_per_m3 = s.num_or(
+        "Bulk solvent concentration [mol.m-3]",
+        e.solvent_concentration_mol_per_m3,
+    )?;
+    e.exchange_current_density_a_per_m2 = s.num_or(
+        "SEI reaction exchange current density [A.m-2]",
+        e.exchange_current_density_a_per_m2,
+    )?;
+    e.open_circuit_potential_v =
+        s.num_or("SEI open-circuit potential [V]", e.open_circuit_potential_v)?;
+    e.ec_rate_constant_m_per_s = s.num_or(
+        "SEI kinetic rate constant [m.s-1]",
+        e.ec_rate_constant_m_per_s,
+    )?;
+    e.ec_diffusivity_m2_per_s = s.num_or("EC diffusivity [m2.s-1]", e.ec_diffusivity_m2_per_s)?;
+    e.ec_concentration_mol_per_m3 = s.num_or(
+        "EC initial concentration in electrolyte [mol.m-3]",
+        e.ec_concentration_mol_per_m3,
+    )?;
+    let p = &mut sr.plating;
+    p.rate_constant_m_per_s = s.num_or(
+        "Lithium plating kinetic rate constant [m.s-1]",
+        p.rate_constant_m_per_s,
+    )?;
+    p.transfer_coefficient = s.num_or(
+        "Lithium plating transfer coefficient",
+        p.transfer_coefficient,
+    )?;
+    p.dead_lithium_decay_constant_per_s = s.num_or(
+        "Dead lithium decay constant [s-1]",
+        p.dead_lithium_decay_constant_per_s,
+    )?;
+    p.initial_plated_concentration_mol_per_m3 = s.num_or(
+        "Initial plated lithium concentration [mol.m-3]",
+        p.initial_plated_concentration_mol_per_m3,
+    )?;
+    p.reference_temperature_k = e.reference_temperature_k;
+    for (k, forms) in [
+        (
+            "Exchange-current density for plating [A.m-2]",
+            &["plating_exchange_current_density_OKane2020"][..],
+        ),
+        (
+            "Exchange-current density for stripping [A.m-2]",
+            &["stripping_exchange_current_density_OKane2020"][..],
+        ),
+        (
+            "Dead lithium decay rate [s-1]",
+            &["SEI_limited_dead_lithium_OKane2022"][..],
+        ),
+    ] {
+        if let Some(v) = s.p.get(k) {
+            let name = v.get("name").and_then(|n| n.as_str()).unwrap_or("");
+            if !forms.contains(&name) {
+                return Err(format!(
+                    "PyBaMM parameter {k:?}: the function {name:?} is not a form the model implements (allowed: {})",
+                    forms.join(", ")
+                ));
+            }
+        }
+    }
+    sr.source = format!("{name} (PyBaMM export): SEI and plating kinetics mapped, off by default");
+    Ok(sr)
+}
+
 /// Loads a PyBaMM export file.
 pub fn load_pybamm(path: &Path) -> Result<CellParameters, ParameterError> {
     let text = crate::error::read_input_file(path).map_err(|e| ParameterError::Io {
@@ -672,6 +769,7 @@ fn map(v: &Value) -> Result<CellParameters, String> {
         ageing: Ageing { capacity_fraction: 1.0, film_resistance_multiplier: 1.0 },
         limits: Limits { max_voltage_v: s.num("Upper voltage cut-off [V]")?, min_voltage_v: s.num("Lower voltage cut-off [V]")? },
         voltage_form: VoltageForm::Pybamm,
+        side_reactions: side_reactions(&s, &name)?,
     };
     let pa = s.num_or("Positive electrode charge transfer coefficient", 0.5)?;
     if (pa - cell.charge_transfer_coefficient).abs() > 1e-12 {

@@ -224,6 +224,10 @@ pub(super) fn vtc5a() -> CellParameters {
             film_resistance_multiplier: 1.0,
         },
         voltage_form: VoltageForm::Tum,
+        // no published VTC5A side-reaction kinetics: O'Kane 2022's (LG M50), off by default so
+        // the paper's study is unchanged; the TUM film R_f is the fresh cell's SEI, so the
+        // SEI's film adds its growth only
+        side_reactions: super::SideReactions::okane2022(),
         limits: Limits {
             max_voltage_v: 4.2,
             // manufacturer discharge cut-off
