@@ -71,6 +71,32 @@ struct CellArgs {
     /// Usable capacity of the fresh cell in A h (scales the electrode thicknesses).
     #[arg(long, allow_negative_numbers = true)]
     capacity_ah: Option<f64>,
+    /// Side reactions on the anode: none, sei, plating or sei,plating (default: the set's
+    /// own; the built-in vtc5a has none, with O'Kane 2022's kinetics ready).
+    #[arg(long, value_parser = parse_side_reactions, value_name = "none|sei|plating|sei,plating")]
+    side_reactions: Option<fastcharge::params::SideReactionSet>,
+    /// Where the side reactions take their potential across the anode: distributed (the
+    /// x-average of the local rates, PyBaMM's SPMe; default), x-average, or separator (worst case).
+    #[arg(long, value_parser = parse_side_potential, value_name = "distributed|x-average|separator")]
+    side_potential: Option<fastcharge::params::SidePotential>,
+}
+
+fn parse_side_reactions(
+    s: &str,
+) -> std::result::Result<fastcharge::params::SideReactionSet, String> {
+    fastcharge::params::SideReactionSet::parse(s)
+}
+
+fn parse_side_potential(s: &str) -> std::result::Result<fastcharge::params::SidePotential, String> {
+    use fastcharge::params::SidePotential as P;
+    match s.trim().to_ascii_lowercase().replace('_', "-").as_str() {
+        "distributed" => Ok(P::Distributed),
+        "x-average" => Ok(P::XAverage),
+        "separator" => Ok(P::Separator),
+        _ => Err(format!(
+            "value {s:?} (allowed: distributed, x-average, separator)"
+        )),
+    }
 }
 
 #[derive(Args)]
@@ -218,6 +244,12 @@ fn load_cell(a: &CellArgs) -> Result<CellParameters> {
         p.capacity.capacity_ah = c;
         p.validate().map_err(|e| anyhow!("--capacity-ah: {e}"))?;
     }
+    if let Some(s) = a.side_reactions {
+        p.side_reactions.enabled = s;
+    }
+    if let Some(z) = a.side_potential {
+        p.side_reactions.potential = z;
+    }
     Ok(p)
 }
 
@@ -290,8 +322,19 @@ fn run_simulate(a: SimulateArgs) -> Result<()> {
     let wall = t0.elapsed().as_secs_f64();
     output::write_simulation(&a.out, &res, &stepper.model, wall)?;
     let s = res.summary();
+    let ageing = if stepper.model.params.side_reactions.enabled.any() {
+        format!(
+            "; lithium lost: SEI {:.3} mAh, plating {:.3} mAh (plated {:.3} mAh left), min φ⁻ at the separator {:.1} mV",
+            s.capacity_loss_sei_ah * 1e3,
+            s.capacity_loss_plating_ah * 1e3,
+            s.plated_lithium_end_ah * 1e3,
+            s.min_anode_potential_separator_v * 1e3
+        )
+    } else {
+        String::new()
+    };
     println!(
-        "{}: {:.0} s ({:.2} min), SOC {:.1} → {:.1} %, max U {:.4} V, min φ⁻ {:.1} mV, max T_core {:.2} °C; wall {:.1} ms\nwrote {}/timeseries.csv, summary.json, plot.png",
+        "{}: {:.0} s ({:.2} min), SOC {:.1} → {:.1} %, max U {:.4} V, min φ⁻ {:.1} mV, max T_core {:.2} °C{ageing}; wall {:.1} ms\nwrote {}/timeseries.csv, summary.json, plot.png",
         s.end_reason_text,
         s.charge_time_s,
         s.charge_time_s / 60.0,

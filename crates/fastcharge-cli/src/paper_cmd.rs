@@ -4,7 +4,7 @@
 use crate::output::{timeseries_csv, ResultDir};
 use crate::plot::{bar_chart, figure, Panel, Series, COLORS};
 use anyhow::{anyhow, Result};
-use fastcharge::control::Limits;
+use fastcharge::control::{AnodePotentialAt, Limits};
 use fastcharge::model::grid::GridSpec;
 use fastcharge::paper::{run_scenario, scenarios, RunResult};
 use fastcharge::sim::Record;
@@ -59,32 +59,37 @@ fn run_all(params: &CellParameters, grid: GridSpec, out: &Path) -> Result<()> {
     let (csv, md) = summary_tables(&runs, wall);
     dir.write("summary.csv", csv.as_bytes())?;
     dir.write("summary.md", md.as_bytes())?;
+    let (dcsv, dmd) = degradation_tables(&runs);
+    dir.write("degradation.csv", dcsv.as_bytes())?;
+    dir.write("degradation.md", dmd.as_bytes())?;
     figures(&runs, &dir.path(""))?;
+    degradation_figures(&runs, &dir.path(""))?;
     dir.commit()?;
-    print!("{md}");
+    print!("{md}\n{dmd}");
     println!(
-        "\nwrote {}/summary.csv, summary.md, runs/*.csv, fig*.png/svg ({} runs, wall {wall:.1} s)",
+        "\nwrote {}/summary.csv, summary.md, degradation.csv, degradation.md, runs/*.csv, fig*.png/svg ({} runs, wall {wall:.1} s)",
         out.display(),
         runs.len()
     );
     Ok(())
 }
 
-const LIM_U: f64 = 4.2 + 1e-3;
-const LIM_PHI: f64 = 0.045 - 1e-3;
-const LIM_T: f64 = 273.15 + 45.0 + 0.1;
-
-/// Which limits a run broke (beyond the issue's tolerances: 1 mV, 1 mV, 0.1 K).
+/// Which of its own limits a run broke (beyond the issue's tolerances: 1 mV, 1 mV, 0.1 K).
 fn violations(r: &RunResult) -> String {
     let s = r.result.summary();
+    let l = r.scenario.controller.limits();
     let mut v = vec![];
-    if s.max_voltage_v > LIM_U {
+    if s.max_voltage_v > l.max_voltage_v + 1e-3 {
         v.push(format!("U {:.4} V", s.max_voltage_v));
     }
-    if s.min_anode_potential_v < LIM_PHI {
-        v.push(format!("φ⁻ {:.1} mV", s.min_anode_potential_v * 1e3));
+    let (phi, at) = match l.anode_potential_at {
+        AnodePotentialAt::XAverage => (s.min_anode_potential_v, ""),
+        AnodePotentialAt::Separator => (s.min_anode_potential_separator_v, " at the separator"),
+    };
+    if phi < l.min_anode_potential_v - 1e-3 {
+        v.push(format!("φ⁻{at} {:.1} mV", phi * 1e3));
     }
-    if s.max_core_temperature_k > LIM_T {
+    if s.max_core_temperature_k > l.max_core_temperature_k + 0.1 {
         v.push(format!("T_c {:.1} °C", s.max_core_temperature_k - 273.15));
     }
     v.join("; ")
@@ -189,6 +194,151 @@ fn summary_tables(runs: &[RunResult], wall: f64) -> (String, String) {
     }
     md.push_str(&format!("\nWall time of the whole study: {wall:.1} s. Limits: U ≤ 4.2 V, φ⁻ ≥ 45 mV, T_c ≤ 45 °C (a run is flagged beyond 1 mV, 1 mV, 0.1 K). Times in s, potentials in V, temperatures in °C, controller compute per step in ms.\n"));
     (csv, md)
+}
+
+/// The degradation study's table: per ambient and protocol, what one 10 → 80 % charge costs
+/// the cell in lithium (CSV in A h, Markdown in mA h).
+fn degradation_tables(runs: &[RunResult]) -> (String, String) {
+    let mut csv = String::from("ambient_C,controller,variant,charge_time_s,capacity_loss_sei_Ah,capacity_loss_plating_Ah,plated_lithium_end_Ah,dead_lithium_Ah,min_anode_potential_V,min_anode_potential_separator_V,max_core_temperature_C,limit_violations\n");
+    let mut md = String::from("### Degradation per charge (10 → 80 % SOC, SEI + plating on; O'Kane 2022 kinetics on the VTC5A)\n\n| ambient °C | controller | variant | charge time s | SEI loss mAh | plating loss mAh | of it still plated mAh | dead Li µAh | min φ⁻ mV | min φ⁻ at separator mV | max T_c °C |\n|---|---|---|---|---|---|---|---|---|---|---|\n");
+    for r in runs
+        .iter()
+        .filter(|r| r.scenario.scenario.starts_with("degradation_"))
+    {
+        let s = r.result.summary();
+        let sc = &r.scenario;
+        let ended = matches!(s.end_reason, fastcharge::sim::EndReason::SocTarget { .. });
+        let time = if ended {
+            format!("{:.0}", s.charge_time_s)
+        } else {
+            format!("not reached ({})", s.end_reason_text)
+        };
+        csv.push_str(&format!(
+            "{},{},{},{},{:e},{:e},{:e},{:e},{:.5},{:.5},{:.3},\"{}\"\n",
+            sc.ambient_c,
+            sc.controller.label(),
+            sc.variant,
+            if ended {
+                format!("{:.0}", s.charge_time_s)
+            } else {
+                String::new()
+            },
+            s.capacity_loss_sei_ah,
+            s.capacity_loss_plating_ah,
+            s.plated_lithium_end_ah,
+            s.dead_lithium_ah,
+            s.min_anode_potential_v,
+            s.min_anode_potential_separator_v,
+            s.max_core_temperature_k - 273.15,
+            violations(r)
+        ));
+        md.push_str(&format!(
+            "| {} | {} | {} | {time} | {:.4} | {:.3} | {:.3} | {:.2} | {:.1} | {:.1} | {:.2} |\n",
+            sc.ambient_c,
+            sc.controller.label(),
+            sc.variant,
+            s.capacity_loss_sei_ah * 1e3,
+            s.capacity_loss_plating_ah * 1e3,
+            s.plated_lithium_end_ah * 1e3,
+            s.dead_lithium_ah * 1e6,
+            s.min_anode_potential_v * 1e3,
+            s.min_anode_potential_separator_v * 1e3,
+            s.max_core_temperature_k - 273.15,
+        ));
+    }
+    md.push_str("\nPlating loss counts plated and dead lithium (PyBaMM's \"Loss of capacity to negative lithium plating\"). In O'Kane's partially reversible model lithium plates at any potential, exponentially less the higher φ⁻ is, and strips back towards an equilibrium amount c_e exp(−F φ/RT): what is still plated at the end of a charge is set mostly by the last minutes' potential and strips back at rest; the irreversible part is the dead lithium, which grows with the time lithium stays plated. Variants: `phi20mV` keeps φ⁻ ≥ 20 mV instead of 45 mV; `separator45mV` keeps 45 mV at the separator interface instead of the x-average.\n");
+    (csv, md)
+}
+
+/// The degradation study's figures: per ambient, current, φ⁻ at the separator and the lithium
+/// lost against time; and the loss per charge by protocol.
+fn degradation_figures(runs: &[RunResult], out: &Path) -> Result<()> {
+    let time = |p: &Record| p.time_s;
+    let set: [(&str, &str, RGBColor, bool); 5] = [
+        ("CCCV-6A", "", COLORS[2], true),
+        ("CCCV-15A", "", COLORS[5], false),
+        ("PID", "", COLORS[0], false),
+        ("MPC", "", COLORS[1], false),
+        ("MPC", "phi20mV", COLORS[3], false),
+    ];
+    let mut per_charge: Vec<(String, Vec<f64>, RGBColor)> = set
+        .iter()
+        .map(|(l, v, c, _)| {
+            let name = if v.is_empty() {
+                l.to_string()
+            } else {
+                format!("{l} {v}")
+            };
+            (name, vec![], *c)
+        })
+        .collect();
+    let ambients = ["20", "0", "35"];
+    let mut sei_per_charge: Vec<Vec<f64>> = vec![vec![]; set.len()];
+    for amb in ambients {
+        let sc = format!("degradation_{amb}C");
+        let mut panels: Vec<Panel> = [
+            "current [A]",
+            "anode potential at separator [mV]",
+            "plating loss [mAh]",
+            "SEI loss [mAh]",
+        ]
+        .into_iter()
+        .map(Panel::new)
+        .collect();
+        panels[1].limits.push((0.0, "0 V".into()));
+        for (k, (label, variant, c, dashed)) in set.iter().enumerate() {
+            let Some(r) = pick(runs, &sc, label, variant) else {
+                per_charge[k].1.push(0.0);
+                sei_per_charge[k].push(0.0);
+                continue;
+            };
+            let name = &per_charge[k].0;
+            let (c, dashed) = (*c, *dashed);
+            panels[0]
+                .series
+                .push(series(r, name, c, dashed, &time, &|p| p.current_a));
+            panels[1]
+                .series
+                .push(series(r, name, c, dashed, &time, &|p| {
+                    p.outputs.anode_potential_separator_v * 1e3
+                }));
+            panels[2]
+                .series
+                .push(series(r, name, c, dashed, &time, &|p| {
+                    p.capacity_loss_plating_ah() * 1e3
+                }));
+            panels[3]
+                .series
+                .push(series(r, name, c, dashed, &time, &|p| {
+                    p.capacity_loss_sei_ah() * 1e3
+                }));
+            let sm = r.result.summary();
+            per_charge[k].1.push(sm.capacity_loss_plating_ah * 1e3);
+            sei_per_charge[k].push(sm.capacity_loss_sei_ah * 1e3);
+        }
+        figure(
+            &out.join(format!("fig_degradation_{amb}C")),
+            &format!("Lithium lost per charge at {amb} °C (SEI + plating, 10 → 80 % SOC)"),
+            "time [s]",
+            &panels,
+            true,
+        )?;
+    }
+    // categories: plating then SEI at each ambient
+    for (k, sei) in sei_per_charge.into_iter().enumerate() {
+        per_charge[k].1.extend(sei);
+    }
+    let cats: Vec<String> = ["plating", "SEI"]
+        .iter()
+        .flat_map(|w| ambients.map(|a| format!("{w} {a} °C")))
+        .collect();
+    bar_chart(
+        &out.join("fig_degradation_per_charge"),
+        "Lithium lost per 10 → 80 % charge (plated + dead, and SEI)",
+        "lithium lost [mAh] (log scale)",
+        &cats,
+        &per_charge,
+    )
 }
 
 fn pick<'a>(

@@ -205,6 +205,33 @@ impl PyParameters {
         self.inner.usable_capacity_ah()
     }
 
+    /// Side reactions on the anode: "none", "sei", "plating" or "sei,plating" (the
+    /// kinetics are the set's `side_reactions.sei` and `.plating` tables).
+    #[getter]
+    fn get_side_reactions(&self) -> String {
+        self.inner.side_reactions.enabled.to_string()
+    }
+
+    #[setter]
+    fn set_side_reactions(&mut self, value: &str) -> PyResult<()> {
+        self.inner.side_reactions.enabled =
+            fastcharge::params::SideReactionSet::parse(value).map_err(PyValueError::new_err)?;
+        Ok(())
+    }
+
+    /// Where the side reactions take their potential: "distributed" (the x-average of the
+    /// local rates across the anode, PyBaMM's SPMe), "x_average" or "separator".
+    #[getter]
+    fn get_side_potential(&self) -> String {
+        side_potential_name(self.inner.side_reactions.potential).into()
+    }
+
+    #[setter]
+    fn set_side_potential(&mut self, value: &str) -> PyResult<()> {
+        self.inner.side_reactions.potential = parse_side_potential(value)?;
+        Ok(())
+    }
+
     fn __repr__(&self) -> String {
         format!(
             "Parameters({:?}, capacity {:.4} A h)",
@@ -254,6 +281,39 @@ fn json_to_py<'py>(py: Python<'py>, v: &serde_json::Value) -> PyResult<Bound<'py
             d.into_any()
         }
     })
+}
+
+fn side_potential_name(p: fastcharge::params::SidePotential) -> &'static str {
+    use fastcharge::params::SidePotential as P;
+    match p {
+        P::Distributed => "distributed",
+        P::XAverage => "x_average",
+        P::Separator => "separator",
+    }
+}
+
+fn parse_side_potential(s: &str) -> PyResult<fastcharge::params::SidePotential> {
+    use fastcharge::params::SidePotential as P;
+    [P::Distributed, P::XAverage, P::Separator]
+        .into_iter()
+        .find(|p| side_potential_name(*p) == s)
+        .ok_or_else(|| {
+            PyValueError::new_err(format!(
+                "side_potential: value {s:?} (allowed: \"distributed\", \"x_average\", \"separator\")"
+            ))
+        })
+}
+
+/// The parameters with the `side_reactions` keyword applied (None: the set's own).
+fn with_side_reactions(
+    mut p: CellParameters,
+    side_reactions: Option<&str>,
+) -> PyResult<CellParameters> {
+    if let Some(s) = side_reactions {
+        p.side_reactions.enabled = fastcharge::params::SideReactionSet::parse(s)
+            .map_err(|e| PyValueError::new_err(format!("side_reactions: {e}")))?;
+    }
+    Ok(p)
 }
 
 fn params_or_default(p: Option<PyRef<'_, PyParameters>>) -> CellParameters {
@@ -565,7 +625,7 @@ fn result_dict<'py>(
 /// Open-loop simulation (the protocols of `fastcharge simulate`). Exactly one of
 /// `current_a`, `cccv` = (A, V) or `profile` (CSV path) is required.
 #[pyfunction]
-#[pyo3(signature = (current_a=None, cccv=None, profile=None, parameters=None, grid="converged", soc_start=0.1, ambient_c=20.0, r_out_k_per_w=14.0, measured_surface_temperature=false, until_soc=None, until_voltage_v=None, duration_s=None, isothermal=false))]
+#[pyo3(signature = (current_a=None, cccv=None, profile=None, parameters=None, grid="converged", soc_start=0.1, ambient_c=20.0, r_out_k_per_w=14.0, measured_surface_temperature=false, until_soc=None, until_voltage_v=None, duration_s=None, isothermal=false, side_reactions=None))]
 #[allow(clippy::too_many_arguments)]
 fn _simulate<'py>(
     py: Python<'py>,
@@ -582,6 +642,7 @@ fn _simulate<'py>(
     until_voltage_v: Option<f64>,
     duration_s: Option<f64>,
     isothermal: bool,
+    side_reactions: Option<&str>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let n = current_a.is_some() as u8 + cccv.is_some() as u8 + profile.is_some() as u8;
     if n != 1 {
@@ -616,7 +677,7 @@ fn _simulate<'py>(
         ));
     }
     let model = Model::new(
-        params_or_default(parameters),
+        with_side_reactions(params_or_default(parameters), side_reactions)?,
         GridSpec::parse(grid).map_err(invalid)?,
         mode,
     )
@@ -645,7 +706,7 @@ fn _simulate<'py>(
 
 /// Closed-loop charge with one of the paper's controllers: "cccv", "pid" or "mpc".
 #[pyfunction]
-#[pyo3(signature = (controller, parameters=None, grid="converged", ambient_c=20.0, soc_start=0.1, soc_target=0.8, current_a=6.0, r_out_k_per_w=14.0, mode="sqp", beta=10.0, gamma=1e-3, n_fine=4, n_coarse=4, dt_coarse_s=15.0, core_temperature_target_c=42.0, max_duration_s=14400.0))]
+#[pyo3(signature = (controller, parameters=None, grid="converged", ambient_c=20.0, soc_start=0.1, soc_target=0.8, current_a=6.0, r_out_k_per_w=14.0, mode="sqp", beta=10.0, gamma=1e-3, n_fine=4, n_coarse=4, dt_coarse_s=15.0, core_temperature_target_c=42.0, max_duration_s=14400.0, side_reactions=None, anode_potential_at="x_average", min_anode_potential_v=0.045))]
 #[allow(clippy::too_many_arguments)]
 fn _charge<'py>(
     py: Python<'py>,
@@ -665,6 +726,9 @@ fn _charge<'py>(
     dt_coarse_s: f64,
     core_temperature_target_c: f64,
     max_duration_s: f64,
+    side_reactions: Option<&str>,
+    anode_potential_at: &str,
+    min_anode_potential_v: f64,
 ) -> PyResult<Bound<'py, PyDict>> {
     in_range("soc_target", soc_target, 0.0, 1.0).map_err(invalid)?;
     // the PID and the MPC hold T_c ≤ its limit: from an ambient at or above it they could
@@ -688,8 +752,22 @@ fn _charge<'py>(
     }
     let n_fine = count_in_range("n_fine", n_fine, 1, 50).map_err(invalid)?;
     let n_coarse = count_in_range("n_coarse", n_coarse, 0, 50).map_err(invalid)?;
+    let limits = Limits {
+        anode_potential_at: match anode_potential_at {
+            "x_average" => fastcharge::control::AnodePotentialAt::XAverage,
+            "separator" => fastcharge::control::AnodePotentialAt::Separator,
+            _ => {
+                return Err(PyValueError::new_err(format!(
+                    "anode_potential_at: value {anode_potential_at:?} (allowed: \"x_average\", \"separator\")"
+                )))
+            }
+        },
+        min_anode_potential_v,
+        ..Limits::default()
+    };
+    limits.validate().map_err(invalid)?;
     let model = Model::new(
-        params_or_default(parameters),
+        with_side_reactions(params_or_default(parameters), side_reactions)?,
         GridSpec::parse(grid).map_err(invalid)?,
         ThermalMode::TwoNode,
     )
@@ -711,6 +789,7 @@ fn _charge<'py>(
         "pid" => Box::new(
             ParallelPid::new(PidSettings {
                 core_temperature_target_k: core_temperature_target_c + 273.15,
+                limits,
                 ..PidSettings::default()
             })
             .map_err(value_error)?,
@@ -732,6 +811,7 @@ fn _charge<'py>(
                 n_fine,
                 n_coarse,
                 dt_coarse_s,
+                limits,
                 ..Default::default()
             };
             Box::new(Mpc::new(s, predictor).map_err(invalid)?)

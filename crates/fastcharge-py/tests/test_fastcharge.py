@@ -394,3 +394,37 @@ def test_a_step_written_as_two_rows_at_one_time_is_refused(tmp_path):
     p.write_text("time_s,current_A\n0,5\n100,5\n100,-5\n200,-5\n")
     with pytest.raises(ValueError, match="data row 3"):
         fastcharge.simulate(profile=str(p))
+
+
+def test_side_reactions_switch_and_report_lithium_lost():
+    p = fastcharge.Parameters.vtc5a()
+    assert p.side_reactions == "none"
+    off = fastcharge.simulate(current_a=12.0, ambient_c=0.0, parameters=p, until_soc=0.6)
+    assert np.all(off.capacity_loss_sei_ah == 0.0) and np.all(off.plated_lithium_ah == 0.0)
+    # the separator potential is an output of every run, below the x-average on charge
+    assert np.all(off.anode_potential_separator_v[1:] < off.anode_potential_v[1:])
+    p.side_reactions = "sei,plating"
+    assert p.side_reactions == "sei,plating"
+    with pytest.raises(ValueError, match="allowed: none, sei, plating"):
+        p.side_reactions = "lam"
+    on = fastcharge.simulate(current_a=12.0, ambient_c=0.0, parameters=p, until_soc=0.6)
+    assert on.capacity_loss_sei_ah[0] == 0.0 and on.capacity_loss_sei_ah[-1] > 0.0
+    assert on.capacity_loss_plating_ah[-1] > 1e-4
+    assert np.all(np.diff(on.capacity_loss_sei_ah) >= 0.0)
+    s = on.summary
+    assert s["capacity_loss_plating_ah"] == pytest.approx(on.capacity_loss_plating_ah[-1])
+    # the keyword does the same as the property
+    kw = fastcharge.simulate(current_a=12.0, ambient_c=0.0, until_soc=0.6, side_reactions="sei,plating")
+    assert kw.summary["capacity_loss_sei_ah"] == pytest.approx(s["capacity_loss_sei_ah"])
+    p.side_potential = "separator"
+    worst = fastcharge.simulate(current_a=12.0, ambient_c=0.0, parameters=p, until_soc=0.6)
+    assert worst.summary["capacity_loss_plating_ah"] > s["capacity_loss_plating_ah"]
+    with pytest.raises(ValueError, match="side_potential"):
+        p.side_potential = "middle"
+
+
+def test_mpc_can_hold_the_separator_potential():
+    r = fastcharge.charge("mpc", ambient_c=0.0, soc_target=0.4, anode_potential_at="separator")
+    assert r.summary["min_anode_potential_separator_v"] >= 0.044
+    with pytest.raises(ValueError, match="anode_potential_at"):
+        fastcharge.charge("mpc", anode_potential_at="middle")

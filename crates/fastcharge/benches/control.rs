@@ -1,5 +1,5 @@
 //! Controller benchmarks: one MPC step (converged SQP and RTI) from a mid-charge state near the
-//! limits, one PID step, and (group `paper`, run with `cargo bench --bench control -- paper`)
+//! limits (also with SEI and plating on, `+side`), one PID step, and (group `paper`, run with `cargo bench --bench control -- paper`)
 //! the whole `fastcharge paper` study.
 use criterion::{criterion_group, criterion_main, Criterion};
 use fastcharge::control::mpc::{Mpc, MpcMode, MpcSettings};
@@ -13,14 +13,13 @@ use std::hint::black_box;
 /// A state 5 min into an MPC charge at 20 °C (thermal and anode-potential limits near) and the
 /// MPC that got there.
 fn mid_charge(mode: MpcMode) -> (Mpc, Measurement) {
-    let mut plant = Stepper::new(
-        Model::new(
-            CellParameters::vtc5a(),
-            GridSpec::converged(),
-            ThermalMode::TwoNode,
-        )
-        .unwrap(),
-    );
+    mid_charge_with(CellParameters::vtc5a(), mode)
+}
+
+/// [`mid_charge`] for a given set (the MPC predicts with the same set, side reactions too).
+fn mid_charge_with(p: CellParameters, mode: MpcMode) -> (Mpc, Measurement) {
+    let mut plant =
+        Stepper::new(Model::new(p, GridSpec::converged(), ThermalMode::TwoNode).unwrap());
     let mut s = plant.initial_state(0.1, 293.15).unwrap();
     let mut mpc = Mpc::new(
         MpcSettings {
@@ -57,6 +56,18 @@ fn bench(c: &mut Criterion) {
         let (mpc, m) = mid_charge(mode);
         // each iteration starts from the same controller state (plan, estimate)
         c.bench_function(&format!("mpc_step/{name}"), |b| {
+            b.iter_batched(
+                || mpc.clone(),
+                |mut c| black_box(c.control(black_box(&m), 1.0).unwrap()),
+                criterion::BatchSize::SmallInput,
+            )
+        });
+    }
+    let mut p = CellParameters::vtc5a();
+    p.side_reactions.enabled = fastcharge::params::SideReactionSet::ALL;
+    for (name, mode) in [("sqp", MpcMode::Sqp), ("rti", MpcMode::Rti)] {
+        let (mpc, m) = mid_charge_with(p.clone(), mode);
+        c.bench_function(&format!("mpc_step/{name}+side"), |b| {
             b.iter_batched(
                 || mpc.clone(),
                 |mut c| black_box(c.control(black_box(&m), 1.0).unwrap()),

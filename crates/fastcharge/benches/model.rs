@@ -1,7 +1,8 @@
 //! Model benchmarks: one 1 s plant step, one 1 s plant step right after the current changed
 //! (6 → 9 A, as a controller steps the cell), one 1 s discrete step with Jacobians, and a full
 //! 10 → 80 % SOC 6 A CC charge at 20 °C with 1 s output, at the paper's grid (20 radial × 20 x,
-//! finite volumes), the TUM grid and the converged default grid.
+//! finite volumes), the TUM grid and the converged default grid; the 1 s step also with SEI and
+//! plating on (`+side`, the distributed potential: the costliest setting).
 use criterion::{criterion_group, criterion_main, Criterion};
 use fastcharge::sim::{simulate, Protocol, SimulationSpec};
 use fastcharge::{CellParameters, CellState, GridSpec, Inputs, Model, Stepper, ThermalMode};
@@ -14,8 +15,11 @@ const U: Inputs = Inputs {
 };
 
 fn mid_charge(grid: GridSpec) -> (Stepper, CellState) {
-    let mut st =
-        Stepper::new(Model::new(CellParameters::vtc5a(), grid, ThermalMode::TwoNode).unwrap());
+    mid_charge_with(CellParameters::vtc5a(), grid)
+}
+
+fn mid_charge_with(p: CellParameters, grid: GridSpec) -> (Stepper, CellState) {
+    let mut st = Stepper::new(Model::new(p, grid, ThermalMode::TwoNode).unwrap());
     let mut s = st.initial_state(0.3, 293.15).unwrap();
     for _ in 0..120 {
         s = st.step(&s, &U, 1.0).unwrap().0;
@@ -32,6 +36,17 @@ fn grids() -> [(&'static str, GridSpec); 3] {
 }
 
 fn bench(c: &mut Criterion) {
+    for (name, grid) in grids() {
+        let mut p = CellParameters::vtc5a();
+        p.side_reactions.enabled = fastcharge::params::SideReactionSet::ALL;
+        let (mut st, s) = mid_charge_with(p, grid);
+        c.bench_function(&format!("step_1s/{name}+side"), |b| {
+            b.iter(|| black_box(st.step(black_box(&s), &U, 1.0).unwrap()))
+        });
+        c.bench_function(&format!("step_1s_with_jacobians/{name}+side"), |b| {
+            b.iter(|| black_box(st.step_with_jacobians(black_box(&s), &U, 1.0).unwrap()))
+        });
+    }
     for (name, grid) in grids() {
         let (mut st, s) = mid_charge(grid);
         c.bench_function(&format!("step_1s/{name}"), |b| {

@@ -1,12 +1,19 @@
 //! Rough per-kernel timings (for development; the benchmarks are in benches/).
-//! `cargo run --release --example kernels [PYBAMM_EXPORT.json]`
+//! `cargo run --release --example kernels [PYBAMM_EXPORT.json | side]` (`side`: the VTC5A
+//! with SEI and plating on)
 use fastcharge::linalg::{BandedLowRank, ShiftedFactor};
 use fastcharge::model::Ramp;
 use fastcharge::{CellParameters, GridSpec, Inputs, Model, ThermalMode};
 use std::time::Instant;
 fn main() {
     // optional argument: a PyBaMM export (then isothermal, as the PyBaMM comparison runs)
-    let m = match std::env::args().nth(1) {
+    let arg = std::env::args().nth(1);
+    let m = match arg.as_deref() {
+        Some("side") => {
+            let mut p = CellParameters::vtc5a();
+            p.side_reactions.enabled = fastcharge::params::SideReactionSet::ALL;
+            Model::new(p, GridSpec::converged(), ThermalMode::TwoNode)
+        }
         Some(path) => Model::new(
             fastcharge::params::pybamm::load_pybamm(std::path::Path::new(&path)).unwrap(),
             GridSpec::converged(),
@@ -44,7 +51,7 @@ fn main() {
         m.rhs(&x, &u, &Ramp::default(), &p, &mut f);
     }
     println!("rhs: {:.3} µs", t.elapsed().as_secs_f64() / k as f64 * 1e6);
-    let mut j = BandedLowRank::zeros(n, 4);
+    let mut j = BandedLowRank::zeros(n, m.jacobian_rank());
     let mut fu = [vec![], vec![]];
     let t = Instant::now();
     for _ in 0..k {
@@ -54,6 +61,9 @@ fn main() {
         "jacobian: {:.3} µs",
         t.elapsed().as_secs_f64() / k as f64 * 1e6
     );
+    if std::env::var("KERNELS_DEBUG").is_ok() {
+        println!("n {n} blocks {:?} supports {:?}", j.blocks, j.supports);
+    }
     let mut fac = ShiftedFactor::default();
     let t = Instant::now();
     for _ in 0..k {

@@ -217,5 +217,5 @@ pub fn run_observed(
             idle_since = None;
         }
     };
-    Ok(SimulationResult { records, end })
+    Ok(SimulationResult::new(records, end))
 }

@@ -251,7 +251,15 @@ impl ShiftedFactor {
             for i in lo..hi {
                 z[i] = c * u[i];
             }
-            band_solve(&self.lu[lo..hi], &mut z[lo..hi]);
+            // the band does not couple its blocks: solve only those that hold a nonzero of u
+            // (a side reaction's term touches the negative particle's surface row and its own
+            // state, not the blocks between)
+            for w in j.blocks.windows(2) {
+                let (b0, b1) = (w[0].max(lo), w[1].min(hi));
+                if b0 < b1 && z[b0..b1].iter().any(|x| *x != 0.0) {
+                    band_solve(&self.lu[b0..b1], &mut z[b0..b1]);
+                }
+            }
             let vk = &mut self.v[k];
             vk.resize(n, 0.0);
             vk[vr.0..vr.1].copy_from_slice(&v[vr.0..vr.1]);

@@ -8,6 +8,7 @@ use crate::control::pid::{ParallelPid, PidSettings};
 use crate::control::schedule::{Pulse, Schedule};
 use crate::control::{Action, Controller, Limits, Predictor};
 use crate::model::grid::GridSpec;
+use crate::params::SideReactionSet;
 use crate::sim::SimulationResult;
 use crate::{CellParameters, Model, Stepper, ThermalMode};
 use serde::Serialize;
@@ -30,6 +31,15 @@ pub enum ControllerSpec {
 }
 
 impl ControllerSpec {
+    /// The limits the controller keeps (the defaults for CCCV and schedules).
+    pub fn limits(&self) -> Limits {
+        match self {
+            ControllerSpec::Pid(s) => s.limits,
+            ControllerSpec::Mpc(s) => s.limits,
+            _ => Limits::default(),
+        }
+    }
+
     pub fn label(&self) -> String {
         match self {
             ControllerSpec::Cccv { current_a, .. } => format!("CCCV-{current_a:.0}A"),
@@ -58,6 +68,8 @@ pub struct Scenario {
     pub ambient_steps: Vec<AmbientStep>,
     /// The paper's charge time for this run where it gives one, s.
     pub paper_charge_time_s: Option<f64>,
+    /// Side reactions for this run (None: the cell's own setting).
+    pub side_reactions: Option<SideReactionSet>,
 }
 
 impl Scenario {
@@ -73,6 +85,7 @@ impl Scenario {
             film_resistance_multiplier: 1.0,
             ambient_steps: vec![],
             paper_charge_time_s: None,
+            side_reactions: None,
         }
     }
 
@@ -145,6 +158,7 @@ pub fn scenarios() -> Vec<Scenario> {
         s.variant = "target44C".into();
         v.push(s);
     }
+    v.extend(degradation_scenarios());
     // Fig. 7: ageing at 20 °C with MPC
     for (q, rf) in [
         (1.0, 1.0),
@@ -226,6 +240,65 @@ pub fn scenarios() -> Vec<Scenario> {
     v
 }
 
+/// The degradation study: the Fig. 5 protocols again at 20, 0 and 35 °C with SEI growth and
+/// lithium plating on (O'Kane 2022's kinetics on the VTC5A), plus the MPC with a 20 mV
+/// anode-potential margin instead of 45 mV and the MPC holding 45 mV at the separator
+/// interface instead of the x-average: what each protocol costs the cell per charge.
+pub fn degradation_scenarios() -> Vec<Scenario> {
+    let natural = Limits::default().max_r_out_k_per_w;
+    let mut v = vec![];
+    for amb in [20.0, 0.0, 35.0] {
+        let name = format!("degradation_{amb:.0}C");
+        let mpc = |limits: Limits| {
+            ControllerSpec::Mpc(MpcSettings {
+                limits,
+                ..Default::default()
+            })
+        };
+        let pid = |limits: Limits| {
+            ControllerSpec::Pid(PidSettings {
+                limits,
+                ..Default::default()
+            })
+        };
+        let margin20 = Limits {
+            min_anode_potential_v: 0.020,
+            ..Limits::default()
+        };
+        let separator = Limits {
+            anode_potential_at: crate::control::AnodePotentialAt::Separator,
+            ..Limits::default()
+        };
+        for (c, variant) in [
+            (
+                ControllerSpec::Cccv {
+                    current_a: 6.0,
+                    r_out_k_per_w: natural,
+                },
+                "",
+            ),
+            (
+                ControllerSpec::Cccv {
+                    current_a: 15.0,
+                    r_out_k_per_w: natural,
+                },
+                "",
+            ),
+            (pid(Limits::default()), ""),
+            (mpc(Limits::default()), ""),
+            (pid(margin20), "phi20mV"),
+            (mpc(margin20), "phi20mV"),
+            (mpc(separator), "separator45mV"),
+        ] {
+            let mut s = Scenario::new(&name, c, amb);
+            s.variant = variant.into();
+            s.side_reactions = Some(SideReactionSet::ALL);
+            v.push(s);
+        }
+    }
+    v
+}
+
 /// Compute-time statistics of a run, ms.
 #[derive(Clone, Copy, Debug, Default, Serialize)]
 pub struct StepTimes {
@@ -297,6 +370,9 @@ pub fn run_scenario(
     s: &Scenario,
 ) -> Result<RunResult, crate::Error> {
     let mut p = params.clone();
+    if let Some(sr) = s.side_reactions {
+        p.side_reactions.enabled = sr;
+    }
     p.ageing.capacity_fraction = s.capacity_fraction;
     p.ageing.film_resistance_multiplier = s.film_resistance_multiplier;
     let mut plant = Stepper::new(Model::new(p, grid, ThermalMode::TwoNode)?);

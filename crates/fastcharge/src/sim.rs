@@ -230,6 +230,9 @@ pub struct Record {
     pub fallback: bool,
     /// The MPC applied its warm start although its line search accepted no step.
     pub unchecked_warm_start: bool,
+    /// Lithium lost to SEI and to plating at the run's start, A h (the columns report the
+    /// losses since then; set by [`SimulationResult::new`]).
+    pub loss_at_start_ah: [f64; 2],
 }
 
 impl Record {
@@ -245,7 +248,18 @@ impl Record {
             qp_solves: 0,
             fallback: false,
             unchecked_warm_start: false,
+            loss_at_start_ah: [0.0; 2],
         }
+    }
+
+    /// Lithium lost to SEI since the run's start, A h.
+    pub fn capacity_loss_sei_ah(&self) -> f64 {
+        self.outputs.sei_loss_ah - self.loss_at_start_ah[0]
+    }
+
+    /// Lithium lost to plating (plated + dead) since the run's start, A h.
+    pub fn capacity_loss_plating_ah(&self) -> f64 {
+        self.outputs.plating_loss_ah - self.loss_at_start_ah[1]
     }
 }
 
@@ -461,7 +475,7 @@ pub fn simulate_interruptible(
     if let Protocol::ConstantCurrent { .. } = spec.protocol {
         let mut records = vec![Record::at(0.0, u.current_a, u.r_out_k_per_w, y)];
         if let Some(end) = rules.check(&y) {
-            return Ok(SimulationResult { records, end });
+            return Ok(SimulationResult::new(records, end));
         }
         let end = constant_current_dense(
             stepper,
@@ -472,7 +486,7 @@ pub fn simulate_interruptible(
             &mut records,
             interrupt,
         )?;
-        return Ok(SimulationResult { records, end });
+        return Ok(SimulationResult::new(records, end));
     }
     // CCCV: the closed loop with the CCCV controller on its own prediction model
     let Protocol::Cccv {
@@ -633,7 +647,7 @@ fn simulate_profile(
         },
         (None, _) => EndReason::ProfileEnd,
     };
-    Ok(SimulationResult { records, end })
+    Ok(SimulationResult::new(records, end))
 }
 
 /// Extremes and totals of a run, for summaries.
@@ -658,9 +672,28 @@ pub struct Summary {
     pub fallback_steps: usize,
     /// Intervals in which the MPC applied an unchecked warm start.
     pub unchecked_warm_start_steps: usize,
+    /// Lowest φ⁻ at the separator interface, V.
+    pub min_anode_potential_separator_v: f64,
+    /// Lithium lost in this run to SEI and to plating (plated + dead), A h.
+    pub capacity_loss_sei_ah: f64,
+    pub capacity_loss_plating_ah: f64,
+    /// Reversibly plated lithium left on the anode at the end, A h.
+    pub plated_lithium_end_ah: f64,
+    /// Dead (irreversible) lithium formed in this run, A h: the plating loss less the change
+    /// of the reversibly plated lithium.
+    pub dead_lithium_ah: f64,
 }
 
 impl SimulationResult {
+    /// A run's result: its records, with the losses counted from its first record.
+    pub fn new(mut records: Vec<Record>, end: EndReason) -> Self {
+        if let Some(first) = records.first() {
+            let start = [first.outputs.sei_loss_ah, first.outputs.plating_loss_ah];
+            records.iter_mut().for_each(|r| r.loss_at_start_ah = start);
+        }
+        Self { records, end }
+    }
+
     pub fn summary(&self) -> Summary {
         let r = &self.records;
         let first = r.first().map(|x| x.time_s).unwrap_or(0.0);
@@ -699,6 +732,21 @@ impl SimulationResult {
             softened_steps: r.iter().filter(|x| x.softened).count(),
             fallback_steps: r.iter().filter(|x| x.fallback).count(),
             unchecked_warm_start_steps: r.iter().filter(|x| x.unchecked_warm_start).count(),
+            min_anode_potential_separator_v: fold(
+                &|x| x.outputs.anode_potential_separator_v,
+                f64::INFINITY,
+                false,
+            ),
+            capacity_loss_sei_ah: r.last().map_or(0.0, |x| x.capacity_loss_sei_ah()),
+            capacity_loss_plating_ah: r.last().map_or(0.0, |x| x.capacity_loss_plating_ah()),
+            plated_lithium_end_ah: r.last().map_or(0.0, |x| x.outputs.plated_lithium_ah),
+            dead_lithium_ah: match (r.first(), r.last()) {
+                (Some(a), Some(b)) => {
+                    b.capacity_loss_plating_ah()
+                        - (b.outputs.plated_lithium_ah - a.outputs.plated_lithium_ah)
+                }
+                _ => 0.0,
+            },
         }
     }
 

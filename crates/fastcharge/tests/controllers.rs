@@ -217,6 +217,7 @@ fn short_scenario_end_to_end() {
         film_resistance_multiplier: 1.5,
         ambient_steps: vec![],
         paper_charge_time_s: None,
+        side_reactions: Some(fastcharge::params::SideReactionSet::ALL),
     };
     let r = run_scenario(&CellParameters::vtc5a(), GridSpec::paper(), &s).unwrap();
     let sm = r.result.summary();
@@ -227,6 +228,52 @@ fn short_scenario_end_to_end() {
     assert!(r.step_ms.median > 0.0 && r.step_ms.max >= r.step_ms.median);
     assert!(sm.mean_current_a > 3.0, "{}", sm.mean_current_a);
     assert!(sm.min_anode_potential_v >= 0.044);
+    // the side reactions ran in the closed loop: SEI grew, the losses start at 0
+    assert!(sm.capacity_loss_sei_ah > 0.0, "{}", sm.capacity_loss_sei_ah);
+    assert!(sm.capacity_loss_plating_ah >= 0.0);
+    assert_eq!(r.result.records[0].capacity_loss_sei_ah(), 0.0);
+}
+
+/// The MPC holding 45 mV at the separator interface instead of the x-average keeps that
+/// potential (to the 1 mV the paper's constraints are checked with) and charges slower than
+/// the MPC on the x-average, whose separator potential goes below it.
+#[test]
+fn mpc_holds_the_separator_potential_when_asked() {
+    use fastcharge::control::AnodePotentialAt;
+    let run = |at: AnodePotentialAt| {
+        let s = Scenario {
+            scenario: "test".into(),
+            variant: String::new(),
+            controller: ControllerSpec::Mpc(MpcSettings {
+                limits: Limits {
+                    anode_potential_at: at,
+                    ..Limits::default()
+                },
+                ..Default::default()
+            }),
+            ambient_c: 0.0,
+            soc_start: 0.1,
+            soc_target: 0.4,
+            capacity_fraction: 1.0,
+            film_resistance_multiplier: 1.0,
+            ambient_steps: vec![],
+            paper_charge_time_s: None,
+            side_reactions: None,
+        };
+        run_scenario(&CellParameters::vtc5a(), GridSpec::converged(), &s)
+            .unwrap()
+            .result
+            .summary()
+    };
+    let avg = run(AnodePotentialAt::XAverage);
+    let sep = run(AnodePotentialAt::Separator);
+    assert!(
+        sep.min_anode_potential_separator_v >= 0.044,
+        "{}",
+        sep.min_anode_potential_separator_v
+    );
+    assert!(avg.min_anode_potential_separator_v < 0.044);
+    assert!(sep.charge_time_s > avg.charge_time_s);
 }
 
 #[test]

@@ -89,10 +89,12 @@ def simulate(
     until_voltage_v: Optional[float] = None,
     duration_s: Optional[float] = None,
     isothermal: bool = False,
+    side_reactions: Optional[str] = None,
 ) -> Result:
     """Open-loop simulation, as ``fastcharge simulate``: a constant current (A), CCCV
-    ``(A, V)`` or a profile CSV (``time_s,current_A[,T_surf_C]``). Raises ``ValueError``
-    naming the bad field."""
+    ``(A, V)`` or a profile CSV (``time_s,current_A[,T_surf_C]``). ``side_reactions``:
+    ``"none"``, ``"sei"``, ``"plating"`` or ``"sei,plating"`` (default: the set's own).
+    Raises ``ValueError`` naming the bad field."""
     return Result(
         _simulate(
             current_a=current_a,
@@ -108,6 +110,7 @@ def simulate(
             until_voltage_v=until_voltage_v,
             duration_s=duration_s,
             isothermal=isothermal,
+            side_reactions=side_reactions,
         )
     )
 
@@ -117,7 +120,10 @@ def charge(controller: str = "mpc", **settings: Any) -> Result:
     ``"mpc"``. Settings (keyword, SI unless ``_c``): ``parameters``, ``grid``, ``ambient_c``,
     ``soc_start``, ``soc_target``; CCCV ``current_a``, ``r_out_k_per_w``; MPC ``mode``
     (``"sqp"``/``"rti"``), ``beta``, ``gamma``, ``n_fine``, ``n_coarse``, ``dt_coarse_s``;
-    PID ``core_temperature_target_c``."""
+    PID ``core_temperature_target_c``; the side reactions ``side_reactions`` (``"none"``,
+    ``"sei"``, ``"plating"``, ``"sei,plating"``); the anode-potential constraint of the PID and
+    the MPC ``min_anode_potential_v`` (0.045 V) and ``anode_potential_at`` (``"x_average"``,
+    the paper's, or ``"separator"``, the interface where it is lowest)."""
     return Result(_charge(controller, **settings))
 
 

@@ -21,6 +21,16 @@ class Parameters:
     def fields(self) -> List[str]: ...
     @property
     def usable_capacity_ah(self) -> float: ...
+    @property
+    def side_reactions(self) -> str:
+        """``"none"``, ``"sei"``, ``"plating"`` or ``"sei,plating"`` (settable)."""
+    @side_reactions.setter
+    def side_reactions(self, value: str) -> None: ...
+    @property
+    def side_potential(self) -> str:
+        """``"distributed"``, ``"x_average"`` or ``"separator"`` (settable)."""
+    @side_potential.setter
+    def side_potential(self, value: str) -> None: ...
 
 class Cell:
     def __init__(
@@ -66,6 +76,10 @@ COLUMNS: Tuple[Tuple[str, str, str, str], ...]
 #   r_out_k_per_w [K/W] (input): outer thermal resistance applied over the interval
 #   heat_w [W] (output): heat generation (paper eq. 4, plus reversible heat)
 #   ocv_v [V] (output): open-circuit voltage at the core temperature
+#   anode_potential_separator_v [V] (output): anode potential vs Li/Li+ at the negative electrode's separator interface, where it is lowest (the SPMe's potential profile)
+#   capacity_loss_sei_ah [Ah] (output): lithium lost to SEI growth since the run's start (0 without SEI)
+#   capacity_loss_plating_ah [Ah] (output): lithium lost to plating (plated + dead) since the run's start (0 without plating)
+#   plated_lithium_ah [Ah] (output): reversibly plated lithium on the anode now (it may strip back)
 #   controller_ms [ms] (controller): wall time of the controller call that chose this interval's inputs
 #   qp_solves [1] (controller): QPs the controller solved for this interval (MPC SQP iterations)
 #   softened [1] (controller): 1 when an output constraint needed its slack

@@ -13,8 +13,20 @@ pub mod schedule;
 
 use crate::error::{in_range, Invalid};
 use crate::integrate::{CellState, Stepper};
-use crate::model::{Inputs, ModelError, Outputs};
+use crate::model::{Inputs, ModelError, OutputGradients, Outputs};
 use serde::{Deserialize, Serialize};
+
+/// Which anode potential the controllers keep above `min_anode_potential_v`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AnodePotentialAt {
+    /// The x-averaged φ⁻ of the single particle (paper eq. 1, the paper's constraint).
+    #[default]
+    XAverage,
+    /// φ⁻ at the separator interface, where it is lowest (the SPMe's potential profile):
+    /// stricter, the plating onset's worst case.
+    Separator,
+}
 
 /// Operating limits (paper §IV): SI units.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -23,6 +35,9 @@ pub struct Limits {
     pub max_voltage_v: f64,
     /// Lower anode potential φ⁻_lim in V vs Li/Li⁺ (45 mV, Wassiliadis 2023).
     pub min_anode_potential_v: f64,
+    /// Where along the anode that limit holds (default the x-average, as the paper).
+    #[serde(default)]
+    pub anode_potential_at: AnodePotentialAt,
     /// Upper core temperature T_c,lim in K (45 °C).
     pub max_core_temperature_k: f64,
     /// Current range in A (0 … 15 A = 6C).
@@ -38,6 +53,7 @@ impl Default for Limits {
         Self {
             max_voltage_v: 4.2,
             min_anode_potential_v: 0.045,
+            anode_potential_at: AnodePotentialAt::XAverage,
             max_core_temperature_k: 273.15 + 45.0,
             min_current_a: 0.0,
             max_current_a: 15.0,
@@ -48,6 +64,29 @@ impl Default for Limits {
 }
 
 impl Limits {
+    /// The constrained anode potential of `y`, V.
+    pub fn anode_potential(&self, y: &Outputs) -> f64 {
+        match self.anode_potential_at {
+            AnodePotentialAt::XAverage => y.anode_potential_v,
+            AnodePotentialAt::Separator => y.anode_potential_separator_v,
+        }
+    }
+
+    /// The constrained anode potential's gradient in x and its direct slope in I at (x, pt)
+    /// (the x-averaged one taken from `g`, the separator's computed here).
+    pub fn anode_potential_gradient(
+        &self,
+        model: &crate::Model,
+        x: &[f64],
+        pt: &crate::model::Point,
+        g: &OutputGradients,
+    ) -> (Vec<f64>, f64) {
+        match self.anode_potential_at {
+            AnodePotentialAt::XAverage => (g.anode_potential.clone(), g.anode_potential_d_current),
+            AnodePotentialAt::Separator => model.separator_potential_gradient(x, pt),
+        }
+    }
+
     /// Checks the limits; the error names the field, value and allowed range.
     pub fn validate(&self) -> Result<(), Invalid> {
         let chk = |f: &str, v: f64, lo: f64, hi: f64| in_range(&format!("limits.{f}"), v, lo, hi);

@@ -26,7 +26,7 @@
 //! control step. Warm start: the previous solution shifted by one interval.
 
 use super::qp::DenseQp;
-use super::{Action, ControlInfo, Controller, Limits, Measurement, Predictor};
+use super::{Action, AnodePotentialAt, ControlInfo, Controller, Limits, Measurement, Predictor};
 use crate::error::{count_in_range, in_range, Invalid};
 use crate::model::{Inputs, ModelError, Outputs};
 use serde::{Deserialize, Serialize};
@@ -233,8 +233,16 @@ impl Mpc {
                     r
                 };
                 p.grad_v.push(row(&g.voltage, g.voltage_d_current));
-                p.grad_phi
-                    .push(row(&g.anode_potential, g.anode_potential_d_current));
+                if self.settings.limits.anode_potential_at == AnodePotentialAt::XAverage {
+                    p.grad_phi
+                        .push(row(&g.anode_potential, g.anode_potential_d_current));
+                } else {
+                    let (gp, gp_i) = self
+                        .settings
+                        .limits
+                        .anode_potential_gradient(model, &x, &pt, &g);
+                    p.grad_phi.push(row(&gp, gp_i));
+                }
                 let mut t = vec![0.0; cols];
                 for c in 0..nh {
                     t[c] = s[ic * cols + c] * imax;
@@ -271,7 +279,7 @@ impl Mpc {
             let mut v = vec![((y.core_temperature_k - l.max_core_temperature_k) / T_UNIT).max(0.0)];
             if n < self.settings.n_fine {
                 v.push(((y.voltage_v + bias - l.max_voltage_v) / U_UNIT).max(0.0));
-                v.push(((l.min_anode_potential_v - y.anode_potential_v) / U_UNIT).max(0.0));
+                v.push(((l.min_anode_potential_v - l.anode_potential(y)) / U_UNIT).max(0.0));
             }
             for a in v {
                 sum += a;
@@ -368,7 +376,7 @@ impl Mpc {
                     &mut q,
                     &p.grad_phi[n],
                     -1.0,
-                    y.anode_potential_v - l.min_anode_potential_v,
+                    l.anode_potential(y) - l.min_anode_potential_v,
                     U_UNIT,
                     slack,
                 );

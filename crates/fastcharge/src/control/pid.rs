@@ -229,7 +229,7 @@ impl Controller for ParallelPid {
         let y = &m.outputs;
         let errors = [
             (l.max_voltage_v - y.voltage_v) * 1e3,
-            (y.anode_potential_v - l.min_anode_potential_v) * 1e3,
+            (l.anode_potential(y) - l.min_anode_potential_v) * 1e3,
             l.max_core_temperature_k - y.core_temperature_k,
         ];
         let current_a = self.select(errors, dt_s);

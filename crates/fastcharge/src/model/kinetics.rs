@@ -147,6 +147,9 @@ impl Model {
                 Some(s) => s * kv,
                 None => kap.dt().eval(c).0,
             };
+            if k == 0 {
+                pt.kappa_neg = [kv, dk, dkt];
+            }
             let term = d.cond_geom[k] / kv;
             res += term;
             v.ce_avg[k] += -i * term * dk / kv;
@@ -164,6 +167,9 @@ impl Model {
                 let lc: [f64; 4] = std::array::from_fn(|b| pt.ce_b[b].max(1e-9).ln());
                 for k in 0..3 {
                     let (f, df) = tf.eval(pt.ce_avg[k].max(1e-9));
+                    if k == 0 {
+                        pt.tf_neg = [f, df];
+                    }
                     let dl = lc[k + 1] - lc[k];
                     pol += f * dl;
                     v.ce_avg[k] += pref * df * dl;
@@ -175,6 +181,7 @@ impl Model {
                 let (cn, cp) = (pt.ce_avg[0].max(1e-9), pt.ce_avg[2].max(1e-9));
                 let (fnn, dfn) = tf.eval(cn);
                 let (fp, dfp) = tf.eval(cp);
+                pt.tf_neg = [fnn, dfn];
                 let fm = 0.5 * (fnn + fp);
                 let dl = cp.ln() - cn.ln();
                 pol = fm * dl;

@@ -4,7 +4,9 @@
 use std::ops::Range;
 
 /// Where each block of the state sits:
-/// `[c_s⁻ (n⁻), c_s⁺ (n⁺), c_e (n_e), L_sei?, c_Li,plated?, c_Li,dead?, T_core, T_surface]`.
+/// `[c_s⁻ (n⁻), L_sei?, c_Li,plated?, c_Li,dead?, c_s⁺ (n⁺), c_e (n_e), T_core, T_surface]`.
+/// The side-reaction states sit next to the negative particle whose flux they share, so the
+/// Jacobian's side-reaction terms touch two neighbouring blocks and their solves stay short.
 /// Concentrations in mol/m³ (plated and dead lithium per m³ of negative electrode), the SEI
 /// thickness in m, temperatures in K. The side-reaction states exist only when their reaction
 /// is enabled, so a cell without side reactions has the paper's state and cost.
@@ -32,10 +34,10 @@ impl StateLayout {
             r
         };
         let p0 = take(particles[0]);
-        let p1 = take(particles[1]);
-        let e = take(electrolyte);
         let sei = sei.then(|| take(1).start);
         let plating = plating.then(|| take(2).start);
+        let p1 = take(particles[1]);
+        let e = take(electrolyte);
         let core = take(1).start;
         let surface = take(1).start;
         StateLayout {
@@ -51,21 +53,20 @@ impl StateLayout {
 
     /// The side-reaction states (empty without side reactions).
     pub fn side(&self) -> Range<usize> {
-        self.electrolyte.end..self.core
+        self.particles[0].end..self.particles[1].start
     }
 
-    /// Start indices of the blocks the Jacobian's band does not couple, plus n.
+    /// Start indices of the blocks the Jacobian's band does not couple, plus n. The
+    /// side-reaction states share the negative particle's block: the band couples them with
+    /// its surface row.
     pub fn band_blocks(&self) -> Vec<usize> {
-        let mut b = vec![
+        vec![
             self.particles[0].start,
             self.particles[1].start,
             self.electrolyte.start,
-        ];
-        if !self.side().is_empty() {
-            b.push(self.side().start);
-        }
-        b.extend([self.core, self.n]);
-        b
+            self.core,
+            self.n,
+        ]
     }
 
     /// What state `i` is, with its unit (for messages about a state vector).
@@ -97,14 +98,16 @@ mod tests {
         assert_eq!(plain.band_blocks(), vec![0, 5, 11, 18, 20]);
         let all = StateLayout::new([5, 6], 7, true, true);
         assert_eq!(all.n, 23);
-        assert_eq!((all.sei, all.plating), (Some(18), Some(19)));
-        assert_eq!(all.side(), 18..21);
-        assert_eq!(all.band_blocks(), vec![0, 5, 11, 18, 21, 23]);
-        assert_eq!(all.describe(20), "dead lithium concentration, mol/m³");
+        assert_eq!((all.sei, all.plating), (Some(5), Some(6)));
+        assert_eq!(all.side(), 5..8);
+        assert_eq!(all.particles[1], 8..14);
+        assert_eq!(all.band_blocks(), vec![0, 8, 14, 21, 23]);
+        assert_eq!(all.describe(7), "dead lithium concentration, mol/m³");
+        assert_eq!(all.describe(8), "positive particle concentration, mol/m³");
         let plating = StateLayout::new([5, 6], 7, false, true);
         assert_eq!(
             (plating.sei, plating.plating, plating.core),
-            (None, Some(18), 20)
+            (None, Some(5), 20)
         );
     }
 }

@@ -165,10 +165,6 @@ pub struct OutputGradients {
     /// ∂U/∂I, ∂φ⁻/∂I in V/A (R_out does not enter them directly).
     pub voltage_d_current: f64,
     pub anode_potential_d_current: f64,
-    /// ∂φ⁻_sep/∂x and ∂φ⁻_sep/∂I: the separator-interface potential (an alternative
-    /// plating constraint).
-    pub anode_potential_separator: Vec<f64>,
-    pub anode_potential_separator_d_current: f64,
 }
 
 /// Constants derived once from the parameter set.
@@ -259,6 +255,10 @@ pub struct Point {
     r_film_neg_d_sei: f64,
     /// SEI and plating rates (zero without them).
     side: side_reactions::SidePoint,
+    /// κ(c̄_e⁻, T) in S/m with its c- and T-slopes, and the thermodynamic factor at c̄_e⁻
+    /// with its slope (from the kinetics, for the potential profile).
+    kappa_neg: [f64; 3],
+    tf_neg: [f64; 2],
 }
 
 impl Model {

@@ -141,17 +141,21 @@ impl Model {
         let voltage_d_current = self.add_gradient(pt, Grad::Voltage, 1.0, &mut voltage);
         let anode_potential_d_current =
             self.add_gradient(pt, Grad::AnodePotential, 1.0, &mut anode_potential);
-        let mut anode_potential_separator = vec![0.0; n];
-        let (_, anode_potential_separator_d_current) =
-            self.separator_potential(x, pt, Some(&mut anode_potential_separator));
+        let _ = x;
         OutputGradients {
             voltage,
             anode_potential,
             voltage_d_current,
             anode_potential_d_current,
-            anode_potential_separator,
-            anode_potential_separator_d_current,
         }
+    }
+
+    /// Gradient of φ⁻ at the separator interface w.r.t. x and I (computed only for a
+    /// controller that constrains it).
+    pub fn separator_potential_gradient(&self, x: &[f64], pt: &Point) -> (Vec<f64>, f64) {
+        let mut g = vec![0.0; self.layout.n];
+        let (_, d_i) = self.separator_potential(x, pt, Some(&mut g));
+        (g, d_i)
     }
 
     /// Checks that the model can continue from this point (stopping events).

@@ -30,7 +30,6 @@ use super::kinetics::Partials;
 use super::{Model, Point, StateLayout};
 use crate::linalg::BandedLowRank;
 use crate::model::grid::ElectrolyteGrid;
-use crate::params::functions::OfConcentration;
 use crate::params::{CellParameters, PlatingModel, SeiFilm, SeiModel, SidePotential};
 
 /// Largest exponent a Butler–Volmer term is evaluated at (e^300 ≈ 2e130: finite, and far
@@ -46,24 +45,69 @@ struct Sample {
     combo: Vec<(usize, f64)>,
 }
 
+/// Points of the quadrature across the negative electrode.
+const NG: usize = 4;
+
+/// Gauss–Legendre, 4 points on [0, 1]: exact for polynomials to degree 7. The integrand, a
+/// Butler–Volmer rate of η(ξ), is smooth (η is quadratic in ξ plus ln c_e(ξ)); 4 points
+/// instead of every grid node keep the side reactions' cost per evaluation small (measured
+/// against the grid's own node quadrature in the tests).
+const GAUSS: [(f64, f64); NG] = [
+    (0.069_431_844_202_973_7, 0.173_927_422_568_726_9),
+    (0.330_009_478_207_571_9, 0.326_072_577_431_273_1),
+    (0.669_990_521_792_428_1, 0.326_072_577_431_273_1),
+    (0.930_568_155_797_026_3, 0.173_927_422_568_726_9),
+];
+
 /// The SPMe's potential profile across the negative electrode. Always built: the separator
 /// potential is an output of every run.
 #[derive(Clone, Debug)]
 pub(super) struct Profile {
-    samples: Vec<Sample>,
+    /// The Gauss points, c_e at each interpolated linearly between the grid's values.
+    samples: [Sample; NG],
     /// c_e at the negative/separator interface and c̄_e⁻ as combinations of electrolyte states.
     separator: Vec<(usize, f64)>,
     average: Vec<(usize, f64)>,
 }
 
+/// c_e at ξ as a combination of states, linear between the grid's knots (ξ ascending).
+fn interpolate(knots: &[(f64, Vec<(usize, f64)>)], xi: f64) -> Vec<(usize, f64)> {
+    let k = knots
+        .windows(2)
+        .position(|w| xi <= w[1].0)
+        .unwrap_or(knots.len() - 2);
+    let ((x0, c0), (x1, c1)) = (&knots[k], &knots[k + 1]);
+    let t = (xi - x0) / (x1 - x0);
+    let mut out: Vec<(usize, f64)> = vec![];
+    for (w, c) in [(1.0 - t, c0), (t, c1)] {
+        for &(j, v) in c {
+            match out.iter_mut().find(|e| e.0 == j) {
+                Some(e) => e.1 += w * v,
+                None => out.push((j, w * v)),
+            }
+        }
+    }
+    out
+}
+
 impl Profile {
     pub(super) fn new(grid: &ElectrolyteGrid) -> Self {
+        // the grid's values across the electrode, with its boundary values at ξ = 0 and 1
+        let mut knots: Vec<(f64, Vec<(usize, f64)>)> = vec![];
+        let samples = grid.negative_samples();
+        if samples[0].0 > 0.0 {
+            knots.push((0.0, grid.boundaries[0].clone()));
+        }
+        knots.extend(samples.into_iter().map(|(xi, _, c)| (xi, c)));
+        if knots.last().is_some_and(|k| k.0 < 1.0) {
+            knots.push((1.0, grid.boundaries[1].clone()));
+        }
         Profile {
-            samples: grid
-                .negative_samples()
-                .into_iter()
-                .map(|(xi, weight, combo)| Sample { xi, weight, combo })
-                .collect(),
+            samples: GAUSS.map(|(xi, weight)| Sample {
+                xi,
+                weight,
+                combo: interpolate(&knots, xi),
+            }),
             separator: grid.boundaries[1].clone(),
             average: grid.averages[0]
                 .iter()
@@ -77,7 +121,8 @@ impl Profile {
 
 /// The profile's shared quantities at one point.
 struct ProfileAt {
-    /// ⟨ln c_e⟩ over the negative electrode.
+    /// c_e at the Gauss points (floored at 1e-9 mol/m³) and ⟨ln c_e⟩ over the electrode.
+    c: [f64; NG],
     ln_avg: f64,
     /// κ(c̄_e⁻, T) in S/m and its slopes in c and T.
     kappa: f64,
@@ -118,24 +163,23 @@ fn spread(w: &[(usize, f64)], scale: f64, offset: usize, out: &mut [f64]) {
 impl Model {
     fn profile_at(&self, x: &[f64], pt: &Point) -> ProfileAt {
         let ce = &x[self.layout.electrolyte.clone()];
-        let p = &self.params;
         let t = pt.t_core;
+        let c = self
+            .profile
+            .samples
+            .each_ref()
+            .map(|s| combo(&s.combo, ce).max(1e-9));
         let ln_avg = self
             .profile
             .samples
             .iter()
-            .map(|s| s.weight * combo(&s.combo, ce).max(1e-9).ln())
+            .zip(&c)
+            .map(|(s, c)| s.weight * c.ln())
             .sum();
-        let c0 = pt.ce_avg[0].max(1e-9);
-        let kap = p.electrolyte.conductivity.at(t, self.d.r);
-        let (kv, kdc) = kap.eval(c0);
-        let kv = kv.max(1e-12);
-        let kdt = match kap.separable_log_slope() {
-            Some(s) => s * kv,
-            None => kap.dt().eval(c0).0,
-        };
-        let (tf, tf_dc) = p.electrolyte.thermodynamic_factor.eval(c0);
+        let [kv, kdc, kdt] = pt.kappa_neg;
+        let [tf, tf_dc] = pt.tf_neg;
         ProfileAt {
+            c,
             ln_avg,
             kappa: kv,
             kappa_dc: kdc,
@@ -168,35 +212,35 @@ impl Model {
         }
     }
 
-    /// Adds `scale` × ∂(correction)/∂x into `out` (c at ξ given by `w`); returns
-    /// `scale` × ∂/∂I. ⟨ln c_e⟩'s part is returned through `ln_avg` to be spread once.
+    /// Adds `scale` × ∂(correction)/∂x into `out` (c at ξ given by `w`, its value `c`);
+    /// returns `scale` × ∂/∂I. The parts through c̄_e⁻ and ⟨ln c_e⟩ are summed into `acc`
+    /// to be spread once ([`Self::spread_profile`]).
     fn add_correction(
         &self,
-        x: &[f64],
         corr: &Correction,
         w: &[(usize, f64)],
+        c: f64,
         scale: f64,
-        ln_avg: &mut f64,
+        acc: &mut [f64; 2],
         out: &mut [f64],
     ) -> f64 {
         let r = self.layout.electrolyte.clone();
-        let c = combo(w, &x[r.clone()]).max(1e-9);
+        let c = c.max(1e-9);
         out[self.layout.core] += scale * corr.d_t;
-        spread(&self.profile.average, scale * corr.d_ce_avg, r.start, out);
         spread(w, scale * corr.d_ln_c / c, r.start, out);
-        *ln_avg += scale * corr.d_ln_avg;
+        acc[0] += scale * corr.d_ce_avg;
+        acc[1] += scale * corr.d_ln_avg;
         scale * corr.d_i
     }
 
-    /// Spreads a coefficient on ⟨ln c_e⟩ onto the electrolyte states.
-    fn spread_ln_avg(&self, x: &[f64], coef: f64, out: &mut [f64]) {
-        if coef == 0.0 {
-            return;
-        }
-        let r = self.layout.electrolyte.clone();
-        for s in &self.profile.samples {
-            let c = combo(&s.combo, &x[r.clone()]).max(1e-9);
-            spread(&s.combo, coef * s.weight / c, r.start, out);
+    /// Spreads coefficients on c̄_e⁻ and ⟨ln c_e⟩ onto the electrolyte states.
+    fn spread_profile(&self, at: &ProfileAt, acc: [f64; 2], out: &mut [f64]) {
+        let start = self.layout.electrolyte.start;
+        spread(&self.profile.average, acc[0], start, out);
+        if acc[1] != 0.0 {
+            for (s, c) in self.profile.samples.iter().zip(&at.c) {
+                spread(&s.combo, acc[1] * s.weight / c, start, out);
+            }
         }
     }
 
@@ -217,9 +261,9 @@ impl Model {
             return (value, 0.0);
         };
         let mut d_i = self.add_partials(pt, Some(&pt.phi), 1.0, out);
-        let mut ln_avg = 0.0;
-        d_i += self.add_correction(x, &corr, &self.profile.separator, 1.0, &mut ln_avg, out);
-        self.spread_ln_avg(x, ln_avg, out);
+        let mut acc = [0.0; 2];
+        d_i += self.add_correction(&corr, &self.profile.separator, c, 1.0, &mut acc, out);
+        self.spread_profile(&at, acc, out);
         (value, d_i)
     }
 }
@@ -289,6 +333,9 @@ struct Local {
 
 /// exp(E/R (1/T_ref − 1/T)) and d ln/dT = E/(R T²).
 fn arrhenius(e: f64, t_ref: f64, t: f64, r: f64) -> (f64, f64) {
+    if e == 0.0 {
+        return (1.0, 0.0);
+    }
     ((e / r * (1.0 / t_ref - 1.0 / t)).exp(), e / (r * t * t))
 }
 
@@ -351,16 +398,24 @@ impl SideDerived {
         })
     }
 
-    /// Low-rank terms the side reactions add to the Jacobian: one per rate.
+    /// Low-rank terms the side reactions add to the Jacobian: one per potential-driven rate
+    /// (the solvent-diffusion-limited SEI depends on L_sei and T only: its entries sit in the
+    /// band, next to the particle's surface row, and in the temperature column).
     pub(super) fn rank(&self) -> usize {
-        self.sei.is_some() as usize + self.plating.is_some() as usize
+        self.sei_is_low_rank() as usize + self.plating.is_some() as usize
+    }
+
+    fn sei_is_low_rank(&self) -> bool {
+        self.sei
+            .as_ref()
+            .is_some_and(|s| s.model != SeiModel::SolventDiffusionLimited)
     }
 
     /// Their supports: rows from the negative particle's surface row to the side states,
-    /// columns everything but the temperatures (their T-dependence goes into the column).
+    /// columns the concentrations (the rates' T-dependence goes into the temperature column).
     pub(super) fn supports(&self, layout: &StateLayout) -> Vec<Option<[(usize, usize); 2]>> {
         let rows = (layout.particles[0].end - 1, layout.side().end);
-        vec![Some([rows, (0, layout.core)]); self.rank()]
+        vec![Some([rows, (0, layout.electrolyte.end)]); self.rank()]
     }
 
     /// The SEI film's resistance in Ω (beyond the set's R_f) and its slope per m.
@@ -504,18 +559,17 @@ impl SideDerived {
         mut grad: Option<&mut [f64]>,
     ) -> (f64, f64) {
         let ce_r = m.layout.electrolyte.clone();
-        let ce = &x[ce_r.clone()];
         // U + η_r: φ⁻ without the film drop (PyBaMM's Δφ + η_film)
         let base = pt.phi.value + pt.r_film_neg * pt.current_a;
         let ic = m.layout.core;
-        let (mut j, mut d_i, mut g_eta, mut g_ln_avg) = (0.0, 0.0, 0.0, 0.0);
-        let mut one = |xi: Option<f64>,
-                       w: f64,
-                       cw: &[(usize, f64)],
-                       at: Option<&ProfileAt>,
-                       grad: &mut Option<&mut [f64]>| {
-            let c = combo(cw, ce);
-            let corr = match (xi, at) {
+        let (mut j, mut d_i, mut g_eta, mut acc) = (0.0, 0.0, 0.0, [0.0; 2]);
+        let at = match self.potential {
+            SidePotential::XAverage => None,
+            _ => Some(m.profile_at(x, pt)),
+        };
+        // one point of the electrode: (ξ with its correction, or none), weight, c_e there
+        let mut one = |xi: Option<f64>, w: f64, cw: &[(usize, f64)], c: f64| {
+            let corr = match (xi, &at) {
                 (Some(xi), Some(at)) => m.correction(at, xi, c),
                 _ => Correction::default(),
             };
@@ -525,7 +579,7 @@ impl SideDerived {
                 let se = w * l.d_eta;
                 g_eta += se;
                 if xi.is_some() {
-                    d_i += m.add_correction(x, &corr, cw, se, &mut g_ln_avg, out);
+                    d_i += m.add_correction(&corr, cw, c, se, &mut acc, out);
                 }
                 spread(cw, w * l.d_c, ce_r.start, out);
                 out[ic] += w * l.d_t;
@@ -534,25 +588,27 @@ impl SideDerived {
                 }
             }
         };
-        match self.potential {
-            SidePotential::XAverage => one(None, 1.0, &m.profile.average, None, &mut grad),
-            SidePotential::Separator => {
-                let at = m.profile_at(x, pt);
-                one(Some(1.0), 1.0, &m.profile.separator, Some(&at), &mut grad)
+        let ce = &x[ce_r.clone()];
+        match (self.potential, &at) {
+            (SidePotential::Separator, Some(_)) => {
+                let c = combo(&m.profile.separator, ce);
+                one(Some(1.0), 1.0, &m.profile.separator, c)
             }
-            SidePotential::Distributed => {
-                let at = m.profile_at(x, pt);
-                for s in &m.profile.samples {
-                    one(Some(s.xi), s.weight, &s.combo, Some(&at), &mut grad);
+            (SidePotential::Distributed, Some(at)) => {
+                for (s, c) in m.profile.samples.iter().zip(at.c) {
+                    one(Some(s.xi), s.weight, &s.combo, c);
                 }
             }
+            _ => one(None, 1.0, &m.profile.average, pt.ce_avg[0]),
         }
         if let Some(out) = grad {
             let mut b: Partials = pt.phi;
             b.i += pt.r_film_neg;
             b.sei = 0.0;
             d_i += m.add_partials(pt, Some(&b), g_eta, out);
-            m.spread_ln_avg(x, g_ln_avg, out);
+            if let Some(at) = &at {
+                m.spread_profile(at, acc, out);
+            }
         }
         (j, d_i)
     }
@@ -676,11 +732,19 @@ impl SideDerived {
             };
         let to_particle = -self.src / self.f;
         if let (Some(s), Some(k)) = (&self.sei, layout.sei) {
-            add_rate(
-                jac,
-                &[(last, to_particle), (k, -s.vbar / (self.f * s.z))],
-                &|v| self.sei_rate(s, m, x, pt, Some(v)).1,
-            );
+            let rows = [(last, to_particle), (k, -s.vbar / (self.f * s.z))];
+            if self.sei_is_low_rank() {
+                add_rate(jac, &rows, &|v| self.sei_rate(s, m, x, pt, Some(v)).1);
+            } else {
+                // j = −arr D c F/L: ∂j/∂L = −j/L in the band (k is next to `last`), ∂j/∂T in
+                // the temperature column
+                let (j, _) = self.sei_rate(s, m, x, pt, None);
+                let (_, dlnarr) = arrhenius(s.e_act, s.t_ref, pt.t_core, self.r);
+                for (row, u) in rows {
+                    jac.add(row, k, u * (-j / x[k]));
+                    jac.low_rank[2].0[row] += u * dlnarr * j;
+                }
+            }
         }
         if let (Some(p), Some(k)) = (&self.plating, layout.plating) {
             let row = if p.model == PlatingModel::Irreversible {

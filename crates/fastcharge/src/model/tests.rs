@@ -435,7 +435,7 @@ fn separator_potential_and_its_gradient() {
             let p0 = model.point(&x0, &rest);
             let y0 = model.outputs(&x0, &p0);
             assert!((y0.anode_potential_separator_v - y0.anode_potential_v).abs() < 1e-12);
-            let g = model.output_gradients(&x, &pt);
+            let (gsep, gsep_i) = model.separator_potential_gradient(&x, &pt);
             let scale = model.state_scale();
             let sep = |x: &[f64], u: &Inputs| {
                 let p = model.point(x, u);
@@ -449,7 +449,7 @@ fn separator_potential_and_its_gradient() {
                     sep(&xd, &u)
                 };
                 let fd = (8.0 * (at(h) - at(-h)) - (at(2.0 * h) - at(-2.0 * h))) / (12.0 * h);
-                let gj = g.anode_potential_separator[j];
+                let gj = gsep[j];
                 assert!(
                     (fd - gj).abs() <= 1e-5 * (fd.abs() + gj.abs()) + 1e-11 / h,
                     "{form:?} dphi_sep/dx[{j}] {gj} vs {fd}"
@@ -457,7 +457,7 @@ fn separator_potential_and_its_gradient() {
             }
             let h = 1e-5;
             let fd = (sep(&x, &u.nudged(0, h)) - sep(&x, &u.nudged(0, -h))) / (2.0 * h);
-            assert!((fd - g.anode_potential_separator_d_current).abs() < 1e-6);
+            assert!((fd - gsep_i).abs() < 1e-6);
         }
     }
 }

@@ -178,29 +178,38 @@ fn side_reactions(s: &Set, name: &str) -> Result<super::SideReactions, String> {
         p.initial_plated_concentration_mol_per_m3,
     )?;
     p.reference_temperature_k = e.reference_temperature_k;
-    for (k, forms) in [
+    // functions the model implements only in O'Kane's forms: another form (Mohtat2020's
+    // constant plating exchange current) keeps O'Kane 2022's plating kinetics, and the set's
+    // `source` says so (side reactions are off by default, so the set maps either way)
+    let mut foreign = vec![];
+    for (k, form) in [
         (
             "Exchange-current density for plating [A.m-2]",
-            &["plating_exchange_current_density_OKane2020"][..],
+            "plating_exchange_current_density_OKane2020",
         ),
         (
             "Exchange-current density for stripping [A.m-2]",
-            &["stripping_exchange_current_density_OKane2020"][..],
+            "stripping_exchange_current_density_OKane2020",
         ),
         (
             "Dead lithium decay rate [s-1]",
-            &["SEI_limited_dead_lithium_OKane2022"][..],
+            "SEI_limited_dead_lithium_OKane2022",
         ),
     ] {
         if let Some(v) = s.p.get(k) {
-            let name = v.get("name").and_then(|n| n.as_str()).unwrap_or("");
-            if !forms.contains(&name) {
-                return Err(format!(
-                    "PyBaMM parameter {k:?}: the function {name:?} is not a form the model implements (allowed: {})",
-                    forms.join(", ")
-                ));
+            if v.get("name").and_then(|n| n.as_str()) != Some(form) {
+                foreign.push(k);
             }
         }
+    }
+    if !foreign.is_empty() {
+        let okane = super::SideReactions::okane2022().plating;
+        sr.plating = okane;
+        sr.source = format!(
+            "{name} (PyBaMM export): SEI kinetics mapped; plating kinetics O'Kane 2022's (the set's {} not in the forms the model implements, F k c_e and F k c_Li); off by default",
+            foreign.join(", ")
+        );
+        return Ok(sr);
     }
     sr.source = format!("{name} (PyBaMM export): SEI and plating kinetics mapped, off by default");
     Ok(sr)
