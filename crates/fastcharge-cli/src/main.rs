@@ -1,6 +1,7 @@
 //! `fastcharge`: command-line front end. Units at the edges: °C for temperatures given on the
 //! command line and shown in tables and plots; SI (A, V, K, s) in result files.
 
+mod cycle_cmd;
 mod output;
 mod paper_cmd;
 mod plot;
@@ -43,6 +44,10 @@ enum Command {
     /// Simulate a charge (constant current, CCCV or a current profile) and write
     /// timeseries.csv, summary.json and plot.png into --out.
     Simulate(SimulateArgs),
+    /// Cycle charging protocols to capacity fade (fast charge, rest, discharge, rest; SEI and
+    /// plating carried from cycle to cycle), one protocol per job; write cycles.csv,
+    /// summary.md and fig_capacity_fade.png/svg into --out.
+    Cycle(CycleArgs),
     /// Run every measured charge of the reference data (measured current and surface
     /// temperature as inputs) and write per-case errors (CSV, Markdown) and overlay figures.
     Validate(ValidateArgs),
@@ -153,6 +158,45 @@ struct SimulateArgs {
 }
 
 #[derive(Args)]
+struct CycleArgs {
+    #[command(flatten)]
+    cell: CellArgs,
+    /// Protocols, comma-separated: cccv6, cccv15, pid, mpc, mpc-rti.
+    #[arg(long, default_value = "cccv6,cccv15,pid,mpc", value_delimiter = ',')]
+    controller: Vec<String>,
+    /// Cycles to cover, 1..=100000.
+    #[arg(long, default_value_t = 100)]
+    cycles: usize,
+    /// Simulate every SKIP-th cycle and hold its ageing across the others (1: every cycle;
+    /// the error of 10 against every cycle is measured in the README).
+    #[arg(long, default_value_t = 1)]
+    skip: usize,
+    /// Ambient (coolant) temperature in °C.
+    #[arg(long, default_value_t = 25.0, allow_negative_numbers = true)]
+    ambient_c: f64,
+    /// Fast-charge SOC window, fractions.
+    #[arg(long, default_value_t = 0.1, allow_negative_numbers = true)]
+    soc_low: f64,
+    #[arg(long, default_value_t = 0.8, allow_negative_numbers = true)]
+    soc_high: f64,
+    /// Rest after the charge and after the discharge, minutes.
+    #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
+    rest_min: f64,
+    /// Discharge C-rate (1C = the nominal capacity in A).
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
+    discharge_c_rate: f64,
+    /// C-rate of the capacity check (CCCV to the upper limit, discharge to the lower).
+    #[arg(long, default_value_t = 1.0 / 3.0, allow_negative_numbers = true)]
+    check_c_rate: f64,
+    /// Protocols in parallel, 1..=256 (default: one per core).
+    #[arg(long, value_parser = parse_jobs)]
+    jobs: Option<usize>,
+    /// Output directory.
+    #[arg(long, default_value = "out/cycle")]
+    out: PathBuf,
+}
+
+#[derive(Args)]
 struct ValidateArgs {
     /// Reference data directory (holds vtc5a-measured/ and tum-model/); default
     /// $FASTCHARGE_REFERENCE, else ../shared/reference.
@@ -172,6 +216,7 @@ fn main() {
         Command::Paper { cell, out, jobs } => load_cell(&cell)
             .and_then(|p| paper_cmd::run_paper(&p, parse_grid(&cell.grid)?, &out, jobs)),
         Command::Simulate(a) => run_simulate(a),
+        Command::Cycle(a) => run_cycle(a),
         Command::Validate(a) => parse_grid(&a.grid)
             .and_then(|g| output::run_validate(a.reference.as_deref(), &g, &a.out)),
         Command::ExportCell { cell, out } => export_cell(&cell, &out),
@@ -347,6 +392,30 @@ fn run_simulate(a: SimulateArgs) -> Result<()> {
         a.out.display()
     );
     Ok(())
+}
+
+fn run_cycle(a: CycleArgs) -> Result<()> {
+    let params = load_cell(&a.cell)?;
+    let grid = parse_grid(&a.cell.grid)?;
+    let mut spec = fastcharge::cycling::CycleSpec::new(
+        fastcharge::cycling::protocol("cccv6")?,
+        a.ambient_c,
+        a.cycles,
+    );
+    spec.skip = a.skip;
+    spec.soc_low = a.soc_low;
+    spec.soc_high = a.soc_high;
+    spec.rest_s = a.rest_min * 60.0;
+    spec.discharge_c_rate = a.discharge_c_rate;
+    spec.check_c_rate = a.check_c_rate;
+    spec.side_reactions = Some(
+        a.cell
+            .side_reactions
+            .unwrap_or(fastcharge::params::SideReactionSet::ALL),
+    );
+    spec.validate()
+        .map_err(|e| anyhow!("--{}", e.to_string().replace('_', "-")))?;
+    cycle_cmd::run_cycle(&params, grid, &a.controller, &spec, &a.out, a.jobs)
 }
 
 fn export_cell(name: &str, out: &Path) -> Result<()> {

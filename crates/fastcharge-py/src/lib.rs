@@ -704,6 +704,82 @@ fn _simulate<'py>(
     result_dict(py, &r, None)
 }
 
+/// Cycles one protocol to capacity fade (see `fastcharge::cycling`); returns the rows as
+/// columns (lists) with the protocol's name and why it stopped early (None: every cycle ran).
+#[pyfunction]
+#[pyo3(signature = (controller="cccv6", cycles=100, skip=1, ambient_c=25.0, parameters=None, grid="converged", soc_low=0.1, soc_high=0.8, rest_s=600.0, discharge_c_rate=1.0, check_c_rate=1.0/3.0, side_reactions="sei,plating"))]
+#[allow(clippy::too_many_arguments)]
+fn _cycle<'py>(
+    py: Python<'py>,
+    controller: &str,
+    cycles: i64,
+    skip: i64,
+    ambient_c: f64,
+    parameters: Option<PyRef<'_, PyParameters>>,
+    grid: &str,
+    soc_low: f64,
+    soc_high: f64,
+    rest_s: f64,
+    discharge_c_rate: f64,
+    check_c_rate: f64,
+    side_reactions: &str,
+) -> PyResult<Bound<'py, PyDict>> {
+    use fastcharge::cycling::{protocol, run_cycles, CycleSpec};
+    let c = protocol(controller).map_err(invalid)?;
+    let mut spec = CycleSpec::new(
+        c,
+        ambient_c,
+        count_in_range("cycles", cycles, 1, 100_000).map_err(invalid)?,
+    );
+    spec.skip = count_in_range("skip", skip, 1, 1000).map_err(invalid)?;
+    spec.soc_low = soc_low;
+    spec.soc_high = soc_high;
+    spec.rest_s = rest_s;
+    spec.discharge_c_rate = discharge_c_rate;
+    spec.check_c_rate = check_c_rate;
+    spec.side_reactions = Some(
+        fastcharge::params::SideReactionSet::parse(side_reactions)
+            .map_err(|e| PyValueError::new_err(format!("side_reactions: {e}")))?,
+    );
+    spec.validate().map_err(invalid)?;
+    let params = params_or_default(parameters);
+    let g = GridSpec::parse(grid).map_err(invalid)?;
+    // Ctrl-C is seen between cycles (a cycle is a few seconds at most)
+    let signals = std::sync::Mutex::new(SignalCheck::new(1));
+    let r = py.detach(|| {
+        run_cycles(&params, g, &spec, &|_| {
+            signals.lock().map_or(false, |mut s| !s.interrupted())
+        })
+    });
+    if let Some(e) = signals.into_inner().ok().and_then(|s| s.raised) {
+        return Err(e);
+    }
+    let r = r.map_err(py_error)?;
+    let v = serde_json::to_value(&r).map_err(value_error)?;
+    let d = PyDict::new(py);
+    d.set_item("protocol", &r.protocol)?;
+    d.set_item("ambient_c", r.ambient_c)?;
+    d.set_item("skip", r.skip)?;
+    d.set_item("initial_capacity_ah", r.initial_capacity_ah)?;
+    d.set_item("stopped", r.stopped.clone())?;
+    let cols = PyDict::new(py);
+    if let Some(first) = v["rows"].as_array().and_then(|a| a.first()) {
+        if let Some(obj) = first.as_object() {
+            for k in obj.keys() {
+                let col: Vec<serde_json::Value> = v["rows"]
+                    .as_array()
+                    .into_iter()
+                    .flatten()
+                    .map(|row| row[k].clone())
+                    .collect();
+                cols.set_item(k, json_to_py(py, &serde_json::Value::Array(col))?)?;
+            }
+        }
+    }
+    d.set_item("columns", cols)?;
+    Ok(d)
+}
+
 /// Closed-loop charge with one of the paper's controllers: "cccv", "pid" or "mpc".
 #[pyfunction]
 #[pyo3(signature = (controller, parameters=None, grid="converged", ambient_c=20.0, soc_start=0.1, soc_target=0.8, current_a=6.0, r_out_k_per_w=14.0, mode="sqp", beta=10.0, gamma=1e-3, n_fine=4, n_coarse=4, dt_coarse_s=15.0, core_temperature_target_c=42.0, max_duration_s=14400.0, side_reactions=None, anode_potential_at="x_average", min_anode_potential_v=0.045))]
@@ -856,6 +932,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyCell>()?;
     m.add_function(wrap_pyfunction!(_simulate, m)?)?;
     m.add_function(wrap_pyfunction!(_charge, m)?)?;
+    m.add_function(wrap_pyfunction!(_cycle, m)?)?;
     // the one table of output columns: (name, unit, meaning, group)
     let cols: Vec<(&str, &str, &str, &str)> = COLUMNS
         .iter()

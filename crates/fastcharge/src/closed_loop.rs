@@ -51,7 +51,7 @@ pub struct ClosedLoopSpec {
 impl ClosedLoopSpec {
     /// Checks the settings; the error names the field, value and range.
     pub fn validate(&self) -> Result<(), Invalid> {
-        in_range("soc_target", self.soc_target, 0.0, 1.0)?;
+        in_range("soc_target", self.soc_target, 0.0, NO_SOC_TARGET)?;
         in_range("dt_s", self.dt_s, 1e-3, 3600.0)?;
         in_range(
             "max_duration_s",
@@ -90,6 +90,11 @@ impl ClosedLoopSpec {
     }
 }
 
+/// A SOC target no charge reaches (the largest allowed): a loop that should end by its own
+/// rule only (a CCCV's cut-off current on an aged cell, whose SOC at the voltage limit is
+/// below 100 %) uses it.
+pub const NO_SOC_TARGET: f64 = 1.5;
+
 /// How long a closed loop may apply no current before it ends as stalled, s.
 pub const STALL_S: f64 = 600.0;
 
@@ -108,6 +113,18 @@ pub fn run(
 pub fn run_observed(
     plant: &mut Stepper,
     mut state: CellState,
+    controller: &mut dyn Controller,
+    spec: &ClosedLoopSpec,
+    observe: &mut dyn FnMut(&Record) -> Option<EndReason>,
+) -> Result<SimulationResult, Error> {
+    run_from(plant, &mut state, controller, spec, observe)
+}
+
+/// [`run_observed`] from `state`, which is left at the run's end (a cycle's next step
+/// continues from it).
+pub fn run_from(
+    plant: &mut Stepper,
+    state: &mut CellState,
     controller: &mut dyn Controller,
     spec: &ClosedLoopSpec,
     observe: &mut dyn FnMut(&Record) -> Option<EndReason>,
@@ -186,9 +203,9 @@ pub fn run_observed(
             ))));
         }
         let u = action.inputs(ambient_k);
-        match plant.step(&state, &u, spec.dt_s) {
+        match plant.step(state, &u, spec.dt_s) {
             Ok((s, yy)) => {
-                state = s;
+                *state = s;
                 y = yy;
             }
             Err(e) => break end_or_error(e, records.len() > 1)?,

@@ -142,9 +142,10 @@ impl Rosenbrock23 {
 
     /// As [`advance`](Self::advance), calling `observe(t, x)` at each of the times `obs_s`
     /// (relative to the start, increasing, within (0, dt]) from the dense output. When
-    /// `observe` returns false the integration stops at the end of that internal step (a
-    /// charge that reached its target is not integrated further); returns the time reached,
-    /// where `state` then is (dt_s unless stopped).
+    /// `observe` returns false the integration stops there: `state` becomes the dense output
+    /// at that instant (what was observed; a charge that reached its target is not
+    /// integrated further, and a cycle's next step continues from the instant its last record
+    /// shows); returns the time reached (dt_s unless stopped).
     #[allow(clippy::too_many_arguments)]
     pub fn advance_observed(
         &mut self,
@@ -184,6 +185,7 @@ impl Rosenbrock23 {
         let mut first = jumped;
         let mut next_obs = 0;
         let mut stop = false;
+        let mut stop_at = 0.0;
         let y = &mut state.x;
         self.fsal = None;
         // f(y) and J(y) are valid for the current y (a rejected step keeps them)
@@ -240,13 +242,19 @@ impl Rosenbrock23 {
                     let c1 = s * (1.0 - s) / (1.0 - 2.0 * D);
                     let c2 = s * (s - 2.0 * D) / (1.0 - 2.0 * D);
                     let (k1, k2) = (&self.k1[..n], &self.k2[..n]);
+                    let y1 = &self.y1[..n];
                     for (i, o) in self.tmp[..n].iter_mut().enumerate() {
-                        *o = y[i] + hh * (c1 * k1[i] + c2 * k2[i]);
+                        // within the values at the step's ends: the interpolant's overshoot
+                        // (an electrolyte near depletion dipped below 0 between two valid
+                        // states) never takes an observation out of the model's domain
+                        let (lo, hi) = (y[i].min(y1[i]), y[i].max(y1[i]));
+                        *o = (y[i] + hh * (c1 * k1[i] + c2 * k2[i])).clamp(lo, hi);
                     }
                     let go_on = observe(obs_s[next_obs], &self.tmp);
                     next_obs += 1;
                     if !go_on {
                         stop = true;
+                        stop_at = obs_s[next_obs - 1];
                         break;
                     }
                 }
@@ -259,10 +267,16 @@ impl Rosenbrock23 {
                     state.jump_step = hh * fit * jump.powf(1.0 / JUMP_ORDER);
                     first = false;
                 }
-                y.copy_from_slice(&self.y1);
+                if stop {
+                    y.copy_from_slice(&self.tmp[..n]);
+                    t = stop_at;
+                    self.fsal = None;
+                } else {
+                    y.copy_from_slice(&self.y1);
+                    t += hh;
+                }
                 linearised = false;
                 rejected_at = None;
-                t += hh;
                 self.steps += 1;
                 let fac = if err > 0.0 {
                     0.8 * err.powf(-1.0 / 3.0)
@@ -419,7 +433,20 @@ pub struct TrBdf2 {
     sg: Vec<f64>,
     /// Newton iterations of the last call.
     pub newton_iterations: usize,
+    /// States saved before substeps that may be split, one per depth.
+    saves: Vec<Vec<f64>>,
 }
+
+/// Tangents carried through a step: S (row-major n × cols) and the columns of this step's
+/// inputs.
+struct Tangents<'a> {
+    s: &'a mut [f64],
+    cols: usize,
+    input_cols: Option<[usize; 2]>,
+}
+
+/// Halvings of a substep whose Newton iteration failed (1 s → 1/64 s).
+const MAX_SPLITS: u32 = 6;
 
 const GAMMA: f64 = 2.0 - std::f64::consts::SQRT_2;
 /// γ/2 = (1 − γ)/(2 − γ): both stages share this coefficient.
@@ -445,6 +472,7 @@ impl TrBdf2 {
             dy: z(),
             js: Vec::new(),
             sg: Vec::new(),
+            saves: Vec::new(),
             newton_iterations: 0,
         }
     }
@@ -465,9 +493,44 @@ impl TrBdf2 {
         let m = self.substeps(dt_s);
         let h = dt_s / m as f64;
         for _ in 0..m {
-            self.substep(model, x, u, h, false)?;
+            self.substep_or_split(model, x, u, h, &mut None, 0)?;
         }
         Ok(())
+    }
+
+    /// One substep of `h`; where its Newton iteration fails (a stiff transient the 1 s map
+    /// cannot take in one go: plated lithium stripping within a fraction of a second at a
+    /// high anode potential), the substep is taken as two of `h`/2, down to `h`/64. The map
+    /// stays one fixed function of (x, u) and its tangents stay exact: they are carried
+    /// through the halves as through any substeps.
+    fn substep_or_split(
+        &mut self,
+        model: &Model,
+        x: &mut [f64],
+        u: &Inputs,
+        h: f64,
+        tangents: &mut Option<Tangents<'_>>,
+        depth: u32,
+    ) -> Result<(), ModelError> {
+        // the state before the substep, in a buffer per depth (no allocation once warm)
+        let d = depth as usize;
+        if self.saves.len() <= d {
+            self.saves.resize(d + 1, Vec::new());
+        }
+        self.saves[d].clear();
+        self.saves[d].extend_from_slice(x);
+        let r = match tangents {
+            None => self.substep(model, x, u, h, false),
+            Some(t) => self.tangent_substep(model, x, u, h, t),
+        };
+        match r {
+            Err(ModelError::Solver(_)) if depth < MAX_SPLITS => {
+                x.copy_from_slice(&self.saves[d]);
+                self.substep_or_split(model, x, u, h / 2.0, tangents, depth + 1)?;
+                self.substep_or_split(model, x, u, h / 2.0, tangents, depth + 1)
+            }
+            r => r,
+        }
     }
 
     /// x ← h(x, u) over dt_s, returning the exact Jacobians of the map.
@@ -519,10 +582,32 @@ impl TrBdf2 {
         self.newton_iterations = 0;
         let m = self.substeps(dt_s);
         let h = dt_s / m as f64;
-        let (a, b) = bdf2_coefficients();
         self.js.resize(n * cols, 0.0);
         self.sg.resize(n * cols, 0.0);
+        let mut t = Some(Tangents {
+            s,
+            cols,
+            input_cols,
+        });
         for _ in 0..m {
+            self.substep_or_split(model, x, u, h, &mut t, 0)?;
+        }
+        Ok(())
+    }
+
+    /// One substep carrying the tangents (they change only once the substep succeeded).
+    fn tangent_substep(
+        &mut self,
+        model: &Model,
+        x: &mut [f64],
+        u: &Inputs,
+        h: f64,
+        t: &mut Tangents<'_>,
+    ) -> Result<(), ModelError> {
+        let n = model.n_states();
+        let (s, cols, input_cols) = (&mut *t.s, t.cols, t.input_cols);
+        let (a, b) = bdf2_coefficients();
+        {
             self.substep(model, x, u, h, true)?;
             self.jn.matmat_rows(s, &mut self.js, cols);
             // stage 1: (I − dh J_g) S_g = (I + dh J_n) S + dh (F_g + F_n) E

@@ -23,6 +23,7 @@ pub use model::{grid::GridSpec, Inputs, Model, ModelError, Outputs, ThermalMode}
 pub use params::CellParameters;
 pub mod closed_loop;
 pub mod control;
+pub mod cycling;
 pub mod paper;
 pub mod profile;
 pub mod reference;

@@ -459,8 +459,21 @@ pub fn simulate_interruptible(
     spec.validate(stepper)?;
     let t0 = spec.initial_temperature_k.unwrap_or(spec.ambient_k);
     let mut state = stepper.initial_state(spec.soc_start, t0)?;
+    simulate_from(stepper, &mut state, spec, interrupt)
+}
+
+/// [`simulate_interruptible`] from `state` (its `soc_start` and initial temperature unused),
+/// which is left at the run's end: the end of the plant's internal step in which the run
+/// ended, at or just after the last record (a cycle's next step continues from it).
+pub fn simulate_from(
+    stepper: &mut Stepper,
+    state: &mut CellState,
+    spec: &SimulationSpec,
+    interrupt: &mut dyn FnMut() -> bool,
+) -> Result<SimulationResult, Error> {
+    spec.validate(stepper)?;
     if let Protocol::Profile(p) = &spec.protocol {
-        return simulate_profile(stepper, &mut state, spec, p, interrupt);
+        return simulate_profile(stepper, state, spec, p, interrupt);
     }
     let u = Inputs {
         current_a: match spec.protocol {
@@ -477,15 +490,7 @@ pub fn simulate_interruptible(
         if let Some(end) = rules.check(&y) {
             return Ok(SimulationResult::new(records, end));
         }
-        let end = constant_current_dense(
-            stepper,
-            &mut state,
-            spec,
-            &u,
-            rules,
-            &mut records,
-            interrupt,
-        )?;
+        let end = constant_current_dense(stepper, state, spec, &u, rules, &mut records, interrupt)?;
         return Ok(SimulationResult::new(records, end));
     }
     // CCCV: the closed loop with the CCCV controller on its own prediction model
@@ -501,7 +506,7 @@ pub fn simulate_interruptible(
         crate::control::cccv::Cccv::new(current_a, voltage_v, spec.r_out_k_per_w, predictor)?;
     let cl = crate::closed_loop::ClosedLoopSpec {
         environment: crate::closed_loop::Environment::constant(spec.ambient_k),
-        soc_target: spec.until_soc.unwrap_or(1.0),
+        soc_target: spec.until_soc.unwrap_or(crate::closed_loop::NO_SOC_TARGET),
         dt_s: spec.dt_s,
         max_duration_s: spec.horizon_s(),
         initial_action: crate::control::Action {
@@ -511,7 +516,7 @@ pub fn simulate_interruptible(
     };
     let cutoff = spec.cv_cutoff_a(stepper);
     let default_horizon = spec.duration_s.is_none();
-    let mut res = crate::closed_loop::run_observed(stepper, state, &mut ctl, &cl, &mut |r| {
+    let mut res = crate::closed_loop::run_from(stepper, state, &mut ctl, &cl, &mut |r| {
         if interrupt() {
             return Some(EndReason::Interrupted);
         }

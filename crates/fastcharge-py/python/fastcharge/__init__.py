@@ -18,7 +18,7 @@ from typing import Any, Dict, Optional, Tuple
 
 import numpy as np
 
-from ._core import Cell, Parameters, _charge, _simulate
+from ._core import Cell, Parameters, _charge, _cycle, _simulate
 
 __all__ = [
     "Cell",
@@ -28,6 +28,8 @@ __all__ = [
     "COLUMN_UNITS",
     "simulate",
     "charge",
+    "cycle",
+    "Cycles",
     "vtc5a",
     "export_pybamm",
     "from_pybamm",
@@ -125,6 +127,54 @@ def charge(controller: str = "mpc", **settings: Any) -> Result:
     the MPC ``min_anode_potential_v`` (0.045 V) and ``anode_potential_at`` (``"x_average"``,
     the paper's, or ``"separator"``, the interface where it is lowest)."""
     return Result(_charge(controller, **settings))
+
+
+class Cycles:
+    """The simulated cycles of one protocol: ``columns`` (numpy arrays by name, one entry per
+    simulated cycle: ``cycle``, ``capacity_ah`` of the check, ``discharge_ah``,
+    ``capacity_loss_sei_ah``, ``capacity_loss_plating_ah``, ``dead_lithium_ah``,
+    ``charge_time_s``, the fast charge's extremes), ``protocol``, ``skip`` and ``stopped`` (why
+    cycling ended early, or None)."""
+
+    def __init__(self, raw: Dict[str, Any]):
+        self.protocol: str = raw["protocol"]
+        self.ambient_c: float = raw["ambient_c"]
+        self.skip: int = raw["skip"]
+        self.initial_capacity_ah: float = raw["initial_capacity_ah"]
+        self.stopped: Optional[str] = raw["stopped"]
+        self.columns: Dict[str, np.ndarray] = {
+            k: (np.asarray(v, dtype=float) if k != "charge_end" else np.asarray(v, dtype=object))
+            for k, v in raw["columns"].items()
+        }
+
+    def __getattr__(self, name: str) -> np.ndarray:
+        try:
+            return self.__dict__["columns"][name]
+        except KeyError:
+            raise AttributeError(name) from None
+
+    def __len__(self) -> int:
+        return len(self.columns.get("cycle", ()))
+
+    def __repr__(self) -> str:
+        return f"Cycles({self.protocol}, {len(self)} simulated cycles, skip {self.skip})"
+
+    def to_pandas(self):
+        """The columns as a ``pandas.DataFrame`` (needs pandas)."""
+        import pandas as pd
+
+        return pd.DataFrame(self.columns)
+
+
+def cycle(controller: str = "cccv6", **settings: Any) -> Cycles:
+    """Cycles a protocol (``"cccv6"``, ``"cccv15"``, ``"pid"``, ``"mpc"``, ``"mpc-rti"``) to
+    capacity fade, as ``fastcharge cycle``: recharge to ``soc_low``, fast charge to
+    ``soc_high``, rest ``rest_s``, discharge at ``discharge_c_rate`` to the cut-off, rest; a
+    capacity check (CCCV at ``check_c_rate`` to the upper limit, discharge to the lower) on a
+    copy of the cell after each simulated cycle. Settings: ``cycles`` (100), ``skip`` (1:
+    every cycle; k: every k-th cycle simulated, its ageing held across the others),
+    ``ambient_c`` (25), ``parameters``, ``grid``, ``side_reactions`` (``"sei,plating"``)."""
+    return Cycles(_cycle(controller, **settings))
 
 
 _T_TABLES_K = (273.15, 298.15, 318.15)

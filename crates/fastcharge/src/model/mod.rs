@@ -674,6 +674,33 @@ impl Model {
         s
     }
 
+    /// Adds the ageing of cycles that were not simulated to a state: `sei_m` of SEI
+    /// thickness and `dead_mol_per_m3` of dead lithium, their lithium taken from the negative
+    /// particle (lithium conserved). Zero for reactions that are off; an error when the
+    /// particle would run out of lithium.
+    pub fn add_ageing(
+        &self,
+        x: &mut [f64],
+        sei_m: f64,
+        dead_mol_per_m3: f64,
+    ) -> Result<(), crate::error::Invalid> {
+        // the inventory a uniform shift of the particle's concentrations moves, m³ (the
+        // heat-bulk weights and the surface extrapolation they include: exact in both schemes)
+        let g = &self.particles[0];
+        let weight = g.bulk_heat.iter().sum::<f64>() + g.bulk_heat_ss * (g.surf[0] + g.surf[1]);
+        match &self.side {
+            Some(s) => s.add_ageing(
+                &self.layout,
+                x,
+                sei_m,
+                dead_mol_per_m3,
+                self.d.solid_volume[0] * weight,
+                self.d.cmax[0],
+            ),
+            None => Ok(()),
+        }
+    }
+
     /// Per-state absolute tolerance scale (concentrations vs temperatures).
     pub fn state_scale(&self) -> Vec<f64> {
         let mut s = vec![0.0; self.layout.n];

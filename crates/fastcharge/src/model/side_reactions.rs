@@ -767,6 +767,42 @@ impl SideDerived {
         }
     }
 
+    /// Adds SEI thickness (m) and dead lithium (mol per m³ of electrode) to a state and takes
+    /// the lithium they hold from the negative particle (a uniform shift of its
+    /// concentrations), so cyclable plus lost lithium is unchanged: the ageing of cycles that
+    /// are not simulated (cycle skipping).
+    pub(super) fn add_ageing(
+        &self,
+        layout: &StateLayout,
+        x: &mut [f64],
+        sei_m: f64,
+        dead_mol_per_m3: f64,
+        inventory_m3: f64,
+        cmax_neg: f64,
+    ) -> Result<(), crate::error::Invalid> {
+        let mut lost_mol = 0.0;
+        if let (Some(s), Some(k)) = (&self.sei, layout.sei) {
+            x[k] += sei_m;
+            lost_mol += sei_m * self.a * self.volume * s.z / s.vbar;
+        }
+        if let Some(k) = layout.plating {
+            x[k + 1] += dead_mol_per_m3;
+            lost_mol += dead_mol_per_m3 * self.volume;
+        }
+        let shift = lost_mol / inventory_m3;
+        for c in &mut x[layout.particles[0].clone()] {
+            *c -= shift;
+            if !(*c > 0.0 && *c <= cmax_neg) {
+                return Err(crate::error::Invalid::number(
+                    "ageing: negative particle concentration after the skipped cycles' loss",
+                    *c,
+                    "(0, c_max]: the cell has no cyclable lithium left to lose",
+                ));
+            }
+        }
+        Ok(())
+    }
+
     /// Lithium lost since the start of life in A h: (SEI, plated + dead, plated now), and the
     /// SEI thickness in m.
     pub(super) fn losses(&self, layout: &StateLayout, x: &[f64]) -> (f64, f64, f64, f64) {

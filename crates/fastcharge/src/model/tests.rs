@@ -501,3 +501,43 @@ fn lithium_is_conserved_with_side_reactions() {
         "lithium {n0} → {n1} mol (lost {lost} Ah)"
     );
 }
+
+/// The ageing of skipped cycles moves lithium from the negative particle into SEI and dead
+/// lithium without creating or destroying any, and refuses to take more than the particle has.
+#[test]
+fn skipped_ageing_conserves_lithium() {
+    use crate::params::SideReactionSet;
+    for grid in grids() {
+        let mut p = CellParameters::vtc5a();
+        p.side_reactions.enabled = SideReactionSet::ALL;
+        let model = Model::new(p, grid, ThermalMode::TwoNode).unwrap();
+        let mut x = model.initial_state(0.3, 298.15).unwrap();
+        let u = Inputs {
+            current_a: 0.0,
+            r_out_k_per_w: 14.0,
+            ambient_k: 298.15,
+        };
+        let f = model.params.constants.faraday_c_per_mol;
+        let total = |x: &[f64]| {
+            let y = model.outputs(x, &model.point(x, &u));
+            model.solid_lithium_mol(x, &u) + (y.sei_loss_ah + y.plating_loss_ah) * 3600.0 / f
+        };
+        let n0 = total(&x);
+        let soc0 = model.outputs(&x, &model.point(&x, &u)).soc;
+        model.add_ageing(&mut x, 2e-9, 30.0).unwrap();
+        let y = model.outputs(&x, &model.point(&x, &u));
+        assert!(y.sei_loss_ah > 1e-4 && y.plating_loss_ah > 1e-4);
+        assert!(
+            y.soc < soc0,
+            "the lost lithium comes from the negative particle"
+        );
+        assert!(
+            ((total(&x) - n0) / n0).abs() < 1e-12,
+            "{:?}: {n0} → {}",
+            grid.scheme,
+            total(&x)
+        );
+        let e = model.add_ageing(&mut x, 1e-3, 0.0).unwrap_err();
+        assert!(e.to_string().contains("no cyclable lithium left"), "{e}");
+    }
+}
