@@ -78,14 +78,15 @@ pub fn run_cycle(
 }
 
 fn cycles_csv(results: &[(CycleResult, f64)]) -> String {
-    let mut s = String::from("protocol,cycle,capacity_ah,capacity_fade_pct,discharge_ah,capacity_loss_sei_ah,capacity_loss_plating_ah,dead_lithium_ah,charge_time_s,max_voltage_v,min_anode_potential_v,min_anode_potential_separator_v,max_core_temperature_k,charge_end\n");
+    let mut s = String::from("protocol,cycle,simulated_cycle,capacity_ah,capacity_fade_pct,discharge_ah,capacity_loss_sei_ah,capacity_loss_plating_ah,dead_lithium_ah,charge_time_s,max_voltage_v,min_anode_potential_v,min_anode_potential_separator_v,max_core_temperature_k,charge_end\n");
     for (r, _) in results {
         let first = r.initial_capacity_ah;
         for c in &r.rows {
             s.push_str(&format!(
-                "{},{},{:.6},{:.5},{:.6},{:e},{:e},{:e},{:.0},{:.5},{:.5},{:.5},{:.3},\"{}\"\n",
+                "{},{},{},{:.6},{:.5},{:.6},{:e},{:e},{:e},{:.0},{:.5},{:.5},{:.5},{:.3},\"{}\"\n",
                 r.protocol,
                 c.cycle,
+                c.simulated_cycle,
                 c.capacity_ah,
                 100.0 * (1.0 - c.capacity_ah / first),
                 c.discharge_ah,

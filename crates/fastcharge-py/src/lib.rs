@@ -748,7 +748,7 @@ fn _cycle<'py>(
     let signals = std::sync::Mutex::new(SignalCheck::new(1));
     let r = py.detach(|| {
         run_cycles(&params, g, &spec, &|_| {
-            signals.lock().map_or(false, |mut s| !s.interrupted())
+            signals.lock().is_ok_and(|mut s| !s.interrupted())
         })
     });
     if let Some(e) = signals.into_inner().ok().and_then(|s| s.raised) {

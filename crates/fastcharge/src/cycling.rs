@@ -85,6 +85,8 @@ pub struct CycleRow {
     /// The last cycle this row covers (1-based): the simulated cycle plus the skipped ones
     /// after it, whose ageing its losses and capacity include.
     pub cycle: usize,
+    /// The cycle that was simulated (its charge and discharge figures are this cycle's).
+    pub simulated_cycle: usize,
     /// Capacity of the check (CCCV to the upper limit, discharge to the lower), A h.
     pub capacity_ah: f64,
     /// Charge the cycle's discharge delivered (from the high SOC to the cut-off), A h.
@@ -261,7 +263,13 @@ fn capacity_check(plant: &Stepper, state: &CellState, spec: &CycleSpec) -> Resul
     cccv.r_out_k_per_w = Limits::default().max_r_out_k_per_w;
     cccv.dt_s = 1.0;
     cccv.duration_s = Some(12.0 * 3600.0);
-    simulate_from(&mut p, &mut s, &cccv, &mut || false)?.checked()?;
+    let c = simulate_from(&mut p, &mut s, &cccv, &mut || false)?.checked()?;
+    if !matches!(c.end, EndReason::CvCurrentCutoff { .. }) {
+        return Err(Error::Model(crate::ModelError::Solver(format!(
+            "the check's CCCV charge ended with {} (not its C/20 cut-off)",
+            c.end
+        ))));
+    }
     constant_current(&mut p, &mut s, 0.0, amb, None, None, 1800.0, 60.0)?;
     discharge(&mut p, &mut s, spec.check_c_rate * one_c, amb, vmin)
 }
@@ -341,43 +349,39 @@ pub fn run_cycles(
     while cycle <= spec.cycles {
         // this cycle stands for itself and the skipped ones after it (to the last cycle)
         let skipped = (spec.skip - 1).min(spec.cycles - cycle);
-        match one_cycle(&mut plant, &mut state, spec, skipped, amb, one_c, vmin) {
-            Ok((charge, discharge_ah)) => {
-                let capacity_ah = capacity_check(&plant, &state, spec)?;
-                let s = charge.summary();
-                let (sei, plating, dead) = losses(&plant, &state);
-                out.rows.push(CycleRow {
-                    cycle: cycle + skipped,
-                    capacity_ah,
-                    discharge_ah,
-                    capacity_loss_sei_ah: sei - start.0,
-                    capacity_loss_plating_ah: plating - start.1,
-                    dead_lithium_ah: dead - start.2,
-                    charge_time_s: s.charge_time_s,
-                    charge_end: s.end_reason_text.clone(),
-                    max_voltage_v: s.max_voltage_v,
-                    min_anode_potential_v: s.min_anode_potential_v,
-                    min_anode_potential_separator_v: s.min_anode_potential_separator_v,
-                    max_core_temperature_k: s.max_core_temperature_k,
-                });
-                if !matches!(
-                    s.end_reason,
-                    EndReason::SocTarget { .. } | EndReason::CvCurrentCutoff { .. }
-                ) {
-                    out.stopped = Some(format!(
-                        "cycle {cycle}: the charge ended with {}",
-                        s.end_reason_text
-                    ));
-                    break;
-                }
-            }
+        let ran = one_cycle(&mut plant, &mut state, spec, skipped, amb, one_c, vmin).and_then(
+            |(charge, discharge_ah)| {
+                let capacity_ah = capacity_check(&plant, &state, spec)
+                    .map_err(|e| format!("capacity check: {e}"))?;
+                Ok((charge, discharge_ah, capacity_ah))
+            },
+        );
+        let (charge, discharge_ah, capacity_ah) = match ran {
+            Ok(v) => v,
             Err(e) => {
                 out.stopped = Some(format!("cycle {cycle}, {e}"));
                 break;
             }
-        }
+        };
+        let s = charge.summary();
+        let (sei, plating, dead) = losses(&plant, &state);
+        out.rows.push(CycleRow {
+            cycle: cycle + skipped,
+            simulated_cycle: cycle,
+            capacity_ah,
+            discharge_ah,
+            capacity_loss_sei_ah: sei - start.0,
+            capacity_loss_plating_ah: plating - start.1,
+            dead_lithium_ah: dead - start.2,
+            charge_time_s: s.charge_time_s,
+            charge_end: s.end_reason_text.clone(),
+            max_voltage_v: s.max_voltage_v,
+            min_anode_potential_v: s.min_anode_potential_v,
+            min_anode_potential_separator_v: s.min_anode_potential_separator_v,
+            max_core_temperature_k: s.max_core_temperature_k,
+        });
         if !progress(cycle + skipped) {
-            out.stopped = Some(format!("interrupted after cycle {cycle}"));
+            out.stopped = Some(format!("interrupted after cycle {}", cycle + skipped));
             break;
         }
         cycle += spec.skip;
@@ -386,21 +390,35 @@ pub fn run_cycles(
 }
 
 /// The ageing of `skipped` cycles after one simulated cycle took the side states from
-/// `before` to `after` ((SEI thickness m, dead lithium mol/m³)): the solvent-diffusion SEI
-/// grows as L dL/dt = const, so L² is held to its per-cycle rate (exact for that law over
-/// identical cycles; a plain thickness rate overestimated the fade by 3.7 % at 100 cycles);
-/// the dead lithium's per-cycle amount is scaled by L/L_j, as its decay γ₀ L_sei,0/L_sei is.
-/// Without SEI growth (L = 0 here) both rates are held as they are.
-fn skipped_ageing(before: (f64, f64), after: (f64, f64), skipped: usize) -> (f64, f64) {
+/// `before` to `after` ((SEI thickness m, dead lithium mol/m³)), each law's rate held in the
+/// variable it is constant in over identical cycles:
+/// - solvent-diffusion-limited SEI grows as L dL/dt = const: L² at its per-cycle rate (a
+///   plain thickness rate overestimated the fade by 3.7 % at 100 cycles); the reaction- and
+///   EC-limited laws barely depend on L: the thickness at its per-cycle rate;
+/// - partially reversible plating's dead lithium forms at γ₀ L_sei,0/L_sei: its per-cycle
+///   amount scaled by L/L_j; irreversible plating's (plated dead at once) held as it is.
+fn skipped_ageing(
+    p: &CellParameters,
+    before: (f64, f64),
+    after: (f64, f64),
+    skipped: usize,
+) -> (f64, f64) {
+    use crate::params::{PlatingModel, SeiModel};
     let (l0, l1) = (before.0, after.0);
     let dead = after.1 - before.1;
+    let k = skipped as f64;
     if !(l1 > 0.0 && l0 > 0.0) {
-        return (0.0, skipped as f64 * dead);
+        return (0.0, k * dead);
     }
-    let dl2 = l1 * l1 - l0 * l0;
-    let lj = |j: f64| (l1 * l1 + j * dl2).max(0.0).sqrt();
-    let dead_total: f64 = (1..=skipped).map(|j| dead * l1 / lj(j as f64)).sum();
-    (lj(skipped as f64) - l1, dead_total)
+    let lj = |j: f64| match p.side_reactions.sei.model {
+        SeiModel::SolventDiffusionLimited => (l1 * l1 + j * (l1 * l1 - l0 * l0)).max(0.0).sqrt(),
+        _ => l1 + j * (l1 - l0),
+    };
+    let dead_total: f64 = match p.side_reactions.plating.model {
+        PlatingModel::PartiallyReversible => (1..=skipped).map(|j| dead * l1 / lj(j as f64)).sum(),
+        _ => k * dead,
+    };
+    (lj(k) - l1, dead_total)
 }
 
 /// One cycle from the state after the last one (with the skipped cycles' ageing added):
@@ -423,7 +441,7 @@ fn one_cycle(
     let before = side_states(&plant.model, &state.x);
     if s_soc(plant, state, amb) < spec.soc_low - 1e-6 {
         let i = spec.discharge_c_rate * one_c;
-        constant_current(
+        let r = constant_current(
             plant,
             state,
             i,
@@ -434,6 +452,9 @@ fn one_cycle(
             5.0,
         )
         .map_err(at("recharge to the low SOC"))?;
+        if !matches!(r.end, EndReason::SocTarget { .. }) {
+            return Err(format!("recharge to the low SOC: ended with {}", r.end));
+        }
     }
     let cl = ClosedLoopSpec {
         environment: Environment::constant(amb),
@@ -449,6 +470,10 @@ fn one_cycle(
         .and_then(|mut ctl| run_from(plant, state, ctl.as_mut(), &cl, &mut |_| None))
         .and_then(|r| r.checked())
         .map_err(at("fast charge"))?;
+    // a charge that no longer reaches its target ends cycling (before any extrapolation)
+    if !matches!(charge.end, EndReason::SocTarget { .. }) {
+        return Err(format!("fast charge: ended with {}", charge.end));
+    }
     let rest = spec.rest_s.max(1.0);
     constant_current(plant, state, 0.0, amb, None, None, rest, 60.0)
         .map_err(at("rest after the charge"))?;
@@ -458,7 +483,7 @@ fn one_cycle(
         .map_err(at("rest after the discharge"))?;
     if skipped > 0 {
         let after = side_states(&plant.model, &state.x);
-        let (sei, dead) = skipped_ageing(before, after, skipped);
+        let (sei, dead) = skipped_ageing(&plant.model.params, before, after, skipped);
         plant
             .model
             .add_ageing(&mut state.x, sei, dead)

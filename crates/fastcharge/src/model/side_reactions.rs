@@ -16,9 +16,18 @@
 //! - Both take their lithium from the negative particle's flux: the intercalation flux is
 //!   j_int = j_tot − (j_sei + j_Li)/F, so cyclable plus lost lithium is conserved. The
 //!   electrolyte's source keeps the total current (every reaction consumes Li⁺), and the
-//!   overpotential and surface concentration keep j_tot — PyBaMM's SPMe does the same
-//!   ("eta_r is calculated using j_tot_av instead of j", `CurrentForInverseKinetics`): it keeps
-//!   the voltage explicit in the state, at an error of the side current's share.
+//!   overpotential keeps j_tot, as PyBaMM's SPMe ("eta_r is calculated using j_tot_av instead
+//!   of j", `CurrentForInverseKinetics`). The surface concentration differs from PyBaMM's:
+//!   PyBaMM extrapolates it from the particle's states alone (whose boundary flux is j_int);
+//!   the finite-volume scheme here adds the boundary flux's sub-cell gradient, with j_tot
+//!   (j_int would make c_ss depend on the plating rate that depends on c_ss: an implicit loop
+//!   in every evaluation). The surface value is then off by the side current's share of that
+//!   sub-cell term — within the 3–4 % by which the plating loss differs from PyBaMM's.
+//!
+//! Deviations chosen here, not in PyBaMM: κ and the thermodynamic factor of the potential
+//! profile at c̄_e⁻ (PyBaMM: the whole-cell average; the kinetics here use c̄_e⁻ too); without
+//! SEI growth the dead-lithium decay is γ₀ (PyBaMM's L_sei would be 0); the plated lithium is
+//! floored at 0 in the stripping term (PyBaMM floors it at a small tolerance).
 //!
 //! The potential η the reactions see across the electrode (research §1.4; PyBaMM's composite
 //! SPMe, `composite_conductivity.py` and `composite_ohm.py`) is, at ξ = x/L⁻,
@@ -339,8 +348,14 @@ fn arrhenius(e: f64, t_ref: f64, t: f64, r: f64) -> (f64, f64) {
     ((e / r * (1.0 / t_ref - 1.0 / t)).exp(), e / (r * t * t))
 }
 
-fn bounded_exp(a: f64) -> f64 {
-    a.min(MAX_EXPONENT).exp()
+/// e^a with a capped at [`MAX_EXPONENT`], and 1 or 0: whether a is below the cap (the slope
+/// of the capped value).
+fn bounded_exp(a: f64) -> (f64, f64) {
+    if a < MAX_EXPONENT {
+        (a.exp(), 1.0)
+    } else {
+        (MAX_EXPONENT.exp(), 0.0)
+    }
 }
 
 impl SideDerived {
@@ -496,17 +511,21 @@ impl SideDerived {
         } else {
             1.0
         };
-        let es = strip * bounded_exp(alpha_s * f * eta);
-        let ep = bounded_exp(-p.alpha_p * f * eta);
-        let (t1, t2) = (c_pl * es, c * ep);
+        let (es, ks) = bounded_exp(alpha_s * f * eta);
+        let (ep, kp) = bounded_exp(-p.alpha_p * f * eta);
+        let es = strip * es;
+        // a plated concentration the integrator left slightly below 0 strips nothing
+        let (c_strip, d_strip) = if c_pl > 0.0 { (c_pl, 1.0) } else { (0.0, 0.0) };
+        let (t1, t2) = (c_strip * es, c * ep);
         let j = fk * (t1 - t2);
-        let d_eta = fk * f * (alpha_s * t1 + p.alpha_p * t2);
+        // dj/df at fixed η (the capped exponentials have no slope)
+        let dj_df = fk * eta * (alpha_s * t1 * ks + p.alpha_p * t2 * kp);
         Local {
             j,
-            d_eta,
+            d_eta: fk * f * (alpha_s * t1 * ks + p.alpha_p * t2 * kp),
             d_c: -fk * ep,
-            d_t: dlnarr * j - eta / t * d_eta,
-            d_s: fk * es,
+            d_t: dlnarr * j - f / t * dj_df,
+            d_s: fk * es * d_strip,
         }
     }
 
@@ -515,9 +534,9 @@ impl SideDerived {
         let f = self.f / (self.r * t);
         let (arr, dlnarr) = arrhenius(s.e_act, s.t_ref, t, self.r);
         let over = eta - s.u_sei;
-        let e = bounded_exp(-s.alpha * f * over);
+        let (e, k) = bounded_exp(-s.alpha * f * over);
         // d ln e/dη and d ln e/dT at fixed η
-        let (dle_deta, dle_dt) = (-s.alpha * f, s.alpha * f / t * over);
+        let (dle_deta, dle_dt) = (-s.alpha * f * k, s.alpha * f / t * over * k);
         match s.model {
             SeiModel::ReactionLimited => {
                 let j = -arr * s.j0 * e;
@@ -803,8 +822,8 @@ impl SideDerived {
         Ok(())
     }
 
-    /// Lithium lost since the start of life in A h: (SEI, plated + dead, plated now), and the
-    /// SEI thickness in m.
+    /// Lithium lost in A h: to SEI since L_sei,0; to plating, plated + dead (any initial
+    /// plated lithium included, as PyBaMM counts it); plated now; and the SEI thickness in m.
     pub(super) fn losses(&self, layout: &StateLayout, x: &[f64]) -> (f64, f64, f64, f64) {
         let to_ah = self.f / 3600.0;
         let (mut sei, mut plating, mut plated, mut l) = (0.0, 0.0, 0.0, self.l0);
