@@ -553,3 +553,89 @@ fn odd_files_and_protocols_are_named() {
         );
     }
 }
+
+/// `cycle` writes its table, summary and figure; its settings are checked by name; the side
+/// reactions switch on `simulate`.
+#[test]
+fn cycle_and_side_reactions_from_the_command_line() {
+    let d = tmp("cycle");
+    let out = d.join("c");
+    let (ok, _, err) = run(
+        &[
+            "cycle",
+            "--controller",
+            "cccv15",
+            "--cycles",
+            "3",
+            "--skip",
+            "2",
+            "--rest-min",
+            "5",
+            "--grid",
+            "8,4,3,4",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        &d,
+    );
+    assert!(ok, "{err}");
+    let csv = std::fs::read_to_string(out.join("cycles.csv")).unwrap();
+    let rows: Vec<&str> = csv.lines().skip(1).collect();
+    // cycles 1 and 3 simulated, rows for the last cycle each covers
+    assert_eq!(rows.len(), 2, "{csv}");
+    assert!(rows[0].starts_with("CCCV-15A,2,1,") && rows[1].starts_with("CCCV-15A,3,3,"));
+    for f in [
+        "summary.md",
+        "fig_capacity_fade.png",
+        "fig_capacity_fade.svg",
+    ] {
+        assert!(out.join(f).exists(), "{f}");
+    }
+    for (args, needle) in [
+        (
+            vec!["cycle", "--controller", "lqr"],
+            "allowed: cccv6, cccv15, pid, mpc, mpc-rti",
+        ),
+        (vec!["cycle", "--skip", "0"], "--skip"),
+        (vec!["cycle", "--grid", "tum"], "conserve the electrolyte"),
+        (
+            vec!["simulate", "--current", "6", "--side-reactions", "lam"],
+            "allowed: none, sei, plating",
+        ),
+        (
+            vec!["simulate", "--current", "6", "--side-potential", "middle"],
+            "allowed: distributed, x-average, separator",
+        ),
+    ] {
+        let o = d.join("bad");
+        let mut a = args.clone();
+        a.extend(["--out", o.to_str().unwrap()]);
+        let (ok, _, err) = run(&a, &d);
+        assert!(!ok && err.contains(needle), "{args:?}: {err}");
+        assert!(!o.exists(), "{args:?} wrote {}", o.display());
+    }
+    let s = d.join("s");
+    let (ok, stdout, err) = run(
+        &[
+            "simulate",
+            "--current",
+            "12",
+            "--ambient-c",
+            "0",
+            "--until-soc",
+            "0.5",
+            "--side-reactions",
+            "sei,plating",
+            "--out",
+            s.to_str().unwrap(),
+        ],
+        &d,
+    );
+    assert!(ok, "{err}");
+    assert!(stdout.contains("lithium lost: SEI"), "{stdout}");
+    let sm = summary_of(&d, "s");
+    assert!(
+        sm["summary"]["capacity_loss_plating_ah"].as_f64().unwrap() > 0.0,
+        "{sm}"
+    );
+}

@@ -428,3 +428,16 @@ def test_mpc_can_hold_the_separator_potential():
     assert r.summary["min_anode_potential_separator_v"] >= 0.044
     with pytest.raises(ValueError, match="anode_potential_at"):
         fastcharge.charge("mpc", anode_potential_at="middle")
+
+
+def test_cycle_returns_dataframe_ready_columns():
+    c = fastcharge.cycle("cccv15", cycles=3, skip=2, grid="8,4,3,4", rest_s=300.0)
+    assert c.protocol == "CCCV-15A" and c.stopped is None and len(c) == 2
+    assert list(c.cycle) == [2.0, 3.0] and list(c.simulated_cycle) == [1.0, 3.0]
+    assert np.all(np.diff(c.capacity_loss_sei_ah) > 0.0)
+    assert c.capacity_ah[-1] < c.initial_capacity_ah
+    assert set(["capacity_ah", "dead_lithium_ah", "charge_time_s"]) <= set(c.columns)
+    with pytest.raises(ValueError, match="controller"):
+        fastcharge.cycle("lqr", cycles=1)
+    with pytest.raises(ValueError, match="cycles"):
+        fastcharge.cycle("cccv6", cycles=0)
