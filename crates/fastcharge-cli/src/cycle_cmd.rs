@@ -22,6 +22,10 @@ pub fn run_cycle(
     jobs: Option<usize>,
 ) -> Result<()> {
     base.validate()?;
+    let mut seen = std::collections::HashSet::new();
+    if let Some(d) = names.iter().find(|n| !seen.insert(n.trim().to_string())) {
+        anyhow::bail!("--controller: value {d:?} given twice (allowed: each protocol once)");
+    }
     let specs: Vec<(String, CycleSpec)> = names
         .iter()
         .map(|n| {
@@ -69,8 +73,8 @@ pub fn run_cycle(
     dir.write("summary.md", md.as_bytes())?;
     fade_figure(&results, base, &dir.path("fig_capacity_fade"))?;
     dir.commit()?;
-    print!("{md}");
-    println!(
+    say!("{}", md.trim_end());
+    say!(
         "\nwrote {}/cycles.csv, summary.md, fig_capacity_fade.png/svg (wall {wall:.1} s)",
         out.display()
     );
@@ -106,8 +110,14 @@ fn cycles_csv(results: &[(CycleResult, f64)]) -> String {
 }
 
 fn summary_md(results: &[(CycleResult, f64)], base: &CycleSpec, wall: f64) -> String {
+    let side = results.first().map_or(String::new(), |(r, _)| {
+        format!(
+            "; side reactions {} ({:?} potential)",
+            r.side_reactions, r.side_potential
+        )
+    });
     let mut md = format!(
-        "### Cycling at {} °C: {} cycles (every {}{} simulated), fast charge {:.0} → {:.0} % SOC, rest {:.0} min, {:.2}C discharge; capacity checked at {:.2}C\n\n| protocol | cycles | capacity fresh mAh | capacity last mAh | fade % | SEI mAh | dead Li mAh | charge time first s | last s | max T_c °C | stopped | wall s |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "### Cycling at {} °C: {} cycles (every {}{} simulated), fast charge {:.0} → {:.0} % SOC, rest {:.0} min, {:.2}C discharge; capacity checked at {:.2}C{side}\n\n| protocol | cycles | capacity fresh mAh | capacity last mAh | fade % | SEI mAh | dead Li mAh | charge time first s | last s | max T_c °C | stopped | wall s |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
         base.ambient_c,
         base.cycles,
         if base.skip == 1 { String::new() } else { format!("{}", base.skip) },

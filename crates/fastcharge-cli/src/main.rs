@@ -1,6 +1,13 @@
 //! `fastcharge`: command-line front end. Units at the edges: °C for temperatures given on the
 //! command line and shown in tables and plots; SI (A, V, K, s) in result files.
 
+/// Writes a line of the report to stdout (see [`emit`]).
+macro_rules! say {
+    ($($t:tt)*) => {
+        $crate::emit(&format!($($t)*))
+    };
+}
+
 mod cycle_cmd;
 mod output;
 mod paper_cmd;
@@ -226,6 +233,21 @@ fn main() {
     }
 }
 
+/// Writes `text` and a newline to stdout. The results are already on disk when a command
+/// reports: a closed pipe (`| head`) ends the report quietly; any other write error (a full
+/// disk) is named and exits 2. (`println!` panics on both.)
+pub fn emit(text: &str) {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    if let Err(e) = writeln!(out, "{text}").and_then(|_| out.flush()) {
+        if e.kind() == std::io::ErrorKind::BrokenPipe {
+            std::process::exit(0);
+        }
+        eprintln!("error: writing the report to stdout: {e}");
+        std::process::exit(2);
+    }
+}
+
 fn fail(e: anyhow::Error) -> ! {
     eprintln!("error: {}", error_chain(&e));
     std::process::exit(2)
@@ -378,7 +400,7 @@ fn run_simulate(a: SimulateArgs) -> Result<()> {
     } else {
         String::new()
     };
-    println!(
+    say!(
         "{}: {:.0} s ({:.2} min), SOC {:.1} → {:.1} %, max U {:.4} V, min φ⁻ {:.1} mV, max T_core {:.2} °C{ageing}; wall {:.1} ms\nwrote {}/timeseries.csv, summary.json, plot.png",
         s.end_reason_text,
         s.charge_time_s,
@@ -408,11 +430,9 @@ fn run_cycle(a: CycleArgs) -> Result<()> {
     spec.rest_s = a.rest_min * 60.0;
     spec.discharge_c_rate = a.discharge_c_rate;
     spec.check_c_rate = a.check_c_rate;
-    spec.side_reactions = Some(
-        a.cell
-            .side_reactions
-            .unwrap_or(fastcharge::params::SideReactionSet::ALL),
-    );
+    // the flag, else the set's own when it enables any, else SEI and plating
+    spec.side_reactions = a.cell.side_reactions;
+    fastcharge::error::in_range("--rest-min", a.rest_min, 0.0, 1440.0)?;
     spec.validate()
         .map_err(|e| anyhow!("--{}", e.to_string().replace('_', "-")))?;
     cycle_cmd::run_cycle(&params, grid, &a.controller, &spec, &a.out, a.jobs)
@@ -423,6 +443,6 @@ fn export_cell(name: &str, out: &Path) -> Result<()> {
         .ok_or_else(|| anyhow!("--cell: value {name:?} (allowed: vtc5a)"))?;
     let text = p.to_toml_string()?;
     output::write_atomic(out, text.as_bytes())?;
-    println!("wrote {}", out.display());
+    say!("wrote {}", out.display());
     Ok(())
 }

@@ -308,6 +308,8 @@ pub fn write_simulation(
         "summary": s,
         "cell": model.params.name,
         "capacity_ah": model.capacity_ah(),
+        "side_reactions": model.params.side_reactions.enabled.to_string(),
+        "side_potential": model.params.side_reactions.potential,
         "grid": model.grid_spec,
         "thermal_mode": model.thermal_mode,
         "n_states": model.n_states(),
@@ -566,6 +568,6 @@ pub fn run_validate(reference: Option<&Path>, grid: &GridSpec, out: &Path) -> Re
         )?;
     }
     out_dir.commit()?;
-    println!("{within}/{} cases within target; wall {:.1} s; wrote {}/validation.md, validation.csv, overlay_*.png", results.len(), t0.elapsed().as_secs_f64(), out.display());
+    say!("{within}/{} cases within target; wall {:.1} s; wrote {}/validation.md, validation.csv, overlay_*.png", results.len(), t0.elapsed().as_secs_f64(), out.display());
     Ok(())
 }

@@ -59,14 +59,19 @@ fn run_all(params: &CellParameters, grid: GridSpec, out: &Path) -> Result<()> {
     let (csv, md) = summary_tables(&runs, wall);
     dir.write("summary.csv", csv.as_bytes())?;
     dir.write("summary.md", md.as_bytes())?;
-    let (dcsv, dmd) = degradation_tables(&runs);
+    let side = if params.side_reactions.enabled.any() {
+        params.side_reactions.enabled
+    } else {
+        fastcharge::params::SideReactionSet::ALL
+    };
+    let (dcsv, dmd) = degradation_tables(&runs, &side.to_string());
     dir.write("degradation.csv", dcsv.as_bytes())?;
     dir.write("degradation.md", dmd.as_bytes())?;
     figures(&runs, &dir.path(""))?;
     degradation_figures(&runs, &dir.path(""))?;
     dir.commit()?;
-    print!("{md}\n{dmd}");
-    println!(
+    say!("{md}\n{}", dmd.trim_end());
+    say!(
         "\nwrote {}/summary.csv, summary.md, degradation.csv, degradation.md, runs/*.csv, fig*.png/svg ({} runs, wall {wall:.1} s)",
         out.display(),
         runs.len()
@@ -198,9 +203,9 @@ fn summary_tables(runs: &[RunResult], wall: f64) -> (String, String) {
 
 /// The degradation study's table: per ambient and protocol, what one 10 → 80 % charge costs
 /// the cell in lithium (CSV in A h, Markdown in mA h).
-fn degradation_tables(runs: &[RunResult]) -> (String, String) {
+fn degradation_tables(runs: &[RunResult], side: &str) -> (String, String) {
     let mut csv = String::from("ambient_C,controller,variant,charge_time_s,capacity_loss_sei_Ah,capacity_loss_plating_Ah,plated_lithium_end_Ah,dead_lithium_Ah,min_anode_potential_V,min_anode_potential_separator_V,max_core_temperature_C,limit_violations\n");
-    let mut md = String::from("### Degradation per charge (10 → 80 % SOC, SEI + plating on; O'Kane 2022 kinetics on the VTC5A)\n\n| ambient °C | controller | variant | charge time s | SEI loss mAh | plating loss mAh | of it still plated mAh | dead Li µAh | min φ⁻ mV | min φ⁻ at separator mV | max T_c °C |\n|---|---|---|---|---|---|---|---|---|---|---|\n");
+    let mut md = format!("### Degradation per charge (10 → 80 % SOC, side reactions {side}; O'Kane 2022 kinetics on the VTC5A)\n\n| ambient °C | controller | variant | charge time s | SEI loss mAh | plating loss mAh | of it still plated mAh | dead Li µAh | min φ⁻ mV | min φ⁻ at separator mV | max T_c °C |\n|---|---|---|---|---|---|---|---|---|---|---|\n");
     for r in runs
         .iter()
         .filter(|r| r.scenario.scenario.starts_with("degradation_"))

@@ -294,9 +294,10 @@ fn side_potential_name(p: fastcharge::params::SidePotential) -> &'static str {
 
 fn parse_side_potential(s: &str) -> PyResult<fastcharge::params::SidePotential> {
     use fastcharge::params::SidePotential as P;
+    let s2 = s.trim().to_ascii_lowercase().replace('-', "_");
     [P::Distributed, P::XAverage, P::Separator]
         .into_iter()
-        .find(|p| side_potential_name(*p) == s)
+        .find(|p| side_potential_name(*p) == s2)
         .ok_or_else(|| {
             PyValueError::new_err(format!(
                 "side_potential: value {s:?} (allowed: \"distributed\", \"x_average\", \"separator\")"
@@ -707,7 +708,7 @@ fn _simulate<'py>(
 /// Cycles one protocol to capacity fade (see `fastcharge::cycling`); returns the rows as
 /// columns (lists) with the protocol's name and why it stopped early (None: every cycle ran).
 #[pyfunction]
-#[pyo3(signature = (controller="cccv6", cycles=100, skip=1, ambient_c=25.0, parameters=None, grid="converged", soc_low=0.1, soc_high=0.8, rest_s=600.0, discharge_c_rate=1.0, check_c_rate=1.0/3.0, side_reactions="sei,plating"))]
+#[pyo3(signature = (controller="cccv6", cycles=100, skip=1, ambient_c=25.0, parameters=None, grid="converged", soc_low=0.1, soc_high=0.8, rest_s=600.0, discharge_c_rate=1.0, check_c_rate=1.0/3.0, side_reactions=None))]
 #[allow(clippy::too_many_arguments)]
 fn _cycle<'py>(
     py: Python<'py>,
@@ -722,7 +723,7 @@ fn _cycle<'py>(
     rest_s: f64,
     discharge_c_rate: f64,
     check_c_rate: f64,
-    side_reactions: &str,
+    side_reactions: Option<&str>,
 ) -> PyResult<Bound<'py, PyDict>> {
     use fastcharge::cycling::{protocol, run_cycles, CycleSpec};
     let c = protocol(controller).map_err(invalid)?;
@@ -737,10 +738,12 @@ fn _cycle<'py>(
     spec.rest_s = rest_s;
     spec.discharge_c_rate = discharge_c_rate;
     spec.check_c_rate = check_c_rate;
-    spec.side_reactions = Some(
-        fastcharge::params::SideReactionSet::parse(side_reactions)
-            .map_err(|e| PyValueError::new_err(format!("side_reactions: {e}")))?,
-    );
+    spec.side_reactions = side_reactions
+        .map(|s| {
+            fastcharge::params::SideReactionSet::parse(s)
+                .map_err(|e| PyValueError::new_err(format!("side_reactions: {e}")))
+        })
+        .transpose()?;
     spec.validate().map_err(invalid)?;
     let params = params_or_default(parameters);
     let g = GridSpec::parse(grid).map_err(invalid)?;
@@ -762,6 +765,8 @@ fn _cycle<'py>(
     d.set_item("skip", r.skip)?;
     d.set_item("initial_capacity_ah", r.initial_capacity_ah)?;
     d.set_item("stopped", r.stopped.clone())?;
+    d.set_item("side_reactions", &r.side_reactions)?;
+    d.set_item("side_potential", side_potential_name(r.side_potential))?;
     let cols = PyDict::new(py);
     if let Some(first) = v["rows"].as_array().and_then(|a| a.first()) {
         if let Some(obj) = first.as_object() {
@@ -842,6 +847,11 @@ fn _charge<'py>(
         ..Limits::default()
     };
     limits.validate().map_err(invalid)?;
+    if controller == "cccv" && limits != Limits::default() {
+        return Err(PyValueError::new_err(
+            "anode_potential_at, min_anode_potential_v: apply to \"pid\" and \"mpc\" (a CCCV charge has no anode-potential limit)",
+        ));
+    }
     let model = Model::new(
         with_side_reactions(params_or_default(parameters), side_reactions)?,
         GridSpec::parse(grid).map_err(invalid)?,

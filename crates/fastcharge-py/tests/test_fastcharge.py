@@ -441,3 +441,19 @@ def test_cycle_returns_dataframe_ready_columns():
         fastcharge.cycle("lqr", cycles=1)
     with pytest.raises(ValueError, match="cycles"):
         fastcharge.cycle("cccv6", cycles=0)
+
+
+def test_side_reaction_settings_are_consistent():
+    p = fastcharge.Parameters.vtc5a()
+    p.side_potential = "x-average"  # the CLI's spelling
+    assert p.side_potential == "x_average"
+    assert "x_average" in p.to_toml()
+    assert fastcharge.Parameters.from_toml_str(p.to_toml()).side_potential == "x_average"
+    with pytest.raises(ValueError, match="apply to"):
+        fastcharge.charge("cccv", anode_potential_at="separator")
+    with pytest.raises(ValueError, match="initial_plated_concentration_mol_per_m3"):
+        p.set("side_reactions.plating.initial_plated_concentration_mol_per_m3", 1e5)
+    # a cycle run records which side reactions ran: the set's own when it enables some
+    p.side_reactions = "sei"
+    c = fastcharge.cycle("cccv15", cycles=1, grid="8,4,3,4", rest_s=60.0, parameters=p)
+    assert c.side_reactions == "sei" and np.all(c.dead_lithium_ah == 0.0)

@@ -160,7 +160,7 @@ pub const COLUMNS: &[Column] = &[
     Column {
         name: "capacity_loss_plating_ah",
         unit: "Ah",
-        doc: "lithium lost to plating (plated + dead) since the run's start (0 without plating)",
+        doc: "lithium lost to plating (plated + dead) since the run's start (0 without plating; negative where lithium plated before the run strips back)",
         group: Group::Output,
         decimals: None,
         get: |r| r.capacity_loss_plating_ah(),

@@ -45,7 +45,7 @@ pub struct CycleSpec {
     pub discharge_c_rate: f64,
     /// C-rate of the capacity check.
     pub check_c_rate: f64,
-    /// Side reactions (None: SEI and plating).
+    /// Side reactions (None: the set's own when it enables any, else SEI and plating).
     pub side_reactions: Option<SideReactionSet>,
 }
 
@@ -73,8 +73,9 @@ impl CycleSpec {
         in_range("soc_low", self.soc_low, 0.0, 0.95)?;
         in_range("soc_high", self.soc_high, self.soc_low + 0.01, 1.0)?;
         in_range("rest_s", self.rest_s, 0.0, 86400.0)?;
-        in_range("discharge_c_rate", self.discharge_c_rate, 0.01, 10.0)?;
-        in_range("check_c_rate", self.check_c_rate, 0.01, 5.0)?;
+        in_range("discharge_c_rate", self.discharge_c_rate, 0.05, 10.0)?;
+        // C/10 … 2C: slower, the check's CCCV current nears its C/20 cut-off
+        in_range("check_c_rate", self.check_c_rate, 0.1, 2.0)?;
         Ok(())
     }
 }
@@ -115,6 +116,9 @@ pub struct CycleResult {
     pub rows: Vec<CycleRow>,
     /// Why cycling stopped before the last cycle (None: every cycle ran).
     pub stopped: Option<String>,
+    /// The side reactions that ran and where their potential was taken.
+    pub side_reactions: String,
+    pub side_potential: crate::params::SidePotential,
 }
 
 /// A ready-made protocol by its short name: cccv6, cccv15, pid, mpc, mpc-rti.
@@ -209,7 +213,8 @@ fn discharge(
     amb: f64,
     vmin: f64,
 ) -> Result<f64, Error> {
-    let horizon = 24.0 * 3600.0;
+    let horizon =
+        (1.5 * plant.model.params.capacity.nominal_capacity_ah / current_a + 2.0) * 3600.0;
     let coarse = constant_current(
         plant,
         state,
@@ -239,7 +244,10 @@ fn discharge(
     Ok(current_a * (t_state.max(t0) + end_time(&fine, vmin)) / 3600.0)
 }
 
-/// The capacity check on a copy of the cell, as a reference performance test: rest 1 h,
+/// Temperature of the capacity check, K (25 °C, the usual reference performance test's).
+pub const CHECK_TEMPERATURE_K: f64 = 298.15;
+
+/// The capacity check on a copy of the cell, as a reference performance test at 25 °C: rest 2 h,
 /// discharge at `check_c_rate` to the lower limit, rest 1 h, CCCV at `check_c_rate` to the
 /// upper limit until C/20, rest 30 min, discharge at `check_c_rate` to the lower limit: the
 /// last discharge's charge, A h.
@@ -249,9 +257,11 @@ fn capacity_check(plant: &Stepper, state: &CellState, spec: &CycleSpec) -> Resul
     let p0 = &p.model.params;
     let one_c = p0.capacity.nominal_capacity_ah;
     let (vmax, vmin) = (p0.limits.max_voltage_v, p0.limits.min_voltage_v);
-    let amb = spec.ambient_c + 273.15;
-    // from a defined start: at rest at the ambient, emptied to the lower limit, rested
-    constant_current(&mut p, &mut s, 0.0, amb, None, None, 3600.0, 300.0)?;
+    // at the reference temperature of a reference performance test, whatever the cycling
+    // ambient (a capacity measured at −30 °C moves with the cell's temperature history)
+    let amb = CHECK_TEMPERATURE_K;
+    // from a defined start: rested to the reference temperature, emptied to the lower limit
+    constant_current(&mut p, &mut s, 0.0, amb, None, None, 2.0 * 3600.0, 300.0)?;
     discharge(&mut p, &mut s, spec.check_c_rate * one_c, amb, vmin)?;
     constant_current(&mut p, &mut s, 0.0, amb, None, None, 3600.0, 300.0)?;
     let mut cccv = SimulationSpec::new(Protocol::Cccv {
@@ -262,7 +272,7 @@ fn capacity_check(plant: &Stepper, state: &CellState, spec: &CycleSpec) -> Resul
     cccv.ambient_k = amb;
     cccv.r_out_k_per_w = Limits::default().max_r_out_k_per_w;
     cccv.dt_s = 1.0;
-    cccv.duration_s = Some(12.0 * 3600.0);
+    cccv.duration_s = Some((1.5 / spec.check_c_rate + 6.0) * 3600.0);
     let c = simulate_from(&mut p, &mut s, &cccv, &mut || false)?.checked()?;
     if !matches!(c.end, EndReason::CvCurrentCutoff { .. }) {
         return Err(Error::Model(crate::ModelError::Solver(format!(
@@ -330,7 +340,13 @@ pub fn run_cycles(
         )));
     }
     let mut p = params.clone();
-    p.side_reactions.enabled = spec.side_reactions.unwrap_or(SideReactionSet::ALL);
+    p.side_reactions.enabled =
+        spec.side_reactions
+            .unwrap_or(if params.side_reactions.enabled.any() {
+                params.side_reactions.enabled
+            } else {
+                SideReactionSet::ALL
+            });
     let mut plant = Stepper::new(Model::new(p, grid, ThermalMode::TwoNode)?);
     let amb = spec.ambient_c + 273.15;
     let mut state = plant.initial_state(spec.soc_low, amb)?;
@@ -344,6 +360,8 @@ pub fn run_cycles(
         initial_capacity_ah: capacity_check(&plant, &state, spec)?,
         rows: vec![],
         stopped: None,
+        side_reactions: plant.model.params.side_reactions.enabled.to_string(),
+        side_potential: plant.model.params.side_reactions.potential,
     };
     let mut cycle = 1;
     while cycle <= spec.cycles {
@@ -479,6 +497,15 @@ fn one_cycle(
         .map_err(at("rest after the charge"))?;
     let discharge_ah = discharge(plant, state, spec.discharge_c_rate * one_c, amb, vmin)
         .map_err(at("discharge"))?;
+    // a discharge that stops above the window's low end (the voltage drop of a high C-rate,
+    // the horizon of a very low one) would leave the next charge a different window
+    let soc = s_soc(plant, state, amb);
+    if soc > spec.soc_low {
+        return Err(format!(
+            "discharge: ended at SOC {:.3}, above the charge window's low end {} (discharge_c_rate {} cannot empty the window)",
+            soc, spec.soc_low, spec.discharge_c_rate
+        ));
+    }
     constant_current(plant, state, 0.0, amb, None, None, rest, 60.0)
         .map_err(at("rest after the discharge"))?;
     if skipped > 0 {

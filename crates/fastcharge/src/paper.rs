@@ -68,7 +68,8 @@ pub struct Scenario {
     pub ambient_steps: Vec<AmbientStep>,
     /// The paper's charge time for this run where it gives one, s.
     pub paper_charge_time_s: Option<f64>,
-    /// Side reactions for this run (None: the cell's own setting).
+    /// Side reactions for this run when the cell enables none (None: the cell's own setting;
+    /// a cell that enables some — `--side-reactions sei` — keeps its own).
     pub side_reactions: Option<SideReactionSet>,
 }
 
@@ -371,7 +372,9 @@ pub fn run_scenario(
 ) -> Result<RunResult, crate::Error> {
     let mut p = params.clone();
     if let Some(sr) = s.side_reactions {
-        p.side_reactions.enabled = sr;
+        if !p.side_reactions.enabled.any() {
+            p.side_reactions.enabled = sr;
+        }
     }
     p.ageing.capacity_fraction = s.capacity_fraction;
     p.ageing.film_resistance_multiplier = s.film_resistance_multiplier;

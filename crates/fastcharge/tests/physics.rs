@@ -489,20 +489,20 @@ fn profiles_end_at_the_default_horizon() {
     assert!(r.all_finite());
 }
 
-/// A cell whose SEI eats all its cyclable lithium ends its run with a named reason (the
-/// negative electrode emptied), its losses finite and no larger than the lithium it had.
+/// A cell whose SEI takes all its cyclable lithium ends its run with a named reason (the
+/// negative electrode emptied), its losses finite and no larger than the lithium it held.
 #[test]
 fn a_cell_that_loses_its_lithium_ends_with_a_named_reason() {
     use fastcharge::params::SideReactionSet;
     use fastcharge::sim::{simulate, EndReason, Protocol, SimulationSpec};
     let mut p = CellParameters::vtc5a();
     p.side_reactions.enabled = SideReactionSet::ALL;
-    // a solvent-diffusion SEI five orders of magnitude faster than O'Kane's: hours to empty
-    p.side_reactions.sei.solvent_diffusivity_m2_per_s = 1e-17;
+    // a solvent-diffusion SEI 4000 × O'Kane's (the largest allowed) on a nearly empty cell
+    p.side_reactions.sei.solvent_diffusivity_m2_per_s = 1e-18;
     let mut st = Stepper::new(Model::new(p, GridSpec::converged(), ThermalMode::TwoNode).unwrap());
     let mut spec = SimulationSpec::new(Protocol::ConstantCurrent { current_a: 0.0 });
-    spec.soc_start = 0.5;
-    spec.dt_s = 60.0;
+    spec.soc_start = 0.05;
+    spec.dt_s = 600.0;
     spec.duration_s = Some(30.0 * 86400.0);
     let r = simulate(&mut st, &spec).unwrap().checked().unwrap();
     let EndReason::ModelEvent { message } = &r.end else {
@@ -510,11 +510,12 @@ fn a_cell_that_loses_its_lithium_ends_with_a_named_reason() {
     };
     assert!(message.contains("negative"), "{message}");
     let s = r.summary();
-    assert!(s.soc_end < 0.05, "SOC {}", s.soc_end);
-    // about half the capacity was in the negative electrode at 50 % SOC
+    assert!(s.soc_end < 0.001, "SOC {}", s.soc_end);
+    // what the negative electrode held at 5 % SOC (and its stoichiometry below 0 % SOC)
+    let cap = st.model.capacity_ah();
     assert!(
-        s.capacity_loss_sei_ah > 0.8 && s.capacity_loss_sei_ah < 2.0,
-        "{}",
+        s.capacity_loss_sei_ah > 0.04 * cap && s.capacity_loss_sei_ah < 0.2 * cap,
+        "{} Ah",
         s.capacity_loss_sei_ah
     );
 }

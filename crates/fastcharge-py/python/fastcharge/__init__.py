@@ -142,6 +142,8 @@ class Cycles:
         self.skip: int = raw["skip"]
         self.initial_capacity_ah: float = raw["initial_capacity_ah"]
         self.stopped: Optional[str] = raw["stopped"]
+        self.side_reactions: str = raw["side_reactions"]
+        self.side_potential: str = raw["side_potential"]
         self.columns: Dict[str, np.ndarray] = {
             k: (np.asarray(v, dtype=float) if k != "charge_end" else np.asarray(v, dtype=object))
             for k, v in raw["columns"].items()
@@ -173,7 +175,8 @@ def cycle(controller: str = "cccv6", **settings: Any) -> Cycles:
     capacity check (CCCV at ``check_c_rate`` to the upper limit, discharge to the lower) on a
     copy of the cell after each simulated cycle. Settings: ``cycles`` (100), ``skip`` (1:
     every cycle; k: every k-th cycle simulated, its ageing held across the others),
-    ``ambient_c`` (25), ``parameters``, ``grid``, ``side_reactions`` (``"sei,plating"``)."""
+    ``ambient_c`` (25), ``parameters``, ``grid``, ``side_reactions`` (default: the set's own
+    when it enables any, else ``"sei,plating"``)."""
     return Cycles(_cycle(controller, **settings))
 
 

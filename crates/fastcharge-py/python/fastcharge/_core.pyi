@@ -78,7 +78,7 @@ COLUMNS: Tuple[Tuple[str, str, str, str], ...]
 #   ocv_v [V] (output): open-circuit voltage at the core temperature
 #   anode_potential_separator_v [V] (output): anode potential vs Li/Li+ at the negative electrode's separator interface, where it is lowest (the SPMe's potential profile)
 #   capacity_loss_sei_ah [Ah] (output): lithium lost to SEI growth since the run's start (0 without SEI)
-#   capacity_loss_plating_ah [Ah] (output): lithium lost to plating (plated + dead) since the run's start (0 without plating)
+#   capacity_loss_plating_ah [Ah] (output): lithium lost to plating (plated + dead) since the run's start (0 without plating; negative where lithium plated before the run strips back)
 #   plated_lithium_ah [Ah] (output): reversibly plated lithium on the anode now (it may strip back)
 #   controller_ms [ms] (controller): wall time of the controller call that chose this interval's inputs
 #   qp_solves [1] (controller): QPs the controller solved for this interval (MPC SQP iterations)

@@ -86,7 +86,8 @@ impl From<SideReactionSet> for String {
 #[serde(rename_all = "snake_case")]
 pub enum SidePotential {
     /// At the x-averaged potential (one evaluation; underestimates plating, whose rate is
-    /// convex in the potential).
+    /// convex in the potential). Also read as `x-average`, the CLI's spelling.
+    #[serde(alias = "x-average")]
     XAverage,
     /// The x-average of the local rates over the SPMe's potential profile across the
     /// electrode — what PyBaMM's SPMe computes with "x-average side reactions" (its plating
@@ -268,7 +269,11 @@ impl SideReactions {
         }
     }
 
-    /// Range checks; the error names the field, its value and the allowed range.
+    /// Range checks; the error names the field, its value and the allowed range. The upper
+    /// bounds of the rates are plausibility bounds chosen here, 10²–10⁴ × O'Kane 2022's
+    /// values: beyond them the reactions consume the cell's lithium within minutes (a 1e-12
+    /// m²/s solvent diffusivity emptied the negative electrode in one step); the initial
+    /// plated lithium at most PyBaMM's typical 1000 mol/m³ (≈ 7 % of the VTC5A's capacity).
     pub fn check(&self) -> Result<(), String> {
         let s = &self.sei;
         let f = |k: &str| format!("side_reactions.sei.{k}");
@@ -302,7 +307,7 @@ impl SideReactions {
             &f("solvent_diffusivity_m2_per_s"),
             s.solvent_diffusivity_m2_per_s,
             0.0,
-            1e-12,
+            1e-18,
         )?;
         in_range(
             &f("solvent_concentration_mol_per_m3"),
@@ -314,13 +319,13 @@ impl SideReactions {
             &f("exchange_current_density_a_per_m2"),
             s.exchange_current_density_a_per_m2,
             0.0,
-            1.0,
+            1e-3,
         )?;
         in_range(
             &f("open_circuit_potential_v"),
             s.open_circuit_potential_v,
-            -1.0,
-            2.0,
+            0.0,
+            0.8,
         )?;
         in_range(
             &f("transfer_coefficient"),
@@ -332,7 +337,7 @@ impl SideReactions {
             &f("ec_rate_constant_m_per_s"),
             s.ec_rate_constant_m_per_s,
             0.0,
-            1e-3,
+            1e-8,
         )?;
         in_range(
             &f("ec_diffusivity_m2_per_s"),
@@ -352,7 +357,7 @@ impl SideReactions {
             &g("rate_constant_m_per_s"),
             p.rate_constant_m_per_s,
             0.0,
-            1e-3,
+            1e-7,
         )?;
         in_range(
             &g("transfer_coefficient"),
@@ -370,7 +375,7 @@ impl SideReactions {
             &g("initial_plated_concentration_mol_per_m3"),
             p.initial_plated_concentration_mol_per_m3,
             0.0,
-            1e5,
+            1000.0,
         )?;
         in_range(
             &g("activation_energy_j_per_mol"),
