@@ -6,7 +6,7 @@ use crate::control::{Action, Controller, Measurement};
 use crate::error::{in_range, num, Error, Invalid};
 use crate::integrate::{CellState, Stepper};
 use crate::model::ModelError;
-use crate::sim::{end_or_error, EndReason, Record, SimulationResult, MAX_HORIZON_S, MAX_RECORDS};
+use crate::run::{end_or_error, EndReason, Record, SimulationResult, MAX_HORIZON_S, MAX_RECORDS};
 use serde::Serialize;
 use std::time::Instant;
 

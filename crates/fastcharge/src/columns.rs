@@ -4,7 +4,7 @@
 //! finiteness check of every result all read this table, so a column added here appears in all
 //! of them with one spelling (a test compares the stub with the table).
 
-use crate::sim::Record;
+use crate::run::Record;
 
 /// Which records a column belongs to.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

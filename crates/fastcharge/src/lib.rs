@@ -27,4 +27,5 @@ pub mod cycling;
 pub mod paper;
 pub mod profile;
 pub mod reference;
+pub mod run;
 pub mod sim;

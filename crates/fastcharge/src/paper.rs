@@ -9,6 +9,7 @@ use crate::control::schedule::{Pulse, Schedule};
 use crate::control::{Action, Controller, Limits, Predictor};
 use crate::model::grid::GridSpec;
 use crate::params::SideReactionSet;
+pub use crate::run::StepTimes;
 use crate::sim::SimulationResult;
 use crate::{CellParameters, Model, Stepper, ThermalMode};
 use serde::Serialize;
@@ -298,35 +299,6 @@ pub fn degradation_scenarios() -> Vec<Scenario> {
         }
     }
     v
-}
-
-/// Compute-time statistics of a run, ms.
-#[derive(Clone, Copy, Debug, Default, Serialize)]
-pub struct StepTimes {
-    pub mean: f64,
-    pub median: f64,
-    pub p99: f64,
-    pub max: f64,
-    pub total_s: f64,
-}
-
-impl StepTimes {
-    pub fn of(ms: &[f64]) -> Self {
-        if ms.is_empty() {
-            return Self::default();
-        }
-        let mut v = ms.to_vec();
-        v.sort_by(|a, b| a.total_cmp(b));
-        let q = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
-        let sum: f64 = v.iter().sum();
-        Self {
-            mean: sum / v.len() as f64,
-            median: q(0.5),
-            p99: q(0.99),
-            max: v[v.len() - 1],
-            total_s: sum / 1e3,
-        }
-    }
 }
 
 /// A finished run.
