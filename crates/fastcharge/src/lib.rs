@@ -28,4 +28,5 @@ pub mod paper;
 pub mod profile;
 pub mod reference;
 pub mod run;
+pub mod sensors;
 pub mod sim;

@@ -51,7 +51,9 @@ class Cell:
         ambient_c: Optional[float] = None,
     ) -> Dict[str, float]:
         """Inputs and outputs at the end of the step: the ``input`` and ``output`` columns
-        of ``COLUMNS`` (below), SI units."""
+        of ``COLUMNS`` (below), SI units. A cell's ``capacity_loss_*`` count from its state's
+        start of life (the initial SEI thickness, no plated lithium): for a new cell that is
+        its creation; after ``set_state`` they continue the restored state's."""
     def outputs(self) -> Dict[str, float]: ...
     def state(self) -> Dict[str, Any]: ...
     def set_state(self, state: Dict[str, Any]) -> None: ...
