@@ -3,7 +3,7 @@
 //! capacity-fade figure.
 
 use crate::output::ResultDir;
-use crate::plot::{figure, Panel, Series, COLORS};
+use crate::plot::{figure, protocol_style, Panel, Series};
 use anyhow::{anyhow, Result};
 use fastcharge::cycling::{protocol, run_cycles, CycleResult, CycleSpec};
 use fastcharge::model::grid::GridSpec;
@@ -177,22 +177,27 @@ fn fade_figure(results: &[(CycleResult, f64)], base: &CycleSpec, stem: &Path) ->
     .into_iter()
     .map(Panel::new)
     .collect();
-    for (k, (r, _)) in results.iter().enumerate() {
-        let c = COLORS[k % 8];
-        let pts = |f: &dyn Fn(&fastcharge::cycling::CycleRow) -> f64| -> Vec<(f64, f64)> {
-            r.rows.iter().map(|x| (x.cycle as f64, f(x))).collect()
+    for (r, _) in results {
+        let (color, dashed) = protocol_style(&r.protocol, "");
+        // from cycle 0: the fresh cell's check and no losses (the charge time has no cycle 0)
+        let pts = |at0: Option<f64>, f: &dyn Fn(&fastcharge::cycling::CycleRow) -> f64| {
+            let start = at0.map(|v| (0.0, v));
+            start
+                .into_iter()
+                .chain(r.rows.iter().map(|x| (x.cycle as f64, f(x))))
+                .collect::<Vec<(f64, f64)>>()
         };
         for (p, points) in panels.iter_mut().zip([
-            pts(&|x| x.capacity_ah * 1e3),
-            pts(&|x| x.capacity_loss_sei_ah * 1e3),
-            pts(&|x| x.dead_lithium_ah * 1e3),
-            pts(&|x| x.charge_time_s),
+            pts(Some(r.initial_capacity_ah * 1e3), &|x| x.capacity_ah * 1e3),
+            pts(Some(0.0), &|x| x.capacity_loss_sei_ah * 1e3),
+            pts(Some(0.0), &|x| x.dead_lithium_ah * 1e3),
+            pts(None, &|x| x.charge_time_s),
         ]) {
             p.series.push(Series {
                 label: r.protocol.clone(),
                 points,
-                color: c,
-                dashed: false,
+                color,
+                dashed,
             });
         }
     }

@@ -2,7 +2,7 @@
 //! one time series per run and the figures (Fig. 2, 5, 6, 7 and the β sweep).
 
 use crate::output::{timeseries_csv, ResultDir};
-use crate::plot::{bar_chart, figure, Panel, Series, COLORS};
+use crate::plot::{bar_chart, figure, protocol_style, Panel, Series, COLORS};
 use anyhow::{anyhow, Result};
 use fastcharge::control::{AnodePotentialAt, Limits};
 use fastcharge::model::grid::GridSpec;
@@ -259,13 +259,20 @@ fn degradation_tables(runs: &[RunResult], side: &str) -> (String, String) {
 /// lost against time; and the loss per charge by protocol.
 fn degradation_figures(runs: &[RunResult], out: &Path) -> Result<()> {
     let time = |p: &Record| p.time_s;
-    let set: [(&str, &str, RGBColor, bool); 5] = [
-        ("CCCV-6A", "", COLORS[2], true),
-        ("CCCV-15A", "", COLORS[5], false),
-        ("PID", "", COLORS[0], false),
-        ("MPC", "", COLORS[1], false),
-        ("MPC", "phi20mV", COLORS[3], false),
-    ];
+    let set: Vec<(&str, &str, RGBColor, bool)> = [
+        ("CCCV-6A", ""),
+        ("CCCV-15A", ""),
+        ("PID", ""),
+        ("MPC", ""),
+        ("MPC", "phi20mV"),
+        ("MPC", "separator45mV"),
+    ]
+    .into_iter()
+    .map(|(l, v)| {
+        let (c, d) = protocol_style(l, v);
+        (l, v, c, d)
+    })
+    .collect();
     let mut per_charge: Vec<(String, Vec<f64>, RGBColor)> = set
         .iter()
         .map(|(l, v, c, _)| {
@@ -329,20 +336,27 @@ fn degradation_figures(runs: &[RunResult], out: &Path) -> Result<()> {
             true,
         )?;
     }
-    // categories: plating then SEI at each ambient
-    for (k, sei) in sei_per_charge.into_iter().enumerate() {
-        per_charge[k].1.extend(sei);
-    }
-    let cats: Vec<String> = ["plating", "SEI"]
-        .iter()
-        .flat_map(|w| ambients.map(|a| format!("{w} {a} °C")))
-        .collect();
+    // SEI in µAh beside the plating in mAh: one chart each (their values differ by 10³, and
+    // labels of a mixed log chart overlap)
+    let cats = ambients.map(|a| format!("{a} °C"));
     bar_chart(
         &out.join("fig_degradation_per_charge"),
-        "Lithium lost per 10 → 80 % charge (plated + dead, and SEI)",
-        "lithium lost [mAh] (log scale)",
+        "Lithium lost to plating per 10 → 80 % charge (plated + dead)",
+        "plating loss [mAh] (log scale)",
         &cats,
         &per_charge,
+    )?;
+    let sei: Vec<(String, Vec<f64>, RGBColor)> = per_charge
+        .iter()
+        .zip(sei_per_charge)
+        .map(|((name, _, c), v)| (name.clone(), v.iter().map(|x| x * 1e3).collect(), *c))
+        .collect();
+    bar_chart(
+        &out.join("fig_degradation_sei_per_charge"),
+        "Lithium lost to SEI per 10 → 80 % charge",
+        "SEI loss [µAh] (log scale)",
+        &cats,
+        &sei,
     )
 }
 
@@ -383,10 +397,10 @@ fn figures(runs: &[RunResult], out: &Path) -> Result<()> {
     for amb in ["20", "0", "35"] {
         let sc = format!("ambient_{amb}C");
         let set: Vec<(&str, RGBColor, bool)> = vec![
-            ("CCCV-6A", COLORS[2], true),
-            ("CCCV-15A", COLORS[2], false),
-            ("PID", COLORS[0], false),
-            ("MPC", COLORS[1], false),
+            ("CCCV-6A", protocol_style("CCCV-6A", "").0, true),
+            ("CCCV-15A", protocol_style("CCCV-15A", "").0, false),
+            ("PID", protocol_style("PID", "").0, false),
+            ("MPC", protocol_style("MPC", "").0, false),
         ];
         let mut panels: Vec<Panel> = [
             "current [A]",
@@ -453,9 +467,9 @@ fn figures(runs: &[RunResult], out: &Path) -> Result<()> {
         RGBColor(230, 130, 130),
     ));
     for (label, c) in [
-        ("PID", COLORS[0]),
-        ("MPC", COLORS[1]),
-        ("MPC-RTI", COLORS[3]),
+        ("PID", protocol_style("PID", "").0),
+        ("MPC", protocol_style("MPC", "").0),
+        ("MPC-RTI", protocol_style("MPC-RTI", "").0),
     ] {
         if let Some(r) = pick(runs, "ambient_20C", label, "") {
             let s = r.result.summary();

@@ -43,6 +43,44 @@ impl Panel {
     }
 }
 
+/// One colour and dash per protocol (controller label and variant), the same in every figure:
+/// CCCV green (6 A dashed, 15 A brown), PID blue, MPC red, MPC-RTI orange, their variants
+/// in lighter or dashed kin.
+pub fn protocol_style(label: &str, variant: &str) -> (RGBColor, bool) {
+    match (label, variant) {
+        ("CCCV-6A", _) => (COLORS[2], true),
+        ("CCCV-15A", _) => (COLORS[5], false),
+        ("PID", "") => (COLORS[0], false),
+        ("PID", _) => (COLORS[7], false),
+        ("MPC", "") => (COLORS[1], false),
+        ("MPC", "separator45mV") => (COLORS[1], true),
+        ("MPC", _) => (COLORS[3], false),
+        ("MPC-RTI", _) => (COLORS[4], false),
+        _ => (COLORS[6], false),
+    }
+}
+
+/// Where a panel's legend goes: the lower right, unless the lines end there (the right
+/// quarter of the x range mostly in the lower half: a falling capacity, a rising loss's
+/// start), then the upper right.
+fn legend_corner(p: &Panel, x0: f64, x1: f64, y0: f64, y1: f64) -> SeriesLabelPosition {
+    let (xr, ymid) = (x1 - 0.25 * (x1 - x0), 0.5 * (y0 + y1));
+    let (mut low, mut all) = (0usize, 0usize);
+    for s in &p.series {
+        for &(x, y) in &s.points {
+            if x >= xr && y.is_finite() {
+                all += 1;
+                low += (y < ymid) as usize;
+            }
+        }
+    }
+    if all > 0 && 2 * low > all {
+        SeriesLabelPosition::UpperRight
+    } else {
+        SeriesLabelPosition::LowerRight
+    }
+}
+
 pub const COLORS: [RGBColor; 8] = [
     RGBColor(31, 119, 180),
     RGBColor(214, 39, 40),
@@ -228,7 +266,7 @@ where
                 .background_style(WHITE.mix(0.85))
                 .border_style(RGBColor(200, 200, 200))
                 .label_font(("sans-serif", 13))
-                .position(SeriesLabelPosition::LowerRight)
+                .position(legend_corner(p, x0, x1, y0, y1))
                 .draw()
                 .map_err(|e| anyhow!("{e:?}"))?;
         }
