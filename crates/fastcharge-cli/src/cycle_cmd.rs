@@ -2,13 +2,12 @@
 //! cycle to cycle, in parallel (one protocol per job); cycles.csv, summary.md and the
 //! capacity-fade figure.
 
-use crate::output::ResultDir;
+use crate::output::{job_pool, progress_bar, ResultDir};
 use crate::plot::{figure, protocol_style, Panel, Series};
 use anyhow::{anyhow, Result};
 use fastcharge::cycling::{protocol, run_cycles, CycleResult, CycleSpec};
 use fastcharge::model::grid::GridSpec;
 use fastcharge::CellParameters;
-use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use std::path::Path;
 
@@ -39,15 +38,9 @@ pub fn run_cycle(
             ))
         })
         .collect::<Result<_>>()?;
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(jobs.unwrap_or(0))
-        .build()?;
+    let pool = job_pool(jobs)?;
     let per = base.cycles.div_ceil(base.skip) as u64;
-    let pb = ProgressBar::new(per * specs.len() as u64);
-    pb.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} simulated cycles {elapsed} {msg}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
+    let pb = progress_bar(per * specs.len() as u64, "simulated cycles");
     let dir = ResultDir::create(out)?;
     let t0 = std::time::Instant::now();
     let results: Vec<Result<(CycleResult, f64)>> = pool.install(|| {

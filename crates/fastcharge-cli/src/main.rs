@@ -100,15 +100,8 @@ fn parse_side_reactions(
 }
 
 fn parse_side_potential(s: &str) -> std::result::Result<fastcharge::params::SidePotential, String> {
-    use fastcharge::params::SidePotential as P;
-    match s.trim().to_ascii_lowercase().replace('_', "-").as_str() {
-        "distributed" => Ok(P::Distributed),
-        "x-average" => Ok(P::XAverage),
-        "separator" => Ok(P::Separator),
-        _ => Err(format!(
-            "value {s:?} (allowed: distributed, x-average, separator)"
-        )),
-    }
+    fastcharge::params::SidePotential::parse(s)
+        .ok_or_else(|| format!("value {s:?} (allowed: distributed, x-average, separator)"))
 }
 
 #[derive(Args)]

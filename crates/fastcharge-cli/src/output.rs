@@ -418,11 +418,7 @@ pub fn run_validate(reference: Option<&Path>, grid: &GridSpec, out: &Path) -> Re
         );
     }
     let out_dir = ResultDir::create(out)?;
-    let pb = ProgressBar::new(2 * files.len() as u64);
-    pb.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} cases {elapsed}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
+    let pb = progress_bar(2 * files.len() as u64, "cases");
     let t0 = std::time::Instant::now();
     let results: Vec<Result<(CaseResult, CaseResult)>> = files
         .par_iter()
@@ -570,4 +566,23 @@ pub fn run_validate(reference: Option<&Path>, grid: &GridSpec, out: &Path) -> Re
     out_dir.commit()?;
     say!("{within}/{} cases within target; wall {:.1} s; wrote {}/validation.md, validation.csv, overlay_*.png", results.len(), t0.elapsed().as_secs_f64(), out.display());
     Ok(())
+}
+
+/// A progress bar over `len` items called `what` (runs, cases, simulated cycles).
+pub fn progress_bar(len: u64, what: &str) -> ProgressBar {
+    let pb = ProgressBar::new(len);
+    pb.set_style(
+        ProgressStyle::with_template(&format!(
+            "{{bar:40}} {{pos}}/{{len}} {what} {{elapsed}} {{msg}}"
+        ))
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    pb
+}
+
+/// The worker pool of `--jobs` (None: one thread per core).
+pub fn job_pool(jobs: Option<usize>) -> Result<rayon::ThreadPool> {
+    Ok(rayon::ThreadPoolBuilder::new()
+        .num_threads(jobs.unwrap_or(0))
+        .build()?)
 }

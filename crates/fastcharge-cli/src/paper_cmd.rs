@@ -1,7 +1,7 @@
 //! `fastcharge paper`: every scenario of the paper's study in parallel, then the summary table,
 //! one time series per run and the figures (Fig. 2, 5, 6, 7 and the β sweep).
 
-use crate::output::{timeseries_csv, ResultDir};
+use crate::output::{job_pool, progress_bar, timeseries_csv, ResultDir};
 use crate::plot::{bar_chart, figure, protocol_style, Panel, Series, COLORS};
 use anyhow::{anyhow, Result};
 use fastcharge::control::{AnodePotentialAt, Limits};
@@ -9,7 +9,6 @@ use fastcharge::model::grid::GridSpec;
 use fastcharge::paper::{run_scenario, scenarios, RunResult};
 use fastcharge::sim::Record;
 use fastcharge::CellParameters;
-use indicatif::{ProgressBar, ProgressStyle};
 use plotters::style::RGBColor;
 use rayon::prelude::*;
 use std::path::Path;
@@ -23,19 +22,12 @@ pub fn run_paper(
     if let Some(j) = jobs {
         fastcharge::error::count_in_range("--jobs", j as i64, 1, 256)?;
     }
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(jobs.unwrap_or(0))
-        .build()?;
-    pool.install(|| run_all(params, grid, out))
+    job_pool(jobs)?.install(|| run_all(params, grid, out))
 }
 
 fn run_all(params: &CellParameters, grid: GridSpec, out: &Path) -> Result<()> {
     let list = scenarios();
-    let pb = ProgressBar::new(list.len() as u64);
-    pb.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} runs {elapsed} {msg}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
+    let pb = progress_bar(list.len() as u64, "runs");
     let dir = ResultDir::create(out)?;
     let t0 = std::time::Instant::now();
     let runs: Vec<Result<RunResult>> = list
@@ -80,8 +72,7 @@ fn run_all(params: &CellParameters, grid: GridSpec, out: &Path) -> Result<()> {
 }
 
 /// Which of its own limits a run broke (beyond the issue's tolerances: 1 mV, 1 mV, 0.1 K).
-fn violations(r: &RunResult) -> String {
-    let s = r.result.summary();
+fn violations(r: &RunResult, s: &fastcharge::sim::Summary) -> String {
     let l = r.scenario.controller.limits();
     let mut v = vec![];
     if s.max_voltage_v > l.max_voltage_v + 1e-3 {
@@ -168,7 +159,7 @@ fn summary_row(r: &RunResult) -> Vec<(&'static str, String, String)> {
         format!("\"{}\"", s.end_reason_text.replace('"', "'")),
         s.end_reason_text.clone(),
     ));
-    let viol = violations(r);
+    let viol = violations(r, &s);
     row.push(("limit_violations", format!("\"{viol}\""), viol));
     row
 }
@@ -235,7 +226,7 @@ fn degradation_tables(runs: &[RunResult], side: &str) -> (String, String) {
             s.min_anode_potential_v,
             s.min_anode_potential_separator_v,
             s.max_core_temperature_k - 273.15,
-            violations(r)
+            violations(r, &s)
         ));
         md.push_str(&format!(
             "| {} | {} | {} | {time} | {:.4} | {:.3} | {:.3} | {:.2} | {:.1} | {:.1} | {:.2} |\n",

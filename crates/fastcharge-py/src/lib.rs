@@ -223,7 +223,7 @@ impl PyParameters {
     /// local rates across the anode, PyBaMM's SPMe), "x_average" or "separator".
     #[getter]
     fn get_side_potential(&self) -> String {
-        side_potential_name(self.inner.side_reactions.potential).into()
+        self.inner.side_reactions.potential.name().into()
     }
 
     #[setter]
@@ -283,26 +283,12 @@ fn json_to_py<'py>(py: Python<'py>, v: &serde_json::Value) -> PyResult<Bound<'py
     })
 }
 
-fn side_potential_name(p: fastcharge::params::SidePotential) -> &'static str {
-    use fastcharge::params::SidePotential as P;
-    match p {
-        P::Distributed => "distributed",
-        P::XAverage => "x_average",
-        P::Separator => "separator",
-    }
-}
-
 fn parse_side_potential(s: &str) -> PyResult<fastcharge::params::SidePotential> {
-    use fastcharge::params::SidePotential as P;
-    let s2 = s.trim().to_ascii_lowercase().replace('-', "_");
-    [P::Distributed, P::XAverage, P::Separator]
-        .into_iter()
-        .find(|p| side_potential_name(*p) == s2)
-        .ok_or_else(|| {
-            PyValueError::new_err(format!(
-                "side_potential: value {s:?} (allowed: \"distributed\", \"x_average\", \"separator\")"
-            ))
-        })
+    fastcharge::params::SidePotential::parse(s).ok_or_else(|| {
+        PyValueError::new_err(format!(
+            "side_potential: value {s:?} (allowed: \"distributed\", \"x_average\", \"separator\")"
+        ))
+    })
 }
 
 /// The parameters with the `side_reactions` keyword applied (None: the set's own).
@@ -766,7 +752,7 @@ fn _cycle<'py>(
     d.set_item("initial_capacity_ah", r.initial_capacity_ah)?;
     d.set_item("stopped", r.stopped.clone())?;
     d.set_item("side_reactions", &r.side_reactions)?;
-    d.set_item("side_potential", side_potential_name(r.side_potential))?;
+    d.set_item("side_potential", r.side_potential.name())?;
     let cols = PyDict::new(py);
     if let Some(first) = v["rows"].as_array().and_then(|a| a.first()) {
         if let Some(obj) = first.as_object() {

@@ -61,9 +61,6 @@ fn main() {
         "jacobian: {:.3} µs",
         t.elapsed().as_secs_f64() / k as f64 * 1e6
     );
-    if std::env::var("KERNELS_DEBUG").is_ok() {
-        println!("n {n} blocks {:?} supports {:?}", j.blocks, j.supports);
-    }
     let mut fac = ShiftedFactor::default();
     let t = Instant::now();
     for _ in 0..k {

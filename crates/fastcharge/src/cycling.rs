@@ -293,11 +293,11 @@ fn s_soc(plant: &Stepper, state: &CellState, ambient_k: f64) -> f64 {
 
 /// Inputs at rest (no current, natural convection).
 fn rest(ambient_k: f64) -> crate::Inputs {
-    crate::Inputs {
+    Action {
         current_a: 0.0,
         r_out_k_per_w: Limits::default().max_r_out_k_per_w,
-        ambient_k,
     }
+    .inputs(ambient_k)
 }
 
 /// The losses of a state since the start of life: (SEI, plated + dead, dead) in A h.

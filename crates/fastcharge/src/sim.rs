@@ -311,7 +311,7 @@ pub fn simulate_interruptible(
     spec.validate(stepper)?;
     let t0 = spec.initial_temperature_k.unwrap_or(spec.ambient_k);
     let mut state = stepper.initial_state(spec.soc_start, t0)?;
-    simulate_from(stepper, &mut state, spec, interrupt)
+    run_validated(stepper, &mut state, spec, interrupt)
 }
 
 /// [`simulate_interruptible`] from `state` (its `soc_start` and initial temperature unused),
@@ -324,6 +324,16 @@ pub fn simulate_from(
     interrupt: &mut dyn FnMut() -> bool,
 ) -> Result<SimulationResult, Error> {
     spec.validate(stepper)?;
+    run_validated(stepper, state, spec, interrupt)
+}
+
+/// [`simulate_from`] for a specification already validated.
+fn run_validated(
+    stepper: &mut Stepper,
+    state: &mut CellState,
+    spec: &SimulationSpec,
+    interrupt: &mut dyn FnMut() -> bool,
+) -> Result<SimulationResult, Error> {
     if let Protocol::Profile(p) = &spec.protocol {
         return simulate_profile(stepper, state, spec, p, interrupt);
     }

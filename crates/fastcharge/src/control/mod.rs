@@ -74,16 +74,22 @@ impl Limits {
 
     /// The constrained anode potential's gradient in x and its direct slope in I at (x, pt)
     /// (the x-averaged one taken from `g`, the separator's computed here).
-    pub fn anode_potential_gradient(
+    pub fn anode_potential_gradient<'a>(
         &self,
         model: &crate::Model,
         x: &[f64],
         pt: &crate::model::Point,
-        g: &OutputGradients,
-    ) -> (Vec<f64>, f64) {
+        g: &'a OutputGradients,
+    ) -> (std::borrow::Cow<'a, [f64]>, f64) {
         match self.anode_potential_at {
-            AnodePotentialAt::XAverage => (g.anode_potential.clone(), g.anode_potential_d_current),
-            AnodePotentialAt::Separator => model.separator_potential_gradient(x, pt),
+            AnodePotentialAt::XAverage => (
+                std::borrow::Cow::Borrowed(g.anode_potential.as_slice()),
+                g.anode_potential_d_current,
+            ),
+            AnodePotentialAt::Separator => {
+                let (v, d) = model.separator_potential_gradient(x, pt);
+                (std::borrow::Cow::Owned(v), d)
+            }
         }
     }
 

@@ -26,7 +26,7 @@
 //! control step. Warm start: the previous solution shifted by one interval.
 
 use super::qp::DenseQp;
-use super::{Action, AnodePotentialAt, ControlInfo, Controller, Limits, Measurement, Predictor};
+use super::{Action, ControlInfo, Controller, Limits, Measurement, Predictor};
 use crate::error::{count_in_range, in_range, Invalid};
 use crate::model::{Inputs, ModelError, Outputs};
 use serde::{Deserialize, Serialize};
@@ -233,16 +233,12 @@ impl Mpc {
                     r
                 };
                 p.grad_v.push(row(&g.voltage, g.voltage_d_current));
-                if self.settings.limits.anode_potential_at == AnodePotentialAt::XAverage {
-                    p.grad_phi
-                        .push(row(&g.anode_potential, g.anode_potential_d_current));
-                } else {
-                    let (gp, gp_i) = self
-                        .settings
-                        .limits
-                        .anode_potential_gradient(model, &x, &pt, &g);
-                    p.grad_phi.push(row(&gp, gp_i));
-                }
+                // the x-averaged gradient borrowed from g; the separator's computed only here
+                let (gp, gp_i) = self
+                    .settings
+                    .limits
+                    .anode_potential_gradient(model, &x, &pt, &g);
+                p.grad_phi.push(row(&gp, gp_i));
                 let mut t = vec![0.0; cols];
                 for c in 0..nh {
                     t[c] = s[ic * cols + c] * imax;

@@ -757,7 +757,7 @@ impl SideDerived {
             } else {
                 // j = −arr D c F/L: ∂j/∂L = −j/L in the band (k is next to `last`), ∂j/∂T in
                 // the temperature column
-                let (j, _) = self.sei_rate(s, m, x, pt, None);
+                let j = pt.side.sei_a_per_m2;
                 let (_, dlnarr) = arrhenius(s.e_act, s.t_ref, pt.t_core, self.r);
                 for (row, u) in rows {
                     jac.add(row, k, u * (-j / x[k]));

@@ -100,6 +100,26 @@ pub enum SidePotential {
     Separator,
 }
 
+impl SidePotential {
+    /// The setting's word as TOML and Python write it.
+    pub fn name(self) -> &'static str {
+        match self {
+            SidePotential::Distributed => "distributed",
+            SidePotential::XAverage => "x_average",
+            SidePotential::Separator => "separator",
+        }
+    }
+
+    /// Reads a setting's word, case-insensitive, `-` or `_` alike (the CLI writes
+    /// `x-average`); None for another word.
+    pub fn parse(s: &str) -> Option<Self> {
+        let w = s.trim().to_ascii_lowercase().replace('-', "_");
+        [Self::Distributed, Self::XAverage, Self::Separator]
+            .into_iter()
+            .find(|p| p.name() == w)
+    }
+}
+
 /// SEI growth law (PyBaMM `SEIGrowth`; Marquis 2020 §5.6.4, Yang et al. 2017).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
