@@ -5,11 +5,11 @@
 //! `RuntimeError` (the model cannot continue: stoichiometry, electrolyte, solver).
 
 use fastcharge::closed_loop::{run_observed, ClosedLoopSpec, Environment};
-use fastcharge::columns::{Group, COLUMNS};
+use fastcharge::columns::COLUMNS;
 use fastcharge::control::cccv::Cccv;
 use fastcharge::control::mpc::{Mpc, MpcMode, MpcSettings};
 use fastcharge::control::pid::{ParallelPid, PidSettings};
-use fastcharge::control::{Action, Controller, Limits, Predictor};
+use fastcharge::control::{Action, Controller, Limits};
 use fastcharge::error::{count_in_range, in_range};
 use fastcharge::model::{Inputs, ModelError};
 use fastcharge::profile::Profile;
@@ -336,7 +336,7 @@ fn outputs_dict<'py>(py: Python<'py>, r: &Record) -> PyResult<Bound<'py, PyDict>
     let keys = KEYS.get_or_init(py, || {
         COLUMNS
             .iter()
-            .filter(|c| c.group != Group::Controller)
+            .filter(|c| !c.group.closed_loop_only())
             .map(|c| (pyo3::types::PyString::intern(py, c.name).unbind(), c.get))
             .collect()
     });
@@ -847,7 +847,7 @@ fn _charge<'py>(
     let mut plant = Stepper::new(model);
     let amb = ambient_kelvin(ambient_c)?;
     let state = plant.initial_state(soc_start, amb).map_err(invalid)?;
-    let predictor = Predictor::new(plant.clone(), state.clone());
+    let predictor = plant.clone();
     let mut ctl: Box<dyn Controller> = match controller {
         "cccv" => Box::new(
             Cccv::new(

@@ -1,10 +1,10 @@
 //! Controller benchmarks: one MPC step (converged SQP and RTI) from a mid-charge state near the
 //! limits (also with SEI and plating on, `+side`), one PID step, and (group `paper`, run with `cargo bench --bench control -- paper`)
-//! the whole `fastcharge paper` study.
+//! the whole `fastcharge paper` study; one estimator update (EKF, open loop).
 use criterion::{criterion_group, criterion_main, Criterion};
 use fastcharge::control::mpc::{Mpc, MpcMode, MpcSettings};
 use fastcharge::control::pid::{ParallelPid, PidSettings};
-use fastcharge::control::{Action, Controller, Measurement, Predictor};
+use fastcharge::control::{Action, Controller, Estimate};
 use fastcharge::paper::{run_scenario, scenarios};
 use fastcharge::{CellParameters, GridSpec, Model, Stepper, ThermalMode};
 use rayon::prelude::*;
@@ -12,12 +12,12 @@ use std::hint::black_box;
 
 /// A state 5 min into an MPC charge at 20 °C (thermal and anode-potential limits near) and the
 /// MPC that got there.
-fn mid_charge(mode: MpcMode) -> (Mpc, Measurement) {
+fn mid_charge(mode: MpcMode) -> (Mpc, Estimate) {
     mid_charge_with(CellParameters::vtc5a(), mode)
 }
 
 /// [`mid_charge`] for a given set (the MPC predicts with the same set, side reactions too).
-fn mid_charge_with(p: CellParameters, mode: MpcMode) -> (Mpc, Measurement) {
+fn mid_charge_with(p: CellParameters, mode: MpcMode) -> (Mpc, Estimate) {
     let mut plant =
         Stepper::new(Model::new(p, GridSpec::converged(), ThermalMode::TwoNode).unwrap());
     let mut s = plant.initial_state(0.1, 293.15).unwrap();
@@ -26,7 +26,7 @@ fn mid_charge_with(p: CellParameters, mode: MpcMode) -> (Mpc, Measurement) {
             mode,
             ..Default::default()
         },
-        Predictor::new(plant.clone(), s.clone()),
+        plant.clone(),
     )
     .unwrap();
     let mut last = Action {
@@ -35,13 +35,7 @@ fn mid_charge_with(p: CellParameters, mode: MpcMode) -> (Mpc, Measurement) {
     };
     let mut m = None;
     for t in 0..300 {
-        let u = last.inputs(293.15);
-        let meas = Measurement {
-            time_s: t as f64,
-            outputs: plant.outputs(&s.x, &u),
-            last_action: last,
-            ambient_k: 293.15,
-        };
+        let meas = Estimate::exact(&plant, t as f64, &s.x, last, 293.15);
         let (a, _) = mpc.control(&meas, 1.0).unwrap();
         let u = a.inputs(293.15);
         s = plant.step(&s, &u, 1.0).unwrap().0;
@@ -82,6 +76,79 @@ fn bench(c: &mut Criterion) {
     });
 }
 
+/// One estimator update 300 s into a 10 A charge at 20 °C with noisy sensors (σ_U = 2 mV,
+/// σ_T = 0.2 K, a 20 mA current offset): the EKF on the converged grid and on a coarse one,
+/// and the open-loop virtual sensor.
+fn estimators(c: &mut Criterion) {
+    use fastcharge::estimate::{Ekf, EkfSettings, Estimator, InitialGuess, Measurement, OpenLoop};
+    use fastcharge::sensors::{Channel, SensorSpec, Sensors};
+    let sensors = SensorSpec {
+        voltage: Channel::noisy(2e-3),
+        surface_temperature: Channel::noisy(0.2),
+        current: Channel {
+            sigma: 0.01,
+            bias: 0.02,
+            quantum: 0.0,
+        },
+        seed: 3,
+        ..SensorSpec::default()
+    };
+    for (name, grid) in [
+        ("converged", GridSpec::converged()),
+        ("10,5,3,5", GridSpec::finite_volume(10, 5, 3, 5)),
+    ] {
+        let mut plant =
+            Stepper::new(Model::new(CellParameters::vtc5a(), grid, ThermalMode::TwoNode).unwrap());
+        let mut s = plant.initial_state(0.1, 293.15).unwrap();
+        let guess = InitialGuess {
+            soc: 0.2,
+            temperature_k: 296.15,
+        };
+        let mut ekf = Ekf::new(EkfSettings::default(), plant.clone(), guess, &sensors).unwrap();
+        let mut open = OpenLoop::new(plant.clone(), s.clone());
+        let mut sn = Sensors::new(sensors).unwrap();
+        let a = Action {
+            current_a: 10.0,
+            r_out_k_per_w: 14.0,
+        };
+        let u = a.inputs(293.15);
+        let mut m = None;
+        for t in 0..=300 {
+            if t > 0 {
+                s = plant.step(&s, &u, 1.0).unwrap().0;
+            }
+            let y = plant.outputs(&s.x, &u);
+            let meas = Measurement::new(t as f64, &sn.read(t as f64, &y, &u), a);
+            if t < 300 {
+                ekf.update(&meas).unwrap();
+                open.update(&meas).unwrap();
+            }
+            m = Some(meas);
+        }
+        let m = m.unwrap();
+        c.bench_function(&format!("ekf_update/{name}"), |b| {
+            b.iter_batched(
+                || ekf.clone(),
+                |mut e| {
+                    e.update(black_box(&m)).unwrap();
+                    black_box(e)
+                },
+                criterion::BatchSize::SmallInput,
+            )
+        });
+        c.bench_function(&format!("open_loop_update/{name}"), |b| {
+            b.iter_batched(
+                || open.clone(),
+                |mut e| {
+                    e.update(black_box(&m)).unwrap();
+                    black_box(e)
+                },
+                criterion::BatchSize::SmallInput,
+            )
+        });
+    }
+}
+
 fn paper(c: &mut Criterion) {
     let p = CellParameters::vtc5a();
     let list = scenarios();
@@ -102,7 +169,7 @@ fn paper(c: &mut Criterion) {
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(30).measurement_time(std::time::Duration::from_secs(4)).warm_up_time(std::time::Duration::from_secs(1));
-    targets = bench
+    targets = bench, estimators
 }
 criterion_group!(study, paper);
 criterion_main!(benches, study);

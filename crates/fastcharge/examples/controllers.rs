@@ -2,7 +2,7 @@
 use fastcharge::closed_loop::{run, ClosedLoopSpec, Environment};
 use fastcharge::control::mpc::{Mpc, MpcMode, MpcSettings};
 use fastcharge::control::pid::{ParallelPid, PidSettings};
-use fastcharge::control::{Action, Controller, Predictor};
+use fastcharge::control::{Action, Controller};
 use fastcharge::{CellParameters, GridSpec, Model, Stepper, ThermalMode};
 fn main() {
     let amb_c: f64 = std::env::args()
@@ -43,20 +43,14 @@ fn main() {
     }
     let mut ctls: Vec<Box<dyn Controller>> = vec![
         Box::new(ParallelPid::new(tuned).unwrap()),
-        Box::new(
-            Mpc::new(
-                MpcSettings::default(),
-                Predictor::new(plant.clone(), s0.clone()),
-            )
-            .unwrap(),
-        ),
+        Box::new(Mpc::new(MpcSettings::default(), plant.clone()).unwrap()),
         Box::new(
             Mpc::new(
                 MpcSettings {
                     mode: MpcMode::Rti,
                     ..Default::default()
                 },
-                Predictor::new(plant.clone(), s0.clone()),
+                plant.clone(),
             )
             .unwrap(),
         ),

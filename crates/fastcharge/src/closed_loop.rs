@@ -1,12 +1,18 @@
-//! The closed-loop simulator: owns time. Every control interval it hands the controller the
-//! outputs (never the plant's state), times the controller's call, applies its action to the
-//! plant and records everything. Stops at the target SOC or with a reason.
+//! The closed-loop simulator: owns time. Every control interval the sensors read the plant,
+//! the estimator turns the reading into an estimate, the controller turns the estimate into an
+//! action (never seeing the plant's state), and the plant is stepped under it; estimator and
+//! controller calls are timed and everything is recorded. Stops at the target SOC or with a
+//! reason.
 
-use crate::control::{Action, Controller, Measurement};
+use crate::control::{Action, ControlInfo, Controller};
 use crate::error::{in_range, num, Error, Invalid};
+use crate::estimate::{Estimator, Measurement, OpenLoop};
 use crate::integrate::{CellState, Stepper};
-use crate::model::ModelError;
-use crate::run::{end_or_error, EndReason, Record, SimulationResult, MAX_HORIZON_S, MAX_RECORDS};
+use crate::model::{ModelError, Outputs};
+use crate::run::{
+    end_or_error, EndReason, EstimateRecord, Record, SimulationResult, MAX_HORIZON_S, MAX_RECORDS,
+};
+use crate::sensors::{SensorSpec, Sensors};
 use serde::Serialize;
 use std::time::Instant;
 
@@ -121,7 +127,8 @@ pub fn run_observed(
 }
 
 /// [`run_observed`] from `state`, which is left at the run's end (a cycle's next step
-/// continues from it).
+/// continues from it). The controller sees the plant through ideal sensors and the open-loop
+/// virtual sensor started at the plant's own state (the paper's setting).
 pub fn run_from(
     plant: &mut Stepper,
     state: &mut CellState,
@@ -129,6 +136,39 @@ pub fn run_from(
     spec: &ClosedLoopSpec,
     observe: &mut dyn FnMut(&Record) -> Option<EndReason>,
 ) -> Result<SimulationResult, Error> {
+    let mut sensors = Sensors::new(SensorSpec::default())?;
+    let mut estimator = OpenLoop::new(plant.clone(), state.clone());
+    let bms = Bms {
+        sensors: &mut sensors,
+        estimator: &mut estimator,
+        controller,
+    };
+    run_with(plant, state, bms, spec, observe)
+}
+
+/// What sees the plant: its sensors, the estimator that reads them and the controller that
+/// reads the estimate.
+pub struct Bms<'a> {
+    pub sensors: &'a mut Sensors,
+    pub estimator: &'a mut dyn Estimator,
+    pub controller: &'a mut dyn Controller,
+}
+
+/// The closed loop plant → sensors → estimator → controller from `state` (left at the run's
+/// end). The run stops when the *estimated* SOC reaches the target (a charger knows no other);
+/// the records hold the plant's truth beside the measurement and the estimate.
+pub fn run_with(
+    plant: &mut Stepper,
+    state: &mut CellState,
+    bms: Bms<'_>,
+    spec: &ClosedLoopSpec,
+    observe: &mut dyn FnMut(&Record) -> Option<EndReason>,
+) -> Result<SimulationResult, Error> {
+    let Bms {
+        sensors,
+        estimator,
+        controller,
+    } = bms;
     spec.validate()?;
     let mut t = 0.0;
     let mut last = spec.initial_action;
@@ -157,11 +197,56 @@ pub fn run_from(
             format!("above the initial SOC {} (a charge)", num(y.soc)),
         )));
     }
-    let mut records = vec![Record::at(0.0, last.current_a, last.r_out_k_per_w, y)];
+    // the ambient of the interval that starts now (the environment follows the true SOC)
+    let mut ambient_k = ambient_at(t, y.soc, &mut started);
+    let read = |sensors: &mut Sensors, t: f64, y: &Outputs, last: &Action, amb: f64| {
+        let r = sensors.read(t, y, &last.inputs(amb));
+        Measurement::new(t, &r, *last)
+    };
+    let mut m = read(sensors, t, &y, &last, ambient_k);
+    let mut records: Vec<Record> = Vec::new();
+    let (mut info, mut ctl_ms) = (ControlInfo::default(), 0.0);
     let mut idle_since: Option<f64> = None;
     let end = loop {
-        if y.soc >= spec.soc_target {
-            break EndReason::SocTarget { soc: y.soc };
+        let t0 = Instant::now();
+        let e = match estimator.update(&m) {
+            Ok(e) => e,
+            Err(err) => match end_or_error(err, !records.is_empty())? {
+                EndReason::ModelEvent { message } => {
+                    break EndReason::ModelEvent {
+                        message: format!("estimator {}: {message}", estimator.name()),
+                    }
+                }
+                end => break end,
+            },
+        };
+        let est_ms = t0.elapsed().as_secs_f64() * 1e3;
+        let rec = Record {
+            controller_ms: ctl_ms,
+            softened: info.softened,
+            qp_solves: info.qp_solves as u32,
+            fallback: info.fallback,
+            unchecked_warm_start: info.unchecked_warm_start,
+            estimate: EstimateRecord::of(e, est_ms),
+            ..Record::at(t, last.current_a, last.r_out_k_per_w, y)
+        };
+        records.push(rec);
+        if t > 0.0 {
+            if let Some(end) = observe(&rec) {
+                break end;
+            }
+            // a controller that applies nothing for long will not reach the target
+            if last.current_a.abs() < 1e-9 {
+                let since = *idle_since.get_or_insert(t - spec.dt_s);
+                if t - since >= STALL_S {
+                    break EndReason::Stalled { seconds: t - since };
+                }
+            } else {
+                idle_since = None;
+            }
+        }
+        if e.outputs.soc >= spec.soc_target {
+            break EndReason::SocTarget { soc: e.outputs.soc };
         }
         if t >= spec.max_duration_s {
             break EndReason::Duration {
@@ -169,19 +254,13 @@ pub fn run_from(
                 default_horizon: false,
             };
         }
-        let ambient_k = ambient_at(t, y.soc, &mut started);
-        let m = Measurement {
-            time_s: t,
-            outputs: y,
-            last_action: last,
-            ambient_k,
-        };
         let t0 = Instant::now();
-        let r = controller.control(&m, spec.dt_s);
-        let ms = t0.elapsed().as_secs_f64() * 1e3;
+        let r = controller.control(e, spec.dt_s);
+        ctl_ms = t0.elapsed().as_secs_f64() * 1e3;
         // the controller's own prediction failing: a physical end of the cell's range ends
         // the run with the reason; a prediction outside the model's range is an error
-        let (action, info) = match r {
+        let action;
+        (action, info) = match r {
             Ok(v) => v,
             Err(e) => match end_or_error(e, records.len() > 1)? {
                 EndReason::ModelEvent { message } => {
@@ -212,27 +291,8 @@ pub fn run_from(
         }
         t += spec.dt_s;
         last = action;
-        let rec = Record {
-            controller_ms: ms,
-            softened: info.softened,
-            qp_solves: info.qp_solves as u32,
-            fallback: info.fallback,
-            unchecked_warm_start: info.unchecked_warm_start,
-            ..Record::at(t, action.current_a, action.r_out_k_per_w, y)
-        };
-        records.push(rec);
-        if let Some(end) = observe(&rec) {
-            break end;
-        }
-        // a controller that applies nothing for long will not reach the target
-        if action.current_a.abs() < 1e-9 {
-            let since = *idle_since.get_or_insert(t - spec.dt_s);
-            if t - since >= STALL_S {
-                break EndReason::Stalled { seconds: t - since };
-            }
-        } else {
-            idle_since = None;
-        }
+        ambient_k = ambient_at(t, y.soc, &mut started);
+        m = read(sensors, t, &y, &last, ambient_k);
     };
     Ok(SimulationResult::new(records, end))
 }

@@ -15,6 +15,15 @@ pub enum Group {
     Output,
     /// The controller's diagnostics (closed-loop runs).
     Controller,
+    /// What the sensors read and the estimator believed (closed-loop runs).
+    Estimator,
+}
+
+impl Group {
+    /// Columns only a closed loop has.
+    pub fn closed_loop_only(self) -> bool {
+        matches!(self, Group::Controller | Group::Estimator)
+    }
 }
 
 impl Group {
@@ -24,6 +33,7 @@ impl Group {
             Group::Input => "input",
             Group::Output => "output",
             Group::Controller => "controller",
+            Group::Estimator => "estimator",
         }
     }
 }
@@ -213,13 +223,78 @@ pub const COLUMNS: &[Column] = &[
         decimals: Some(0),
         get: |r| flag(r.unchecked_warm_start),
     },
+    Column {
+        name: "measured_voltage_v",
+        unit: "V",
+        doc: "terminal voltage as the voltage sensor read it (noise, bias, quantisation, hold)",
+        group: Group::Estimator,
+        decimals: Some(6),
+        get: |r| r.estimate.measured_voltage_v,
+    },
+    Column {
+        name: "measured_surface_temperature_k",
+        unit: "K",
+        doc: "surface temperature as its sensor read it",
+        group: Group::Estimator,
+        decimals: Some(4),
+        get: |r| r.estimate.measured_surface_temperature_k,
+    },
+    Column {
+        name: "measured_current_a",
+        unit: "A",
+        doc: "current over the interval that ends here as the current sensor read it",
+        group: Group::Estimator,
+        decimals: Some(6),
+        get: |r| r.estimate.measured_current_a,
+    },
+    Column {
+        name: "estimated_soc",
+        unit: "1",
+        doc: "state of charge the estimator believes (fraction; the charge stops on it)",
+        group: Group::Estimator,
+        decimals: Some(6),
+        get: |r| r.estimate.soc,
+    },
+    Column {
+        name: "estimated_anode_potential_v",
+        unit: "V",
+        doc: "anode potential (x-average) the estimator believes",
+        group: Group::Estimator,
+        decimals: Some(6),
+        get: |r| r.estimate.anode_potential_v,
+    },
+    Column {
+        name: "estimated_anode_potential_std_v",
+        unit: "V",
+        doc: "one standard deviation of the estimated anode potential (0 for the open-loop estimator)",
+        group: Group::Estimator,
+        decimals: Some(7),
+        get: |r| r.estimate.anode_potential_std_v,
+    },
+    Column {
+        name: "estimated_core_temperature_k",
+        unit: "K",
+        doc: "core temperature the estimator believes",
+        group: Group::Estimator,
+        decimals: Some(4),
+        get: |r| r.estimate.core_temperature_k,
+    },
+    Column {
+        name: "estimator_ms",
+        unit: "ms",
+        doc: "wall time of the estimator's update at this instant",
+        group: Group::Estimator,
+        decimals: Some(4),
+        get: |r| r.estimate.estimator_ms,
+    },
 ];
 
-/// The columns of a run: inputs and outputs, and the controller's with `closed_loop`.
+/// The columns of a run: inputs and outputs, and the controller's and estimator's with
+/// `closed_loop`.
 pub fn of_run(closed_loop: bool) -> impl Iterator<Item = &'static Column> {
     COLUMNS
         .iter()
-        .filter(move |c| closed_loop || c.group != Group::Controller)
+        .filter(move |c| closed_loop || !c.group.closed_loop_only())
 }
 
 /// The first column whose value in `r` is not finite.

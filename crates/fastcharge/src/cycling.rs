@@ -484,7 +484,7 @@ fn one_cycle(
             r_out_k_per_w: Limits::default().max_r_out_k_per_w,
         },
     };
-    let charge = controller(&spec.controller, plant, state)
+    let charge = controller(&spec.controller, plant)
         .and_then(|mut ctl| run_from(plant, state, ctl.as_mut(), &cl, &mut |_| None))
         .and_then(|r| r.checked())
         .map_err(at("fast charge"))?;

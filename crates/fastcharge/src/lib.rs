@@ -24,6 +24,7 @@ pub use params::CellParameters;
 pub mod closed_loop;
 pub mod control;
 pub mod cycling;
+pub mod estimate;
 pub mod paper;
 pub mod profile;
 pub mod reference;

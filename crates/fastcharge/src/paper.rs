@@ -6,7 +6,7 @@ use crate::control::cccv::Cccv;
 use crate::control::mpc::{Mpc, MpcMode, MpcSettings};
 use crate::control::pid::{ParallelPid, PidSettings};
 use crate::control::schedule::{Pulse, Schedule};
-use crate::control::{Action, Controller, Limits, Predictor};
+use crate::control::{Action, Controller, Limits};
 use crate::model::grid::GridSpec;
 use crate::params::SideReactionSet;
 pub use crate::run::StepTimes;
@@ -313,13 +313,12 @@ pub struct RunResult {
     pub sqp_capped_steps: usize,
 }
 
-/// Builds the controller of a scenario on its own prediction model.
+/// Builds the controller of a scenario on its own prediction model `model`.
 pub fn controller(
     spec: &ControllerSpec,
-    plant: &Stepper,
-    state: &crate::CellState,
+    model: &Stepper,
 ) -> Result<Box<dyn Controller>, crate::Error> {
-    let predictor = || Predictor::new(plant.clone(), state.clone());
+    let predictor = || model.clone();
     Ok(match spec {
         ControllerSpec::Cccv {
             current_a,
@@ -353,7 +352,7 @@ pub fn run_scenario(
     let mut plant = Stepper::new(Model::new(p, grid, ThermalMode::TwoNode)?);
     let amb = s.ambient_c + 273.15;
     let state = plant.initial_state(s.soc_start, amb)?;
-    let mut ctl = controller(&s.controller, &plant, &state)?;
+    let mut ctl = controller(&s.controller, &plant)?;
     let spec = ClosedLoopSpec {
         environment: Environment {
             ambient_k: amb,

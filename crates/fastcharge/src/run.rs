@@ -38,6 +38,55 @@ pub struct Record {
     /// Lithium lost to SEI and to plating at the run's start, A h (the columns report the
     /// losses since then; set by [`SimulationResult::new`]).
     pub loss_at_start_ah: [f64; 2],
+    /// What the sensors read and the estimator believed at this instant.
+    pub estimate: EstimateRecord,
+}
+
+/// The BMS's view of one instant: the sensors' reading and the estimator's belief. Without an
+/// estimator (open-loop runs) both are the truth.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct EstimateRecord {
+    pub measured_voltage_v: f64,
+    pub measured_surface_temperature_k: f64,
+    pub measured_current_a: f64,
+    pub soc: f64,
+    pub anode_potential_v: f64,
+    pub core_temperature_k: f64,
+    /// 1σ of the estimated anode potential, V (0 without a covariance).
+    pub anode_potential_std_v: f64,
+    /// Wall time of the estimator's update, ms.
+    pub estimator_ms: f64,
+}
+
+impl EstimateRecord {
+    /// The truth as its own estimate (a run without sensors or estimator).
+    pub fn exact(current_a: f64, y: &Outputs) -> Self {
+        Self {
+            measured_voltage_v: y.voltage_v,
+            measured_surface_temperature_k: y.surface_temperature_k,
+            measured_current_a: current_a,
+            soc: y.soc,
+            anode_potential_v: y.anode_potential_v,
+            core_temperature_k: y.core_temperature_k,
+            anode_potential_std_v: 0.0,
+            estimator_ms: 0.0,
+        }
+    }
+
+    /// An estimator's estimate and the measurement it used.
+    pub fn of(e: &crate::estimate::Estimate, estimator_ms: f64) -> Self {
+        let m = &e.measurement;
+        Self {
+            measured_voltage_v: m.voltage_v,
+            measured_surface_temperature_k: m.surface_temperature_k,
+            measured_current_a: m.current_a,
+            soc: e.outputs.soc,
+            anode_potential_v: e.outputs.anode_potential_v,
+            core_temperature_k: e.outputs.core_temperature_k,
+            anode_potential_std_v: e.std.anode_potential_v,
+            estimator_ms,
+        }
+    }
 }
 
 impl Record {
@@ -54,6 +103,7 @@ impl Record {
             fallback: false,
             unchecked_warm_start: false,
             loss_at_start_ah: [0.0; 2],
+            estimate: EstimateRecord::exact(current_a, &outputs),
         }
     }
 

@@ -363,7 +363,7 @@ fn run_validated(
     else {
         unreachable!("profile and constant current handled above")
     };
-    let predictor = crate::control::Predictor::new(stepper.clone(), state.clone());
+    let predictor = stepper.clone();
     let mut ctl =
         crate::control::cccv::Cccv::new(current_a, voltage_v, spec.r_out_k_per_w, predictor)?;
     let cl = crate::closed_loop::ClosedLoopSpec {

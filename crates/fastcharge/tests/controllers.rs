@@ -3,7 +3,7 @@
 use fastcharge::closed_loop::{run, ClosedLoopSpec, Environment};
 use fastcharge::control::cccv::Cccv;
 use fastcharge::control::mpc::{Mpc, MpcMode, MpcSettings};
-use fastcharge::control::{Action, Controller, Limits, Measurement, Predictor};
+use fastcharge::control::{Action, Controller, Estimate, Limits};
 use fastcharge::paper::{run_scenario, ControllerSpec, Scenario};
 use fastcharge::{CellParameters, CellState, GridSpec, Inputs, Model, Stepper, ThermalMode};
 
@@ -32,14 +32,8 @@ fn warmed(st: &mut Stepper, soc: f64, secs: usize) -> CellState {
     s
 }
 
-fn measurement(st: &Stepper, s: &CellState, last: Action) -> Measurement {
-    let u = last.inputs(293.15);
-    Measurement {
-        time_s: 0.0,
-        outputs: st.outputs(&s.x, &u),
-        last_action: last,
-        ambient_k: 293.15,
-    }
+fn measurement(st: &Stepper, s: &CellState, last: Action) -> Estimate {
+    Estimate::exact(st, 0.0, &s.x, last, 293.15)
 }
 
 /// With one 1 s interval and no smoothing, the optimum is the largest current that keeps
@@ -67,7 +61,7 @@ fn sqp_finds_the_known_optimum() {
         current_a: 10.0,
         r_out_k_per_w: 14.0,
     };
-    let mut mpc = Mpc::new(settings, Predictor::new(st.clone(), s.clone())).unwrap();
+    let mut mpc = Mpc::new(settings, st.clone()).unwrap();
     let (a, info) = mpc.control(&measurement(&st, &s, last), 1.0).unwrap();
     assert!(!info.softened);
     // bisection on φ⁻(i) − φ_lim at the end of the interval (R_out does not matter in 1 s)
@@ -115,7 +109,7 @@ fn mpc_keeps_the_limits_on_the_plant() {
                 mode,
                 ..Default::default()
             },
-            Predictor::new(st.clone(), s.clone()),
+            st.clone(),
         )
         .unwrap();
         let spec = ClosedLoopSpec {
@@ -164,11 +158,7 @@ fn warm_start_lowers_iterations() {
     let s = warmed(&mut st, 0.5, 30);
     let mut total = [0usize; 2];
     for (k, warm) in [true, false].into_iter().enumerate() {
-        let mut mpc = Mpc::new(
-            MpcSettings::default(),
-            Predictor::new(st.clone(), s.clone()),
-        )
-        .unwrap();
+        let mut mpc = Mpc::new(MpcSettings::default(), st.clone()).unwrap();
         mpc.warm_start = warm;
         let mut state = s.clone();
         let mut last = Action {
@@ -177,13 +167,7 @@ fn warm_start_lowers_iterations() {
         };
         let mut plant = st.clone();
         for t in 0..80 {
-            let u = last.inputs(293.15);
-            let m = Measurement {
-                time_s: t as f64,
-                outputs: plant.outputs(&state.x, &u),
-                last_action: last,
-                ambient_k: 293.15,
-            };
+            let m = Estimate::exact(&plant, t as f64, &state.x, last, 293.15);
             let (a, info) = mpc.control(&m, 1.0).unwrap();
             total[k] += info.qp_solves;
             let u = a.inputs(293.15);
@@ -279,8 +263,7 @@ fn mpc_holds_the_separator_potential_when_asked() {
 #[test]
 fn bad_controller_settings_are_named() {
     let st = plant();
-    let s = st.initial_state(0.5, 293.15).unwrap();
-    let p = || Predictor::new(st.clone(), s.clone());
+    let p = || st.clone();
     let cases: Vec<(MpcSettings, &str)> = vec![
         (
             MpcSettings {
@@ -346,7 +329,7 @@ fn infeasible_limits_are_softened_with_a_safe_action() {
             limits,
             ..Default::default()
         },
-        Predictor::new(st.clone(), s.clone()),
+        st.clone(),
     )
     .unwrap();
     let (a, info) = mpc
@@ -426,14 +409,14 @@ fn closed_loop_horizon_is_checked_and_named() {
         },
     };
     for d in [f64::INFINITY, f64::NAN, -1.0, 1e12] {
-        let mut c = Cccv::new(0.0, 4.2, 14.0, Predictor::new(st.clone(), s0.clone())).unwrap();
+        let mut c = Cccv::new(0.0, 4.2, 14.0, st.clone()).unwrap();
         let e = run(&mut st, s0.clone(), &mut c, &spec(d)).unwrap_err();
         assert!(
             e.is_input() && e.to_string().contains("max_duration_s"),
             "{d}: {e}"
         );
     }
-    let mut c = Cccv::new(0.0, 4.2, 14.0, Predictor::new(st.clone(), s0.clone())).unwrap();
+    let mut c = Cccv::new(0.0, 4.2, 14.0, st.clone()).unwrap();
     let r = run(&mut st, s0.clone(), &mut c, &spec(30.0)).unwrap();
     assert_eq!(r.records.len(), 31);
     assert_eq!(r.end.to_string(), "duration reached (30 s)");

@@ -87,6 +87,14 @@ COLUMNS: Tuple[Tuple[str, str, str, str], ...]
 #   softened [1] (controller): 1 when an output constraint needed its slack
 #   fallback [1] (controller): 1 when the optimiser failed and the safe fallback action was applied
 #   unchecked_warm_start [1] (controller): 1 when the MPC applied its warm start without an accepted improvement (line search failed at the first iteration)
+#   measured_voltage_v [V] (estimator): terminal voltage as the voltage sensor read it (noise, bias, quantisation, hold)
+#   measured_surface_temperature_k [K] (estimator): surface temperature as its sensor read it
+#   measured_current_a [A] (estimator): current over the interval that ends here as the current sensor read it
+#   estimated_soc [1] (estimator): state of charge the estimator believes (fraction; the charge stops on it)
+#   estimated_anode_potential_v [V] (estimator): anode potential (x-average) the estimator believes
+#   estimated_anode_potential_std_v [V] (estimator): one standard deviation of the estimated anode potential (0 for the open-loop estimator)
+#   estimated_core_temperature_k [K] (estimator): core temperature the estimator believes
+#   estimator_ms [ms] (estimator): wall time of the estimator's update at this instant
 # END COLUMNS
 
 # columns are little-endian float64 bytes (see fastcharge.Result)

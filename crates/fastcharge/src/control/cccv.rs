@@ -1,8 +1,9 @@
 //! Constant current, then constant voltage: the current that holds U_lim, found by Newton on
 //! the controller's own one-step prediction (exact dU/dI from the discrete map).
 
-use super::{Action, ControlInfo, Controller, Measurement, Predictor};
+use super::{one_step, Action, ControlInfo, Controller, Estimate};
 use crate::error::{in_range, Invalid};
+use crate::integrate::Stepper;
 use crate::model::{Inputs, ModelError};
 
 #[derive(Clone, Debug)]
@@ -14,7 +15,8 @@ pub struct Cccv {
     pub voltage_v: f64,
     /// Fixed outer thermal resistance in K/W.
     pub r_out_k_per_w: f64,
-    predictor: Predictor,
+    /// The prediction model (its state comes from the estimate).
+    model: Stepper,
     /// In the CV phase.
     pub cv: bool,
 }
@@ -24,7 +26,7 @@ impl Cccv {
         current_a: f64,
         voltage_v: f64,
         r_out_k_per_w: f64,
-        predictor: Predictor,
+        model: Stepper,
     ) -> Result<Self, Invalid> {
         in_range(
             "cccv.current_a",
@@ -39,7 +41,7 @@ impl Cccv {
             current_a,
             voltage_v,
             r_out_k_per_w,
-            predictor,
+            model,
             cv: false,
         })
     }
@@ -50,16 +52,15 @@ impl Controller for Cccv {
         &self.name
     }
 
-    fn control(&mut self, m: &Measurement, dt_s: f64) -> Result<(Action, ControlInfo), ModelError> {
-        self.predictor
-            .catch_up(m.time_s, &m.last_action, m.ambient_k)?;
+    fn control(&mut self, e: &Estimate, dt_s: f64) -> Result<(Action, ControlInfo), ModelError> {
+        let m = &e.measurement;
         let mut u = Inputs {
             current_a: self.current_a,
             r_out_k_per_w: self.r_out_k_per_w,
             ambient_k: m.ambient_k,
         };
         if !self.cv {
-            let p = self.predictor.one_step(&u, dt_s)?;
+            let p = one_step(&mut self.model, &e.x, &u, dt_s)?;
             if p.outputs.voltage_v <= self.voltage_v {
                 return Ok((self.action(u.current_a), ControlInfo::default()));
             }
@@ -68,7 +69,7 @@ impl Controller for Cccv {
         // CV: Newton on U(I) = U_lim from the last applied current
         u.current_a = m.last_action.current_a.min(self.current_a);
         for _ in 0..8 {
-            let p = self.predictor.one_step(&u, dt_s)?;
+            let p = one_step(&mut self.model, &e.x, &u, dt_s)?;
             let f = p.outputs.voltage_v - self.voltage_v;
             if f.abs() < 1e-7 || p.voltage_d_current <= 0.0 {
                 break;

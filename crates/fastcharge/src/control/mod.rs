@@ -1,9 +1,10 @@
 //! Charging controllers: CCCV, the MIMO parallel PID (paper §III-B) and the nonlinear MPC with
 //! a dual-resolution horizon (paper §III-C).
 //!
-//! A controller sees the plant only through its measured / estimated outputs and, where it
-//! needs one, its own prediction model ([`Predictor`]: a second model instance driven open loop
-//! by the applied inputs, the paper's virtual sensor). It never reads the plant's state.
+//! A controller sees the plant only through the estimator's [`Estimate`] (state of the
+//! controller's own model, outputs, their uncertainty, the measurement) and, where it needs
+//! one, its own prediction model (a [`Stepper`] it predicts with from the estimated state). It
+//! never reads the plant's state.
 
 pub mod cccv;
 pub mod mpc;
@@ -12,7 +13,8 @@ pub mod qp;
 pub mod schedule;
 
 use crate::error::{in_range, Invalid};
-use crate::integrate::{CellState, Stepper};
+pub use crate::estimate::{Estimate, Measurement};
+use crate::integrate::Stepper;
 use crate::model::{Inputs, ModelError, OutputGradients, Outputs};
 use serde::{Deserialize, Serialize};
 
@@ -140,19 +142,6 @@ impl Action {
     }
 }
 
-/// What a controller is given each interval.
-#[derive(Clone, Copy, Debug)]
-pub struct Measurement {
-    pub time_s: f64,
-    /// Outputs at this instant (terminal voltage and surface temperature are measurable; the
-    /// anode potential and core temperature come from the virtual sensor).
-    pub outputs: Outputs,
-    /// The action applied over the last interval.
-    pub last_action: Action,
-    /// Ambient temperature in K (known to the cooling system).
-    pub ambient_k: f64,
-}
-
 /// Per-call diagnostics.
 #[derive(Clone, Copy, Debug, Default, Serialize)]
 pub struct ControlInfo {
@@ -172,39 +161,9 @@ pub struct ControlInfo {
 /// A charging controller.
 pub trait Controller: Send {
     fn name(&self) -> &str;
-    /// The action for the interval [t, t + dt] given the measurement at t.
-    fn control(&mut self, m: &Measurement, dt_s: f64) -> Result<(Action, ControlInfo), ModelError>;
-}
-
-/// The controller's own model: a second instance driven by the applied inputs (open-loop
-/// virtual sensor, paper §II-C), stepped with the discrete map the controller predicts with.
-#[derive(Clone, Debug)]
-pub struct Predictor {
-    pub stepper: Stepper,
-    pub state: CellState,
-    /// Time of `state` in s.
-    pub time_s: f64,
-}
-
-impl Predictor {
-    pub fn new(stepper: Stepper, state: CellState) -> Self {
-        Self {
-            stepper,
-            state,
-            time_s: 0.0,
-        }
-    }
-
-    /// Brings the estimate to time `t_s` under the last applied action.
-    pub fn catch_up(&mut self, t_s: f64, last: &Action, ambient_k: f64) -> Result<(), ModelError> {
-        let dt = t_s - self.time_s;
-        if dt > 1e-9 {
-            let u = last.inputs(ambient_k);
-            self.state = self.stepper.step_discrete(&self.state, &u, dt)?.0;
-            self.time_s = t_s;
-        }
-        Ok(())
-    }
+    /// The action for the interval [t, t + dt] given the estimate at t (its state, outputs and
+    /// their uncertainty, and the measurement it was made from).
+    fn control(&mut self, e: &Estimate, dt_s: f64) -> Result<(Action, ControlInfo), ModelError>;
 }
 
 /// A one-step prediction with the sensitivities of U and φ⁻ to the current.
@@ -216,26 +175,29 @@ pub struct OneStep {
     pub anode_potential_d_current: f64,
 }
 
-impl Predictor {
-    /// Predicts the outputs at the end of the next interval under `u`, with their derivatives
-    /// with respect to the current (exact, through the discrete map).
-    pub fn one_step(&mut self, u: &Inputs, dt_s: f64) -> Result<OneStep, ModelError> {
-        let model = &self.stepper.model;
-        let n = model.n_states();
-        let mut x = self.state.x.clone();
-        let mut s = vec![0.0; n * 2];
-        self.stepper
-            .map
-            .step_tangents(model, &mut x, u, dt_s, &mut s, 2, Some([0, 1]))?;
-        let pt = model.point(&x, u);
-        model.check(&pt)?;
-        let y = model.outputs(&x, &pt);
-        let g = model.output_gradients(&x, &pt);
-        let dot = |w: &[f64]| (0..n).map(|i| w[i] * s[i * 2]).sum::<f64>();
-        Ok(OneStep {
-            outputs: y,
-            voltage_d_current: dot(&g.voltage) + g.voltage_d_current,
-            anode_potential_d_current: dot(&g.anode_potential) + g.anode_potential_d_current,
-        })
-    }
+/// Predicts the outputs at the end of the next interval from state `x` under `u`, with their
+/// derivatives with respect to the current (exact, through the discrete map).
+pub fn one_step(
+    model_: &mut Stepper,
+    x: &[f64],
+    u: &Inputs,
+    dt_s: f64,
+) -> Result<OneStep, ModelError> {
+    let model = &model_.model;
+    let n = model.n_states();
+    let mut x = x.to_vec();
+    let mut s = vec![0.0; n * 2];
+    model_
+        .map
+        .step_tangents(model, &mut x, u, dt_s, &mut s, 2, Some([0, 1]))?;
+    let pt = model.point(&x, u);
+    model.check(&pt)?;
+    let y = model.outputs(&x, &pt);
+    let g = model.output_gradients(&x, &pt);
+    let dot = |w: &[f64]| (0..n).map(|i| w[i] * s[i * 2]).sum::<f64>();
+    Ok(OneStep {
+        outputs: y,
+        voltage_d_current: dot(&g.voltage) + g.voltage_d_current,
+        anode_potential_d_current: dot(&g.anode_potential) + g.anode_potential_d_current,
+    })
 }

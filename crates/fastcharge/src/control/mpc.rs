@@ -26,8 +26,9 @@
 //! control step. Warm start: the previous solution shifted by one interval.
 
 use super::qp::DenseQp;
-use super::{Action, ControlInfo, Controller, Limits, Measurement, Predictor};
+use super::{Action, ControlInfo, Controller, Estimate, Limits};
 use crate::error::{count_in_range, in_range, Invalid};
+use crate::integrate::Stepper;
 use crate::model::{Inputs, ModelError, Outputs};
 use serde::{Deserialize, Serialize};
 
@@ -147,7 +148,10 @@ const T_UNIT: f64 = 1.0;
 #[derive(Clone, Debug)]
 pub struct Mpc {
     pub settings: MpcSettings,
-    predictor: Predictor,
+    /// The prediction model (the controller's own parameters and grid).
+    model: Stepper,
+    /// The estimated state the horizon starts from.
+    x0: Vec<f64>,
     /// Scaled plan [ĩ_0..ĩ_{N−1}, r̃_0..r̃_{N−1}].
     z: Vec<f64>,
     warm: bool,
@@ -158,15 +162,17 @@ pub struct Mpc {
 }
 
 impl Mpc {
-    pub fn new(settings: MpcSettings, mut predictor: Predictor) -> Result<Self, Invalid> {
+    /// The MPC predicting with `model` (its state comes from the estimate each step).
+    pub fn new(settings: MpcSettings, mut model: Stepper) -> Result<Self, Invalid> {
         settings.validate()?;
-        predictor.stepper.map.max_substep_s = settings
+        model.map.max_substep_s = settings
             .dt_fine_s
             .max(settings.dt_coarse_s / settings.coarse_substeps as f64);
         let n = settings.horizon();
         Ok(Self {
             settings,
-            predictor,
+            model,
+            x0: Vec::new(),
             z: vec![0.0; 2 * n],
             warm: false,
             last_iterations: 0,
@@ -185,11 +191,11 @@ impl Mpc {
     fn predict(&mut self, z: &[f64], ambient_k: f64, grad: bool) -> Result<Prediction, ModelError> {
         let nh = self.settings.horizon();
         let (imax, rmax) = self.scale();
-        let model = &self.predictor.stepper.model;
+        let model = &self.model.model;
         let nx = model.n_states();
         let ic = model.core_index();
         let cols = 2 * nh;
-        let mut x = self.predictor.state.x.clone();
+        let mut x = self.x0.clone();
         let mut s = vec![0.0; if grad { nx * cols } else { 0 }];
         let mut p = Prediction {
             y: Vec::with_capacity(nh),
@@ -204,7 +210,7 @@ impl Mpc {
                 ambient_k,
             };
             let dt = self.settings.dt(n);
-            let map = &mut self.predictor.stepper.map;
+            let map = &mut self.model.map;
             if grad {
                 map.step_tangents(model, &mut x, &u, dt, &mut s, cols, Some([n, nh + n]))?;
             } else {
@@ -510,26 +516,24 @@ impl Controller for Mpc {
         }
     }
 
-    fn control(
-        &mut self,
-        m: &Measurement,
-        _dt_s: f64,
-    ) -> Result<(Action, ControlInfo), ModelError> {
-        self.predictor
-            .catch_up(m.time_s, &m.last_action, m.ambient_k)?;
+    fn control(&mut self, e: &Estimate, _dt_s: f64) -> Result<(Action, ControlInfo), ModelError> {
+        if e.x.len() != self.model.model.n_states() {
+            return Err(ModelError::Solver(format!(
+                "MPC: the estimate has {} states, the prediction model {} (estimator and controller must share a model)",
+                e.x.len(),
+                self.model.model.n_states()
+            )));
+        }
+        self.x0.clone_from(&e.x);
+        let m = &e.measurement;
         let (imax, rmax) = self.scale();
         let prev = (
             m.last_action.current_a / imax,
             m.last_action.r_out_k_per_w / rmax,
         );
+        // offset-free voltage: the measured minus the estimated voltage shifts the prediction
         let bias = if self.settings.voltage_bias_correction {
-            let u = m.last_action.inputs(m.ambient_k);
-            m.outputs.voltage_v
-                - self
-                    .predictor
-                    .stepper
-                    .outputs(&self.predictor.state.x, &u)
-                    .voltage_v
+            m.voltage_v - e.outputs.voltage_v
         } else {
             0.0
         };

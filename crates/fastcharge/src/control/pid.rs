@@ -19,7 +19,7 @@
 //!   T_c,lim − 3 K = 42 °C: a warm cell has faster kinetics (more anode-potential margin), and
 //!   3 K is what the core overshoots by after cooling starts (core–surface lag C_c R_in ≈ 107 s).
 
-use super::{Action, ControlInfo, Controller, Limits, Measurement};
+use super::{Action, ControlInfo, Controller, Estimate, Limits};
 use crate::error::{in_range, num, Invalid};
 use crate::model::ModelError;
 use serde::{Deserialize, Serialize};
@@ -224,9 +224,10 @@ impl Controller for ParallelPid {
         "PID"
     }
 
-    fn control(&mut self, m: &Measurement, dt_s: f64) -> Result<(Action, ControlInfo), ModelError> {
+    /// Reads the estimated outputs (the open-loop virtual sensor's are the paper's).
+    fn control(&mut self, e: &Estimate, dt_s: f64) -> Result<(Action, ControlInfo), ModelError> {
         let l = self.settings.limits;
-        let y = &m.outputs;
+        let y = &e.outputs;
         let errors = [
             (l.max_voltage_v - y.voltage_v) * 1e3,
             (l.anode_potential(y) - l.min_anode_potential_v) * 1e3,

@@ -1,7 +1,7 @@
 //! An open-loop schedule: a base current and R_out with pulses that start when the SOC first
 //! reaches a threshold (the paper's system characterisation, Fig. 2).
 
-use super::{Action, ControlInfo, Controller, Measurement};
+use super::{Action, ControlInfo, Controller, Estimate};
 use crate::model::ModelError;
 use serde::Serialize;
 
@@ -37,18 +37,14 @@ impl Controller for Schedule {
         "schedule"
     }
 
-    fn control(
-        &mut self,
-        m: &Measurement,
-        _dt_s: f64,
-    ) -> Result<(Action, ControlInfo), ModelError> {
+    fn control(&mut self, e: &Estimate, _dt_s: f64) -> Result<(Action, ControlInfo), ModelError> {
         let mut a = self.base;
         for (k, p) in self.pulses.iter().enumerate() {
-            if self.started[k].is_none() && m.outputs.soc >= p.from_soc {
-                self.started[k] = Some(m.time_s);
+            if self.started[k].is_none() && e.outputs.soc >= p.from_soc {
+                self.started[k] = Some(e.time_s);
             }
             if let Some(t0) = self.started[k] {
-                if m.time_s < t0 + p.duration_s {
+                if e.time_s < t0 + p.duration_s {
                     if let Some(i) = p.current_a {
                         a.current_a = i;
                     }

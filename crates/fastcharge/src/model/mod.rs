@@ -511,6 +511,29 @@ impl Model {
         self.layout.electrolyte.clone()
     }
 
+    /// Projects a state onto the model's range (a Kalman correction is linear and may step
+    /// past it): solid stoichiometries into [0.001, 0.999], electrolyte ≥ 1 mol/m³, side-reaction
+    /// inventories ≥ 0, temperatures into [`TEMPERATURE_RANGE_K`]. Bounds chosen here: inside
+    /// the range `check_state` accepts, away from the OCP curves' singular ends.
+    pub fn clamp_state(&self, x: &mut [f64]) {
+        for e in 0..2 {
+            let c = self.d.cmax[e];
+            for v in &mut x[self.block(e)] {
+                *v = v.clamp(1e-3 * c, 0.999 * c);
+            }
+        }
+        for v in &mut x[self.ce_range()] {
+            *v = v.max(1.0);
+        }
+        for v in &mut x[self.layout.side()] {
+            *v = v.max(0.0);
+        }
+        let t = TEMPERATURE_RANGE_K;
+        for i in [self.layout.core, self.layout.surface] {
+            x[i] = x[i].clamp(*t.start(), *t.end());
+        }
+    }
+
     /// Uniform state at a given SOC (fraction) and temperature (K), electrolyte at rest
     /// (TUM `init_SOC.m`: stoichiometries interpolated linearly between the balancing points).
     pub fn initial_state(

@@ -1,0 +1,240 @@
+//! The closed loop through sensors and an estimator: the open-loop virtual sensor is the plant
+//! under ideal sensors, the EKF recovers from a wrong start under noisy sensors where the
+//! virtual sensor cannot, held samples, and bad settings named.
+use fastcharge::closed_loop::{run_with, Bms, ClosedLoopSpec, Environment};
+use fastcharge::control::cccv::Cccv;
+use fastcharge::control::mpc::{Mpc, MpcSettings};
+use fastcharge::control::Action;
+use fastcharge::estimate::{
+    build, Ekf, EkfSettings, Estimator, EstimatorSpec, InitialGuess, OpenLoop,
+};
+use fastcharge::run::SimulationResult;
+use fastcharge::sensors::{Channel, SensorSpec, Sensors};
+use fastcharge::{CellParameters, GridSpec, Model, Stepper, ThermalMode};
+
+const AMB: f64 = 293.15;
+
+fn stepper(grid: GridSpec) -> Stepper {
+    Stepper::new(Model::new(CellParameters::vtc5a(), grid, ThermalMode::TwoNode).unwrap())
+}
+
+/// σ_U = 2 mV, σ_T = 0.2 K, a 20 mA current offset (the issue's sensors).
+fn noisy(seed: u64) -> SensorSpec {
+    SensorSpec {
+        voltage: Channel::noisy(2e-3),
+        surface_temperature: Channel::noisy(0.2),
+        current: Channel {
+            sigma: 0.01,
+            bias: 0.02,
+            quantum: 0.0,
+        },
+        seed,
+        ..SensorSpec::default()
+    }
+}
+
+fn spec(max_duration_s: f64) -> ClosedLoopSpec {
+    ClosedLoopSpec {
+        environment: Environment::constant(AMB),
+        soc_target: 0.8,
+        dt_s: 1.0,
+        max_duration_s,
+        initial_action: Action {
+            current_a: 0.0,
+            r_out_k_per_w: 14.0,
+        },
+    }
+}
+
+/// A 10 A CCCV charge from `soc` with `estimator` reading `sensors`.
+fn charge(
+    soc: f64,
+    estimator: &mut dyn Estimator,
+    sensors: SensorSpec,
+    max_duration_s: f64,
+) -> SimulationResult {
+    let mut plant = stepper(GridSpec::converged());
+    let mut state = plant.initial_state(soc, AMB).unwrap();
+    let mut s = Sensors::new(sensors).unwrap();
+    let mut ctl = Cccv::new(10.0, 4.2, 14.0, plant.clone()).unwrap();
+    let bms = Bms {
+        sensors: &mut s,
+        estimator,
+        controller: &mut ctl,
+    };
+    run_with(
+        &mut plant,
+        &mut state,
+        bms,
+        &spec(max_duration_s),
+        &mut |_| None,
+    )
+    .unwrap()
+}
+
+/// Largest |estimate − truth| from `from_s` on: SOC (fraction), φ⁻ (V), T_c (K).
+fn worst_errors(r: &SimulationResult, from_s: f64) -> [f64; 3] {
+    let mut w = [0.0f64; 3];
+    for rec in r.records.iter().filter(|r| r.time_s >= from_s) {
+        let e = [
+            rec.estimate.soc - rec.outputs.soc,
+            rec.estimate.anode_potential_v - rec.outputs.anode_potential_v,
+            rec.estimate.core_temperature_k - rec.outputs.core_temperature_k,
+        ];
+        for k in 0..3 {
+            w[k] = w[k].max(e[k].abs());
+        }
+    }
+    w
+}
+
+/// With ideal sensors the open-loop virtual sensor started at the plant's state is the plant:
+/// every estimated output equals the truth exactly (the paper's perfect-knowledge setting).
+#[test]
+fn open_loop_with_ideal_sensors_is_the_plant() {
+    let plant = stepper(GridSpec::converged());
+    let state = plant.initial_state(0.1, AMB).unwrap();
+    let mut est = OpenLoop::new(plant, state);
+    let r = charge(0.1, &mut est, SensorSpec::default(), 3600.0);
+    assert!(r.records.len() > 300);
+    for rec in &r.records {
+        assert_eq!(rec.estimate.soc, rec.outputs.soc, "t = {}", rec.time_s);
+        assert_eq!(
+            rec.estimate.anode_potential_v, rec.outputs.anode_potential_v,
+            "t = {}",
+            rec.time_s
+        );
+        assert_eq!(rec.estimate.measured_voltage_v, rec.outputs.voltage_v);
+    }
+}
+
+/// From a 10 % SOC and 3 K temperature error, under σ_U = 2 mV, σ_T = 0.2 K and a 20 mA
+/// offset, the EKF's SOC is within 1 % after 120 s of charging and φ⁻ within 3 mV and T_c
+/// within 0.5 K from then on (issue 10's targets); the open-loop virtual sensor from the same
+/// wrong start keeps its SOC error.
+#[test]
+fn ekf_recovers_from_a_wrong_start_the_virtual_sensor_does_not() {
+    for (soc, guess) in [(0.1, 0.2), (0.3, 0.2)] {
+        let wrong = InitialGuess {
+            soc: guess,
+            temperature_k: AMB + 3.0,
+        };
+        let model = stepper(GridSpec::converged());
+        let mut ekf = Ekf::new(EkfSettings::default(), model.clone(), wrong, &noisy(11)).unwrap();
+        let r = charge(soc, &mut ekf, noisy(11), 3600.0);
+        let w = worst_errors(&r, 120.0);
+        println!("true SOC {soc}, guess {guess}: worst from 120 s {w:?}");
+        assert!(w[0] <= 0.01, "SOC error {} after 120 s", w[0]);
+        assert!(w[1] <= 3e-3, "φ⁻ error {} V after 120 s", w[1]);
+        assert!(w[2] <= 0.5, "T_c error {} K after 120 s", w[2]);
+        // the error shrank from the start (the first estimate is already corrected once)
+        assert!(worst_errors(&r, 0.0)[0] > 2.0 * w[0]);
+        // the covariance stays symmetric with positive variances
+        let n = model.model.n_states();
+        let p = ekf.covariance().unwrap();
+        for i in 0..n {
+            assert!(p[i * n + i] > 0.0, "variance {i} = {}", p[i * n + i]);
+            for j in 0..i {
+                assert_eq!(p[i * n + j], p[j * n + i]);
+            }
+        }
+        // the same wrong start without correction
+        let mut open = build(&EstimatorSpec::OpenLoop, model, wrong, &noisy(11)).unwrap();
+        let r = charge(soc, open.as_mut(), noisy(11), 300.0);
+        let e = worst_errors(&r, 120.0)[0];
+        assert!(e > 0.05, "open-loop SOC error {e} (its 10 % start stays)");
+    }
+}
+
+/// A 5 s sample period: readings are held between samples, the filter corrects once per
+/// sample and still converges.
+#[test]
+fn held_samples_correct_once_and_the_filter_converges() {
+    let sensors = SensorSpec {
+        sample_period_s: 5.0,
+        ..noisy(5)
+    };
+    let wrong = InitialGuess {
+        soc: 0.2,
+        temperature_k: AMB,
+    };
+    let mut ekf = Ekf::new(
+        EkfSettings::default(),
+        stepper(GridSpec::converged()),
+        wrong,
+        &sensors,
+    )
+    .unwrap();
+    let r = charge(0.1, &mut ekf, sensors, 400.0);
+    let rec = &r.records;
+    for k in 1..rec.len() {
+        let same_window = (rec[k].time_s / 5.0).floor() == (rec[k - 1].time_s / 5.0).floor();
+        if same_window {
+            assert_eq!(
+                rec[k].estimate.measured_voltage_v,
+                rec[k - 1].estimate.measured_voltage_v
+            );
+        }
+    }
+    let samples = rec.iter().filter(|r| r.time_s % 5.0 == 0.0).count();
+    assert_eq!(ekf.corrections(), samples);
+    assert!(worst_errors(&r, 200.0)[0] <= 0.01);
+}
+
+/// The MPC refuses an estimate of another model's state by name (estimator and controller
+/// share one model).
+#[test]
+fn a_controller_on_another_model_is_refused() {
+    let mut plant = stepper(GridSpec::converged());
+    let mut state = plant.initial_state(0.1, AMB).unwrap();
+    let coarse = stepper(GridSpec::finite_volume(8, 4, 2, 4));
+    let mut est = OpenLoop::new(plant.clone(), state.clone());
+    let mut mpc = Mpc::new(MpcSettings::default(), coarse).unwrap();
+    let mut s = Sensors::new(SensorSpec::default()).unwrap();
+    let bms = Bms {
+        sensors: &mut s,
+        estimator: &mut est,
+        controller: &mut mpc,
+    };
+    let e = run_with(&mut plant, &mut state, bms, &spec(60.0), &mut |_| None).unwrap_err();
+    assert!(e.to_string().contains("share a model"), "{e}");
+}
+
+#[test]
+fn bad_estimator_settings_are_named() {
+    let model = stepper(GridSpec::finite_volume(8, 4, 2, 4));
+    let guess = InitialGuess {
+        soc: 0.2,
+        temperature_k: AMB,
+    };
+    let cases = [
+        (
+            EkfSettings {
+                initial_soc_std: -0.1,
+                ..Default::default()
+            },
+            guess,
+            "ekf.initial_soc_std",
+        ),
+        (
+            EkfSettings {
+                current_std_a: f64::NAN,
+                ..Default::default()
+            },
+            guess,
+            "ekf.current_std_a",
+        ),
+        (
+            EkfSettings::default(),
+            InitialGuess { soc: 1.5, ..guess },
+            "initial_guess.soc",
+        ),
+    ];
+    for (s, g, field) in cases {
+        let e = Ekf::new(s, model.clone(), g, &SensorSpec::default()).unwrap_err();
+        assert_eq!(e.field, field, "{e}");
+        assert!(e.to_string().contains("value"), "{e}");
+    }
+    let e = EstimatorSpec::parse("kalman").unwrap_err();
+    assert!(e.to_string().contains("open-loop or ekf"), "{e}");
+}
