@@ -14,7 +14,9 @@ pub mod error;
 pub mod fuzzing;
 pub mod integrate;
 pub mod linalg;
+pub mod mismatch;
 pub mod model;
+pub mod montecarlo;
 pub mod params;
 
 pub use error::{Error, Invalid};

@@ -75,7 +75,8 @@ pub struct Scenario {
 }
 
 impl Scenario {
-    fn new(scenario: &str, controller: ControllerSpec, ambient_c: f64) -> Self {
+    /// A scenario from 10 to 80 % SOC on the fresh cell, no ambient step, no side reactions.
+    pub fn new(scenario: &str, controller: ControllerSpec, ambient_c: f64) -> Self {
         Self {
             scenario: scenario.into(),
             variant: String::new(),

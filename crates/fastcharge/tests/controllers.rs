@@ -260,6 +260,96 @@ fn mpc_holds_the_separator_potential_when_asked() {
     assert!(sep.charge_time_s > avg.charge_time_s);
 }
 
+/// Back-off margins move the limits the MPC holds: 5 mV on φ⁻ and 1 K on T_c keep φ⁻ ≥ 50 mV
+/// and T_c ≤ 44 °C (to the 1 mV / 0.05 K the constraints are met with) and cost charge time;
+/// the table tightens each limit by the margin plus `sigmas` × the estimate's σ (and T_c by a
+/// fraction of the core-to-surface gap).
+#[test]
+fn mpc_backoff_tightens_the_limits_it_holds() {
+    use fastcharge::control::mpc::{Backoff, Bounded};
+    use fastcharge::estimate::OutputStd;
+    let run = |backoff: Backoff| {
+        let mut s = Scenario::new(
+            "test",
+            ControllerSpec::Mpc(MpcSettings {
+                backoff,
+                ..Default::default()
+            }),
+            20.0,
+        );
+        s.soc_target = 0.6;
+        run_scenario(&CellParameters::vtc5a(), GridSpec::converged(), &s)
+            .unwrap()
+            .result
+            .summary()
+    };
+    let backoff = Backoff {
+        anode_potential_margin_v: 0.005,
+        core_temperature_margin_k: 1.0,
+        ..Default::default()
+    };
+    let nominal = run(Backoff::default());
+    let tight = run(backoff);
+    println!(
+        "nominal {} s, φ⁻ {} V, T_c {} K; backed off {} s, φ⁻ {} V, T_c {} K",
+        nominal.charge_time_s,
+        nominal.min_anode_potential_v,
+        nominal.max_core_temperature_k,
+        tight.charge_time_s,
+        tight.min_anode_potential_v,
+        tight.max_core_temperature_k
+    );
+    assert!(nominal.min_anode_potential_v < 0.0455);
+    assert!(
+        tight.min_anode_potential_v >= 0.049,
+        "{}",
+        tight.min_anode_potential_v
+    );
+    assert!(
+        tight.max_core_temperature_k <= 273.15 + 44.05,
+        "{}",
+        tight.max_core_temperature_k
+    );
+    assert!(tight.charge_time_s > nominal.charge_time_s);
+    // the table: margin plus 2σ
+    let mpc = Mpc::new(
+        MpcSettings {
+            backoff: Backoff {
+                sigmas: 2.0,
+                core_temperature_relative: 0.2,
+                ..backoff
+            },
+            ..Default::default()
+        },
+        plant(),
+    )
+    .unwrap();
+    let mut e = Estimate::exact(
+        &plant(),
+        0.0,
+        &plant().initial_state(0.5, 293.15).unwrap().x,
+        Action {
+            current_a: 0.0,
+            r_out_k_per_w: 14.0,
+        },
+        293.15,
+    );
+    e.std = OutputStd {
+        voltage_v: 0.001,
+        anode_potential_v: 0.002,
+        core_temperature_k: 0.25,
+        ..Default::default()
+    };
+    e.outputs.core_temperature_k = 313.15;
+    e.outputs.surface_temperature_k = 308.15;
+    let t = mpc.constraint_table(&e, 0.003);
+    let bound = |o: Bounded| t.iter().find(|c| c.output == o).unwrap().bound;
+    assert!((bound(Bounded::AnodePotential) - (0.045 + 0.005 + 0.004)).abs() < 1e-12);
+    assert!((bound(Bounded::Voltage) - (4.2 - 0.003 - 0.002)).abs() < 1e-12);
+    // 1 K margin, 2 × 0.25 K, 0.2 × the 5 K core-to-surface gap
+    assert!((bound(Bounded::CoreTemperature) - (318.15 - 1.0 - 0.5 - 1.0)).abs() < 1e-9);
+}
+
 #[test]
 fn bad_controller_settings_are_named() {
     let st = plant();
@@ -302,6 +392,16 @@ fn bad_controller_settings_are_named() {
                 ..Default::default()
             },
             "limits.max_r_out_k_per_w",
+        ),
+        (
+            MpcSettings {
+                backoff: fastcharge::control::mpc::Backoff {
+                    sigmas: -1.0,
+                    ..Default::default()
+                },
+                ..Default::default()
+            },
+            "mpc.backoff.sigmas",
         ),
     ];
     for (settings, field) in cases {

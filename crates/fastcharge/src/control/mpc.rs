@@ -63,6 +63,9 @@ pub struct MpcSettings {
     /// TR-BDF2 substeps per coarse interval.
     pub coarse_substeps: usize,
     pub limits: Limits,
+    /// Tightening of the output limits (none by default: the paper's MPC).
+    #[serde(default)]
+    pub backoff: Backoff,
 }
 
 impl Default for MpcSettings {
@@ -84,6 +87,7 @@ impl Default for MpcSettings {
             voltage_bias_correction: true,
             coarse_substeps: 1,
             limits: Limits::default(),
+            backoff: Backoff::default(),
         }
     }
 }
@@ -91,6 +95,7 @@ impl Default for MpcSettings {
 impl MpcSettings {
     pub fn validate(&self) -> Result<(), Invalid> {
         self.limits.validate()?;
+        self.backoff.validate()?;
         let chk = |f: &str, v: f64, lo: f64, hi: f64| in_range(&format!("mpc.{f}"), v, lo, hi);
         let count = |f: &str, n: usize, lo: i64, hi: i64| {
             count_in_range(
@@ -132,17 +137,114 @@ impl MpcSettings {
     }
 }
 
-/// Predicted outputs at the end of each interval, with gradients w.r.t. the scaled inputs.
+/// Predicted outputs at the end of each interval, with the gradients of the bounded outputs
+/// w.r.t. the scaled inputs (`grad[output as usize][interval]`).
 struct Prediction {
     y: Vec<Outputs>,
-    grad_v: Vec<Vec<f64>>,
-    grad_phi: Vec<Vec<f64>>,
-    grad_t: Vec<Vec<f64>>,
+    grad: [Vec<Vec<f64>>; 3],
 }
 
-/// Scaled units of the constraint rows: 10 mV for U and φ⁻, 1 K for T_c.
-const U_UNIT: f64 = 0.01;
-const T_UNIT: f64 = 1.0;
+/// An output the MPC bounds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Bounded {
+    CoreTemperature = 0,
+    Voltage = 1,
+    AnodePotential = 2,
+}
+
+/// Over which intervals of the horizon a bound holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Span {
+    /// The fine intervals (U and φ⁻: their peaks follow the current within seconds).
+    Fine,
+    /// Every interval (T_c: slow, and what the coarse intervals look ahead for).
+    All,
+}
+
+/// One row of the constraint table the MPC keeps each step: `output` ≤ `bound` (`upper`) or
+/// ≥ `bound`, on `span`, its slack counted in units of `unit`. The violation, the QP's rows
+/// and the merit function all read this table.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Constraint {
+    pub output: Bounded,
+    pub upper: bool,
+    /// The bound this step, SI: the limit tightened by its margin and back-off (the voltage's
+    /// also shifted by the measured-minus-estimated bias).
+    pub bound: f64,
+    /// Scaled unit of its slack: 10 mV for U and φ⁻, 1 K for T_c.
+    pub unit: f64,
+    pub span: Span,
+}
+
+impl Constraint {
+    fn sign(&self) -> f64 {
+        if self.upper {
+            1.0
+        } else {
+            -1.0
+        }
+    }
+
+    fn applies(&self, interval: usize, n_fine: usize) -> bool {
+        self.span == Span::All || interval < n_fine
+    }
+
+    /// Scaled violation at value v: max(0, ±(v − bound))/unit.
+    fn violation(&self, v: f64) -> f64 {
+        (self.sign() * (v - self.bound) / self.unit).max(0.0)
+    }
+}
+
+/// Tightened output limits: robustness to the estimate's error and to a cell that differs from
+/// the model. Each limit moves inwards by its margin plus `sigmas` × the estimate's 1σ of that
+/// output (0 for the open-loop estimator, which has no covariance).
+#[derive(Clone, Copy, Debug, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Backoff {
+    /// Multiples of the estimate's standard deviation (2: ≈ 97.7 % one-sided for a Gaussian).
+    pub sigmas: f64,
+    /// Fixed margins: V below U_lim, V above φ⁻_lim, K below T_c,lim.
+    pub voltage_margin_v: f64,
+    pub anode_potential_margin_v: f64,
+    pub core_temperature_margin_k: f64,
+    /// Fraction of the estimated core-to-surface difference T_c − T_s also taken off T_c,lim:
+    /// the core is not measured, and its estimate's error scales with that difference times
+    /// the relative error of R_in and of the heat (0.2 for a ±20 % R_in).
+    pub core_temperature_relative: f64,
+}
+
+impl Backoff {
+    pub fn validate(&self) -> Result<(), Invalid> {
+        in_range("mpc.backoff.sigmas", self.sigmas, 0.0, 10.0)?;
+        in_range(
+            "mpc.backoff.voltage_margin_v",
+            self.voltage_margin_v,
+            0.0,
+            0.5,
+        )?;
+        in_range(
+            "mpc.backoff.anode_potential_margin_v",
+            self.anode_potential_margin_v,
+            0.0,
+            0.5,
+        )?;
+        in_range(
+            "mpc.backoff.core_temperature_margin_k",
+            self.core_temperature_margin_k,
+            0.0,
+            50.0,
+        )?;
+        in_range(
+            "mpc.backoff.core_temperature_relative",
+            self.core_temperature_relative,
+            0.0,
+            1.0,
+        )?;
+        Ok(())
+    }
+}
 
 /// The MPC controller.
 #[derive(Clone, Debug)]
@@ -159,6 +261,8 @@ pub struct Mpc {
     pub last_iterations: usize,
     /// Use the shifted previous solution as the initial guess (disable to measure its effect).
     pub warm_start: bool,
+    /// The constraint table of the current step.
+    table: Vec<Constraint>,
 }
 
 impl Mpc {
@@ -177,6 +281,7 @@ impl Mpc {
             warm: false,
             last_iterations: 0,
             warm_start: true,
+            table: Vec::new(),
         })
     }
 
@@ -199,9 +304,7 @@ impl Mpc {
         let mut s = vec![0.0; if grad { nx * cols } else { 0 }];
         let mut p = Prediction {
             y: Vec::with_capacity(nh),
-            grad_v: vec![],
-            grad_phi: vec![],
-            grad_t: vec![],
+            grad: [vec![], vec![], vec![]],
         };
         for n in 0..nh {
             let u = Inputs {
@@ -238,19 +341,19 @@ impl Mpc {
                     }
                     r
                 };
-                p.grad_v.push(row(&g.voltage, g.voltage_d_current));
+                p.grad[Bounded::Voltage as usize].push(row(&g.voltage, g.voltage_d_current));
                 // the x-averaged gradient borrowed from g; the separator's computed only here
                 let (gp, gp_i) = self
                     .settings
                     .limits
                     .anode_potential_gradient(model, &x, &pt, &g);
-                p.grad_phi.push(row(&gp, gp_i));
+                p.grad[Bounded::AnodePotential as usize].push(row(&gp, gp_i));
                 let mut t = vec![0.0; cols];
                 for c in 0..nh {
                     t[c] = s[ic * cols + c] * imax;
                     t[nh + c] = s[ic * cols + nh + c] * rmax;
                 }
-                p.grad_t.push(t);
+                p.grad[Bounded::CoreTemperature as usize].push(t);
             }
         }
         Ok(p)
@@ -272,23 +375,83 @@ impl Mpc {
         j
     }
 
-    /// Scaled constraint violations of a prediction: Σ max(0, ·) and the largest.
-    fn violation(&self, p: &Prediction, bias: f64) -> (f64, f64) {
+    /// The value of a bounded output in `y`.
+    fn value(&self, output: Bounded, y: &Outputs) -> f64 {
+        match output {
+            Bounded::CoreTemperature => y.core_temperature_k,
+            Bounded::Voltage => y.voltage_v,
+            Bounded::AnodePotential => self.settings.limits.anode_potential(y),
+        }
+    }
+
+    /// The constraint table of this step: the limits, tightened by the back-off (margins,
+    /// `sigmas` × the estimate's 1σ, the relative core-temperature term), the voltage's shifted
+    /// by the bias.
+    pub fn constraint_table(&self, e: &Estimate, bias: f64) -> Vec<Constraint> {
+        let std = &e.std;
+        let gap = (e.outputs.core_temperature_k - e.outputs.surface_temperature_k).max(0.0);
         let l = &self.settings.limits;
+        let b = &self.settings.backoff;
+        let phi_std = match l.anode_potential_at {
+            super::AnodePotentialAt::XAverage => std.anode_potential_v,
+            super::AnodePotentialAt::Separator => std.anode_potential_separator_v,
+        };
+        // in the order the rows enter the QP for each interval
+        vec![
+            Constraint {
+                output: Bounded::CoreTemperature,
+                upper: true,
+                bound: l.max_core_temperature_k
+                    - b.core_temperature_margin_k
+                    - b.sigmas * std.core_temperature_k
+                    - b.core_temperature_relative * gap,
+                unit: 1.0,
+                span: Span::All,
+            },
+            Constraint {
+                output: Bounded::Voltage,
+                upper: true,
+                bound: l.max_voltage_v - bias - b.voltage_margin_v - b.sigmas * std.voltage_v,
+                unit: 0.01,
+                span: Span::Fine,
+            },
+            Constraint {
+                output: Bounded::AnodePotential,
+                upper: false,
+                bound: l.min_anode_potential_v + b.anode_potential_margin_v + b.sigmas * phi_std,
+                unit: 0.01,
+                span: Span::Fine,
+            },
+        ]
+    }
+
+    /// Scaled constraint violations of a prediction: Σ max(0, ·) and the largest.
+    fn violation(&self, p: &Prediction) -> (f64, f64) {
         let mut sum = 0.0;
         let mut max: f64 = 0.0;
         for (n, y) in p.y.iter().enumerate() {
-            let mut v = vec![((y.core_temperature_k - l.max_core_temperature_k) / T_UNIT).max(0.0)];
-            if n < self.settings.n_fine {
-                v.push(((y.voltage_v + bias - l.max_voltage_v) / U_UNIT).max(0.0));
-                v.push(((l.min_anode_potential_v - l.anode_potential(y)) / U_UNIT).max(0.0));
-            }
-            for a in v {
-                sum += a;
-                max = max.max(a);
+            for c in &self.table {
+                if c.applies(n, self.settings.n_fine) {
+                    let a = c.violation(self.value(c.output, y));
+                    sum += a;
+                    max = max.max(a);
+                }
             }
         }
         (sum, max)
+    }
+
+    /// Slack variables of the table over the horizon.
+    fn slack_count(&self) -> usize {
+        let st = &self.settings;
+        (0..st.horizon())
+            .map(|n| {
+                self.table
+                    .iter()
+                    .filter(|c| c.applies(n, st.n_fine))
+                    .count()
+            })
+            .sum()
     }
 
     /// The QP around plan z with prediction p; returns (new plan, slacks).
@@ -297,13 +460,12 @@ impl Mpc {
         z: &[f64],
         p: &Prediction,
         prev: (f64, f64),
-        bias: f64,
     ) -> Result<(Vec<f64>, Vec<f64>), String> {
         let st = &self.settings;
         let l = &st.limits;
         let nh = st.horizon();
         let nz = 2 * nh;
-        let ns = nh + 2 * st.n_fine;
+        let ns = self.slack_count();
         let nv = nz + ns;
         let mut q = DenseQp::new(nv);
         // reward and smoothing (scaled inputs)
@@ -345,43 +507,17 @@ impl Mpc {
         let dotz = |g: &[f64]| g.iter().zip(z).map(|(a, b)| a * b).sum::<f64>();
         for n in 0..nh {
             let y = &p.y[n];
-            let mut push =
-                |q: &mut DenseQp, grad: &[f64], sign: f64, lhs0: f64, unit: f64, slack: usize| {
-                    // sign·(y⁰ + ∇y(z − z⁰)) ≤ sign·limit + unit s   ⇔   sign ∇y z − unit s ≤ sign·limit − sign y⁰ + sign ∇y z⁰
-                    row.iter_mut().for_each(|r| *r = 0.0);
-                    for c in 0..nz {
-                        row[c] = sign * grad[c] / unit;
-                    }
-                    row[slack] = -1.0;
-                    q.push_row(&row, (lhs0 + sign * dotz(grad)) / unit);
-                };
-            push(
-                &mut q,
-                &p.grad_t[n],
-                1.0,
-                l.max_core_temperature_k - y.core_temperature_k,
-                T_UNIT,
-                slack,
-            );
-            slack += 1;
-            if n < st.n_fine {
-                push(
-                    &mut q,
-                    &p.grad_v[n],
-                    1.0,
-                    l.max_voltage_v - y.voltage_v - bias,
-                    U_UNIT,
-                    slack,
-                );
-                slack += 1;
-                push(
-                    &mut q,
-                    &p.grad_phi[n],
-                    -1.0,
-                    l.anode_potential(y) - l.min_anode_potential_v,
-                    U_UNIT,
-                    slack,
-                );
+            for c in self.table.iter().filter(|c| c.applies(n, st.n_fine)) {
+                // sign·(y⁰ + ∇y(z − z⁰)) ≤ sign·bound + unit s
+                //   ⇔ sign ∇y z − unit s ≤ sign (bound − y⁰) + sign ∇y z⁰
+                let (sign, grad) = (c.sign(), &p.grad[c.output as usize][n]);
+                row.iter_mut().for_each(|r| *r = 0.0);
+                for k in 0..nz {
+                    row[k] = sign * grad[k] / c.unit;
+                }
+                row[slack] = -1.0;
+                let lhs0 = sign * (c.bound - self.value(c.output, y));
+                q.push_row(&row, (lhs0 + sign * dotz(grad)) / c.unit);
                 slack += 1;
             }
         }
@@ -413,12 +549,7 @@ impl Mpc {
     }
 
     /// Runs the optimiser from the current estimate; returns the plan and diagnostics.
-    fn optimise(
-        &mut self,
-        prev: (f64, f64),
-        ambient_k: f64,
-        bias: f64,
-    ) -> Result<ControlInfo, String> {
+    fn optimise(&mut self, prev: (f64, f64), ambient_k: f64) -> Result<ControlInfo, String> {
         let st = self.settings;
         let nh = st.horizon();
         let (imax, rmax) = self.scale();
@@ -452,7 +583,7 @@ impl Mpc {
             .map_err(|e| e.to_string())?;
         for it in 0..st.sqp_max_iterations {
             self.last_iterations = it + 1;
-            let (zq, s) = self.qp(&z, &lin, prev, bias)?;
+            let (zq, s) = self.qp(&z, &lin, prev)?;
             info.qp_solves += 1;
             slacks = s;
             if st.mode == MpcMode::Rti {
@@ -460,7 +591,7 @@ impl Mpc {
                 break;
             }
             // merit line search on the nonlinear prediction
-            let merit0 = self.cost(&z, prev) + mu * self.violation(&lin, bias).0;
+            let merit0 = self.cost(&z, prev) + mu * self.violation(&lin).0;
             let mut alpha = 1.0;
             let mut accepted = None;
             for k in 0..6 {
@@ -470,7 +601,7 @@ impl Mpc {
                     .map(|(a, b)| a + alpha * (b - a))
                     .collect();
                 if let Ok(pt) = self.predict(&zt, ambient_k, k == 0) {
-                    let m = self.cost(&zt, prev) + mu * self.violation(&pt, bias).0;
+                    let m = self.cost(&zt, prev) + mu * self.violation(&pt).0;
                     if m <= merit0 + 1e-12 {
                         accepted = Some((zt, pt, k == 0));
                         break;
@@ -537,7 +668,8 @@ impl Controller for Mpc {
         } else {
             0.0
         };
-        match self.optimise(prev, m.ambient_k, bias) {
+        self.table = self.constraint_table(e, bias);
+        match self.optimise(prev, m.ambient_k) {
             Ok(info) => {
                 let nh = self.settings.horizon();
                 Ok((

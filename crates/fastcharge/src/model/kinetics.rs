@@ -58,6 +58,7 @@ impl Model {
         let el = [&self.params.negative, &self.params.positive][e];
         let th = theta.clamp(0.0, 1.0);
         let (u, du) = el.ocp.eval(th);
+        let u = u + el.ocp_shift_v;
         match &el.entropic_change {
             None => OcpParts {
                 u,

@@ -83,6 +83,10 @@ pub struct Electrode {
     /// heat it brings. Absent = a temperature-independent OCP and no reversible heat (TUM).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub entropic_change: Option<EntropicChange>,
+    /// A constant added to the OCP, V (0 for a set as published): a cell whose curve sits
+    /// off its model's (plant-model mismatch, `estimate` tests and the Monte Carlo).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub ocp_shift_v: f64,
     /// Solid diffusivity D_s(θ̄, T) in m²/s, θ̄ the bulk stoichiometry.
     pub diffusivity: ArrheniusFunction,
     /// Reaction rate constant k(θ̄, T) in (A/m²)(m³/mol)^1.5.
@@ -97,6 +101,10 @@ pub struct EntropicChange {
     pub dudt_v_per_k: StoichFunction,
     /// Temperature of the tabulated OCP, K.
     pub reference_temperature_k: f64,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 impl Electrode {
@@ -814,6 +822,7 @@ fn check_electrode(name: &str, e: &Electrode) -> Result<(), String> {
         0.0,
         10.0,
     )?;
+    in_range(&format!("{name}.ocp_shift_v"), e.ocp_shift_v, -0.5, 0.5)?;
     if let Some(s) = e.conductivity_s_per_m {
         in_range(&format!("{name}.conductivity_s_per_m"), s, 1e-6, 1e9)?;
     }

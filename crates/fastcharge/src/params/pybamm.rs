@@ -673,6 +673,7 @@ fn electrode(s: &Set, side: &str, esoh: &Value, r: f64) -> Result<Electrode, Str
         stoichiometry_at_soc100: sto(k100)?,
         film_resistance_ohm_m2: 0.0,
         conductivity_s_per_m: Some(sigma),
+        ocp_shift_v: 0.0,
         entropic_change,
         ocp: stoich_table(ocp),
         diffusivity: particle_diffusivity(s, &cap("particle diffusivity [m2.s-1]"), r)?,

@@ -81,6 +81,7 @@ pub(super) fn vtc5a() -> CellParameters {
             stoichiometry_at_soc100: 0.8300559070467192,
             film_resistance_ohm_m2: 4.4e-3,
             conductivity_s_per_m: None,
+            ocp_shift_v: 0.0,
             entropic_change: None,
             ocp: StoichFunction::ExpTanh {
                 p: ANODE_OCP.to_vec(),
@@ -135,6 +136,7 @@ pub(super) fn vtc5a() -> CellParameters {
             stoichiometry_at_soc100: 0.007262824387559652,
             film_resistance_ohm_m2: 0.0,
             conductivity_s_per_m: None,
+            ocp_shift_v: 0.0,
             entropic_change: None,
             ocp: StoichFunction::Polynomial {
                 variable: StoichVariable::OneMinusStoichiometry,

@@ -1,0 +1,65 @@
+//! A small Monte Carlo sweep (issue 10's study on N plants, default 20) printed as Markdown,
+//! with the wall time. `cargo run --release --example montecarlo_small [N] [model-grid]`
+use fastcharge::montecarlo::{
+    nominal_mpc_time_s, run_sample, summarise, summary_md, MonteCarloSpec,
+};
+use fastcharge::{CellParameters, GridSpec};
+use rayon::prelude::*;
+
+fn main() {
+    let mut args = std::env::args().skip(1);
+    let mut spec = MonteCarloSpec::issue10();
+    spec.samples = args.next().map(|n| n.parse().unwrap()).unwrap_or(20);
+    if let Some(g) = args.next() {
+        spec.model_grid = GridSpec::parse(&g).unwrap();
+    }
+    // back-off margins and candidates from the environment (tuning runs)
+    let env = |k: &str, d: f64| std::env::var(k).ok().map_or(d, |v| v.parse().unwrap());
+    let backoff = fastcharge::control::mpc::Backoff {
+        sigmas: env("MC_SIGMAS", 2.0),
+        anode_potential_margin_v: env("MC_PHI_MARGIN_V", 0.0),
+        core_temperature_margin_k: env("MC_TC_MARGIN_K", 0.0),
+        voltage_margin_v: env("MC_U_MARGIN_V", 0.0),
+        core_temperature_relative: env("MC_TC_REL", 0.0),
+    };
+    if let Ok(c) = std::env::var("MC_CANDIDATES") {
+        spec.candidates = c
+            .split(',')
+            .map(|s| {
+                fastcharge::montecarlo::Candidate::parse(s, backoff, Default::default()).unwrap()
+            })
+            .collect();
+    }
+    let p = CellParameters::vtc5a();
+    let t0 = std::time::Instant::now();
+    let nominal = nominal_mpc_time_s(&spec, &p).unwrap();
+    let rows: Vec<_> = (0..spec.samples)
+        .into_par_iter()
+        .flat_map(|i| run_sample(&spec, &p, spec.draw(i)))
+        .collect();
+    let s = summarise(&spec, nominal, &rows);
+    print!("{}", summary_md(&spec, &s));
+    for r in rows.iter().filter(|r| !r.failure.is_empty()) {
+        println!("sample {} {}: {}", r.draw.index, r.candidate, r.failure);
+    }
+    for c in &spec.candidates {
+        let mut med: Vec<f64> = rows
+            .iter()
+            .filter(|r| r.candidate == c.label)
+            .map(|r| r.controller_ms_median + r.estimator_ms_median)
+            .collect();
+        med.sort_by(f64::total_cmp);
+        let max = rows
+            .iter()
+            .filter(|r| r.candidate == c.label)
+            .map(|r| r.controller_ms_max + r.estimator_ms_max)
+            .fold(0.0, f64::max);
+        println!(
+            "{}: controller+estimator per step median of medians {:.3} ms, max {:.2} ms",
+            c.label,
+            med[med.len() / 2],
+            max
+        );
+    }
+    println!("wall {:.1} s", t0.elapsed().as_secs_f64());
+}
