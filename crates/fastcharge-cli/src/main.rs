@@ -9,6 +9,7 @@ macro_rules! say {
 }
 
 mod cycle_cmd;
+mod montecarlo_cmd;
 mod output;
 mod paper_cmd;
 mod plot;
@@ -55,6 +56,12 @@ enum Command {
     /// plating carried from cycle to cycle), one protocol per job; write cycles.csv,
     /// summary.md and fig_capacity_fade.png/svg into --out.
     Cycle(CycleArgs),
+    /// Monte Carlo robustness: closed loops (controller + estimator) on plants drawn around the
+    /// model, seen through noisy sensors from a wrong initial guess; write samples.csv,
+    /// summary.csv, summary.md (violation probability with its 95 % interval), timing.md and
+    /// fig_mc_*.png/svg into --out. `--shard i/n` runs every n-th sample; `--merge DIR,...`
+    /// joins shards into the whole sweep's summary.
+    Montecarlo(MontecarloArgs),
     /// Run every measured charge of the reference data (measured current and surface
     /// temperature as inputs) and write per-case errors (CSV, Markdown) and overlay figures.
     Validate(ValidateArgs),
@@ -197,6 +204,77 @@ struct CycleArgs {
 }
 
 #[derive(Args)]
+struct MontecarloArgs {
+    #[command(flatten)]
+    cell: CellArgs,
+    /// Closed loops, comma-separated: mpc+ekf, mpc+open-loop, pid+ekf, pid+open-loop.
+    #[arg(long, default_value = "mpc+ekf,mpc+open-loop,pid+open-loop")]
+    controller: String,
+    /// Plants to draw, 1..=10000000.
+    #[arg(long, default_value_t = 1000)]
+    samples: usize,
+    /// Seed of the draws (sample i always draws the same plant, sensors and start).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Run every n-th sample from the i-th (0 ≤ i < n); merge the shards with --merge.
+    #[arg(long, value_name = "i/n")]
+    shard: Option<String>,
+    /// Shard directories to merge (comma-separated) instead of running.
+    #[arg(long, value_delimiter = ',', value_name = "DIR,...")]
+    merge: Vec<PathBuf>,
+    /// Ambient (coolant) temperature in °C.
+    #[arg(long, default_value_t = 20.0, allow_negative_numbers = true)]
+    ambient_c: f64,
+    #[arg(long, default_value_t = 0.1, allow_negative_numbers = true)]
+    soc_start: f64,
+    #[arg(long, default_value_t = 0.8, allow_negative_numbers = true)]
+    soc_target: f64,
+    /// Half-widths of the uniform mismatch draws, name=width,... over the defaults
+    /// (solid_diffusivity=0.15, rate_constant=0.2, film_resistance=0.2, capacity=0.03, r_in=0.2,
+    /// core_heat_capacity=0.2, surface_heat_capacity=0.2, ocv_shift_v=0), or `none`.
+    #[arg(long, default_value = "")]
+    mismatch: String,
+    /// Sensor noise (1σ): voltage in V, surface temperature in K, current in A; the current
+    /// sensor's offset in A; the sample period in s.
+    #[arg(long, default_value_t = 0.002, allow_negative_numbers = true)]
+    sigma_voltage_v: f64,
+    #[arg(long, default_value_t = 0.2, allow_negative_numbers = true)]
+    sigma_temperature_k: f64,
+    #[arg(long, default_value_t = 0.01, allow_negative_numbers = true)]
+    sigma_current_a: f64,
+    #[arg(long, default_value_t = 0.02, allow_negative_numbers = true)]
+    current_offset_a: f64,
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
+    sample_period_s: f64,
+    /// Half-widths of the estimator's initial errors: SOC (fraction) and temperature (K).
+    #[arg(long, default_value_t = 0.1, allow_negative_numbers = true)]
+    initial_soc_error: f64,
+    #[arg(long, default_value_t = 3.0, allow_negative_numbers = true)]
+    initial_temperature_error_k: f64,
+    /// MPC back-off: multiples of the estimate's σ, fixed margins (V below 4.2 V, V above
+    /// φ⁻_lim, K below T_c,lim) and the fraction of T_c − T_s taken off T_c,lim.
+    #[arg(long, default_value_t = 2.0, allow_negative_numbers = true)]
+    backoff_sigmas: f64,
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    voltage_margin_v: f64,
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    anode_potential_margin_v: f64,
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    core_temperature_margin_k: f64,
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    core_temperature_relative: f64,
+    /// Grid of the controller's and estimator's model (the plant runs --grid).
+    #[arg(long, default_value = "converged")]
+    model_grid: String,
+    /// Plants in parallel, 1..=256 (default: one per core).
+    #[arg(long, value_parser = parse_jobs)]
+    jobs: Option<usize>,
+    /// Output directory.
+    #[arg(long, default_value = "out/montecarlo")]
+    out: PathBuf,
+}
+
+#[derive(Args)]
 struct ValidateArgs {
     /// Reference data directory (holds vtc5a-measured/ and tum-model/); default
     /// $FASTCHARGE_REFERENCE, else ../shared/reference.
@@ -217,6 +295,7 @@ fn main() {
             .and_then(|p| paper_cmd::run_paper(&p, parse_grid(&cell.grid)?, &out, jobs)),
         Command::Simulate(a) => run_simulate(a),
         Command::Cycle(a) => run_cycle(a),
+        Command::Montecarlo(a) => run_montecarlo(a),
         Command::Validate(a) => parse_grid(&a.grid)
             .and_then(|g| output::run_validate(a.reference.as_deref(), &g, &a.out)),
         Command::ExportCell { cell, out } => export_cell(&cell, &out),
@@ -429,6 +508,73 @@ fn run_cycle(a: CycleArgs) -> Result<()> {
     spec.validate()
         .map_err(|e| anyhow!("--{}", e.to_string().replace('_', "-")))?;
     cycle_cmd::run_cycle(&params, grid, &a.controller, &spec, &a.out, a.jobs)
+}
+
+fn run_montecarlo(a: MontecarloArgs) -> Result<()> {
+    use fastcharge::montecarlo::{MonteCarloSpec, Shard};
+    let params = load_cell(&a.cell)?;
+    if !a.merge.is_empty() {
+        if a.shard.is_some() {
+            bail!("--merge and --shard: a merge runs no samples (give one of them)");
+        }
+        return montecarlo_cmd::merge(&a.merge, &params, &a.cell.cell, &a.out);
+    }
+    let flag = |e: fastcharge::Invalid| anyhow!("--{}", e.to_string().replace('_', "-"));
+    let shard = match &a.shard {
+        Some(s) => Shard::parse(s).map_err(flag)?,
+        None => Shard::ALL,
+    };
+    let mut spec = MonteCarloSpec::issue10();
+    spec.candidates = a
+        .controller
+        .split(',')
+        .map(|c| c.trim().to_string())
+        .filter(|c| !c.is_empty())
+        .collect();
+    spec.samples = a.samples;
+    spec.seed = a.seed;
+    spec.ambient_c = a.ambient_c;
+    spec.soc_start = a.soc_start;
+    spec.soc_target = a.soc_target;
+    if !a.mismatch.trim().is_empty() {
+        spec.mismatch = fastcharge::mismatch::MismatchRanges::parse(&a.mismatch).map_err(flag)?;
+    }
+    let ch = |sigma: f64, bias: f64| fastcharge::sensors::Channel {
+        sigma,
+        bias,
+        quantum: 0.0,
+    };
+    spec.sensors.voltage = ch(a.sigma_voltage_v, 0.0);
+    spec.sensors.surface_temperature = ch(a.sigma_temperature_k, 0.0);
+    spec.sensors.current = ch(a.sigma_current_a, a.current_offset_a);
+    spec.sensors.sample_period_s = a.sample_period_s;
+    spec.initial_soc_error = a.initial_soc_error;
+    spec.initial_temperature_error_k = a.initial_temperature_error_k;
+    spec.backoff = fastcharge::control::mpc::Backoff {
+        sigmas: a.backoff_sigmas,
+        voltage_margin_v: a.voltage_margin_v,
+        anode_potential_margin_v: a.anode_potential_margin_v,
+        core_temperature_margin_k: a.core_temperature_margin_k,
+        core_temperature_relative: a.core_temperature_relative,
+    };
+    spec.plant_grid = parse_grid(&a.cell.grid)?;
+    spec.model_grid = parse_grid(&a.model_grid)
+        .map_err(|e| anyhow!("{}", e.to_string().replace("--grid", "--model-grid")))?;
+    // a sensor channel's name is the flag's
+    spec.validate().map_err(|e| {
+        let t = e.to_string();
+        let t = t
+            .replace("sensors.voltage.sigma", "sigma-voltage-v")
+            .replace("sensors.surface_temperature.sigma", "sigma-temperature-k")
+            .replace("sensors.current.sigma", "sigma-current-a")
+            .replace("sensors.current.bias", "current-offset-a")
+            .replace("sensors.sample_period_s", "sample-period-s")
+            .replace("mpc.backoff.sigmas", "backoff-sigmas")
+            .replace("mpc.backoff.", "")
+            .replace('_', "-");
+        anyhow!("--{t}")
+    })?;
+    montecarlo_cmd::run(&spec, shard, &params, &a.cell.cell, &a.out, a.jobs)
 }
 
 fn export_cell(name: &str, out: &Path) -> Result<()> {

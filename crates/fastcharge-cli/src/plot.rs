@@ -397,6 +397,113 @@ where
     Ok(())
 }
 
+/// Scatter plots side by side, one per (x label, panel): each series a cloud of dots in its
+/// colour, the panel's limits as dashed horizontal lines. PNG and SVG.
+pub fn scatter(stem: &Path, title: &str, panels: &[(String, Panel)]) -> Result<()> {
+    init_font();
+    let size = (520 * panels.len() as u32, 480);
+    let png = stem.with_extension("png");
+    let draw_png = || -> Result<()> {
+        let root = BitMapBackend::new(&png, size).into_drawing_area();
+        draw_scatter(&root, title, panels)?;
+        root.present().map_err(|e| anyhow!("{e}"))
+    };
+    draw_png().with_context(|| format!("writing {}", png.display()))?;
+    let svg = stem.with_extension("svg");
+    let draw_svg = || -> Result<()> {
+        let root = SVGBackend::new(&svg, size).into_drawing_area();
+        draw_scatter(&root, title, panels)?;
+        root.present().map_err(|e| anyhow!("{e}"))
+    };
+    draw_svg().with_context(|| format!("writing {}", svg.display()))
+}
+
+/// The finite range of values `v` (and `extra`), padded by 6 %; (0, 1) when there are none.
+fn padded_range(v: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for x in v.filter(|x| x.is_finite()) {
+        lo = lo.min(x);
+        hi = hi.max(x);
+    }
+    if !(lo.is_finite() && hi.is_finite()) {
+        return (0.0, 1.0);
+    }
+    if hi <= lo {
+        return (lo - 0.5, hi + 0.5);
+    }
+    let pad = 0.06 * (hi - lo);
+    (lo - pad, hi + pad)
+}
+
+fn draw_scatter<DB: DrawingBackend>(
+    root: &DrawingArea<DB, plotters::coord::Shift>,
+    title: &str,
+    panels: &[(String, Panel)],
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    root.fill(&WHITE).map_err(|e| anyhow!("{e:?}"))?;
+    let root = root
+        .titled(title, ("sans-serif", 20))
+        .map_err(|e| anyhow!("{e:?}"))?;
+    for (area, (x_label, p)) in root.split_evenly((1, panels.len())).iter().zip(panels) {
+        let pts = || p.series.iter().flat_map(|s| s.points.iter().copied());
+        let (x0, x1) = padded_range(pts().map(|q| q.0));
+        let (y0, y1) = padded_range(pts().map(|q| q.1).chain(p.limits.iter().map(|l| l.0)));
+        let mut chart = ChartBuilder::on(area)
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(70)
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(|e| anyhow!("{e:?}"))?;
+        chart
+            .configure_mesh()
+            .x_desc(x_label.as_str())
+            .y_desc(p.y_label.as_str())
+            .light_line_style(RGBColor(235, 235, 235))
+            .draw()
+            .map_err(|e| anyhow!("{e:?}"))?;
+        for (l, name) in &p.limits {
+            let c = RGBColor(90, 90, 90);
+            chart
+                .draw_series(DashedLineSeries::new(
+                    vec![(x0, *l), (x1, *l)],
+                    6,
+                    4,
+                    c.stroke_width(1),
+                ))
+                .map_err(|e| anyhow!("{e:?}"))?
+                .label(name.clone())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c));
+        }
+        for s in &p.series {
+            let c = s.color;
+            let anno = chart
+                .draw_series(
+                    s.points
+                        .iter()
+                        .filter(|q| q.0.is_finite() && q.1.is_finite())
+                        .map(|&q| Circle::new(q, 2, c.mix(0.6).filled())),
+                )
+                .map_err(|e| anyhow!("{e:?}"))?;
+            if !s.label.is_empty() {
+                anno.label(s.label.clone())
+                    .legend(move |(x, y)| Circle::new((x + 9, y), 4, c.filled()));
+            }
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(RGBColor(200, 200, 200))
+            .label_font(("sans-serif", 13))
+            .position(SeriesLabelPosition::LowerRight)
+            .draw()
+            .map_err(|e| anyhow!("{e:?}"))?;
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -639,3 +639,85 @@ fn cycle_and_side_reactions_from_the_command_line() {
         "{sm}"
     );
 }
+
+/// `montecarlo`: a run and its two shards merged write the same summary; bad settings are
+/// refused by their flag's name and write nothing.
+#[test]
+fn montecarlo_shards_merge_and_bad_settings_are_named() {
+    let d = tmp("mc");
+    let base = [
+        "montecarlo",
+        "--controller",
+        "pid+ekf,pid+open-loop",
+        "--samples",
+        "3",
+        "--soc-target",
+        "0.3",
+        "--grid",
+        "8,4,2,4",
+        "--model-grid",
+        "8,4,2,4",
+    ];
+    let go = |extra: &[&str]| {
+        let mut a: Vec<&str> = base.to_vec();
+        a.extend_from_slice(extra);
+        run(&a, &d)
+    };
+    let (ok, stdout, err) = go(&["--out", "all"]);
+    assert!(ok, "{err}");
+    assert!(stdout.contains("violation probability"), "{stdout}");
+    for f in [
+        "samples.csv",
+        "summary.csv",
+        "summary.md",
+        "timing.md",
+        "spec.json",
+        "fig_mc_anode_potential.png",
+        "fig_mc_core_temperature.svg",
+        "fig_mc_scatter.png",
+    ] {
+        assert!(d.join("all").join(f).is_file(), "{f}");
+    }
+    for (i, dir) in [(0, "s0"), (1, "s1")] {
+        let shard = format!("{i}/2");
+        let (ok, _, err) = go(&["--shard", &shard, "--out", dir]);
+        assert!(ok, "{err}");
+    }
+    let (ok, _, err) = run(
+        &[
+            "montecarlo",
+            "--grid",
+            "8,4,2,4",
+            "--merge",
+            "s1,s0",
+            "--out",
+            "merged",
+        ],
+        &d,
+    );
+    assert!(ok, "{err}");
+    let read = |p: &str| std::fs::read_to_string(d.join(p)).unwrap();
+    assert_eq!(read("all/summary.csv"), read("merged/summary.csv"));
+    assert_eq!(read("all/summary.md"), read("merged/summary.md"));
+    // one shard alone is not the sweep
+    let (ok, _, err) = run(&["montecarlo", "--merge", "s0", "--out", "half"], &d);
+    assert!(!ok && err.contains("missing"), "{err}");
+    for (extra, name) in [
+        (vec!["--shard", "2/2"], "--shard"),
+        (vec!["--samples", "0"], "--samples"),
+        (vec!["--sigma-voltage-v", "-1"], "--sigma-voltage-v"),
+        (vec!["--controller", "lqr+ekf"], "--controller"),
+        (vec!["--mismatch", "r_in=-0.1"], "--mismatch"),
+        (vec!["--backoff-sigmas", "-2"], "--backoff-sigmas"),
+        (
+            vec!["--core-temperature-relative", "2"],
+            "--core-temperature-relative",
+        ),
+    ] {
+        let mut e = extra.clone();
+        e.extend(["--out", "bad"]);
+        let (ok, _, err) = go(&e);
+        assert!(!ok && err.contains(name), "{extra:?}: {err}");
+        assert!(!d.join("bad").exists(), "{extra:?} wrote a result");
+    }
+}

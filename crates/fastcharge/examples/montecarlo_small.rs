@@ -22,20 +22,16 @@ fn main() {
         voltage_margin_v: env("MC_U_MARGIN_V", 0.0),
         core_temperature_relative: env("MC_TC_REL", 0.0),
     };
+    spec.backoff = backoff;
     if let Ok(c) = std::env::var("MC_CANDIDATES") {
-        spec.candidates = c
-            .split(',')
-            .map(|s| {
-                fastcharge::montecarlo::Candidate::parse(s, backoff, Default::default()).unwrap()
-            })
-            .collect();
+        spec.candidates = c.split(',').map(str::to_string).collect();
     }
     let p = CellParameters::vtc5a();
     let t0 = std::time::Instant::now();
     let nominal = nominal_mpc_time_s(&spec, &p).unwrap();
     let rows: Vec<_> = (0..spec.samples)
         .into_par_iter()
-        .flat_map(|i| run_sample(&spec, &p, spec.draw(i)))
+        .flat_map(|i| run_sample(&spec, &p, spec.draw(i)).unwrap())
         .collect();
     let s = summarise(&spec, nominal, &rows);
     print!("{}", summary_md(&spec, &s));
@@ -45,18 +41,18 @@ fn main() {
     for c in &spec.candidates {
         let mut med: Vec<f64> = rows
             .iter()
-            .filter(|r| r.candidate == c.label)
+            .filter(|r| &r.candidate == c)
             .map(|r| r.controller_ms_median + r.estimator_ms_median)
             .collect();
         med.sort_by(f64::total_cmp);
         let max = rows
             .iter()
-            .filter(|r| r.candidate == c.label)
+            .filter(|r| &r.candidate == c)
             .map(|r| r.controller_ms_max + r.estimator_ms_max)
             .fold(0.0, f64::max);
         println!(
             "{}: controller+estimator per step median of medians {:.3} ms, max {:.2} ms",
-            c.label,
+            c,
             med[med.len() / 2],
             max
         );

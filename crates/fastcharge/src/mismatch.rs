@@ -165,6 +165,43 @@ impl MismatchRanges {
         Ok(())
     }
 
+    /// Parses `name=width,...` over the defaults (names as the fields: solid_diffusivity,
+    /// rate_constant, film_resistance, capacity, r_in, core_heat_capacity,
+    /// surface_heat_capacity, ocv_shift_v); `none` for no spread.
+    pub fn parse(s: &str) -> Result<Self, Invalid> {
+        if s.trim() == "none" {
+            return Ok(Self::ZERO);
+        }
+        let mut r = Self::default();
+        let names = "solid_diffusivity, rate_constant, film_resistance, capacity, r_in, core_heat_capacity, surface_heat_capacity, ocv_shift_v";
+        for part in s.split(',').filter(|p| !p.trim().is_empty()) {
+            let (k, v) = part
+                .split_once('=')
+                .ok_or_else(|| Invalid::new("mismatch", format!("{part:?}"), "name=half-width"))?;
+            let v: f64 = v.trim().parse().map_err(|_| {
+                Invalid::new(
+                    format!("mismatch.{}", k.trim()),
+                    format!("{v:?}"),
+                    "a number",
+                )
+            })?;
+            let slot = match k.trim() {
+                "solid_diffusivity" => &mut r.solid_diffusivity,
+                "rate_constant" => &mut r.rate_constant,
+                "film_resistance" => &mut r.film_resistance,
+                "capacity" => &mut r.capacity,
+                "r_in" => &mut r.r_in,
+                "core_heat_capacity" => &mut r.core_heat_capacity,
+                "surface_heat_capacity" => &mut r.surface_heat_capacity,
+                "ocv_shift_v" => &mut r.ocv_shift_v,
+                other => return Err(Invalid::new("mismatch", format!("{other:?}"), names)),
+            };
+            *slot = v;
+        }
+        r.validate()?;
+        Ok(r)
+    }
+
     /// One draw (uniform in each range, in the fixed order of the fields).
     pub fn draw(&self, rng: &mut impl Rng) -> Mismatch {
         let mut f = |w: f64| 1.0 + w * (2.0 * rng.random::<f64>() - 1.0);
@@ -247,5 +284,19 @@ mod tests {
         .unwrap_err();
         assert_eq!(e.field, "mismatch_ranges.r_in");
         assert!(e.to_string().contains("value"), "{e}");
+        let r = MismatchRanges::parse("r_in=0.1, ocv_shift_v=0.005").unwrap();
+        assert_eq!((r.r_in, r.ocv_shift_v, r.capacity), (0.1, 0.005, 0.03));
+        assert_eq!(MismatchRanges::parse("none").unwrap(), MismatchRanges::ZERO);
+        for (bad, field) in [
+            ("r_in=-1", "mismatch_ranges.r_in"),
+            ("rin=0.1", "mismatch"),
+            ("capacity=x", "mismatch.capacity"),
+        ] {
+            assert_eq!(
+                MismatchRanges::parse(bad).unwrap_err().field,
+                field,
+                "{bad}"
+            );
+        }
     }
 }

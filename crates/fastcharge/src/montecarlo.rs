@@ -83,10 +83,17 @@ impl Default for Judge {
     }
 }
 
-/// What a Monte Carlo sweep runs.
-#[derive(Clone, Debug, Serialize)]
+/// What a Monte Carlo sweep runs (data: written beside its results as `spec.json`, read back
+/// to merge shards).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct MonteCarloSpec {
-    pub candidates: Vec<Candidate>,
+    /// Closed loops under test, `<controller>+<estimator>` (see [`Candidate::parse`]).
+    pub candidates: Vec<String>,
+    /// The MPC's back-off (every MPC candidate).
+    pub backoff: Backoff,
+    /// The EKF's tuning (every EKF candidate).
+    pub ekf: EkfSettings,
     pub samples: usize,
     pub seed: u64,
     pub ambient_c: f64,
@@ -115,10 +122,14 @@ impl MonteCarloSpec {
             sigmas: 2.0,
             ..Default::default()
         };
-        let ekf = EkfSettings::default();
-        let c = |s: &str| Candidate::parse(s, backoff, ekf).expect("built-in candidate");
         Self {
-            candidates: vec![c("mpc+ekf"), c("mpc+open-loop"), c("pid+open-loop")],
+            candidates: vec![
+                "mpc+ekf".into(),
+                "mpc+open-loop".into(),
+                "pid+open-loop".into(),
+            ],
+            backoff,
+            ekf: EkfSettings::default(),
             samples: 1000,
             seed: 1,
             ambient_c: 20.0,
@@ -143,11 +154,32 @@ impl MonteCarloSpec {
         }
     }
 
+    /// The candidates as closed loops (the labels parsed, back-off and EKF tuning applied).
+    pub fn parsed_candidates(&self) -> Result<Vec<Candidate>, Invalid> {
+        let mut seen = std::collections::HashSet::new();
+        self.candidates
+            .iter()
+            .map(|c| {
+                if !seen.insert(c.as_str()) {
+                    return Err(Invalid::new(
+                        "controller",
+                        format!("{c:?} given twice"),
+                        "each candidate once",
+                    ));
+                }
+                Candidate::parse(c, self.backoff, self.ekf)
+            })
+            .collect()
+    }
+
     /// Checks every setting (field, value, range named).
     pub fn validate(&self) -> Result<(), Invalid> {
         if self.candidates.is_empty() {
             return Err(Invalid::new("controller", "none", "at least one"));
         }
+        self.parsed_candidates()?;
+        self.backoff.validate()?;
+        self.ekf.validate()?;
         count_in_range(
             "samples",
             i64::try_from(self.samples).unwrap_or(i64::MAX),
@@ -172,14 +204,6 @@ impl MonteCarloSpec {
             0.0,
             20.0,
         )?;
-        for c in &self.candidates {
-            if let ControllerSpec::Mpc(s) = &c.controller {
-                s.validate()?;
-            }
-            if let EstimatorSpec::Ekf(s) = &c.estimator {
-                s.validate()?;
-            }
-        }
         Ok(())
     }
 
@@ -338,14 +362,19 @@ fn model(p: CellParameters, grid: GridSpec) -> Result<Stepper, Error> {
 }
 
 /// Runs every candidate on the plant of sample `draw` (the cell `params` is the model's).
-pub fn run_sample(spec: &MonteCarloSpec, params: &CellParameters, draw: Draw) -> Vec<SampleResult> {
-    spec.candidates
+pub fn run_sample(
+    spec: &MonteCarloSpec,
+    params: &CellParameters,
+    draw: Draw,
+) -> Result<Vec<SampleResult>, Invalid> {
+    Ok(spec
+        .parsed_candidates()?
         .iter()
         .map(|c| match run_candidate(spec, params, &draw, c) {
             Ok(r) => SampleResult::of(draw, &c.label, &r),
             Err(e) => SampleResult::failed(draw, &c.label, e.to_string()),
         })
-        .collect()
+        .collect())
 }
 
 fn run_candidate(
@@ -485,7 +514,10 @@ pub fn wilson_interval(k: usize, n: usize) -> (f64, f64) {
     let d = 1.0 + z * z / n;
     let c = (p + z * z / (2.0 * n)) / d;
     let h = z * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt() / d;
-    ((c - h).max(0.0), (c + h).min(1.0))
+    // exact ends at none and all (c − h is 0 there but for round-off)
+    let lo = if k == 0.0 { 0.0 } else { (c - h).max(0.0) };
+    let hi = if k == n { 1.0 } else { (c + h).min(1.0) };
+    (lo, hi)
 }
 
 /// Linear-interpolated quantile q of sorted values (0 for none).
@@ -505,8 +537,8 @@ pub fn summarise(
     rows: &[SampleResult],
 ) -> Summary {
     let mut candidates = vec![];
-    for c in &spec.candidates {
-        let mut mine: Vec<&SampleResult> = rows.iter().filter(|r| r.candidate == c.label).collect();
+    for label in &spec.candidates {
+        let mut mine: Vec<&SampleResult> = rows.iter().filter(|r| &r.candidate == label).collect();
         mine.sort_by_key(|r| r.draw.index);
         let ok: Vec<&SampleResult> = mine
             .iter()
@@ -544,7 +576,7 @@ pub fn summarise(
         let mut phi: Vec<f64> = ok.iter().map(|r| r.min_anode_potential_v).collect();
         phi.sort_by(f64::total_cmp);
         candidates.push(CandidateSummary {
-            candidate: c.label.clone(),
+            candidate: label.clone(),
             samples: n,
             failed,
             incomplete: ok.iter().filter(|r| r.end != "soc_target").count(),
@@ -742,16 +774,15 @@ pub fn parse_samples_csv(text: &str, origin: &str) -> Result<Vec<SampleResult>, 
 
 /// Checks that merged rows cover samples 0..n once per candidate (no shard missing or twice).
 pub fn check_coverage(spec: &MonteCarloSpec, rows: &[SampleResult]) -> Result<(), Invalid> {
-    for c in &spec.candidates {
+    for label in &spec.candidates {
         let mut seen = vec![false; spec.samples];
-        for r in rows.iter().filter(|r| r.candidate == c.label) {
+        for r in rows.iter().filter(|r| &r.candidate == label) {
             let i = r.draw.index;
             if i >= spec.samples || seen[i] {
                 return Err(Invalid::new(
                     "samples",
                     format!(
-                        "sample {i} of {} {}",
-                        c.label,
+                        "sample {i} of {label} {}",
                         if i >= spec.samples {
                             "beyond the sweep"
                         } else {
@@ -766,7 +797,7 @@ pub fn check_coverage(spec: &MonteCarloSpec, rows: &[SampleResult]) -> Result<()
         if let Some(i) = seen.iter().position(|s| !s) {
             return Err(Invalid::new(
                 "samples",
-                format!("sample {i} of {} missing", c.label),
+                format!("sample {i} of {label} missing"),
                 format!("each of 0..{} once (a shard missing?)", spec.samples),
             ));
         }

@@ -1,0 +1,145 @@
+//! The Monte Carlo sweep: shards merge into the same summary bit for bit, a failed sample is
+//! recorded and counted, the interval is Wilson's, bad settings are named.
+use fastcharge::montecarlo::{
+    parse_samples_csv, run_sample, samples_csv, summarise, summary_csv, wilson_interval,
+    MonteCarloSpec, SampleResult, Shard,
+};
+use fastcharge::{CellParameters, GridSpec};
+
+/// A quick sweep: PID on both estimators, coarse grids, 10 → 30 % SOC.
+fn small() -> MonteCarloSpec {
+    let mut s = MonteCarloSpec::issue10();
+    s.candidates = vec!["pid+open-loop".into(), "pid+ekf".into()];
+    s.samples = 4;
+    s.soc_target = 0.3;
+    s.plant_grid = GridSpec::finite_volume(8, 4, 2, 4);
+    s.model_grid = GridSpec::finite_volume(8, 4, 2, 4);
+    s
+}
+
+fn run(spec: &MonteCarloSpec, shard: Shard) -> Vec<SampleResult> {
+    let p = CellParameters::vtc5a();
+    shard
+        .samples(spec.samples)
+        .flat_map(|i| run_sample(spec, &p, spec.draw(i)).unwrap())
+        .collect()
+}
+
+#[test]
+fn shards_merge_into_the_same_summary_bit_for_bit() {
+    let spec = small();
+    spec.validate().unwrap();
+    let all = run(&spec, Shard::ALL);
+    assert_eq!(all.len(), 8);
+    assert!(all.iter().all(|r| r.failure.is_empty()), "{all:?}");
+    // shards in reverse order, through their CSV files
+    let mut merged = vec![];
+    for i in [2, 1, 0] {
+        let shard = Shard { index: i, count: 3 };
+        let text = samples_csv(&spec, &run(&spec, shard));
+        merged.extend(parse_samples_csv(&text, "shard").unwrap());
+    }
+    fastcharge::montecarlo::check_coverage(&spec, &merged).unwrap();
+    let a = summary_csv(&summarise(&spec, 500.0, &all));
+    let b = summary_csv(&summarise(&spec, 500.0, &merged));
+    assert_eq!(a, b);
+    // the numbers survive the CSV exactly (the wall times too)
+    let back = parse_samples_csv(&samples_csv(&spec, &all), "all").unwrap();
+    assert_eq!(back, all);
+    // a missing shard is named
+    let part: Vec<_> = merged.into_iter().filter(|r| r.draw.index != 2).collect();
+    let e = fastcharge::montecarlo::check_coverage(&spec, &part).unwrap_err();
+    assert!(e.to_string().contains("sample 2"), "{e}");
+    // the draws differ from sample to sample and repeat for the same index
+    assert_ne!(spec.draw(0), spec.draw(1));
+    assert_eq!(spec.draw(3), spec.draw(3));
+    // the EKF removes the initial SOC error the open-loop estimator keeps to the end (and
+    // stops the charge on)
+    let mean = |c: &str| {
+        let v: Vec<f64> = all
+            .iter()
+            .filter(|r| r.candidate == c)
+            .map(|r| (r.estimated_soc_end - r.soc_end).abs())
+            .collect();
+        v.iter().sum::<f64>() / v.len() as f64
+    };
+    assert!(mean("pid+open-loop") > 0.05, "{}", mean("pid+open-loop"));
+    assert!(mean("pid+ekf") < 0.3 * mean("pid+open-loop"));
+}
+
+#[test]
+fn a_failed_sample_is_recorded_counted_and_leaves_no_nan() {
+    let spec = small();
+    let mut rows = run(&spec, Shard { index: 0, count: 4 });
+    let mut bad = rows[0].clone();
+    bad.draw = spec.draw(1);
+    bad.failure = "plant: the negative particle is full".into();
+    rows.push(bad);
+    let text = samples_csv(&spec, &rows);
+    let back = parse_samples_csv(&text, "t").unwrap();
+    assert_eq!(back[2].failure, "plant: the negative particle is full");
+    let s = summarise(&spec, 500.0, &back);
+    let c = &s.candidates[0];
+    assert_eq!((c.samples, c.failed), (2, 1));
+    assert!(c.violations >= 1);
+    let csv = summary_csv(&s);
+    assert!(!csv.to_lowercase().contains("nan"), "{csv}");
+    // a sweep of nothing still summarises to numbers
+    let empty = summary_csv(&summarise(&spec, 500.0, &[]));
+    assert!(!empty.to_lowercase().contains("nan"), "{empty}");
+}
+
+#[test]
+fn wilson_interval_matches_known_values() {
+    let (lo, hi) = wilson_interval(0, 1000);
+    assert_eq!(lo, 0.0);
+    assert!((hi - 0.003825).abs() < 2e-6, "{hi}");
+    let (lo, hi) = wilson_interval(5, 100);
+    assert!(
+        (lo - 0.02154).abs() < 1e-4 && (hi - 0.11175).abs() < 1e-4,
+        "{lo} {hi}"
+    );
+}
+
+#[test]
+fn bad_montecarlo_settings_are_named() {
+    for (s, field) in [
+        ("3/2", "shard"),
+        ("a/b", "shard"),
+        ("1", "shard"),
+        ("0/0", "shard"),
+    ] {
+        assert_eq!(Shard::parse(s).unwrap_err().field, field, "{s}");
+    }
+    assert_eq!(Shard::parse("1/4").unwrap(), Shard { index: 1, count: 4 });
+    type Edit = Box<dyn Fn(&mut MonteCarloSpec)>;
+    let cases: Vec<(Edit, &str)> = vec![
+        (Box::new(|s| s.samples = 0), "samples"),
+        (
+            Box::new(|s| s.candidates = vec!["lqr+ekf".into()]),
+            "controller",
+        ),
+        (
+            Box::new(|s| s.candidates = vec!["pid+ekf".into(), "pid+ekf".into()]),
+            "controller",
+        ),
+        (Box::new(|s| s.candidates.clear()), "controller"),
+        (Box::new(|s| s.mismatch.r_in = -0.2), "mismatch_ranges.r_in"),
+        (
+            Box::new(|s| s.sensors.voltage.sigma = -1.0),
+            "sensors.voltage.sigma",
+        ),
+        (
+            Box::new(|s| s.initial_soc_error = f64::NAN),
+            "initial_soc_error",
+        ),
+        (Box::new(|s| s.backoff.sigmas = -1.0), "mpc.backoff.sigmas"),
+        (Box::new(|s| s.soc_target = 0.05), "soc_target"),
+    ];
+    for (f, field) in cases {
+        let mut s = small();
+        f(&mut s);
+        let e = s.validate().unwrap_err();
+        assert_eq!(e.field, field, "{e}");
+    }
+}
