@@ -922,6 +922,98 @@ fn _charge<'py>(
     result_dict(py, &r, Some(&extra))
 }
 
+/// A Monte Carlo spec from its JSON text, checked (errors name the field).
+fn mc_spec(spec_json: &str) -> PyResult<fastcharge::montecarlo::MonteCarloSpec> {
+    let spec: fastcharge::montecarlo::MonteCarloSpec =
+        serde_json::from_str(spec_json).map_err(|e| PyValueError::new_err(format!("spec: {e}")))?;
+    spec.validate().map_err(invalid)?;
+    Ok(spec)
+}
+
+/// `_montecarlo_default_spec()`: issue 10's sweep as a JSON object string.
+#[pyfunction]
+fn _montecarlo_default_spec() -> PyResult<String> {
+    serde_json::to_string(&fastcharge::montecarlo::MonteCarloSpec::issue10())
+        .map_err(|e| PyRuntimeError::new_err(e.to_string()))
+}
+
+/// `_montecarlo_run(spec_json, indices, parameters=None, threads=None)`: runs the samples
+/// `indices` (every candidate each) without the GIL on `threads` threads (default: all
+/// cores; a distributed engine's task asks for 1); returns their `samples.csv` text.
+#[pyfunction]
+#[pyo3(signature = (spec_json, indices, parameters=None, threads=None))]
+fn _montecarlo_run(
+    py: Python<'_>,
+    spec_json: &str,
+    indices: Vec<usize>,
+    parameters: Option<PyRef<'_, PyParameters>>,
+    threads: Option<usize>,
+) -> PyResult<String> {
+    use rayon::prelude::*;
+    let spec = mc_spec(spec_json)?;
+    if let Some(&i) = indices.iter().find(|&&i| i >= spec.samples) {
+        return Err(PyValueError::new_err(format!(
+            "indices: value {i} (allowed: 0..{} for a sweep of {} samples)",
+            spec.samples, spec.samples
+        )));
+    }
+    let threads = match threads {
+        Some(t) => count_in_range("threads", t as i64, 1, 256).map_err(invalid)?,
+        None => 0,
+    };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+    let p = params_or_default(parameters);
+    let rows = py.detach(|| {
+        pool.install(|| {
+            indices
+                .par_iter()
+                .map(|&i| fastcharge::montecarlo::run_sample(&spec, &p, spec.draw(i)))
+                .collect::<Result<Vec<_>, Invalid>>()
+        })
+    });
+    let rows: Vec<_> = rows.map_err(invalid)?.into_iter().flatten().collect();
+    Ok(fastcharge::montecarlo::samples_csv(&spec, &rows))
+}
+
+/// `_montecarlo_summary(spec_json, samples_csv_texts, parameters=None)`: the summary of the
+/// rows of all the texts (every sample once): (summary.csv, summary.md, samples.csv) texts.
+#[pyfunction]
+#[pyo3(signature = (spec_json, samples_csv_texts, parameters=None))]
+fn _montecarlo_summary(
+    py: Python<'_>,
+    spec_json: &str,
+    samples_csv_texts: Vec<String>,
+    parameters: Option<PyRef<'_, PyParameters>>,
+) -> PyResult<(String, String, String)> {
+    use fastcharge::montecarlo as mc;
+    let spec = mc_spec(spec_json)?;
+    let mut rows = vec![];
+    for (k, t) in samples_csv_texts.iter().enumerate() {
+        rows.extend(mc::parse_samples_csv(t, &format!("samples_csv_texts[{k}]")).map_err(invalid)?);
+    }
+    mc::check_coverage(&spec, &rows).map_err(invalid)?;
+    let rank = |c: &str| {
+        spec.candidates
+            .iter()
+            .position(|x| x == c)
+            .unwrap_or(usize::MAX)
+    };
+    rows.sort_by_key(|r| (r.draw.index, rank(&r.candidate)));
+    let p = params_or_default(parameters);
+    let nominal = py
+        .detach(|| mc::nominal_mpc_time_s(&spec, &p))
+        .map_err(py_error)?;
+    let s = mc::summarise(&spec, nominal, &rows);
+    Ok((
+        mc::summary_csv(&s),
+        mc::summary_md(&spec, &s),
+        mc::samples_csv(&spec, &rows),
+    ))
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyParameters>()?;
@@ -929,6 +1021,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(_simulate, m)?)?;
     m.add_function(wrap_pyfunction!(_charge, m)?)?;
     m.add_function(wrap_pyfunction!(_cycle, m)?)?;
+    m.add_function(wrap_pyfunction!(_montecarlo_default_spec, m)?)?;
+    m.add_function(wrap_pyfunction!(_montecarlo_run, m)?)?;
+    m.add_function(wrap_pyfunction!(_montecarlo_summary, m)?)?;
     // the one table of output columns: (name, unit, meaning, group)
     let cols: Vec<(&str, &str, &str, &str)> = COLUMNS
         .iter()

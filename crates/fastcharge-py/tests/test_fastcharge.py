@@ -457,3 +457,60 @@ def test_side_reaction_settings_are_consistent():
     p.side_reactions = "sei"
     c = fastcharge.cycle("cccv15", cycles=1, grid="8,4,3,4", rest_s=60.0, parameters=p)
     assert c.side_reactions == "sei" and np.all(c.dead_lithium_ah == 0.0)
+
+
+_COARSE = {
+    "radial_intervals": 8,
+    "negative_intervals": 4,
+    "separator_intervals": 2,
+    "positive_intervals": 4,
+    "radial_growth": 1.0,
+}
+
+
+def _small_sweep_spec():
+    return fastcharge.montecarlo_spec(
+        candidates=["pid+ekf", "pid+open-loop"],
+        samples=6,
+        soc_target=0.3,
+        plant_grid=_COARSE,
+        model_grid=_COARSE,
+    )
+
+
+def test_sweep_runs_locally_and_reports_per_candidate():
+    s = fastcharge.sweep(_small_sweep_spec())
+    assert [c["candidate"] for c in s.summary] == ["pid+ekf", "pid+open-loop"]
+    for c in s.summary:
+        assert c["samples"] == 6
+        assert 0.0 <= c["violation_ci_low"] <= c["violation_probability"] <= c["violation_ci_high"] <= 1.0
+        assert all(math.isfinite(v) for k, v in c.items() if k != "candidate")
+    assert s.samples_csv.count("\n") == 1 + 12
+    assert "violation probability" in s.summary_md
+
+
+def test_sweep_on_a_local_ray_instance_gives_the_same_summary():
+    ray = pytest.importorskip("ray")
+    spec = _small_sweep_spec()
+    local = fastcharge.sweep(spec)
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        for tasks in (None, 4):
+            r = fastcharge.sweep(spec, engine="ray", tasks=tasks)
+            assert r.summary_csv == local.summary_csv
+            assert r.summary_md == local.summary_md
+    finally:
+        ray.shutdown()
+
+
+def test_sweep_settings_are_named():
+    with pytest.raises(ValueError, match="bogus"):
+        fastcharge.montecarlo_spec(bogus=1)
+    with pytest.raises(ValueError, match="sensors.noise"):
+        fastcharge.montecarlo_spec(sensors={"noise": 1})
+    with pytest.raises(ValueError, match="samples"):
+        fastcharge.sweep(fastcharge.montecarlo_spec(samples=0))
+    with pytest.raises(ValueError, match="engine"):
+        fastcharge.sweep(_small_sweep_spec(), engine="spark")
+    with pytest.raises(ValueError, match="controller"):
+        fastcharge.sweep(fastcharge.montecarlo_spec(candidates=["lqr+ekf"]))

@@ -18,7 +18,16 @@ from typing import Any, Dict, Optional, Tuple
 
 import numpy as np
 
-from ._core import Cell, Parameters, _charge, _cycle, _simulate
+from ._core import (
+    Cell,
+    Parameters,
+    _charge,
+    _cycle,
+    _montecarlo_default_spec,
+    _montecarlo_run,
+    _montecarlo_summary,
+    _simulate,
+)
 
 __all__ = [
     "Cell",
@@ -33,6 +42,9 @@ __all__ = [
     "vtc5a",
     "export_pybamm",
     "from_pybamm",
+    "montecarlo_spec",
+    "sweep",
+    "Sweep",
 ]
 
 from ._core import COLUMNS as _COLUMN_TABLE
@@ -277,3 +289,124 @@ def from_pybamm(parameter_values) -> Parameters:
         # parameter: those electrode models are not mapped
         raise ValueError(f"PyBaMM parameter set: {e.args[0] if e.args else e} (not mapped)") from e
     return Parameters.from_pybamm_json_str(json.dumps(export))
+
+
+def montecarlo_spec(**overrides: Any) -> Dict[str, Any]:
+    """Issue 10's Monte Carlo sweep as a dict (the JSON of the Rust ``MonteCarloSpec``) with
+    ``overrides`` applied: top-level fields replaced, nested ones (``sensors``, ``mismatch``,
+    ``backoff``, ``ekf``, ``judge``, grids) merged one level deep. Unknown names are refused.
+
+    Fields: ``candidates`` (``"mpc+ekf"``, ``"mpc+open-loop"``, ``"pid+ekf"``,
+    ``"pid+open-loop"``), ``samples``, ``seed``, ``ambient_c``, ``soc_start``, ``soc_target``,
+    ``sensors`` (σ, bias, quantum per channel in V, K, A; ``sample_period_s``), ``mismatch``
+    (half-widths of the uniform draws), ``initial_soc_error``, ``initial_temperature_error_k``,
+    ``plant_grid``, ``model_grid``, ``backoff``, ``ekf``, ``judge``."""
+    import json
+
+    spec = json.loads(_montecarlo_default_spec())
+    for k, v in overrides.items():
+        if k not in spec:
+            raise ValueError(f"{k}: not a Monte Carlo setting (allowed: {', '.join(sorted(spec))})")
+        if isinstance(spec[k], dict) and isinstance(v, dict):
+            for kk in v:
+                if kk not in spec[k]:
+                    raise ValueError(f"{k}.{kk}: not a setting (allowed: {', '.join(sorted(spec[k]))})")
+            spec[k] = {**spec[k], **v}
+        else:
+            spec[k] = v
+    return spec
+
+
+class Sweep:
+    """A finished Monte Carlo sweep: ``summary_csv``, ``summary_md`` and ``samples_csv``
+    (the texts ``fastcharge montecarlo`` writes: the same samples give the same summary bit for
+    bit, whichever engine ran them), ``summary`` (one dict per candidate), ``spec``."""
+
+    def __init__(self, spec: Dict[str, Any], summary_csv: str, summary_md: str, samples_csv: str):
+        import csv
+        import io
+
+        self.spec = spec
+        self.summary_csv = summary_csv
+        self.summary_md = summary_md
+        self.samples_csv = samples_csv
+        rows = list(csv.DictReader(io.StringIO(summary_csv)))
+        self.summary = [
+            {k: (v if k == "candidate" else float(v)) for k, v in r.items()} for r in rows
+        ]
+
+    def write(self, out_dir: str) -> None:
+        """Writes samples.csv, summary.csv and summary.md into ``out_dir`` (created)."""
+        import os
+
+        os.makedirs(out_dir, exist_ok=True)
+        for name, text in [
+            ("samples.csv", self.samples_csv),
+            ("summary.csv", self.summary_csv),
+            ("summary.md", self.summary_md),
+        ]:
+            with open(os.path.join(out_dir, name), "w", encoding="utf-8") as f:
+                f.write(text)
+
+    def __repr__(self) -> str:
+        return self.summary_md
+
+
+def sweep(
+    spec: Optional[Dict[str, Any]] = None,
+    *,
+    engine: str = "local",
+    tasks: Optional[int] = None,
+    address: Optional[str] = None,
+    parameters: Optional[Parameters] = None,
+    **overrides: Any,
+) -> Sweep:
+    """Runs a Monte Carlo sweep (``spec`` from :func:`montecarlo_spec`, else issue 10's with
+    ``overrides``) and summarises it.
+
+    ``engine="local"``: this process, every core (the compiled core's threads, no GIL).
+    ``engine="ray"``: the samples split into ``tasks`` Ray tasks (default 4 per CPU of the
+    cluster), one thread each, on the Ray cluster at ``address`` (``None``: the one
+    ``ray.init()`` finds or starts; ``"auto"`` or ``"ray://host:10001"`` for a cluster). Every
+    sample draws from its own seeded stream, so any split gives the same summary bit for bit.
+    ``parameters``: the cell (default the built-in VTC5A)."""
+    import json
+
+    if spec is None:
+        spec = montecarlo_spec(**overrides)
+    elif overrides:
+        raise ValueError("give either spec or overrides, not both")
+    text = json.dumps(spec)
+    n = int(spec["samples"])
+    if engine == "local":
+        parts = [_montecarlo_run(text, list(range(n)), parameters)]
+    elif engine == "ray":
+        parts = _ray_run(text, n, tasks, address, parameters)
+    else:
+        raise ValueError(f'engine: value {engine!r} (allowed: "local", "ray")')
+    summary_csv, summary_md, samples_csv = _montecarlo_summary(text, parts, parameters)
+    return Sweep(spec, summary_csv, summary_md, samples_csv)
+
+
+def _ray_run(text: str, n: int, tasks: Optional[int], address: Optional[str], parameters) -> list:
+    try:
+        import ray
+    except ImportError as e:
+        raise ImportError('engine="ray" needs Ray: pip install "ray>=2"') from e
+    if not ray.is_initialized():
+        ray.init(address=address, include_dashboard=False, log_to_driver=False)
+    if tasks is None:
+        tasks = max(1, min(n, 4 * int(ray.cluster_resources().get("CPU", 1))))
+    if not (isinstance(tasks, int) and 1 <= tasks <= n):
+        raise ValueError(f"tasks: value {tasks!r} (allowed: a whole number in 1..={n})")
+    cell = parameters.to_toml() if parameters is not None else None
+
+    @ray.remote(num_cpus=1)
+    def shard(text: str, indices: list, cell: Optional[str]) -> str:
+        import fastcharge as fc
+
+        p = fc.Parameters.from_toml_str(cell) if cell is not None else None
+        return fc._core._montecarlo_run(text, indices, p, 1)
+
+    refs = [shard.remote(text, list(range(i, n, tasks)), cell) for i in range(tasks)]
+    return ray.get(refs)
