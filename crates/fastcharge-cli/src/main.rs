@@ -257,12 +257,16 @@ struct MontecarloArgs {
     backoff_sigmas: f64,
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     voltage_margin_v: f64,
-    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 0.004, allow_negative_numbers = true)]
     anode_potential_margin_v: f64,
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     core_temperature_margin_k: f64,
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     core_temperature_relative: f64,
+    /// Parameter spreads the EKF carries as considered states (their σ from --mismatch):
+    /// thermal (R_in, C_c, C_s: the core is not measured), all, or none.
+    #[arg(long, default_value = "thermal", value_name = "thermal|all|none")]
+    consider: String,
     /// Grid of the controller's and estimator's model (the plant runs --grid).
     #[arg(long, default_value = "converged")]
     model_grid: String,
@@ -556,6 +560,13 @@ fn run_montecarlo(a: MontecarloArgs) -> Result<()> {
         anode_potential_margin_v: a.anode_potential_margin_v,
         core_temperature_margin_k: a.core_temperature_margin_k,
         core_temperature_relative: a.core_temperature_relative,
+    };
+    let spread = fastcharge::estimate::ParameterStd::of_uniform(&spec.mismatch);
+    spec.ekf.parameter_std = match a.consider.as_str() {
+        "thermal" => spread.thermal(),
+        "all" => spread,
+        "none" => Default::default(),
+        v => bail!("--consider: value {v:?} (allowed: thermal, all, none)"),
     };
     spec.plant_grid = parse_grid(&a.cell.grid)?;
     spec.model_grid = parse_grid(&a.model_grid)

@@ -23,6 +23,15 @@ fn main() {
         core_temperature_relative: env("MC_TC_REL", 0.0),
     };
     spec.backoff = backoff;
+    if env("MC_CONSIDER", 0.0) > 0.0 {
+        spec.ekf.parameter_std = fastcharge::estimate::ParameterStd::of_uniform(&spec.mismatch);
+        spec.ekf.identify_r_in = env("MC_IDENTIFY_RIN", 0.0) > 0.0;
+        if env("MC_CONSIDER", 0.0) > 1.5 {
+            // thermal parameters only
+            let p = &mut spec.ekf.parameter_std;
+            (p.solid_diffusivity, p.rate_constant, p.film_resistance) = (0.0, 0.0, 0.0);
+        }
+    }
     if let Ok(c) = std::env::var("MC_CANDIDATES") {
         spec.candidates = c.split(',').map(str::to_string).collect();
     }

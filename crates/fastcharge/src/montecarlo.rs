@@ -16,7 +16,7 @@ use crate::control::mpc::{Backoff, MpcSettings};
 use crate::control::pid::PidSettings;
 use crate::control::{Action, Limits};
 use crate::error::{count_in_range, in_range, num, Error, Invalid};
-use crate::estimate::{build, EkfSettings, EstimatorSpec, InitialGuess};
+use crate::estimate::{build, EkfSettings, EstimatorSpec, InitialGuess, ParameterStd};
 use crate::mismatch::{Mismatch, MismatchRanges};
 use crate::paper::{controller, ControllerSpec};
 use crate::run::{EndReason, SimulationResult, StepTimes};
@@ -116,12 +116,17 @@ impl MonteCarloSpec {
     /// Issue 10's study: MPC + EKF with back-off beside the MPC on the open-loop virtual sensor
     /// and the paper's PID, 1000 plants at 20 °C from 10 to 80 % SOC; σ_U = 2 mV, σ_T = 0.2 K,
     /// a 20 mA current offset (σ 10 mA), the default mismatch ranges, ±10 % SOC and ±3 K
-    /// initial errors.
+    /// initial errors. The EKF considers the thermal parameters' spread (R_in, C_c, C_s: the
+    /// core is not measured), the MPC backs off 2σ and 4 mV on φ⁻.
     pub fn issue10() -> Self {
+        // 2σ of the estimate (which carries the thermal parameters' spread) and 4 mV on φ⁻
+        // for the electrochemical ones (measured in the README's Monte Carlo)
         let backoff = Backoff {
             sigmas: 2.0,
+            anode_potential_margin_v: 0.004,
             ..Default::default()
         };
+        let mismatch = MismatchRanges::default();
         Self {
             candidates: vec![
                 "mpc+ekf".into(),
@@ -129,7 +134,10 @@ impl MonteCarloSpec {
                 "pid+open-loop".into(),
             ],
             backoff,
-            ekf: EkfSettings::default(),
+            ekf: EkfSettings {
+                parameter_std: ParameterStd::of_uniform(&mismatch).thermal(),
+                ..EkfSettings::default()
+            },
             samples: 1000,
             seed: 1,
             ambient_c: 20.0,
@@ -145,7 +153,7 @@ impl MonteCarloSpec {
                 },
                 ..SensorSpec::default()
             },
-            mismatch: MismatchRanges::default(),
+            mismatch,
             initial_soc_error: 0.10,
             initial_temperature_error_k: 3.0,
             plant_grid: GridSpec::converged(),

@@ -200,6 +200,95 @@ fn a_controller_on_another_model_is_refused() {
     assert!(e.to_string().contains("share a model"), "{e}");
 }
 
+/// The core is not measured: on a cell whose core heat capacity is 20 % below the model's,
+/// the plain EKF's core estimate is off by more than a kelvin while its σ claims a few
+/// hundredths. Considering the thermal parameters' spread (Schmidt–Kalman) does not correct
+/// them, so the error stays, but the filter now knows it: the error is within its own 2σ
+/// (what the MPC backs off by). Identifying R_in on a cell whose only error is R_in (+20 %)
+/// finds it within 3 %.
+#[test]
+fn considered_thermal_parameters_cover_the_unmeasured_core() {
+    use fastcharge::estimate::ParameterStd;
+    use fastcharge::mismatch::Mismatch;
+    let run = |m: Mismatch, settings: EkfSettings| {
+        let p = CellParameters::vtc5a();
+        let mut plant = Stepper::new(
+            Model::new(
+                m.apply(&p).unwrap(),
+                GridSpec::converged(),
+                ThermalMode::TwoNode,
+            )
+            .unwrap(),
+        );
+        let model = stepper(GridSpec::converged());
+        let mut state = plant.initial_state(0.1, AMB).unwrap();
+        let guess = InitialGuess {
+            soc: 0.1,
+            temperature_k: AMB,
+        };
+        let mut ekf = Ekf::new(settings, model.clone(), guess, &noisy(2)).unwrap();
+        let mut s = Sensors::new(noisy(2)).unwrap();
+        let mut ctl = Cccv::new(12.0, 4.2, 4.2, model).unwrap();
+        let bms = Bms {
+            sensors: &mut s,
+            estimator: &mut ekf,
+            controller: &mut ctl,
+        };
+        let r = run_with(&mut plant, &mut state, bms, &spec(400.0), &mut |_| None).unwrap();
+        // the worst core error, and the filter's own σ of the core at the end
+        let p = ekf.covariance().unwrap();
+        let dim = (p.len() as f64).sqrt().round() as usize;
+        let ic = plant.model.core_index();
+        let sigma = p[ic * dim + ic].sqrt();
+        let worst = r
+            .records
+            .iter()
+            .map(|rec| (rec.estimate.core_temperature_k - rec.outputs.core_temperature_k).abs())
+            .fold(0.0, f64::max);
+        (worst, sigma, ekf.identified())
+    };
+    let light_core = Mismatch {
+        core_heat_capacity: 0.8,
+        ..Mismatch::NONE
+    };
+    let (plain, plain_sigma, _) = run(light_core, EkfSettings::default());
+    let thermal = ParameterStd {
+        r_in: 0.115,
+        core_heat_capacity: 0.115,
+        surface_heat_capacity: 0.115,
+        ..Default::default()
+    };
+    let considering = EkfSettings {
+        parameter_std: thermal,
+        ..Default::default()
+    };
+    let (cons, cons_sigma, _) = run(light_core, considering);
+    println!("plain: worst T_c error {plain} K (σ at the end {plain_sigma}); considering: {cons} K (σ {cons_sigma})");
+    assert!(plain > 1.0, "{plain}");
+    assert!(plain > 10.0 * plain_sigma);
+    assert!(
+        cons <= 2.0 * cons_sigma,
+        "{cons} K beyond 2σ = {}",
+        2.0 * cons_sigma
+    );
+    let (_, _, found) = run(
+        Mismatch {
+            r_in: 1.2,
+            ..Mismatch::NONE
+        },
+        EkfSettings {
+            identify_r_in: true,
+            ..considering
+        },
+    );
+    let r_in = found
+        .iter()
+        .find(|(f, _)| *f == fastcharge::model::Factor::RIn)
+        .unwrap()
+        .1;
+    assert!((r_in - 1.2).abs() < 0.036, "R_in factor found {r_in}");
+}
+
 #[test]
 fn bad_estimator_settings_are_named() {
     let model = stepper(GridSpec::finite_volume(8, 4, 2, 4));
@@ -228,6 +317,14 @@ fn bad_estimator_settings_are_named() {
             EkfSettings::default(),
             InitialGuess { soc: 1.5, ..guess },
             "initial_guess.soc",
+        ),
+        (
+            EkfSettings {
+                identify_r_in: true,
+                ..Default::default()
+            },
+            guess,
+            "ekf.identify_r_in",
         ),
     ];
     for (s, g, field) in cases {

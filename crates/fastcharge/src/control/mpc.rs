@@ -656,6 +656,10 @@ impl Controller for Mpc {
             )));
         }
         self.x0.clone_from(&e.x);
+        for &(f, v) in &e.identified {
+            // adaptive: predict with what the estimator identified
+            self.model.model.set_factor(f, v);
+        }
         let m = &e.measurement;
         let (imax, rmax) = self.scale();
         let prev = (

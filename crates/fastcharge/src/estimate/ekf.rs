@@ -12,22 +12,37 @@
 //! noise and offset enter the model through its input) and q a small process noise per state
 //! relative to its scale s_i (the model's own error). Correction with y = [U, T_s] (eq. 13.48):
 //!
-//!   S = H P⁻ Hᵀ + R,   K = P⁻ Hᵀ S⁻¹,   x̂ = x̂⁻ + K (y_m − g(x̂⁻)),   P = P⁻ − K S Kᵀ,
+//!   s = hᵀ P⁻ h + r,   k = P⁻ h / s,   x̂ = x̂⁻ + k (y_m − g(x̂⁻)),
+//!   P = P⁻ − k cᵀ − c kᵀ + s k kᵀ   (c = P⁻ h; = P⁻ − c cᵀ/s for the optimal k),
 //!
-//! H = [∂U/∂x; e_Ts] from the model's exact output gradients, R from the sensors' datasheet
-//! (σ² plus the quantisation's q²/12) plus a model-error floor. The corrected state is
-//! projected onto the model's range ([`crate::Model::clamp_state`]).
+//! one scalar channel after the other (T_s, then U re-linearised at the corrected state: a
+//! joint update for independent sensor errors), h = e_Ts and ∂U/∂x from the model's exact
+//! output gradients, r from the sensors' datasheet (σ² plus the quantisation's q²/12) plus a
+//! model-error floor. The voltage's gain on the two temperatures is held at zero (see
+//! [`Ekf::correct`]); the covariance update above stays exact for that gain. The corrected
+//! state is projected onto the model's range ([`crate::Model::clamp_state`]).
+//!
+//! **Uncertain parameters.** The filter may carry parameters of the cell as factor states θ_k
+//! on the model's values ([`Factor`]: R_in, the heat capacities, D_s, k, R_f), with prior 1σ
+//! from the expected cell-to-model spread; their columns of F are forward differences of
+//! one more map step each. A parameter is either *considered* (Schmidt–Kalman: its gain row
+//! is zero, so it is never corrected, but its uncertainty widens the covariance of every
+//! output it moves — the core temperature, which no sensor reads, above all — and so the
+//! MPC's back-off), or *identified* (corrected like a state; the estimate passes it to the
+//! controller). With T_s the only thermal reading, R_in and C_c trade against each other:
+//! identifying R_in alone mistakes a lighter core for a higher resistance (measured in the
+//! Monte Carlo, docs/architecture.md), so the default considers them.
 //!
 //! The initial covariance is built along the directions an initial error actually takes: a
 //! SOC error moves both particles' uniform concentrations together (∂x₀/∂SOC), a temperature
 //! error moves core and surface together (∂x₀/∂T), plus a small independent part per state.
 //!
-//! Dense n × n algebra (n = 67 on the converged grid) with nalgebra.
+//! Dense algebra (n = 67 on the converged grid, plus the parameters) with nalgebra.
 
 use super::{Estimate, Estimator, InitialGuess, Measurement, OutputStd};
 use crate::error::{in_range, Invalid};
 use crate::integrate::Stepper;
-use crate::model::{Inputs, ModelError};
+use crate::model::{Factor, Inputs, ModelError};
 use crate::sensors::{Channel, SensorSpec};
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
@@ -49,6 +64,11 @@ pub struct EkfSettings {
     pub voltage_model_std_v: f64,
     /// Model-error floor added to the surface-temperature sensor's noise, K.
     pub temperature_model_std_k: f64,
+    /// 1σ of each parameter's relative error (0: not carried), fraction.
+    pub parameter_std: ParameterStd,
+    /// Correct the carried R_in factor as a state (identify it) instead of only considering
+    /// its uncertainty (needs `parameter_std.r_in` > 0).
+    pub identify_r_in: bool,
 }
 
 impl Default for EkfSettings {
@@ -60,6 +80,8 @@ impl Default for EkfSettings {
             state_noise_per_sqrt_s: 1e-5,
             voltage_model_std_v: 1e-3,
             temperature_model_std_k: 0.05,
+            parameter_std: ParameterStd::default(),
+            identify_r_in: false,
         }
     }
 }
@@ -88,8 +110,87 @@ impl EkfSettings {
             0.0,
             50.0,
         )?;
+        for (f, v) in self.parameter_std.carried() {
+            chk(&format!("parameter_std.{}", factor_name(f)), v, 0.0, 2.0)?;
+        }
+        if self.identify_r_in && self.parameter_std.r_in <= 0.0 {
+            return Err(Invalid::new(
+                "ekf.identify_r_in",
+                "true with parameter_std.r_in = 0",
+                "parameter_std.r_in > 0 (the prior of the R_in it identifies)",
+            ));
+        }
         Ok(())
     }
+}
+
+/// 1σ of the relative error of each parameter the filter may carry (0: not carried).
+#[derive(Clone, Copy, Debug, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ParameterStd {
+    pub r_in: f64,
+    pub core_heat_capacity: f64,
+    pub surface_heat_capacity: f64,
+    pub solid_diffusivity: f64,
+    pub rate_constant: f64,
+    pub film_resistance: f64,
+}
+
+impl ParameterStd {
+    /// Every parameter with its σ (carried or not), in [`Factor::ALL`]'s order.
+    pub fn carried(&self) -> [(Factor, f64); 6] {
+        [
+            (Factor::RIn, self.r_in),
+            (Factor::CoreHeatCapacity, self.core_heat_capacity),
+            (Factor::SurfaceHeatCapacity, self.surface_heat_capacity),
+            (Factor::SolidDiffusivity, self.solid_diffusivity),
+            (Factor::RateConstant, self.rate_constant),
+            (Factor::FilmResistance, self.film_resistance),
+        ]
+    }
+
+    /// Only the thermal parameters (R_in, C_c, C_s) of these.
+    pub fn thermal(self) -> Self {
+        Self {
+            solid_diffusivity: 0.0,
+            rate_constant: 0.0,
+            film_resistance: 0.0,
+            ..self
+        }
+    }
+
+    /// The σ of a uniform spread of ± these half-widths (w/√3), for the parameters the
+    /// mismatch draws.
+    pub fn of_uniform(r: &crate::mismatch::MismatchRanges) -> Self {
+        let s = |w: f64| w / 3f64.sqrt();
+        Self {
+            r_in: s(r.r_in),
+            core_heat_capacity: s(r.core_heat_capacity),
+            surface_heat_capacity: s(r.surface_heat_capacity),
+            solid_diffusivity: s(r.solid_diffusivity),
+            rate_constant: s(r.rate_constant),
+            film_resistance: s(r.film_resistance),
+        }
+    }
+}
+
+fn factor_name(f: Factor) -> &'static str {
+    match f {
+        Factor::RIn => "r_in",
+        Factor::CoreHeatCapacity => "core_heat_capacity",
+        Factor::SurfaceHeatCapacity => "surface_heat_capacity",
+        Factor::SolidDiffusivity => "solid_diffusivity",
+        Factor::RateConstant => "rate_constant",
+        Factor::FilmResistance => "film_resistance",
+    }
+}
+
+/// A parameter the filter carries: which, its factor estimate, and whether it is corrected.
+#[derive(Clone, Copy, Debug)]
+struct Carried {
+    factor: Factor,
+    value: f64,
+    identified: bool,
 }
 
 /// The filter.
@@ -98,6 +199,9 @@ pub struct Ekf {
     settings: EkfSettings,
     stepper: Stepper,
     x: Vec<f64>,
+    /// The carried parameters: states n.. of the filter.
+    params: Vec<Carried>,
+    /// Covariance of [x, θ] ((n + m) square for m carried parameters).
     p: DMatrix<f64>,
     /// Measurement variances of U (V²) and T_s (K²).
     r: [f64; 2],
@@ -142,11 +246,33 @@ impl Ekf {
         d_t[model.core_index()] = 1.0;
         d_t[model.surface_index()] = 1.0;
         let scale = model.state_scale();
-        let mut p = d_soc.clone() * d_soc.transpose() * settings.initial_soc_std.powi(2)
+        let params: Vec<Carried> = settings
+            .parameter_std
+            .carried()
+            .into_iter()
+            .filter(|(_, s)| *s > 0.0)
+            .map(|(factor, _)| Carried {
+                factor,
+                value: 1.0,
+                identified: settings.identify_r_in && factor == Factor::RIn,
+            })
+            .collect();
+        let na = n + params.len();
+        let mut p = DMatrix::zeros(na, na);
+        let px = d_soc.clone() * d_soc.transpose() * settings.initial_soc_std.powi(2)
             + &d_t * d_t.transpose() * settings.initial_temperature_std_k.powi(2);
+        p.view_mut((0, 0), (n, n)).copy_from(&px);
         for i in 0..n {
             // an independent 0.1 % of each state's scale: room for the shape of the profiles
             p[(i, i)] += (1e-3 * scale[i]).powi(2);
+        }
+        let stds = settings.parameter_std.carried();
+        for (k, c) in params.iter().enumerate() {
+            let sd = stds
+                .iter()
+                .find(|(f, _)| *f == c.factor)
+                .map_or(0.0, |x| x.1);
+            p[(n + k, n + k)] = sd * sd;
         }
         // SOC is linear in x: its weights from one difference per negative-particle state
         let u0 = Inputs {
@@ -156,7 +282,7 @@ impl Ekf {
         };
         let soc_of = |x: &[f64]| model.outputs(x, &model.point(x, &u0)).soc;
         let s0 = soc_of(&x);
-        let mut soc_weights = DVector::zeros(n);
+        let mut soc_weights = DVector::zeros(na);
         let mut xp = x.clone();
         for i in model.layout().particles[0].clone() {
             let dx = 1e-3 * scale[i];
@@ -175,11 +301,12 @@ impl Ekf {
             settings,
             stepper,
             x,
+            params,
             p,
             r,
             soc_weights,
             scale,
-            tmp: DMatrix::zeros(n, n),
+            tmp: DMatrix::zeros(na, na),
             last_sample_s: None,
             estimate: None,
             corrections: 0,
@@ -191,20 +318,45 @@ impl Ekf {
         self.corrections
     }
 
-    /// x̂⁻ = h(x̂, u), P⁻ = F P Fᵀ + Q over `dt_s`.
+    /// Sets the model's carried parameters to their estimates.
+    fn apply_parameters(&mut self) {
+        for c in &self.params {
+            self.stepper.model.set_factor(c.factor, c.value);
+        }
+    }
+
+    /// x̂⁻ = h(x̂, u), P⁻ = F P Fᵀ + Q over `dt_s`, F with a column ∂h/∂θ_k per carried
+    /// parameter (a forward difference of one more map step each).
     fn predict(&mut self, u: &Inputs, dt_s: f64) -> Result<(), ModelError> {
         crate::integrate::check_inputs(&self.stepper.model, u)?;
         let n = self.x.len();
+        let na = self.p.nrows();
+        let x0 = self.x.clone();
+        self.apply_parameters();
         let j = self
             .stepper
             .map
             .step_with_jacobians(&self.stepper.model, &mut self.x, u, dt_s)?;
-        // F from its row-major form; Fᵀ is the same numbers read column-major
-        let f = DMatrix::from_row_slice(n, n, &j.dx_dx);
-        let ft = DMatrix::from_column_slice(n, n, &j.dx_dx);
+        // F from its row-major form (nalgebra stores column-major)
+        let mut f = DMatrix::identity(na, na);
+        f.view_mut((0, 0), (n, n))
+            .copy_from(&DMatrix::from_row_slice(n, n, &j.dx_dx));
+        for k in 0..self.params.len() {
+            let c = self.params[k];
+            let d = 1e-4 * c.value;
+            let mut xe = x0.clone();
+            self.stepper.model.set_factor(c.factor, c.value + d);
+            let r = self.stepper.map.step(&self.stepper.model, &mut xe, u, dt_s);
+            self.stepper.model.set_factor(c.factor, c.value);
+            r?;
+            for i in 0..n {
+                f[(i, n + k)] = (xe[i] - self.x[i]) / d;
+            }
+        }
         self.tmp.gemm(1.0, &f, &self.p, 0.0);
-        self.p.gemm(1.0, &self.tmp, &ft, 0.0);
-        let b = DVector::from_column_slice(&j.dx_du[0]);
+        self.p.gemm(1.0, &self.tmp, &f.transpose(), 0.0);
+        let mut b = DVector::zeros(na);
+        b.rows_mut(0, n).copy_from_slice(&j.dx_du[0]);
         self.p.ger(self.settings.current_std_a.powi(2), &b, &b, 1.0);
         let q = self.settings.state_noise_per_sqrt_s.powi(2) * dt_s;
         for (i, s) in self.scale.iter().enumerate() {
@@ -215,7 +367,7 @@ impl Ekf {
 
     /// P ← (P + Pᵀ)/2: round-off in F P Fᵀ and the correction leaves P slightly asymmetric.
     fn symmetrise(&mut self) {
-        let n = self.x.len();
+        let n = self.p.nrows();
         let p = self.p.as_mut_slice();
         for c in 0..n {
             for r in c + 1..n {
@@ -226,43 +378,93 @@ impl Ekf {
         }
     }
 
-    /// The correction with the voltage and surface-temperature readings of `m`.
+    /// The correction with the surface-temperature and then the voltage reading of `m`
+    /// (sequential scalar updates: the same as one joint update for independent sensor
+    /// errors, and each channel may keep out of states it cannot tell apart). The voltage
+    /// does not correct the temperatures: its temperature sensitivity (Arrhenius kinetics and
+    /// transport) is small beside that of the SOC and of the model's error, and with the
+    /// temperatures uncertain (considered thermal parameters) a SOC error's voltage residual
+    /// would be read as a core-temperature error (measured: a −10 % SOC start put the core
+    /// estimate 4 K low). The surface sensor corrects them.
     fn correct(&mut self, m: &Measurement, u: &Inputs) -> Result<(), ModelError> {
+        let model = &self.stepper.model;
+        let (ic, is) = (model.core_index(), model.surface_index());
+        let e_ts = self.padded(&{
+            let mut v = vec![0.0; self.x.len()];
+            v[is] = 1.0;
+            v
+        });
+        let ts = self.x[is];
+        // likewise the surface temperature corrects only the temperatures
+        let chemistry: Vec<usize> = (0..self.x.len()).filter(|&i| i != ic && i != is).collect();
+        self.scalar_update(&e_ts, m.surface_temperature_k - ts, self.r[1], &chemistry)?;
         let model = &self.stepper.model;
         let pt = model.point(&self.x, u);
         model.check(&pt)?;
         let y = model.outputs(&self.x, &pt);
         let g = model.output_gradients(&self.x, &pt);
-        let h_u = DVector::from_column_slice(&g.voltage);
-        let is = model.surface_index();
-        // P Hᵀ = [P h_U, P e_Ts]
-        let c1 = &self.p * &h_u;
-        let c2 = self.p.column(is).clone_owned();
-        let s11 = h_u.dot(&c1) + self.r[0];
-        let s12 = c1[is];
-        let s22 = self.p[(is, is)] + self.r[1];
-        let det = s11 * s22 - s12 * s12;
-        if !(det.is_finite() && det > 0.0) {
-            return Err(ModelError::Solver(format!(
-                "EKF innovation covariance is not positive definite (det {det:e})"
-            )));
-        }
-        // S⁻¹ = [s22 −s12; −s12 s11] / det
-        let (i11, i12, i22) = (s22 / det, -s12 / det, s11 / det);
-        let nu = [
-            m.voltage_v - y.voltage_v,
-            m.surface_temperature_k - y.surface_temperature_k,
-        ];
-        let k1 = &c1 * i11 + &c2 * i12;
-        let k2 = &c1 * i12 + &c2 * i22;
-        for (i, x) in self.x.iter_mut().enumerate() {
-            *x += k1[i] * nu[0] + k2[i] * nu[1];
-        }
-        // P −= K S Kᵀ = [c1 c2] S⁻¹ [c1 c2]ᵀ = k1 c1ᵀ + k2 c2ᵀ
-        self.p.ger(-1.0, &k1, &c1, 1.0);
-        self.p.ger(-1.0, &k2, &c2, 1.0);
+        let h_u = self.padded(&g.voltage);
+        self.scalar_update(&h_u, m.voltage_v - y.voltage_v, self.r[0], &[ic, is])?;
         self.stepper.model.clamp_state(&mut self.x);
         Ok(())
+    }
+
+    /// One scalar measurement (gradient `h`, innovation `nu`, variance `r`), its gain held at
+    /// zero on the states `frozen` and on the considered parameters:
+    /// x += k ν, P ← P − k cᵀ − c kᵀ + s k kᵀ (c = P h, s = hᵀ c + r; exact for any gain,
+    /// P − c cᵀ/s for the optimal one).
+    fn scalar_update(
+        &mut self,
+        h: &DVector<f64>,
+        nu: f64,
+        r: f64,
+        frozen: &[usize],
+    ) -> Result<(), ModelError> {
+        let c = &self.p * h;
+        let s = h.dot(&c) + r;
+        if !(s.is_finite() && s > 0.0) {
+            return Err(ModelError::Solver(format!(
+                "EKF innovation variance is not positive ({s:e})"
+            )));
+        }
+        let mut k = &c / s;
+        let n = self.x.len();
+        for &i in frozen {
+            k[i] = 0.0;
+        }
+        for (j, p) in self.params.iter().enumerate() {
+            if !p.identified {
+                // considered (Schmidt): never corrected
+                k[n + j] = 0.0;
+            }
+        }
+        for (i, x) in self.x.iter_mut().enumerate() {
+            *x += k[i] * nu;
+        }
+        for (j, p) in self.params.iter_mut().enumerate() {
+            // a factor outside [1/4, 4] is a diverging filter, not a cell
+            p.value = (p.value + k[n + j] * nu).clamp(0.25, 4.0);
+        }
+        self.p.ger(-1.0, &k, &c, 1.0);
+        self.p.ger(-1.0, &c, &k, 1.0);
+        self.p.ger(s, &k, &k, 1.0);
+        Ok(())
+    }
+
+    /// A gradient in x padded with zeros to the filter's dimension.
+    fn padded(&self, g: &[f64]) -> DVector<f64> {
+        let mut v = DVector::zeros(self.p.nrows());
+        v.rows_mut(0, g.len()).copy_from_slice(g);
+        v
+    }
+
+    /// The identified parameters' factors on the model's values.
+    pub fn identified(&self) -> Vec<(Factor, f64)> {
+        self.params
+            .iter()
+            .filter(|c| c.identified)
+            .map(|c| (c.factor, c.value))
+            .collect()
     }
 
     /// 1σ of the outputs at the current estimate (gᵀ P g for each).
@@ -272,7 +474,7 @@ impl Ekf {
         let g = model.output_gradients(&self.x, &pt);
         let (gs, _) = model.separator_potential_gradient(&self.x, &pt);
         let quad = |w: &DVector<f64>| w.dot(&(&self.p * w)).max(0.0).sqrt();
-        let v = |w: &[f64]| DVector::from_column_slice(w);
+        let v = |w: &[f64]| self.padded(w);
         let ic = model.core_index();
         OutputStd {
             voltage_v: quad(&v(&g.voltage)),
@@ -308,13 +510,16 @@ impl Estimator for Ekf {
         self.symmetrise();
         let outputs = self.stepper.checked_outputs(&self.x, &u)?;
         let std = self.output_std(&u);
+        let identified = self.identified();
         let e = self.estimate.get_or_insert_with(|| Estimate {
             time_s: m.time_s,
             x: Vec::new(),
             outputs,
             std,
             measurement: *m,
+            identified: Vec::new(),
         });
+        e.identified = identified;
         e.time_s = m.time_s;
         e.x.clone_from(&self.x);
         e.outputs = outputs;
@@ -323,6 +528,7 @@ impl Estimator for Ekf {
         Ok(e)
     }
 
+    /// The covariance of [x, θ] ((n + m) square with m carried parameters).
     fn covariance(&self) -> Option<&[f64]> {
         // symmetric: column-major storage is its row-major form
         Some(self.p.as_slice())

@@ -15,7 +15,7 @@
 pub mod ekf;
 pub mod open_loop;
 
-pub use ekf::{Ekf, EkfSettings};
+pub use ekf::{Ekf, EkfSettings, ParameterStd};
 pub use open_loop::OpenLoop;
 
 use crate::control::Action;
@@ -93,6 +93,9 @@ pub struct Estimate {
     pub std: OutputStd,
     /// The measurement this estimate used.
     pub measurement: Measurement,
+    /// Parameters the estimator identified, as factors on the model's values (a controller
+    /// predicting with the same model takes them over).
+    pub identified: Vec<(crate::model::Factor, f64)>,
 }
 
 impl Estimate {
@@ -121,6 +124,7 @@ impl Estimate {
                 ambient_k,
                 last_action,
             },
+            identified: Vec::new(),
         }
     }
 }

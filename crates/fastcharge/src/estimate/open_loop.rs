@@ -52,6 +52,7 @@ impl Estimator for OpenLoop {
             outputs,
             std: OutputStd::default(),
             measurement: *m,
+            identified: Vec::new(),
         });
         e.time_s = m.time_s;
         e.x.clone_from(&self.state.x);

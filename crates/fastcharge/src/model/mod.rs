@@ -219,6 +219,49 @@ pub struct Model {
     side: Option<side_reactions::SideDerived>,
     /// The SPMe's potential profile across the negative electrode.
     profile: side_reactions::Profile,
+    /// The values [`Factor`]s scale, as built.
+    nominal: Nominal,
+}
+
+/// A parameter an estimator may carry as a factor on the model's own value (the same
+/// parameters a [`crate::mismatch::Mismatch`] scales).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Factor {
+    /// Core-to-surface thermal resistance R_in.
+    RIn,
+    /// Core heat capacity C_c.
+    CoreHeatCapacity,
+    /// Surface heat capacity C_s.
+    SurfaceHeatCapacity,
+    /// Both electrodes' solid diffusivity D_s.
+    SolidDiffusivity,
+    /// Both electrodes' reaction rate constant k.
+    RateConstant,
+    /// Both electrodes' film resistance R_f.
+    FilmResistance,
+}
+
+impl Factor {
+    pub const ALL: [Factor; 6] = [
+        Factor::RIn,
+        Factor::CoreHeatCapacity,
+        Factor::SurfaceHeatCapacity,
+        Factor::SolidDiffusivity,
+        Factor::RateConstant,
+        Factor::FilmResistance,
+    ];
+}
+
+/// The model's own values of the [`Factor`] parameters.
+#[derive(Clone, Copy, Debug)]
+struct Nominal {
+    r_in: f64,
+    c_core: f64,
+    c_surface: f64,
+    ds_multiplier: [f64; 2],
+    k_multiplier: [f64; 2],
+    r_film: [f64; 2],
 }
 
 /// Intermediate quantities at one (x, u), shared by the right-hand side, the Jacobian and the
@@ -406,6 +449,20 @@ impl Model {
             &layout,
         );
         let profile = side_reactions::Profile::new(&electrolyte);
+        let nominal = Nominal {
+            r_in: d.r_in,
+            c_core: d.c_core,
+            c_surface: d.c_surface,
+            ds_multiplier: [
+                params.negative.diffusivity.multiplier,
+                params.positive.diffusivity.multiplier,
+            ],
+            k_multiplier: [
+                params.negative.rate_constant.multiplier,
+                params.positive.rate_constant.multiplier,
+            ],
+            r_film: d.r_film,
+        };
         Ok(Self {
             params,
             grid_spec,
@@ -417,7 +474,34 @@ impl Model {
             layout,
             side,
             profile,
+            nominal,
         })
+    }
+
+    /// Sets parameter `f` to `factor` × the model's own value (as built). An estimator that
+    /// carries the parameter as a state moves it; a controller predicting with the same model
+    /// takes the estimate over.
+    pub fn set_factor(&mut self, f: Factor, factor: f64) {
+        let n = self.nominal;
+        match f {
+            Factor::RIn => {
+                self.d.r_in = n.r_in * factor;
+                self.params.thermal.r_in_k_per_w = self.d.r_in;
+            }
+            Factor::CoreHeatCapacity => self.d.c_core = n.c_core * factor,
+            Factor::SurfaceHeatCapacity => self.d.c_surface = n.c_surface * factor,
+            Factor::SolidDiffusivity => {
+                self.params.negative.diffusivity.multiplier = n.ds_multiplier[0] * factor;
+                self.params.positive.diffusivity.multiplier = n.ds_multiplier[1] * factor;
+            }
+            Factor::RateConstant => {
+                self.params.negative.rate_constant.multiplier = n.k_multiplier[0] * factor;
+                self.params.positive.rate_constant.multiplier = n.k_multiplier[1] * factor;
+            }
+            Factor::FilmResistance => {
+                self.d.r_film = [n.r_film[0] * factor, n.r_film[1] * factor];
+            }
+        }
     }
 
     /// Number of states.
