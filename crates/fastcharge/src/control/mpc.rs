@@ -78,9 +78,11 @@ impl Default for MpcSettings {
             beta: 10.0,
             gamma: 1e-3,
             mode: MpcMode::Sqp,
-            // a real-time cap: 99 % of the steps converge in fewer (summary column
-            // `sqp_capped_steps` counts the others)
-            sqp_max_iterations: 12,
+            // a real-time cap (summary column `sqp_capped_steps` counts the steps that reach
+            // it): 4 iterations give the same charge times and limit extremes as 12 at 20, 0
+            // and 35 °C (560/527/841 s vs 561/527/841 s) with the slowest step 9.3/5.3/4.4 ms
+            // instead of 17/14/(64) ms (`examples/sqp_cap.rs`, one run at a time)
+            sqp_max_iterations: 4,
             sqp_tolerance: 1e-5,
             slack_linear_weight: 100.0,
             slack_quadratic_weight: 1e4,
