@@ -523,9 +523,8 @@ fn run_montecarlo(a: MontecarloArgs) -> Result<()> {
         }
         return montecarlo_cmd::merge(&a.merge, &params, &a.cell.cell, &a.out);
     }
-    let flag = |e: fastcharge::Invalid| anyhow!("--{}", e.to_string().replace('_', "-"));
     let shard = match &a.shard {
-        Some(s) => Shard::parse(s).map_err(flag)?,
+        Some(s) => Shard::parse(s).map_err(montecarlo_flag)?,
         None => Shard::ALL,
     };
     let mut spec = MonteCarloSpec::issue10();
@@ -541,7 +540,8 @@ fn run_montecarlo(a: MontecarloArgs) -> Result<()> {
     spec.soc_start = a.soc_start;
     spec.soc_target = a.soc_target;
     if !a.mismatch.trim().is_empty() {
-        spec.mismatch = fastcharge::mismatch::MismatchRanges::parse(&a.mismatch).map_err(flag)?;
+        spec.mismatch =
+            fastcharge::mismatch::MismatchRanges::parse(&a.mismatch).map_err(montecarlo_flag)?;
     }
     let ch = |sigma: f64, bias: f64| fastcharge::sensors::Channel {
         sigma,
@@ -571,21 +571,37 @@ fn run_montecarlo(a: MontecarloArgs) -> Result<()> {
     spec.plant_grid = parse_grid(&a.cell.grid)?;
     spec.model_grid = parse_grid(&a.model_grid)
         .map_err(|e| anyhow!("{}", e.to_string().replace("--grid", "--model-grid")))?;
-    // a sensor channel's name is the flag's
-    spec.validate().map_err(|e| {
-        let t = e.to_string();
-        let t = t
-            .replace("sensors.voltage.sigma", "sigma-voltage-v")
-            .replace("sensors.surface_temperature.sigma", "sigma-temperature-k")
-            .replace("sensors.current.sigma", "sigma-current-a")
-            .replace("sensors.current.bias", "current-offset-a")
-            .replace("sensors.sample_period_s", "sample-period-s")
-            .replace("mpc.backoff.sigmas", "backoff-sigmas")
-            .replace("mpc.backoff.", "")
-            .replace('_', "-");
-        anyhow!("--{t}")
-    })?;
+    spec.validate().map_err(montecarlo_flag)?;
     montecarlo_cmd::run(&spec, shard, &params, &a.cell.cell, &a.out, a.jobs)
+}
+
+/// A Monte Carlo setting's refusal under the flag that sets it (the value and what is allowed
+/// unchanged): `sensors.voltage.sigma` → `--sigma-voltage-v`, `mismatch.r_in` →
+/// `--mismatch (r_in)`, `model_grid.*` → `--model-grid (…)`, others by name.
+fn montecarlo_flag(e: fastcharge::Invalid) -> anyhow::Error {
+    let f = e.field.as_str();
+    let named = [
+        ("sensors.voltage.sigma", "sigma-voltage-v"),
+        ("sensors.surface_temperature.sigma", "sigma-temperature-k"),
+        ("sensors.current.sigma", "sigma-current-a"),
+        ("sensors.current.bias", "current-offset-a"),
+        ("sensors.sample_period_s", "sample-period-s"),
+        ("mpc.backoff.sigmas", "backoff-sigmas"),
+    ];
+    let flag = if let Some((_, n)) = named.iter().find(|(k, _)| *k == f) {
+        n.to_string()
+    } else if let Some(rest) = f.strip_prefix("mpc.backoff.") {
+        rest.replace('_', "-")
+    } else if let Some(rest) = f.strip_prefix("mismatch.") {
+        format!("mismatch ({rest})")
+    } else if let Some(rest) = f.strip_prefix("model_grid.") {
+        format!("model-grid ({rest})")
+    } else if let Some(rest) = f.strip_prefix("plant_grid.") {
+        format!("grid ({rest})")
+    } else {
+        f.replace('_', "-")
+    };
+    anyhow!("--{flag}: value {} (allowed: {})", e.value, e.allowed)
 }
 
 fn export_cell(name: &str, out: &Path) -> Result<()> {

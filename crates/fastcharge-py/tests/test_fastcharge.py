@@ -338,7 +338,7 @@ def test_columns_are_the_one_table():
         assert len(getattr(r, c)) == len(r)
     y = fastcharge.Cell().step(2.0)
     groups = {c[0]: c[3] for c in fastcharge._core.COLUMNS}
-    assert set(y) == {n for n, g in groups.items() if g != "controller"}
+    assert set(y) == {n for n, g in groups.items() if g not in ("controller", "estimator")}
     m = fastcharge.charge("mpc", soc_target=0.15)
     for k in ("softened_steps", "fallback_steps", "unchecked_warm_start_steps"):
         assert m.summary[k] >= 0
@@ -508,6 +508,12 @@ def test_sweep_settings_are_named():
         fastcharge.montecarlo_spec(bogus=1)
     with pytest.raises(ValueError, match="sensors.noise"):
         fastcharge.montecarlo_spec(sensors={"noise": 1})
+    # nested overrides keep their siblings; a mismatch override moves the EKF's considered σ
+    s = fastcharge.montecarlo_spec(sensors={"current": {"sigma": 0.03}}, mismatch={"r_in": 0.1})
+    assert s["sensors"]["current"]["bias"] == 0.02 and s["sensors"]["current"]["sigma"] == 0.03
+    assert abs(s["ekf"]["parameter_std"]["r_in"] - 0.1 / 3**0.5) < 1e-12
+    with pytest.raises(ValueError, match="samples"):
+        fastcharge.sweep(fastcharge.montecarlo_spec(samples=0), engine="ray")
     with pytest.raises(ValueError, match="samples"):
         fastcharge.sweep(fastcharge.montecarlo_spec(samples=0))
     with pytest.raises(ValueError, match="engine"):

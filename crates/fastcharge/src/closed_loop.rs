@@ -211,14 +211,24 @@ pub fn run_with(
         let t0 = Instant::now();
         let e = match estimator.update(&m) {
             Ok(e) => e,
-            Err(err) => match end_or_error(err, !records.is_empty())? {
-                EndReason::ModelEvent { message } => {
-                    break EndReason::ModelEvent {
-                        message: format!("estimator {}: {message}", estimator.name()),
-                    }
+            Err(err) => {
+                let end = end_or_error(err, !records.is_empty())?;
+                // the plant's last interval is recorded (its extremes count) with the last
+                // estimate the estimator gave
+                if let Some(prev) = records.last().map(|r| r.estimate) {
+                    records.push(Record {
+                        controller_ms: ctl_ms,
+                        estimate: prev,
+                        ..Record::at(t, last.current_a, last.r_out_k_per_w, y)
+                    });
                 }
-                end => break end,
-            },
+                break match end {
+                    EndReason::ModelEvent { message } => EndReason::ModelEvent {
+                        message: format!("estimator {}: {message}", estimator.name()),
+                    },
+                    end => end,
+                };
+            }
         };
         let est_ms = t0.elapsed().as_secs_f64() * 1e3;
         let rec = Record {

@@ -156,12 +156,15 @@ impl MismatchRanges {
         ]
     }
 
-    /// Half-widths in [0, 0.9] (a multiplier stays > 0), the shift's within [0, 0.2] V.
+    /// Half-widths in [0, 0.9] (a multiplier stays > 0; capacity [0, 0.5]), the shift's within
+    /// [0, 0.2] V. Errors name `mismatch.<field>` (the spec's key and the CLI flag).
     pub fn validate(&self) -> Result<(), Invalid> {
         for (name, w) in self.widths() {
-            in_range(&format!("mismatch_ranges.{name}"), w, 0.0, 0.9)?;
+            // capacity: the model's capacity check refuses a cell below half its capacity
+            let max = if name == "capacity" { 0.5 } else { 0.9 };
+            in_range(&format!("mismatch.{name}"), w, 0.0, max)?;
         }
-        in_range("mismatch_ranges.ocv_shift_v", self.ocv_shift_v, 0.0, 0.2)?;
+        in_range("mismatch.ocv_shift_v", self.ocv_shift_v, 0.0, 0.2)?;
         Ok(())
     }
 
@@ -282,13 +285,13 @@ mod tests {
         }
         .validate()
         .unwrap_err();
-        assert_eq!(e.field, "mismatch_ranges.r_in");
+        assert_eq!(e.field, "mismatch.r_in");
         assert!(e.to_string().contains("value"), "{e}");
         let r = MismatchRanges::parse("r_in=0.1, ocv_shift_v=0.005").unwrap();
         assert_eq!((r.r_in, r.ocv_shift_v, r.capacity), (0.1, 0.005, 0.03));
         assert_eq!(MismatchRanges::parse("none").unwrap(), MismatchRanges::ZERO);
         for (bad, field) in [
-            ("r_in=-1", "mismatch_ranges.r_in"),
+            ("r_in=-1", "mismatch.r_in"),
             ("rin=0.1", "mismatch"),
             ("capacity=x", "mismatch.capacity"),
         ] {

@@ -202,15 +202,50 @@ impl MonteCarloSpec {
             amb.end() - 273.15,
         )?;
         in_range("soc_start", self.soc_start, 0.0, 1.0)?;
+        if !(self.soc_target > self.soc_start) {
+            return Err(Invalid::number(
+                "soc_target",
+                self.soc_target,
+                format!(
+                    "above soc_start = {} (a charge), up to 1",
+                    num(self.soc_start)
+                ),
+            ));
+        }
         in_range("soc_target", self.soc_target, self.soc_start, 1.0)?;
+        for (name, g) in [
+            ("plant_grid", &self.plant_grid),
+            ("model_grid", &self.model_grid),
+        ] {
+            g.validate().map_err(|e| Invalid {
+                field: format!("{name}.{}", e.field.trim_start_matches("grid.")),
+                ..e
+            })?;
+        }
+        let j = &self.judge;
+        in_range(
+            "judge.min_anode_potential_v",
+            j.min_anode_potential_v,
+            -0.5,
+            0.5,
+        )?;
+        in_range("judge.max_voltage_v", j.max_voltage_v, 2.0, 5.0)?;
+        in_range(
+            "judge.max_core_temperature_k",
+            j.max_core_temperature_k,
+            250.0,
+            400.0,
+        )?;
         self.sensors.validate()?;
         self.mismatch.validate()?;
         in_range("initial_soc_error", self.initial_soc_error, 0.0, 0.5)?;
+        // the estimator's start stays in the model's temperature range
+        let t0 = self.ambient_c + 273.15;
         in_range(
             "initial_temperature_error_k",
             self.initial_temperature_error_k,
             0.0,
-            20.0,
+            (t0 - amb.start()).min(amb.end() - t0).clamp(0.0, 20.0),
         )?;
         Ok(())
     }
@@ -346,7 +381,7 @@ impl SampleResult {
         }
     }
 
-    /// The judged limits this sample broke: `φ⁻`, `U`, `T_c` (empty when none or failed).
+    /// The judged limits this sample broke: `phi`, `U`, `T_c` (empty when none or failed).
     pub fn limits_broken(&self, j: &Judge) -> Vec<&'static str> {
         let mut v = vec![];
         if !self.failure.is_empty() {
@@ -487,6 +522,7 @@ pub struct CandidateSummary {
     pub anode_potential_violations: usize,
     pub voltage_violations: usize,
     pub core_temperature_violations: usize,
+    /// Over the charges that reached their target.
     pub charge_time_mean_s: f64,
     pub charge_time_std_s: f64,
     /// Mean charge time over the nominal MPC's.
@@ -572,12 +608,19 @@ pub fn summarise(
                 .reduce(|a, b| if max { a.max(b) } else { a.min(b) })
                 .unwrap_or(0.0)
         };
-        let t_mean = mean(|r| r.charge_time_s);
-        let t_var = if ok.len() > 1 {
-            ok.iter()
-                .map(|r| (r.charge_time_s - t_mean).powi(2))
-                .sum::<f64>()
-                / (ok.len() - 1) as f64
+        // charge times of the charges that reached their target (a stalled one has none)
+        let times: Vec<f64> = ok
+            .iter()
+            .filter(|r| r.end == "soc_target")
+            .map(|r| r.charge_time_s)
+            .collect();
+        let t_mean = if times.is_empty() {
+            0.0
+        } else {
+            times.iter().sum::<f64>() / times.len() as f64
+        };
+        let t_var = if times.len() > 1 {
+            times.iter().map(|t| (t - t_mean).powi(2)).sum::<f64>() / (times.len() - 1) as f64
         } else {
             0.0
         };
@@ -723,13 +766,14 @@ pub fn parse_samples_csv(text: &str, origin: &str) -> Result<Vec<SampleResult>, 
         let rec =
             rec.map_err(|e| Invalid::new(format!("{origin}:{line}"), e.to_string(), "CSV"))?;
         let f = |c: usize| -> Result<f64, Invalid> {
-            rec[c].parse::<f64>().map_err(|_| {
-                Invalid::new(
+            match rec[c].parse::<f64>() {
+                Ok(v) if v.is_finite() => Ok(v),
+                _ => Err(Invalid::new(
                     format!("{origin}:{line} {}", SAMPLE_COLUMNS[c]),
                     format!("{:?}", &rec[c]),
-                    "a number",
-                )
-            })
+                    "a finite number",
+                )),
+            }
         };
         let int = |c: usize| -> Result<u64, Invalid> {
             rec[c].parse::<u64>().map_err(|_| {
@@ -782,6 +826,16 @@ pub fn parse_samples_csv(text: &str, origin: &str) -> Result<Vec<SampleResult>, 
 
 /// Checks that merged rows cover samples 0..n once per candidate (no shard missing or twice).
 pub fn check_coverage(spec: &MonteCarloSpec, rows: &[SampleResult]) -> Result<(), Invalid> {
+    if let Some(r) = rows
+        .iter()
+        .find(|r| !spec.candidates.contains(&r.candidate))
+    {
+        return Err(Invalid::new(
+            "samples",
+            format!("candidate {:?} (sample {})", r.candidate, r.draw.index),
+            format!("the sweep's candidates {}", spec.candidates.join(", ")),
+        ));
+    }
     for label in &spec.candidates {
         let mut seen = vec![false; spec.samples];
         for r in rows.iter().filter(|r| &r.candidate == label) {

@@ -3,8 +3,9 @@
 //! reproducible. A controller that sees the cell only through these (and an estimator) is
 //! issue 10's closed loop; this module is its first piece.
 //!
-//! Each channel reads `quantise(true + bias + N(0, σ²))`, held between samples (a sample
-//! every `sample_period_s`, zero-order hold). A current-sensor offset integrates into the
+//! Each channel reads `quantise(true + bias + N(0, σ²))`; voltage and surface temperature are
+//! sampled every `sample_period_s` and held in between (zero-order hold), current and ambient
+//! are read at every call. A current-sensor offset integrates into the
 //! SOC error of coulomb counting (test `current_offset_integrates_into_soc_error`).
 
 use crate::error::{in_range, Invalid};
@@ -73,7 +74,8 @@ pub struct SensorSpec {
     /// Ambient (coolant) temperature, K.
     #[serde(default)]
     pub ambient: Channel,
-    /// Time between samples, s (readings are held in between).
+    /// Time between samples of voltage and surface temperature, s (held in between; current
+    /// and ambient are read at every control interval).
     pub sample_period_s: f64,
     /// Seed of the noise: the same seed gives the same readings.
     #[serde(default)]
@@ -149,15 +151,23 @@ impl Sensors {
         &self.spec
     }
 
-    /// The reading at `time_s` of a cell with outputs `y` under inputs `u`: a new sample when
-    /// a sample period has passed since the held one (or none is held), else the held one.
+    /// The reading at `time_s` of a cell with outputs `y` under inputs `u`: a new sample of
+    /// voltage and surface temperature when a sample period has passed since the held one (or
+    /// none is held), else the held ones; current and ambient are read at every call.
     pub fn read(&mut self, time_s: f64, y: &Outputs, u: &Inputs) -> Reading {
+        let s = self.spec;
         if let Some(h) = self.held {
-            if time_s < h.sampled_at_s + self.spec.sample_period_s - 1e-9 {
-                return h;
+            if time_s < h.sampled_at_s + s.sample_period_s - 1e-9 {
+                // the slow channels hold; the current and the ambient are read every call
+                // (a BMS samples its shunt far faster than its voltage and thermistor loops)
+                let (n, rng) = (&self.noise, &mut self.rng);
+                return Reading {
+                    current_a: s.current.read(u.current_a, n, rng),
+                    ambient_k: s.ambient.read(u.ambient_k, n, rng),
+                    ..h
+                };
             }
         }
-        let s = self.spec;
         let (n, rng) = (&self.noise, &mut self.rng);
         let r = Reading {
             sampled_at_s: time_s,
@@ -260,6 +270,13 @@ mod tests {
         assert!((r0.voltage_v - 3.90).abs() < 1e-12);
         yy.voltage_v = 3.95;
         assert_eq!(s.read(4.0, &yy, &U), r0, "held until the next sample");
+        // the current is read every call
+        let u2 = Inputs {
+            current_a: 7.0,
+            ..U
+        };
+        assert_eq!(s.read(4.5, &yy, &u2).current_a, 7.0);
+        assert_eq!(s.read(4.5, &yy, &u2).voltage_v, r0.voltage_v);
         let r5 = s.read(5.0, &yy, &U);
         assert!((r5.voltage_v - 3.95).abs() < 1e-12 && r5.sampled_at_s == 5.0);
     }

@@ -46,6 +46,17 @@ fn shards_merge_into_the_same_summary_bit_for_bit() {
     // the numbers survive the CSV exactly (the wall times too)
     let back = parse_samples_csv(&samples_csv(&spec, &all), "all").unwrap();
     assert_eq!(back, all);
+    // a non-finite number or a stranger's candidate in a shard file is refused by name
+    let text = samples_csv(&spec, &all[..1]);
+    let field = format!(",soc_target,{},", all[0].charge_time_s);
+    assert!(text.contains(&field));
+    let bad = text.replace(&field, ",soc_target,NaN,");
+    let e = parse_samples_csv(&bad, "bad.csv").unwrap_err();
+    assert!(e.to_string().contains("charge_time_s"), "{e}");
+    let mut stranger = all[0].clone();
+    stranger.candidate = "mpc+ekf".into();
+    let e = fastcharge::montecarlo::check_coverage(&spec, &[stranger]).unwrap_err();
+    assert!(e.to_string().contains("mpc+ekf"), "{e}");
     // a missing shard is named
     let part: Vec<_> = merged.into_iter().filter(|r| r.draw.index != 2).collect();
     let e = fastcharge::montecarlo::check_coverage(&spec, &part).unwrap_err();
@@ -124,7 +135,22 @@ fn bad_montecarlo_settings_are_named() {
             "controller",
         ),
         (Box::new(|s| s.candidates.clear()), "controller"),
-        (Box::new(|s| s.mismatch.r_in = -0.2), "mismatch_ranges.r_in"),
+        (Box::new(|s| s.mismatch.r_in = -0.2), "mismatch.r_in"),
+        (Box::new(|s| s.mismatch.capacity = 0.8), "mismatch.capacity"),
+        (Box::new(|s| s.soc_target = s.soc_start), "soc_target"),
+        (
+            // at the top of the ambient range, a 3 K hotter guess is outside the model's
+            Box::new(|s| s.ambient_c = 149.0),
+            "initial_temperature_error_k",
+        ),
+        (
+            Box::new(|s| s.judge.max_voltage_v = f64::NAN),
+            "judge.max_voltage_v",
+        ),
+        (
+            Box::new(|s| s.model_grid.radial_intervals = 0),
+            "model_grid.radial_intervals",
+        ),
         (
             Box::new(|s| s.sensors.voltage.sigma = -1.0),
             "sensors.voltage.sigma",

@@ -291,10 +291,24 @@ def from_pybamm(parameter_values) -> Parameters:
     return Parameters.from_pybamm_json_str(json.dumps(export))
 
 
+def _merge(base: Dict[str, Any], over: Dict[str, Any], path: str) -> Dict[str, Any]:
+    out = dict(base)
+    for k, v in over.items():
+        if k not in base:
+            raise ValueError(f"{path}{k}: not a setting (allowed: {', '.join(sorted(base))})")
+        if isinstance(base[k], dict) and isinstance(v, dict):
+            out[k] = _merge(base[k], v, f"{path}{k}.")
+        else:
+            out[k] = v
+    return out
+
+
 def montecarlo_spec(**overrides: Any) -> Dict[str, Any]:
     """Issue 10's Monte Carlo sweep as a dict (the JSON of the Rust ``MonteCarloSpec``) with
-    ``overrides`` applied: top-level fields replaced, nested ones (``sensors``, ``mismatch``,
-    ``backoff``, ``ekf``, ``judge``, grids) merged one level deep. Unknown names are refused.
+    ``overrides`` merged in at any depth (``sensors={"current": {"sigma": 0.02}}`` keeps the
+    current offset). Unknown names are refused. As on the command line, the EKF considers the
+    thermal parameters' spread of ``mismatch`` (σ = half-width/√3) unless
+    ``ekf={"parameter_std": ...}`` is given.
 
     Fields: ``candidates`` (``"mpc+ekf"``, ``"mpc+open-loop"``, ``"pid+ekf"``,
     ``"pid+open-loop"``), ``samples``, ``seed``, ``ambient_c``, ``soc_start``, ``soc_target``,
@@ -303,17 +317,12 @@ def montecarlo_spec(**overrides: Any) -> Dict[str, Any]:
     ``plant_grid``, ``model_grid``, ``backoff``, ``ekf``, ``judge``."""
     import json
 
-    spec = json.loads(_montecarlo_default_spec())
-    for k, v in overrides.items():
-        if k not in spec:
-            raise ValueError(f"{k}: not a Monte Carlo setting (allowed: {', '.join(sorted(spec))})")
-        if isinstance(spec[k], dict) and isinstance(v, dict):
-            for kk in v:
-                if kk not in spec[k]:
-                    raise ValueError(f"{k}.{kk}: not a setting (allowed: {', '.join(sorted(spec[k]))})")
-            spec[k] = {**spec[k], **v}
-        else:
-            spec[k] = v
+    spec = _merge(json.loads(_montecarlo_default_spec()), overrides, "")
+    if "mismatch" in overrides and "parameter_std" not in overrides.get("ekf", {}):
+        w = spec["mismatch"]
+        std = spec["ekf"]["parameter_std"]
+        for k in ("r_in", "core_heat_capacity", "surface_heat_capacity"):
+            std[k] = w[k] / 3.0**0.5
     return spec
 
 
@@ -377,6 +386,7 @@ def sweep(
     elif overrides:
         raise ValueError("give either spec or overrides, not both")
     text = json.dumps(spec)
+    _montecarlo_run(text, [], parameters)  # checks the spec (naming the field) before any work
     n = int(spec["samples"])
     if engine == "local":
         parts = [_montecarlo_run(text, list(range(n)), parameters)]

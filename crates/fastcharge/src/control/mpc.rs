@@ -32,7 +32,7 @@ use crate::integrate::Stepper;
 use crate::model::{Inputs, ModelError, Outputs};
 use serde::{Deserialize, Serialize};
 
-/// Full SQP to tolerance, or one QP per control step.
+/// SQP to its tolerance (or its iteration cap), or one QP per control step.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum MpcMode {
@@ -265,6 +265,8 @@ pub struct Mpc {
     pub warm_start: bool,
     /// The constraint table of the current step.
     table: Vec<Constraint>,
+    /// Measured minus estimated voltage at the last fresh sample, V.
+    bias_v: f64,
 }
 
 impl Mpc {
@@ -284,6 +286,7 @@ impl Mpc {
             last_iterations: 0,
             warm_start: true,
             table: Vec::new(),
+            bias_v: 0.0,
         })
     }
 
@@ -669,11 +672,13 @@ impl Controller for Mpc {
             m.last_action.r_out_k_per_w / rmax,
         );
         // offset-free voltage: the measured minus the estimated voltage shifts the prediction
-        let bias = if self.settings.voltage_bias_correction {
-            m.voltage_v - e.outputs.voltage_v
-        } else {
-            0.0
-        };
+        // (updated on a fresh voltage sample; a held one is compared with an older state)
+        if !self.settings.voltage_bias_correction {
+            self.bias_v = 0.0;
+        } else if m.sampled_at_s >= m.time_s - 1e-9 {
+            self.bias_v = m.voltage_v - e.outputs.voltage_v;
+        }
+        let bias = self.bias_v;
         self.table = self.constraint_table(e, bias);
         match self.optimise(prev, m.ambient_k) {
             Ok(info) => {

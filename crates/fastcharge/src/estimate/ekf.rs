@@ -15,8 +15,9 @@
 //!   s = hᵀ P⁻ h + r,   k = P⁻ h / s,   x̂ = x̂⁻ + k (y_m − g(x̂⁻)),
 //!   P = P⁻ − k cᵀ − c kᵀ + s k kᵀ   (c = P⁻ h; = P⁻ − c cᵀ/s for the optimal k),
 //!
-//! one scalar channel after the other (T_s, then U re-linearised at the corrected state: a
-//! joint update for independent sensor errors), h = e_Ts and ∂U/∂x from the model's exact
+//! one scalar channel after the other (T_s, then U re-linearised at the corrected state; with
+//! independent sensor errors and no frozen rows this is the joint update), h = e_Ts and ∂U/∂x
+//! from the model's exact
 //! output gradients, r from the sensors' datasheet (σ² plus the quantisation's q²/12) plus a
 //! model-error floor. The voltage's gain on the two temperatures is held at zero (see
 //! [`Ekf::correct`]); the covariance update above stays exact for that gain. The corrected
@@ -341,6 +342,13 @@ impl Ekf {
         let mut f = DMatrix::identity(na, na);
         f.view_mut((0, 0), (n, n))
             .copy_from(&DMatrix::from_row_slice(n, n, &j.dx_dx));
+        // the differences' baseline from the same solver path as the perturbed steps
+        let mut base = x0.clone();
+        if !self.params.is_empty() {
+            self.stepper
+                .map
+                .step(&self.stepper.model, &mut base, u, dt_s)?;
+        }
         for k in 0..self.params.len() {
             let c = self.params[k];
             let d = 1e-4 * c.value;
@@ -350,7 +358,7 @@ impl Ekf {
             self.stepper.model.set_factor(c.factor, c.value);
             r?;
             for i in 0..n {
-                f[(i, n + k)] = (xe[i] - self.x[i]) / d;
+                f[(i, n + k)] = (xe[i] - base[i]) / d;
             }
         }
         self.tmp.gemm(1.0, &f, &self.p, 0.0);
@@ -379,9 +387,9 @@ impl Ekf {
     }
 
     /// The correction with the surface-temperature and then the voltage reading of `m`
-    /// (sequential scalar updates: the same as one joint update for independent sensor
-    /// errors, and each channel may keep out of states it cannot tell apart). The voltage
-    /// does not correct the temperatures: its temperature sensitivity (Arrhenius kinetics and
+    /// (sequential scalar updates: each channel may keep out of states it cannot tell apart;
+    /// without that they would equal one joint update). The voltage does not correct the
+    /// temperatures or the thermal parameters: its temperature sensitivity (Arrhenius kinetics and
     /// transport) is small beside that of the SOC and of the model's error, and with the
     /// temperatures uncertain (considered thermal parameters) a SOC error's voltage residual
     /// would be read as a core-temperature error (measured: a −10 % SOC start put the core
@@ -404,7 +412,20 @@ impl Ekf {
         let y = model.outputs(&self.x, &pt);
         let g = model.output_gradients(&self.x, &pt);
         let h_u = self.padded(&g.voltage);
-        self.scalar_update(&h_u, m.voltage_v - y.voltage_v, self.r[0], &[ic, is])?;
+        // nor the thermal parameters (an identified R_in would take a SOC residual in)
+        let n = self.x.len();
+        let mut frozen = vec![ic, is];
+        frozen.extend(
+            (0..self.params.len())
+                .filter(|&k| {
+                    matches!(
+                        self.params[k].factor,
+                        Factor::RIn | Factor::CoreHeatCapacity | Factor::SurfaceHeatCapacity
+                    )
+                })
+                .map(|k| n + k),
+        );
+        self.scalar_update(&h_u, m.voltage_v - y.voltage_v, self.r[0], &frozen)?;
         self.stepper.model.clamp_state(&mut self.x);
         Ok(())
     }

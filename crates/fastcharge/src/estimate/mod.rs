@@ -31,7 +31,7 @@ use serde::{Deserialize, Serialize};
 pub struct Measurement {
     /// Time of this measurement, s.
     pub time_s: f64,
-    /// Time of the sample the readings come from, s (≤ `time_s`: a held sample is older).
+    /// Time of the voltage and surface-temperature sample, s (≤ `time_s`: a held one is older).
     pub sampled_at_s: f64,
     /// Terminal voltage, V.
     pub voltage_v: f64,
@@ -135,7 +135,8 @@ pub trait Estimator: Send {
     /// Brings the estimate to `m.time_s` (prediction over the interval since the last call
     /// under the measured inputs) and corrects it with `m` where it corrects.
     fn update(&mut self, m: &Measurement) -> Result<&Estimate, ModelError>;
-    /// State covariance, row-major n × n, where the estimator has one.
+    /// Covariance, row-major, where the estimator has one: (n + m) square for its n states
+    /// and m carried parameters.
     fn covariance(&self) -> Option<&[f64]> {
         None
     }

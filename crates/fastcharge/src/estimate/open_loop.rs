@@ -1,8 +1,9 @@
 //! The open-loop estimator: the paper's virtual sensor (§II-C). A second instance of the model,
 //! integrated with the plant's own adaptive integrator under the measured current and the
 //! commanded R_out, never corrected. Given the plant's state, ideal sensors and no mismatch it
-//! reproduces the plant exactly (the paper's assumption, and today's results unchanged); with a
-//! current offset or a wrong model it drifts, which is what the EKF is for.
+//! reproduces the plant exactly (the paper's assumption; the paper study's summary came out the
+//! same in every number as with the TR-BDF2 predictor it replaced); with a current offset or a
+//! wrong model it drifts, which is what the EKF is for.
 
 use super::{Estimate, Estimator, Measurement, OutputStd};
 use crate::integrate::{CellState, Stepper};
