@@ -81,17 +81,10 @@ fn bench(c: &mut Criterion) {
 /// and the open-loop virtual sensor.
 fn estimators(c: &mut Criterion) {
     use fastcharge::estimate::{Ekf, EkfSettings, Estimator, InitialGuess, Measurement, OpenLoop};
-    use fastcharge::sensors::{Channel, SensorSpec, Sensors};
+    use fastcharge::sensors::{SensorSpec, Sensors};
     let sensors = SensorSpec {
-        voltage: Channel::noisy(2e-3),
-        surface_temperature: Channel::noisy(0.2),
-        current: Channel {
-            sigma: 0.01,
-            bias: 0.02,
-            quantum: 0.0,
-        },
         seed: 3,
-        ..SensorSpec::default()
+        ..SensorSpec::noisy_bms()
     };
     for (name, grid) in [
         ("converged", GridSpec::converged()),

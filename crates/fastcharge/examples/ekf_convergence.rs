@@ -7,7 +7,7 @@ use fastcharge::closed_loop::{run_with, Bms, ClosedLoopSpec, Environment};
 use fastcharge::control::cccv::Cccv;
 use fastcharge::control::Action;
 use fastcharge::estimate::{Ekf, EkfSettings, InitialGuess};
-use fastcharge::sensors::{Channel, SensorSpec, Sensors};
+use fastcharge::sensors::{SensorSpec, Sensors};
 use fastcharge::{CellParameters, GridSpec, Model, Stepper, ThermalMode};
 
 fn main() {
@@ -17,15 +17,8 @@ fn main() {
         .unwrap_or(GridSpec::converged());
     let amb = 293.15;
     let sensors = SensorSpec {
-        voltage: Channel::noisy(2e-3),
-        surface_temperature: Channel::noisy(0.2),
-        current: Channel {
-            sigma: 0.01,
-            bias: 0.02,
-            quantum: 0.0,
-        },
         seed: 7,
-        ..SensorSpec::default()
+        ..SensorSpec::noisy_bms()
     };
     for (soc, guess_soc, dt_k) in [(0.1, 0.2, 3.0), (0.3, 0.2, -3.0), (0.2, 0.1, 3.0)] {
         let model = Model::new(CellParameters::vtc5a(), grid, ThermalMode::TwoNode).unwrap();

@@ -20,7 +20,7 @@ use crate::estimate::{build, EkfSettings, EstimatorSpec, InitialGuess, Parameter
 use crate::mismatch::{Mismatch, MismatchRanges};
 use crate::paper::{controller, ControllerSpec};
 use crate::run::{EndReason, SimulationResult, StepTimes};
-use crate::sensors::{Channel, SensorSpec, Sensors};
+use crate::sensors::{SensorSpec, Sensors};
 use crate::{CellParameters, GridSpec, Model, Stepper, ThermalMode};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -143,16 +143,7 @@ impl MonteCarloSpec {
             ambient_c: 20.0,
             soc_start: 0.1,
             soc_target: 0.8,
-            sensors: SensorSpec {
-                voltage: Channel::noisy(2e-3),
-                surface_temperature: Channel::noisy(0.2),
-                current: Channel {
-                    sigma: 0.01,
-                    bias: 0.02,
-                    quantum: 0.0,
-                },
-                ..SensorSpec::default()
-            },
+            sensors: SensorSpec::noisy_bms(),
             mismatch,
             initial_soc_error: 0.10,
             initial_temperature_error_k: 3.0,
@@ -338,17 +329,7 @@ impl SampleResult {
 
     fn of(draw: Draw, candidate: &str, r: &SimulationResult) -> Self {
         let s = r.summary();
-        let mut err = [0.0f64; 3];
-        for rec in r.records.iter().filter(|r| r.time_s >= ESTIMATION_SETTLE_S) {
-            let e = [
-                rec.estimate.soc - rec.outputs.soc,
-                rec.estimate.anode_potential_v - rec.outputs.anode_potential_v,
-                rec.estimate.core_temperature_k - rec.outputs.core_temperature_k,
-            ];
-            for k in 0..3 {
-                err[k] = err[k].max(e[k].abs());
-            }
-        }
+        let err = r.worst_estimation_errors(ESTIMATION_SETTLE_S);
         let times = |f: fn(&crate::run::Record) -> f64| {
             let v: Vec<f64> = r.records.iter().skip(1).map(f).collect();
             StepTimes::of(&v)

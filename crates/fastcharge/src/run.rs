@@ -252,6 +252,23 @@ impl SimulationResult {
         Self { records, end }
     }
 
+    /// Largest |estimate − truth| from `from_s` on: SOC (fraction), x-averaged φ⁻ (V) and core
+    /// temperature (K).
+    pub fn worst_estimation_errors(&self, from_s: f64) -> [f64; 3] {
+        let mut w = [0.0f64; 3];
+        for r in self.records.iter().filter(|r| r.time_s >= from_s) {
+            let e = [
+                r.estimate.soc - r.outputs.soc,
+                r.estimate.anode_potential_v - r.outputs.anode_potential_v,
+                r.estimate.core_temperature_k - r.outputs.core_temperature_k,
+            ];
+            for k in 0..3 {
+                w[k] = w[k].max(e[k].abs());
+            }
+        }
+        w
+    }
+
     pub fn summary(&self) -> Summary {
         let r = &self.records;
         let first = r.first().map(|x| x.time_s).unwrap_or(0.0);

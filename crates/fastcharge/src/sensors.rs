@@ -97,6 +97,22 @@ impl Default for SensorSpec {
 }
 
 impl SensorSpec {
+    /// Issue 10's BMS sensors, sampled every second: σ_U = 2 mV, σ_T = 0.2 K, a current sensor
+    /// with σ = 10 mA and a 20 mA offset, an exact ambient, seed 0 (values chosen for the
+    /// study, typical of an automotive BMS front end's order of magnitude).
+    pub fn noisy_bms() -> Self {
+        Self {
+            voltage: Channel::noisy(2e-3),
+            surface_temperature: Channel::noisy(0.2),
+            current: Channel {
+                sigma: 0.01,
+                bias: 0.02,
+                quantum: 0.0,
+            },
+            ..Self::default()
+        }
+    }
+
     /// Checks every channel (field, value and range named; the bounds are plausibility bounds
     /// chosen here: 1 V, 50 K, 50 A).
     pub fn validate(&self) -> Result<(), Invalid> {

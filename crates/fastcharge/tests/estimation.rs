@@ -9,7 +9,7 @@ use fastcharge::estimate::{
     build, Ekf, EkfSettings, Estimator, EstimatorSpec, InitialGuess, OpenLoop,
 };
 use fastcharge::run::SimulationResult;
-use fastcharge::sensors::{Channel, SensorSpec, Sensors};
+use fastcharge::sensors::{SensorSpec, Sensors};
 use fastcharge::{CellParameters, GridSpec, Model, Stepper, ThermalMode};
 
 const AMB: f64 = 293.15;
@@ -21,15 +21,8 @@ fn stepper(grid: GridSpec) -> Stepper {
 /// σ_U = 2 mV, σ_T = 0.2 K, a 20 mA current offset (the sensors).
 fn noisy(seed: u64) -> SensorSpec {
     SensorSpec {
-        voltage: Channel::noisy(2e-3),
-        surface_temperature: Channel::noisy(0.2),
-        current: Channel {
-            sigma: 0.01,
-            bias: 0.02,
-            quantum: 0.0,
-        },
         seed,
-        ..SensorSpec::default()
+        ..SensorSpec::noisy_bms()
     }
 }
 
@@ -74,18 +67,7 @@ fn charge(
 
 /// Largest |estimate − truth| from `from_s` on: SOC (fraction), φ⁻ (V), T_c (K).
 fn worst_errors(r: &SimulationResult, from_s: f64) -> [f64; 3] {
-    let mut w = [0.0f64; 3];
-    for rec in r.records.iter().filter(|r| r.time_s >= from_s) {
-        let e = [
-            rec.estimate.soc - rec.outputs.soc,
-            rec.estimate.anode_potential_v - rec.outputs.anode_potential_v,
-            rec.estimate.core_temperature_k - rec.outputs.core_temperature_k,
-        ];
-        for k in 0..3 {
-            w[k] = w[k].max(e[k].abs());
-        }
-    }
-    w
+    r.worst_estimation_errors(from_s)
 }
 
 /// With ideal sensors the open-loop virtual sensor started at the plant's state is the plant:

@@ -513,12 +513,7 @@ impl Estimator for Ekf {
     }
 
     fn update(&mut self, m: &Measurement) -> Result<&Estimate, ModelError> {
-        let (t0, ambient) = match &self.estimate {
-            Some(e) => (e.time_s, e.measurement.ambient_k),
-            None => (m.time_s, m.ambient_k),
-        };
-        let u = m.past_inputs(ambient);
-        let dt = m.time_s - t0;
+        let (u, dt) = super::past_interval(self.estimate.as_ref(), m);
         if dt > 1e-9 {
             self.predict(&u, dt)?;
         }
@@ -532,21 +527,14 @@ impl Estimator for Ekf {
         let outputs = self.stepper.checked_outputs(&self.x, &u)?;
         let std = self.output_std(&u);
         let identified = self.identified();
-        let e = self.estimate.get_or_insert_with(|| Estimate {
-            time_s: m.time_s,
-            x: Vec::new(),
+        Ok(super::store(
+            &mut self.estimate,
+            m,
+            &self.x,
             outputs,
             std,
-            measurement: *m,
-            identified: Vec::new(),
-        });
-        e.identified = identified;
-        e.time_s = m.time_s;
-        e.x.clone_from(&self.x);
-        e.outputs = outputs;
-        e.std = std;
-        e.measurement = *m;
-        Ok(e)
+            identified,
+        ))
     }
 
     /// The covariance of [x, θ] ((n + m) square with m carried parameters).

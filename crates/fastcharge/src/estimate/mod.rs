@@ -129,6 +129,43 @@ impl Estimate {
     }
 }
 
+/// The interval an estimator brings its estimate across for measurement `m`: the inputs it
+/// ran under as the BMS knows them (measured current, commanded R_out, the ambient read when it
+/// began: zero-order hold) and its length in s (0 at the first measurement).
+fn past_interval(last: Option<&Estimate>, m: &Measurement) -> (Inputs, f64) {
+    let (t0, ambient) = last.map_or((m.time_s, m.ambient_k), |e| {
+        (e.time_s, e.measurement.ambient_k)
+    });
+    (m.past_inputs(ambient), m.time_s - t0)
+}
+
+/// Writes an estimate into `slot` (reusing its state buffer) and returns it.
+fn store<'a>(
+    slot: &'a mut Option<Estimate>,
+    m: &Measurement,
+    x: &[f64],
+    outputs: Outputs,
+    std: OutputStd,
+    identified: Vec<(crate::model::Factor, f64)>,
+) -> &'a Estimate {
+    let e = slot.get_or_insert_with(|| Estimate {
+        time_s: m.time_s,
+        x: Vec::new(),
+        outputs,
+        std,
+        measurement: *m,
+        identified: Vec::new(),
+    });
+    e.time_s = m.time_s;
+    e.x.clear();
+    e.x.extend_from_slice(x);
+    e.outputs = outputs;
+    e.std = std;
+    e.measurement = *m;
+    e.identified = identified;
+    e
+}
+
 /// An estimator: turns each measurement into an estimate of its model's state.
 pub trait Estimator: Send {
     fn name(&self) -> &str;

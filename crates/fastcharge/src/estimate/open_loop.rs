@@ -5,7 +5,7 @@
 //! same in every number as with the TR-BDF2 predictor it replaced); with a current offset or a
 //! wrong model it drifts, which is what the EKF is for.
 
-use super::{Estimate, Estimator, Measurement, OutputStd};
+use super::{past_interval, store, Estimate, Estimator, Measurement, OutputStd};
 use crate::integrate::{CellState, Stepper};
 use crate::model::ModelError;
 
@@ -33,13 +33,7 @@ impl Estimator for OpenLoop {
     }
 
     fn update(&mut self, m: &Measurement) -> Result<&Estimate, ModelError> {
-        let (t0, ambient) = match &self.estimate {
-            Some(e) => (e.time_s, e.measurement.ambient_k),
-            None => (m.time_s, m.ambient_k),
-        };
-        // the interval that ended ran at the ambient read when it began (zero-order hold)
-        let u = m.past_inputs(ambient);
-        let dt = m.time_s - t0;
+        let (u, dt) = past_interval(self.estimate.as_ref(), m);
         let outputs = if dt > 1e-9 {
             let (s, y) = self.stepper.step(&self.state, &u, dt)?;
             self.state = s;
@@ -47,18 +41,14 @@ impl Estimator for OpenLoop {
         } else {
             self.stepper.checked_outputs(&self.state.x, &u)?
         };
-        let e = self.estimate.get_or_insert_with(|| Estimate {
-            time_s: m.time_s,
-            x: Vec::new(),
+        let x = &self.state.x;
+        Ok(store(
+            &mut self.estimate,
+            m,
+            x,
             outputs,
-            std: OutputStd::default(),
-            measurement: *m,
-            identified: Vec::new(),
-        });
-        e.time_s = m.time_s;
-        e.x.clone_from(&self.state.x);
-        e.outputs = outputs;
-        e.measurement = *m;
-        Ok(e)
+            OutputStd::default(),
+            Vec::new(),
+        ))
     }
 }
