@@ -16,7 +16,9 @@
 //! value and slope there, same ordering of currents). Unlike −ĩ² it has no stationary point at
 //! zero current and keeps every SQP subproblem a convex QP. With β = 10 the controller ramps
 //! from rest by ≈ 1.5 A per second (shifting all N currents by δ gains 2δ/I_max and costs
-//! β(δ/I_max)²); `fastcharge paper` reports the charge time against β.
+//! β(δ/I_max)²); `fastcharge paper` reports the charge time against β. γ defaults to 1e-2,
+//! ten times the paper's, which keeps R_out from chattering where T_c is near its limit and
+//! R_out hardly moves the cost (see [`MpcSettings::default`]).
 //!
 //! **Solver.** SQP: each iteration simulates the horizon with the discrete map and its exact
 //! tangents ([`crate::integrate::TrBdf2::step_tangents`]), condenses the linearised
@@ -76,7 +78,13 @@ impl Default for MpcSettings {
             dt_fine_s: 1.0,
             dt_coarse_s: 15.0,
             beta: 10.0,
-            gamma: 1e-3,
+            // the paper's γ is 1e-3; on scaled inputs that leaves R_out almost free wherever
+            // T_c is near but not on its limit, and the capped SQP made it chatter between
+            // 4.2 and 9 K/W (fig5_20C 490–525 s, fig5_0C, fig7). 1e-2 cuts R_out's total
+            // variation from 59 to 21 K/W at 20 °C and 41 to 23 at 0 °C for +1 and +2 s of
+            // charge time (35 °C unchanged); 0.1 costs +8 s at 0 °C
+            // (`examples/r_out_smoothing.rs`)
+            gamma: 1e-2,
             mode: MpcMode::Sqp,
             // a real-time cap (summary column `sqp_capped_steps` counts the steps that reach
             // it): 4 iterations give the same charge times and limit extremes as 12 at 20, 0
