@@ -485,6 +485,29 @@ fn pid_does_not_chatter_in_any_scenario() {
     }
 }
 
+/// The MPC's R_out does not chatter where T_c sits just below its limit: with the paper's
+/// γ = 1e-3 on scaled increments R_out wandered 4.2 ↔ 9 K/W at 20 °C (total variation 59 K/W
+/// over the charge, 41 at 0 °C); γ = 1e-2 gives 21, 23 and 10 K/W at 20, 0 and 35 °C, against
+/// the ≈ 10–15 K/W that going to forced convection and back needs.
+#[test]
+fn mpc_r_out_does_not_chatter_in_any_scenario() {
+    use fastcharge::paper::scenarios;
+    let params = fastcharge::CellParameters::vtc5a();
+    for s in scenarios()
+        .into_iter()
+        .filter(|s| s.controller.label() == "MPC" && s.scenario.starts_with("ambient_"))
+    {
+        let r = run_scenario(&params, GridSpec::converged(), &s).unwrap();
+        let tv: f64 = r
+            .result
+            .records
+            .windows(2)
+            .map(|w| (w[1].r_out_k_per_w - w[0].r_out_k_per_w).abs())
+            .sum();
+        assert!(tv < 30.0, "{}: R_out total variation {tv:.1} K/W", s.id());
+    }
+}
+
 /// Issue 8 item 1: a closed loop cannot run without a finite horizon, and a run that cannot
 /// reach its target ends with the horizon named.
 #[test]
