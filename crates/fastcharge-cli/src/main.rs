@@ -9,6 +9,7 @@ macro_rules! say {
 }
 
 mod cycle_cmd;
+mod fit_cmd;
 mod montecarlo_cmd;
 mod output;
 mod paper_cmd;
@@ -65,6 +66,10 @@ enum Command {
     /// Run every measured charge of the reference data (measured current and surface
     /// temperature as inputs) and write per-case errors (CSV, Markdown) and overlay figures.
     Validate(ValidateArgs),
+    /// Fit parameters to measured charges (current, voltage, surface temperature; the
+    /// chamber at the first surface reading) by Levenberg–Marquardt with exact sensitivities;
+    /// write fitted.toml, report.md, report.json and fig_fit_surface_temperature.png/svg.
+    Fit(FitArgs),
     /// Write a built-in parameter set as TOML (to edit and load with --cell FILE.toml).
     ExportCell {
         /// Built-in set name.
@@ -287,9 +292,89 @@ struct ValidateArgs {
     /// Grid for the second column of errors (the TUM scheme is always run too).
     #[arg(long, default_value = "converged")]
     grid: String,
+    /// Cell for the thermal comparison (the two-node model on the measured current; the
+    /// voltage comparison with the measured surface temperature as input is the built-in
+    /// set's): vtc5a or a TOML file (a `fastcharge fit` result).
+    #[arg(long, default_value = "vtc5a")]
+    cell: String,
+    /// The test chamber's outer thermal resistance, K/W (default: the cell's natural
+    /// convection, R_out max; `fastcharge fit` reports a fitted one).
+    #[arg(long, allow_negative_numbers = true)]
+    chamber_r_out: Option<f64>,
     /// Output directory.
     #[arg(long, default_value = "out/validate")]
     out: PathBuf,
+}
+
+#[derive(Args)]
+struct FitArgs {
+    #[command(flatten)]
+    cell: CellArgs,
+    /// Measured charges: directories of *.csv files or files, comma-separated (default
+    /// $FASTCHARGE_REFERENCE/vtc5a-measured, else ../shared/reference/vtc5a-measured).
+    #[arg(long, value_delimiter = ',')]
+    data: Vec<PathBuf>,
+    /// What to fit: thermal (r_in, c_core, c_surface, r_out_chamber), electrochemical (d_s, k,
+    /// r_film), all, or names, comma-separated.
+    #[arg(long, default_value = "thermal")]
+    params: String,
+    /// Train on one charge in this many (spread over C-rate and temperature), test on the
+    /// rest; 1 trains on all.
+    #[arg(long, default_value_t = 4)]
+    train_every: usize,
+    /// Residual weights `v=W,t=W`: per mV of voltage and per K of surface temperature
+    /// (default v=0.1,t=1: 10 mV weigh as 1 K; the voltage carries the core temperature).
+    #[arg(long)]
+    weights: Option<String>,
+    /// Residuals from this time on, s.
+    #[arg(long, default_value_t = 5.0, allow_negative_numbers = true)]
+    from_s: f64,
+    /// Most residual evaluations of the solver.
+    #[arg(long, default_value_t = 60)]
+    max_evaluations: usize,
+    /// Threads, 1..=256 (default: one per core).
+    #[arg(long, value_parser = parse_jobs)]
+    jobs: Option<usize>,
+    /// Output directory.
+    #[arg(long, default_value = "out/fit")]
+    out: PathBuf,
+}
+
+fn run_validate(a: ValidateArgs) -> Result<()> {
+    let g = parse_grid(&a.grid)?;
+    let cell = load_cell(&CellArgs {
+        cell: a.cell.clone(),
+        grid: a.grid.clone(),
+        capacity_ah: None,
+        side_reactions: None,
+        side_potential: None,
+    })?;
+    if let Some(r) = a.chamber_r_out {
+        fastcharge::error::in_range("chamber-r-out", r, 1e-3, 1e4).map_err(|e| anyhow!("--{e}"))?;
+    }
+    output::run_validate(a.reference.as_deref(), &g, &a.out, &cell, a.chamber_r_out)
+}
+
+fn run_fit(a: FitArgs) -> Result<()> {
+    let cell = load_cell(&a.cell)?;
+    let grid = parse_grid(&a.cell.grid)?;
+    let data = if a.data.is_empty() {
+        vec![
+            fastcharge::reference::reference_dir(Path::new("../shared/reference"))
+                .join("vtc5a-measured"),
+        ]
+    } else {
+        a.data.clone()
+    };
+    let o = fit_cmd::FitOptions {
+        params: a.params.clone(),
+        train_every: a.train_every,
+        weights: a.weights.clone(),
+        from_s: a.from_s,
+        max_evaluations: a.max_evaluations,
+        jobs: a.jobs,
+    };
+    fit_cmd::run(&cell, grid, &data, &o, &a.out)
 }
 
 fn main() {
@@ -300,8 +385,8 @@ fn main() {
         Command::Simulate(a) => run_simulate(a),
         Command::Cycle(a) => run_cycle(a),
         Command::Montecarlo(a) => run_montecarlo(a),
-        Command::Validate(a) => parse_grid(&a.grid)
-            .and_then(|g| output::run_validate(a.reference.as_deref(), &g, &a.out)),
+        Command::Validate(a) => run_validate(a),
+        Command::Fit(a) => run_fit(a),
         Command::ExportCell { cell, out } => export_cell(&cell, &out),
     };
     if let Err(e) = r {

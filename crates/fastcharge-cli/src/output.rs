@@ -385,7 +385,13 @@ fn simulation_panels(res: &SimulationResult, model: &Model) -> Vec<Panel> {
 /// `fastcharge validate`.
 /// `fastcharge validate`: `reference` is the `--reference` flag (it wins over
 /// `$FASTCHARGE_REFERENCE`, which wins over `../shared/reference`).
-pub fn run_validate(reference: Option<&Path>, grid: &GridSpec, out: &Path) -> Result<()> {
+pub fn run_validate(
+    reference: Option<&Path>,
+    grid: &GridSpec,
+    out: &Path,
+    cell: &fastcharge::CellParameters,
+    chamber_r_out: Option<f64>,
+) -> Result<()> {
     let reference =
         fastcharge::reference::resolve_reference_dir(reference, Path::new("../shared/reference"));
     let mdir = reference.join("vtc5a-measured");
@@ -432,6 +438,14 @@ pub fn run_validate(reference: Option<&Path>, grid: &GridSpec, out: &Path) -> Re
         .collect();
     pb.finish_and_clear();
     let results: Vec<(CaseResult, CaseResult)> = results.into_iter().collect::<Result<_>>()?;
+    // the thermal half: the two-node model driven by the measured current and the chamber
+    // temperature, its surface temperature against the measured one
+    let charges: Vec<fastcharge::fit::data::MeasuredCharge> = files
+        .iter()
+        .map(|f| fastcharge::fit::data::MeasuredCharge::load(f))
+        .collect::<std::result::Result<_, _>>()?;
+    let r_out = chamber_r_out.unwrap_or(cell.thermal.r_out_max_k_per_w);
+    let thermal = fastcharge::fit::case_errors(cell, &charges, r_out, *grid, 5.0);
     let tdir = reference.join("tum-model");
     let tum: Vec<_> = if tdir.join("summary.json").exists() {
         TUM_CASES
@@ -460,6 +474,10 @@ pub fn run_validate(reference: Option<&Path>, grid: &GridSpec, out: &Path) -> Re
         "tum_published_rmse_mV",
         "target_mV",
         "within_target",
+        "two_node_surface_temperature_rmse_K",
+        "two_node_rise_measured_K",
+        "two_node_rise_model_K",
+        "two_node_voltage_rmse_mV",
     ])?;
     let mut md = format!(
         "# Validation against the {} measured CC charges of the VTC5A\n\nMeasured",
@@ -468,7 +486,8 @@ pub fn run_validate(reference: Option<&Path>, grid: &GridSpec, out: &Path) -> Re
     md.push_str(" current and surface temperature as inputs, capacity from each file's header, start at 0 % SOC. Voltage errors over t ≥ 5 s. `TUM scheme` = the published finite differences (Nr 20, Nx 10/5/10); `default grid` = ");
     md.push_str(&format!("{grid:?}.\nTarget: the TUM model's RMSE + 3 mV on its nine cases; else ≤ 30 mV at 1C–4C and 10–50 °C, ≤ 60 mV elsewhere.\n\n| case | C-rate | T [°C] | RMSE TUM scheme [mV] | RMSE default grid [mV] | max error [mV] | end-time error [s] | TUM published RMSE [mV] | target [mV] | within |\n|---|---|---|---|---|---|---|---|---|---|\n"));
     let mut within = 0;
-    for (a, b) in &results {
+    for ((a, b), th) in results.iter().zip(&thermal) {
+        debug_assert_eq!(a.case, th.case);
         let pub_rmse = tum_rmse(&a.case);
         let target = match pub_rmse {
             Some(r) => r * 1e3 + 3.0,
@@ -492,6 +511,10 @@ pub fn run_validate(reference: Option<&Path>, grid: &GridSpec, out: &Path) -> Re
             pr.clone(),
             format!("{target:.1}"),
             ok.to_string(),
+            format!("{:.3}", th.surface_temperature_rmse_k),
+            format!("{:.2}", th.measured_rise_k),
+            format!("{:.2}", th.simulated_rise_k),
+            format!("{:.2}", th.voltage_rmse_mv),
         ])?;
         md.push_str(&format!(
             "| {} | {}C | {} | {:.2} | {:.2} | {:.1} | {:+.0} | {} | {:.1} | {} |\n",
@@ -511,6 +534,7 @@ pub fn run_validate(reference: Option<&Path>, grid: &GridSpec, out: &Path) -> Re
         "\n{within} of {} cases within target.\n",
         results.len()
     ));
+    md.push_str(&thermal_md(&thermal, r_out));
     if !tum.is_empty() {
         md.push_str("\n## Same equations as the published model (TUM scheme vs the TUM model's own output)\n\n| case | max abs ΔU [mV] | max abs Δφ⁻ [mV] |\n|---|---|---|\n");
         for t in &tum {
@@ -563,8 +587,108 @@ pub fn run_validate(reference: Option<&Path>, grid: &GridSpec, out: &Path) -> Re
             false,
         )?;
     }
+    surface_figures(&out_dir, cell, &charges, r_out, *grid)?;
     out_dir.commit()?;
-    say!("{within}/{} cases within target; wall {:.1} s; wrote {}/validation.md, validation.csv, overlay_*.png", results.len(), t0.elapsed().as_secs_f64(), out.display());
+    say!("{within}/{} cases within target; wall {:.1} s; wrote {}/validation.md, validation.csv, overlay_*.png, surface_temperature_*.png", results.len(), t0.elapsed().as_secs_f64(), out.display());
+    Ok(())
+}
+
+/// The thermal section of validation.md.
+fn thermal_md(thermal: &[fastcharge::fit::CaseFit], r_out: f64) -> String {
+    let mean = thermal
+        .iter()
+        .map(|c| c.surface_temperature_rmse_k)
+        .sum::<f64>()
+        / thermal.len().max(1) as f64;
+    let worst = thermal
+        .iter()
+        .map(|c| c.surface_temperature_rmse_k)
+        .fold(0.0, f64::max);
+    let mut s = format!(
+        "\n## Thermal: the two-node model against the measured surface temperature\n\nThe two-node model driven by the measured current only, the chamber at the first measured surface temperature and R_out = {r_out:.2} K/W (`--chamber-r-out`); nothing measured enters it but the current. Surface-temperature RMSE mean {mean:.2} K, worst {worst:.2} K. Only the surface is measured: the core temperature, R_in and the core/surface split of the heat capacity show in it only through the surface's lag and, weakly, through the voltage (`fastcharge fit` reports what the data fix).\n\n| case | T_s RMSE [K] | rise measured [K] | rise model [K] | U RMSE (two-node) [mV] |\n|---|---|---|---|---|\n"
+    );
+    for c in thermal {
+        s.push_str(&format!(
+            "| {} | {:.2} | {:.1} | {:.1} | {:.1} |{}\n",
+            c.case,
+            c.surface_temperature_rmse_k,
+            c.measured_rise_k,
+            c.simulated_rise_k,
+            c.voltage_rmse_mv,
+            c.failed
+                .as_deref()
+                .map(|f| format!(" {f}"))
+                .unwrap_or_default()
+        ));
+    }
+    s
+}
+
+/// One figure per chamber temperature: measured (dashed) and two-node surface temperature.
+fn surface_figures(
+    dir: &ResultDir,
+    cell: &fastcharge::CellParameters,
+    charges: &[fastcharge::fit::data::MeasuredCharge],
+    r_out: f64,
+    grid: GridSpec,
+) -> Result<()> {
+    use fastcharge::fit::simulate::{charge_model, simulate};
+    let mut temps: Vec<i32> = charges
+        .iter()
+        .filter_map(|c| parse_case_name(&c.name).map(|x| x.1))
+        .collect();
+    temps.sort();
+    temps.dedup();
+    for t in temps {
+        let mut series = vec![];
+        let at_t = charges
+            .iter()
+            .filter(|c| parse_case_name(&c.name).is_some_and(|x| x.1 == t));
+        for (k, c) in at_t.enumerate() {
+            let c_rate = parse_case_name(&c.name).map_or(0, |x| x.0);
+            let pts = |v: &[f64]| -> Vec<(f64, f64)> {
+                c.profile
+                    .time_s
+                    .iter()
+                    .zip(v)
+                    .map(|(a, b)| (*a, b - 273.15))
+                    .collect()
+            };
+            series.push(Series {
+                label: format!("{c_rate}C measured"),
+                points: pts(&c.surface_temperature_k),
+                color: COLORS[k % 8],
+                dashed: true,
+            });
+            if let Ok(sim) = charge_model(cell, c, grid)
+                .map_err(|e| e.to_string())
+                .and_then(|m| simulate(m, c, r_out, None).map_err(|e| e.to_string()))
+            {
+                series.push(Series {
+                    label: format!("{c_rate}C model"),
+                    points: pts(&sim.surface_temperature_k),
+                    color: COLORS[k % 8],
+                    dashed: false,
+                });
+            }
+        }
+        let name = if t < 0 {
+            format!("surface_temperature_m{}C", -t)
+        } else {
+            format!("surface_temperature_{t}C")
+        };
+        figure(
+            &dir.path(&name),
+            &format!("VTC5A CC charges at {t} °C: measured surface temperature (dashed) vs the two-node model"),
+            "time [s]",
+            &[Panel {
+                y_label: "surface temperature [°C]".into(),
+                series,
+                limits: vec![],
+            }],
+            false,
+        )?;
+    }
     Ok(())
 }
 

@@ -357,7 +357,7 @@ fn far_future_profiles_are_bounded() {
         &d,
     );
     assert!(
-        !ok && err.contains("data row 2") && err.contains("1000000"),
+        !ok && err.contains("line 3") && err.contains("1000000"),
         "{err}"
     );
     // the ambient range's ends convert inside it
@@ -720,4 +720,91 @@ fn montecarlo_shards_merge_and_bad_settings_are_named() {
         assert!(!ok && err.contains(name), "{extra:?}: {err}");
         assert!(!d.join("bad").exists(), "{extra:?} wrote a result");
     }
+}
+
+/// Issue 11: `fit` refuses bad flags and data by name; on the measured charges (when the
+/// reference data are there) it writes a fitted set that `simulate --cell` and
+/// `validate --cell` take.
+#[test]
+fn fit_names_bad_input_and_writes_a_usable_set() {
+    let d = tmp("fit");
+    std::fs::write(
+        d.join("bad.csv"),
+        "time_s,current_A,voltage_V\n0,1,3.5\n1,1,3.6\n",
+    )
+    .unwrap();
+    for (args, want) in [
+        (
+            vec!["fit", "--params", "thermal,c_cor", "--data", "bad.csv"],
+            "c_cor",
+        ),
+        (
+            vec!["fit", "--weights", "v=-1", "--data", "bad.csv"],
+            "voltage-weight-per-mv",
+        ),
+        (
+            vec!["fit", "--weights", "q=1", "--data", "bad.csv"],
+            "--weights",
+        ),
+        (vec!["fit", "--data", "bad.csv"], "T_surf_C"),
+        (vec!["fit", "--data", "nowhere"], "nowhere"),
+    ] {
+        let mut a = args.clone();
+        a.extend(["--out", "o"]);
+        let (ok, _, err) = run(&a, &d);
+        assert!(!ok && err.contains(want), "{args:?}: {err}");
+        assert!(!d.join("o").exists(), "{args:?} wrote a result");
+    }
+    let refdir = fastcharge::reference::reference_dir(std::path::Path::new(&format!(
+        "{}/../../../shared/reference",
+        env!("CARGO_MANIFEST_DIR")
+    )))
+    .join("vtc5a-measured");
+    if !refdir.is_dir() {
+        eprintln!(
+            "NOTICE: {} not found: the fit run is skipped",
+            refdir.display()
+        );
+        return;
+    }
+    let data = refdir.display().to_string();
+    let (ok, out, err) = run(
+        &[
+            "fit",
+            "--data",
+            &data,
+            "--train-every",
+            "8",
+            "--grid",
+            "paper",
+            "--out",
+            "f",
+        ],
+        &d,
+    );
+    assert!(ok, "{err}");
+    assert!(out.contains("Held-out charges"), "{out}");
+    for f in [
+        "fitted.toml",
+        "report.md",
+        "report.json",
+        "fig_fit_surface_temperature.png",
+    ] {
+        assert!(d.join("f").join(f).exists(), "{f}");
+    }
+    let (ok, _, err) = run(
+        &[
+            "simulate",
+            "--cell",
+            "f/fitted.toml",
+            "--current",
+            "6",
+            "--until-soc",
+            "0.3",
+            "--out",
+            "s",
+        ],
+        &d,
+    );
+    assert!(ok, "{err}");
 }

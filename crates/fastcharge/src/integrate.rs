@@ -431,18 +431,31 @@ pub struct TrBdf2 {
     dy: Vec<f64>,
     js: Vec<f64>,
     sg: Vec<f64>,
+    /// ∂f/∂θ at y_n, y_g and y_1 of a substep (parameter tangents only).
+    fp: Vec<f64>,
     /// Newton iterations of the last call.
     pub newton_iterations: usize,
     /// States saved before substeps that may be split, one per depth.
     saves: Vec<Vec<f64>>,
 }
 
-/// Tangents carried through a step: S (row-major n × cols) and the columns of this step's
-/// inputs.
+/// Tangents carried through a step: S (row-major n × cols), the columns of this step's
+/// inputs and the columns of parameters whose ∂f/∂θ a [`ParameterForcing`] supplies.
 struct Tangents<'a> {
     s: &'a mut [f64],
     cols: usize,
     input_cols: Option<[usize; 2]>,
+    params: Option<(&'a dyn ParameterForcing, usize)>,
+}
+
+/// The right-hand side's derivatives with respect to m parameters, ∂f/∂θ: the forcing term
+/// of the parameter sensitivities S_θ = ∂x/∂θ, carried through the map as the inputs' are
+/// (a fit's exact gradients through the same discrete map the residuals come from).
+pub trait ParameterForcing {
+    /// m, the number of parameters.
+    fn count(&self) -> usize;
+    /// Writes ∂f_i/∂θ_j at (x, u) into `out[i * m + j]` (row-major n × m, overwritten).
+    fn rhs_partials(&self, model: &Model, x: &[f64], u: &Inputs, out: &mut [f64]);
 }
 
 /// Halvings of a substep whose Newton iteration failed (1 s → 1/64 s).
@@ -472,6 +485,7 @@ impl TrBdf2 {
             dy: z(),
             js: Vec::new(),
             sg: Vec::new(),
+            fp: Vec::new(),
             saves: Vec::new(),
             newton_iterations: 0,
         }
@@ -588,6 +602,40 @@ impl TrBdf2 {
             s,
             cols,
             input_cols,
+            params: None,
+        });
+        for _ in 0..m {
+            self.substep_or_split(model, x, u, h, &mut t, 0)?;
+        }
+        Ok(())
+    }
+
+    /// x ← h(x, u; θ) over dt_s while carrying parameter sensitivities: S (row-major
+    /// n × m, m = `forcing.count()`, ∂x/∂θ) becomes ∂x⁺/∂x · S + ∂x⁺/∂θ, with ∂f/∂θ from
+    /// `forcing` at each stage's converged point (TR-BDF2 differentiated exactly, as for the
+    /// inputs in [`Self::step_tangents`]).
+    pub fn step_parameter_tangents(
+        &mut self,
+        model: &Model,
+        x: &mut [f64],
+        u: &Inputs,
+        dt_s: f64,
+        s: &mut [f64],
+        forcing: &dyn ParameterForcing,
+    ) -> Result<(), ModelError> {
+        let n = model.n_states();
+        let cols = forcing.count();
+        debug_assert_eq!(s.len(), n * cols);
+        self.newton_iterations = 0;
+        let m = self.substeps(dt_s);
+        let h = dt_s / m as f64;
+        self.js.resize(n * cols, 0.0);
+        self.sg.resize(n * cols, 0.0);
+        let mut t = Some(Tangents {
+            s,
+            cols,
+            input_cols: None,
+            params: Some((forcing, 0)),
         });
         for _ in 0..m {
             self.substep_or_split(model, x, u, h, &mut t, 0)?;
@@ -605,10 +653,27 @@ impl TrBdf2 {
         t: &mut Tangents<'_>,
     ) -> Result<(), ModelError> {
         let n = model.n_states();
-        let (s, cols, input_cols) = (&mut *t.s, t.cols, t.input_cols);
+        let (s, cols, input_cols, params) = (&mut *t.s, t.cols, t.input_cols, t.params);
         let (a, b) = bdf2_coefficients();
+        // ∂f/∂θ at the substep's start y_n (before the substep overwrites x)
+        let mut fp = std::mem::take(&mut self.fp);
+        if let Some((forcing, _)) = params {
+            let m = forcing.count();
+            fp.resize(3 * n * m, 0.0);
+            forcing.rhs_partials(model, x, u, &mut fp[..n * m]);
+        }
         {
-            self.substep(model, x, u, h, true)?;
+            if let Err(e) = self.substep(model, x, u, h, true) {
+                self.fp = fp;
+                return Err(e);
+            }
+            if let Some((forcing, _)) = params {
+                let m = forcing.count();
+                let (_, rest) = fp.split_at_mut(n * m);
+                let (g, one) = rest.split_at_mut(n * m);
+                forcing.rhs_partials(model, &self.yg, u, g);
+                forcing.rhs_partials(model, x, u, one);
+            }
             self.jn.matmat_rows(s, &mut self.js, cols);
             // stage 1: (I − dh J_g) S_g = (I + dh J_n) S + dh (F_g + F_n) E
             for i in 0..n {
@@ -618,6 +683,13 @@ impl TrBdf2 {
                 if let Some([ci, cr]) = input_cols {
                     self.sg[i * cols + ci] += DG * h * (self.wg.fu[0][i] + self.fun[0][i]);
                     self.sg[i * cols + cr] += DG * h * (self.wg.fu[1][i] + self.fun[1][i]);
+                }
+                if let Some((forcing, c0)) = params {
+                    let m = forcing.count();
+                    for j in 0..m {
+                        let (fn_, fg) = (fp[i * m + j], fp[n * m + i * m + j]);
+                        self.sg[i * cols + c0 + j] += DG * h * (fg + fn_);
+                    }
                 }
             }
             self.wg.factor.solve_rows(&mut self.sg, cols);
@@ -630,9 +702,16 @@ impl TrBdf2 {
                     s[i * cols + ci] += DG * h * self.w1.fu[0][i];
                     s[i * cols + cr] += DG * h * self.w1.fu[1][i];
                 }
+                if let Some((forcing, c0)) = params {
+                    let m = forcing.count();
+                    for j in 0..m {
+                        s[i * cols + c0 + j] += DG * h * fp[2 * n * m + i * m + j];
+                    }
+                }
             }
             self.w1.factor.solve_rows(s, cols);
         }
+        self.fp = fp;
         Ok(())
     }
 

@@ -23,6 +23,8 @@ pub struct Profile {
     /// are dropped as the TUM preprocessing does; a simulation refuses a profile that has
     /// such a step (it would silently become a ramp).
     pub repeated_time_rows: Vec<usize>,
+    /// The file line (1-based) of each kept data row, for errors that name a row.
+    pub lines: Vec<usize>,
 }
 
 /// Errors reading a profile: they name the file, line and column.
@@ -56,6 +58,8 @@ impl Profile {
         let mut header = Vec::new();
         let mut columns: Option<Vec<String>> = None;
         let mut rows: Vec<Vec<f64>> = Vec::new();
+        // the file line of each data row, for errors
+        let mut lines: Vec<usize> = Vec::new();
         for (ln, line) in text.lines().enumerate() {
             let line = line.trim();
             if line.is_empty() {
@@ -90,6 +94,7 @@ impl Profile {
                         ));
                     }
                     rows.push(vals);
+                    lines.push(ln + 1);
                 }
             }
         }
@@ -115,6 +120,8 @@ impl Profile {
         }
         let mut it = keep.iter();
         rows.retain(|_| *it.next().unwrap_or(&true));
+        let mut it = keep.iter();
+        lines.retain(|_| *it.next().unwrap_or(&true));
         let col = |i: usize| rows.iter().map(|r| r[i]).collect::<Vec<f64>>();
         let time_s = col(ti);
         if time_s.len() < 2 {
@@ -123,8 +130,8 @@ impl Profile {
         for k in 1..time_s.len() {
             if time_s[k] <= time_s[k - 1] {
                 return Err(format!(
-                    "time_s at data row {}: value {} not after {} (times must increase strictly)",
-                    k + 1,
+                    "line {}: time_s value {} not after {} (times must increase strictly)",
+                    lines[k],
                     crate::error::num(time_s[k]),
                     crate::error::num(time_s[k - 1])
                 ));
@@ -139,8 +146,8 @@ impl Profile {
             let amb = crate::model::AMBIENT_RANGE_K;
             if let Some((k, t)) = ts.iter().enumerate().find(|(_, t)| !amb.contains(t)) {
                 return Err(format!(
-                    "surface temperature at data row {}: value {} °C (allowed: [{}, {}] °C)",
-                    k + 1,
+                    "line {}: surface temperature value {} °C (allowed: [{}, {}] °C)",
+                    lines[k],
                     crate::error::num(t - 273.15),
                     crate::model::AMBIENT_MIN_C,
                     crate::model::AMBIENT_MAX_C
@@ -155,6 +162,7 @@ impl Profile {
             surface_temperature_k,
             header,
             repeated_time_rows,
+            lines,
         })
     }
 

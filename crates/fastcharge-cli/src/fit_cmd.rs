@@ -1,0 +1,272 @@
+//! `fastcharge fit`: identify parameters from measured charges (issue 11); fitted.toml,
+//! report.md, report.json and the held-out charges' surface temperature before and after.
+
+use crate::output::{job_pool, ResultDir};
+use crate::plot::{figure, Panel, Series, COLORS};
+use anyhow::{anyhow, bail, Result};
+use fastcharge::fit::data::{split_train_test, MeasuredCharge};
+use fastcharge::fit::parameters::FitParameter;
+use fastcharge::fit::simulate::{charge_model, simulate};
+use fastcharge::fit::{fit, CaseFit, FitReport, FitSpec};
+use fastcharge::CellParameters;
+use std::path::{Path, PathBuf};
+
+/// The fit's settings from the command line.
+pub struct FitOptions {
+    pub params: String,
+    pub train_every: usize,
+    pub weights: Option<String>,
+    pub from_s: f64,
+    pub max_evaluations: usize,
+    pub jobs: Option<usize>,
+}
+
+/// Parses `--weights v=W,t=W` (per mV, per K).
+fn weights(spec: &mut FitSpec, s: &str) -> Result<()> {
+    for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+        let (k, v) = part.split_once('=').ok_or_else(|| {
+            anyhow!("--weights: value {part:?} (allowed: v=W,t=W with W per mV and per K)")
+        })?;
+        let w: f64 = v
+            .trim()
+            .parse()
+            .map_err(|_| anyhow!("--weights: {k}: value {v:?} (allowed: a number ≥ 0)"))?;
+        match k.trim() {
+            "v" | "voltage" => spec.voltage_weight_per_mv = w,
+            "t" | "temperature" => spec.temperature_weight_per_k = w,
+            o => bail!("--weights: {o:?} (allowed: v (per mV), t (per K))"),
+        }
+    }
+    Ok(())
+}
+
+/// Runs the fit and writes its result directory.
+pub fn run(
+    cell: &CellParameters,
+    grid: fastcharge::GridSpec,
+    data: &[PathBuf],
+    o: &FitOptions,
+    out: &Path,
+) -> Result<()> {
+    let params = FitParameter::parse_list(&o.params)
+        .map_err(|e| anyhow!("--{}", e.to_string().trim_start_matches("fit.")))?;
+    let mut spec = FitSpec::new(cell, &params);
+    spec.grid = grid;
+    spec.from_s = o.from_s;
+    spec.max_evaluations = o.max_evaluations;
+    if let Some(w) = &o.weights {
+        weights(&mut spec, w)?;
+    }
+    spec.validate().map_err(|e| {
+        anyhow!(
+            "--{}",
+            e.to_string().trim_start_matches("fit.").replace('_', "-")
+        )
+    })?;
+    let all = MeasuredCharge::load_all(data)?;
+    let (train, test) = split_train_test(all, o.train_every);
+    let pool = job_pool(o.jobs)?;
+    let dir = ResultDir::create(out)?;
+    say!(
+        "fitting {} on {} charges ({} held out) …",
+        o.params,
+        train.len(),
+        test.len()
+    );
+    let rep = pool.install(|| fit(cell, &train, &test, &spec))?;
+    let toml = format!(
+        "# fitted by `fastcharge fit --params {}` on {} measured charges ({}): see report.md\n{}",
+        o.params,
+        train.len(),
+        rep.termination,
+        rep.fitted.to_toml_string()?
+    );
+    dir.write("fitted.toml", toml.as_bytes())?;
+    dir.write(
+        "report.json",
+        serde_json::to_string_pretty(&rep)?.as_bytes(),
+    )?;
+    let md = report_md(&rep, &train, &test);
+    dir.write("report.md", md.as_bytes())?;
+    plot_cases(&dir, cell, &rep, &test, &spec)?;
+    dir.commit()?;
+    say!("{}", md.trim_end());
+    say!(
+        "\nwrote {}/fitted.toml, report.md, report.json, fig_fit_surface_temperature.png/svg",
+        out.display()
+    );
+    Ok(())
+}
+
+fn mean(v: &[CaseFit], f: impl Fn(&CaseFit) -> f64) -> f64 {
+    v.iter().map(f).sum::<f64>() / v.len().max(1) as f64
+}
+
+fn worst(v: &[CaseFit], f: impl Fn(&CaseFit) -> f64) -> f64 {
+    v.iter().map(f).fold(0.0, f64::max)
+}
+
+/// report.md: the parameters with their intervals and identifiability, correlations, and the
+/// errors on the training and held-out charges before and after.
+pub fn report_md(r: &FitReport, train: &[MeasuredCharge], test: &[MeasuredCharge]) -> String {
+    let mut s = format!(
+        "# Fit of {} on {} charges ({} held out)\n\nLevenberg–Marquardt (MINPACK) with exact forward sensitivities: {} residual evaluations, {} Jacobians, {} residuals, {:.1} s wall; termination {}.\nWeights: {} per mV of voltage, {} per K of surface temperature, from t = {} s. Chamber: the first measured surface temperature, R_out {:.2} K/W.\n\n",
+        r.parameters.iter().map(|p| p.name.as_str()).collect::<Vec<_>>().join(", "),
+        train.len(),
+        test.len(),
+        r.evaluations,
+        r.jacobians,
+        r.residuals,
+        r.wall_s,
+        r.termination,
+        r.spec.voltage_weight_per_mv,
+        r.spec.temperature_weight_per_k,
+        r.spec.from_s,
+        r.chamber_r_out_k_per_w,
+    );
+    s.push_str("| parameter | start | fitted | 95 % interval | bounds | RMSE +% at ±10 % | identified |\n|---|---|---|---|---|---|---|\n");
+    for p in &r.parameters {
+        s.push_str(&format!(
+            "| {} [{}] | {:.4} | {:.4} | {:.4}–{:.4} | {}–{} | {:.2} | {} |\n",
+            p.name,
+            p.unit,
+            p.start,
+            p.value,
+            p.ci95.0,
+            p.ci95.1,
+            p.lower,
+            p.upper,
+            100.0 * p.rmse_increase_at_10_percent,
+            if p.identified {
+                "yes"
+            } else if p.at_bound {
+                "no (at a bound)"
+            } else if p.rmse_increase_at_10_percent >= 0.001 {
+                "weakly (a 10 % move costs 0.1–1 % of the RMSE)"
+            } else {
+                "no (a 10 % move costs < 0.1 % of the RMSE)"
+            }
+        ));
+    }
+    s.push_str("\nThe intervals assume independent residuals; a time series' residuals are not, so they are optimistic. The RMSE column is the practical test: how much worse the fit gets when the parameter moves by 10 % and the others follow (linearised).\n\nCorrelations:\n\n|  |");
+    for p in &r.parameters {
+        s.push_str(&format!(" {} |", p.name));
+    }
+    s.push_str("\n|---|");
+    s.push_str(&"---|".repeat(r.parameters.len()));
+    s.push('\n');
+    for (a, p) in r.parameters.iter().enumerate() {
+        s.push_str(&format!("| {} |", p.name));
+        for c in 0..r.parameters.len() {
+            s.push_str(&format!(" {:+.2} |", r.correlations[a][c]));
+        }
+        s.push('\n');
+    }
+    let table = |s: &mut String, title: &str, before: &[CaseFit], after: &[CaseFit]| {
+        if before.is_empty() {
+            return;
+        }
+        s.push_str(&format!(
+            "\n## {title}: surface temperature RMSE mean {:.2} → {:.2} K (worst {:.2} → {:.2} K), voltage RMSE mean {:.1} → {:.1} mV\n\n| case | T_s RMSE before [K] | after [K] | rise measured [K] | rise before [K] | after [K] | U RMSE before [mV] | after [mV] |\n|---|---|---|---|---|---|---|---|\n",
+            mean(before, |c| c.surface_temperature_rmse_k),
+            mean(after, |c| c.surface_temperature_rmse_k),
+            worst(before, |c| c.surface_temperature_rmse_k),
+            worst(after, |c| c.surface_temperature_rmse_k),
+            mean(before, |c| c.voltage_rmse_mv),
+            mean(after, |c| c.voltage_rmse_mv),
+        ));
+        for (b, a) in before.iter().zip(after) {
+            s.push_str(&format!(
+                "| {} | {:.2} | {:.2} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |{}\n",
+                b.case,
+                b.surface_temperature_rmse_k,
+                a.surface_temperature_rmse_k,
+                b.measured_rise_k,
+                b.simulated_rise_k,
+                a.simulated_rise_k,
+                b.voltage_rmse_mv,
+                a.voltage_rmse_mv,
+                a.failed
+                    .as_deref()
+                    .map(|f| format!(" {f}"))
+                    .unwrap_or_default()
+            ));
+        }
+    };
+    table(&mut s, "Training charges", &r.train_before, &r.train_after);
+    table(&mut s, "Held-out charges", &r.test_before, &r.test_after);
+    s
+}
+
+/// The surface temperature of up to six held-out charges (else training ones): measured,
+/// before and after the fit.
+fn plot_cases(
+    dir: &ResultDir,
+    cell: &CellParameters,
+    r: &FitReport,
+    test: &[MeasuredCharge],
+    spec: &FitSpec,
+) -> Result<()> {
+    let pick: Vec<&MeasuredCharge> = {
+        let step = (test.len() / 6).max(1);
+        test.iter().step_by(step).take(6).collect()
+    };
+    if pick.is_empty() {
+        return Ok(());
+    }
+    let r0 = spec
+        .parameters
+        .iter()
+        .find(|b| b.parameter == FitParameter::ChamberROut)
+        .map_or(cell.thermal.r_out_max_k_per_w, |b| b.start);
+    let mut panel = Panel::new("surface temperature [°C]");
+    for (k, c) in pick.iter().enumerate() {
+        let run = |p: &CellParameters, ro: f64| {
+            charge_model(p, c, spec.grid)
+                .ok()
+                .and_then(|m| simulate(m, c, ro, None).ok())
+                .map(|s| s.surface_temperature_k)
+                .unwrap_or_default()
+        };
+        let before = run(cell, r0);
+        let after = run(&r.fitted, r.chamber_r_out_k_per_w);
+        let t = &c.profile.time_s;
+        let pts = |v: &[f64]| {
+            t.iter()
+                .zip(v)
+                .map(|(a, b)| (*a, b - 273.15))
+                .collect::<Vec<_>>()
+        };
+        let col = COLORS[k % COLORS.len()];
+        panel.series.push(Series {
+            label: format!("{} measured", c.name.trim_start_matches("US18650VTC5A_")),
+            points: pts(&c.surface_temperature_k),
+            color: col,
+            dashed: false,
+        });
+        let once = |l: &str| if k == 0 { l.to_string() } else { String::new() };
+        panel.series.push(Series {
+            label: once("fitted (dashed)"),
+            points: pts(&after),
+            color: col,
+            dashed: true,
+        });
+        if !before.is_empty() {
+            panel.series.push(Series {
+                label: once("start (grey)"),
+                points: pts(&before),
+                color: RGB_GREY,
+                dashed: true,
+            });
+        }
+    }
+    figure(
+        &dir.path("fig_fit_surface_temperature"),
+        "Held-out charges: measured surface temperature, the fitted model (dashed) and the start (grey)",
+        "time [s]",
+        &[panel],
+        true,
+    )
+}
+
+const RGB_GREY: plotters::style::RGBColor = plotters::style::RGBColor(150, 150, 150);

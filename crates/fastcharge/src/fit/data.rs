@@ -1,0 +1,211 @@
+//! Measured charges to fit and validate against: current, voltage, surface and chamber
+//! temperature, read from the measured files' CSV (`time_s,current_A,voltage_V,T_surf_C`, a
+//! `capacity_Ah_from_preceding_discharge=…` comment).
+
+use crate::error::num;
+use crate::profile::Profile;
+use std::path::{Path, PathBuf};
+
+/// One measured charge.
+#[derive(Clone, Debug)]
+pub struct MeasuredCharge {
+    /// File stem, e.g. `US18650VTC5A_6C_0deg`.
+    pub name: String,
+    pub path: PathBuf,
+    /// Time s, current A (> 0 charges), voltage V and surface temperature K per row.
+    pub profile: Profile,
+    pub voltage_v: Vec<f64>,
+    pub surface_temperature_k: Vec<f64>,
+    /// Chamber temperature, K: the surface temperature at the first row (the cell rested in
+    /// the chamber before the charge; the files give no separate chamber reading).
+    pub chamber_k: f64,
+    /// Capacity the charge is run with, A h (the file's preceding discharge, if it says).
+    pub capacity_ah: Option<f64>,
+}
+
+/// A file that cannot be used, named with its path (and line where a row is at fault).
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("{path}: {message}")]
+pub struct DataError {
+    pub path: String,
+    pub message: String,
+}
+
+impl MeasuredCharge {
+    /// Reads a measured charge. Refuses, naming the file and line: a file without `time_s`,
+    /// `current_A`, `voltage_V` or `T_surf_C`; non-finite values; times that do not increase;
+    /// voltages outside 1.5–5 V.
+    pub fn load(path: &Path) -> Result<Self, DataError> {
+        let err = |message: String| DataError {
+            path: path.display().to_string(),
+            message,
+        };
+        let profile = Profile::load(path).map_err(|e| match e {
+            crate::profile::ProfileError::Io { source, .. } => err(source.to_string()),
+            crate::profile::ProfileError::Format { message, .. } => err(message),
+        })?;
+        let voltage_v = profile
+            .voltage_v
+            .clone()
+            .ok_or_else(|| err("no voltage_V column (a fit needs the measured voltage)".into()))?;
+        let surface_temperature_k = profile.surface_temperature_k.clone().ok_or_else(|| {
+            err("no T_surf_C column (a fit needs the measured surface temperature)".into())
+        })?;
+        if let Some((k, v)) = voltage_v
+            .iter()
+            .enumerate()
+            .find(|(_, v)| !(1.5..=5.0).contains(*v))
+        {
+            return Err(err(format!(
+                "line {}: voltage_V value {} V (allowed: [1.5, 5] V)",
+                profile.lines[k],
+                num(*v)
+            )));
+        }
+        let name = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let capacity_ah = profile.header_number("capacity_Ah_from_preceding_discharge");
+        Ok(Self {
+            name,
+            path: path.to_path_buf(),
+            chamber_k: surface_temperature_k[0],
+            voltage_v,
+            surface_temperature_k,
+            capacity_ah,
+            profile,
+        })
+    }
+
+    /// A charge from its columns (a simulated one, or data read elsewhere): time s, current A,
+    /// voltage V, surface temperature K; checked as a file is.
+    pub fn from_columns(
+        name: &str,
+        time_s: Vec<f64>,
+        current_a: Vec<f64>,
+        voltage_v: Vec<f64>,
+        surface_temperature_k: Vec<f64>,
+        capacity_ah: Option<f64>,
+    ) -> Result<Self, DataError> {
+        let mut csv = String::from("time_s,current_A,voltage_V,T_surf_C\n");
+        let n = time_s.len();
+        if [
+            current_a.len(),
+            voltage_v.len(),
+            surface_temperature_k.len(),
+        ] != [n; 3]
+        {
+            return Err(DataError {
+                path: name.into(),
+                message: "columns of different lengths".into(),
+            });
+        }
+        for k in 0..n {
+            csv.push_str(&format!(
+                "{:e},{:e},{:e},{:e}\n",
+                time_s[k],
+                current_a[k],
+                voltage_v[k],
+                surface_temperature_k[k] - 273.15
+            ));
+        }
+        let err = |message: String| DataError {
+            path: name.into(),
+            message,
+        };
+        let profile = Profile::parse(&csv).map_err(err)?;
+        Ok(Self {
+            name: name.into(),
+            path: PathBuf::from(name),
+            chamber_k: surface_temperature_k[0],
+            voltage_v,
+            surface_temperature_k,
+            capacity_ah,
+            profile,
+        })
+    }
+
+    /// Every `*.csv` measured charge under `dir` (sorted by name), or the files given.
+    /// Files that are not charges (no current column, e.g. an OCV table) are refused by name
+    /// when given explicitly and skipped in a directory only when their name says so
+    /// (`ocv…`).
+    pub fn load_all(paths: &[PathBuf]) -> Result<Vec<Self>, DataError> {
+        let mut files = Vec::new();
+        for p in paths {
+            if p.is_dir() {
+                let rd = std::fs::read_dir(p).map_err(|e| DataError {
+                    path: p.display().to_string(),
+                    message: e.to_string(),
+                })?;
+                let mut v: Vec<PathBuf> = rd
+                    .filter_map(|e| e.ok().map(|e| e.path()))
+                    .filter(|f| {
+                        f.extension().is_some_and(|x| x == "csv")
+                            && !f
+                                .file_name()
+                                .is_some_and(|n| n.to_string_lossy().starts_with("ocv"))
+                    })
+                    .collect();
+                v.sort();
+                files.extend(v);
+            } else {
+                files.push(p.clone());
+            }
+        }
+        if files.is_empty() {
+            return Err(DataError {
+                path: paths
+                    .iter()
+                    .map(|p| p.display().to_string())
+                    .collect::<Vec<_>>()
+                    .join(","),
+                message: "no measured charge (*.csv) found".into(),
+            });
+        }
+        files.iter().map(|f| Self::load(f)).collect()
+    }
+}
+
+/// Splits charges into train and test: one in `every`, spread over C-rate and temperature
+/// where the names say them (the diagonal of the C-rate × temperature table: every C-rate
+/// and every temperature is in the training set), else every `every`-th by name.
+pub fn split_train_test(
+    data: Vec<MeasuredCharge>,
+    every: usize,
+) -> (Vec<MeasuredCharge>, Vec<MeasuredCharge>) {
+    if every <= 1 {
+        return (data, vec![]);
+    }
+    let keys: Option<Vec<(u32, i32)>> = data
+        .iter()
+        .map(|c| crate::reference::parse_case_name(&c.name))
+        .collect();
+    let pick: Vec<bool> = match keys {
+        Some(k) => {
+            let mut cs: Vec<u32> = k.iter().map(|x| x.0).collect();
+            let mut ts: Vec<i32> = k.iter().map(|x| x.1).collect();
+            cs.sort();
+            cs.dedup();
+            ts.sort();
+            ts.dedup();
+            k.iter()
+                .map(|(c, t)| {
+                    let ic = cs.iter().position(|x| x == c).unwrap_or(0);
+                    let it = ts.iter().position(|x| x == t).unwrap_or(0);
+                    (ic + it) % every == 0
+                })
+                .collect()
+        }
+        None => (0..data.len()).map(|i| i % every == 0).collect(),
+    };
+    let (mut train, mut test) = (vec![], vec![]);
+    for (c, p) in data.into_iter().zip(pick) {
+        if p {
+            train.push(c)
+        } else {
+            test.push(c)
+        }
+    }
+    (train, test)
+}

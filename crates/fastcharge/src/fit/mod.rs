@@ -1,0 +1,519 @@
+//! Parameter identification from measured charges (issue 11).
+//!
+//! Weighted least squares on the measured voltage and surface temperature of CC charges:
+//! r = [w_U (U − U_meas) in mV; w_T (T_s − T_s,meas) in K] over every row from `from_s` on, the
+//! model the two-node SPMe driven by the measured current and the chamber temperature
+//! ([`simulate`]). The solver is MINPACK's Levenberg–Marquardt (the `levenberg-marquardt`
+//! crate, a faithful port with a trust region and column scaling: the problem is small and
+//! dense — a handful of parameters against ~10⁴ residuals — which is what LM is for). The
+//! Jacobian is exact: forward sensitivities ∂x/∂θ carried through the same TR-BDF2 map the
+//! residuals come from ([`crate::integrate::TrBdf2::step_parameter_tangents`]), ∂f/∂θ by
+//! central differences of the right-hand side (O(ε²)).
+//!
+//! Bounds: each parameter is fitted in ln θ, mapped into [ln lower, ln upper] by
+//! u = a + (b − a)(1 + sin p)/2 (MINUIT's transform), so LM runs unconstrained. Uncertainty:
+//! the covariance s² (JᵀJ)⁻¹ in ln θ at the optimum (J the weighted residuals' Jacobian,
+//! s² = SSR/(m − n)), correlations from it, and — because the residuals of a time series are
+//! far from independent, so that this σ is optimistic — a practical test: how much the fit
+//! gets worse when θ_j moves by 10 % and the other parameters follow (linearised). A
+//! parameter whose 10 % move costs less than 1 % of the RMSE, or that ends at a bound, is
+//! reported as not identified by the data.
+
+pub mod data;
+pub mod parameters;
+pub mod simulate;
+
+use crate::error::{in_range, Invalid};
+use crate::model::grid::GridSpec;
+use crate::params::CellParameters;
+use data::MeasuredCharge;
+use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
+use nalgebra::{DMatrix, DVector, Dyn, Owned};
+use parameters::{Bounded, FitParameter};
+use rayon::prelude::*;
+use serde::Serialize;
+
+/// What to fit and how the channels are weighed.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FitSpec {
+    pub parameters: Vec<Bounded>,
+    /// Residual weight per mV of voltage error (0: the voltage is not fitted).
+    pub voltage_weight_per_mv: f64,
+    /// Residual weight per K of surface-temperature error (0: not fitted).
+    pub temperature_weight_per_k: f64,
+    /// Residuals from this time on, s (the first seconds' contact transient is left out).
+    pub from_s: f64,
+    /// Most residual evaluations (LM's patience × (n + 1)).
+    pub max_evaluations: usize,
+    pub grid: GridSpec,
+}
+
+impl FitSpec {
+    /// Defaults for `params`: both channels, 0.1 per mV and 1 per K (10 mV weigh as 1 K).
+    /// A thermal fit needs the voltage too: the core temperature, which no sensor reads,
+    /// moves the voltage through the kinetics and transport, and a fit to T_s alone (held-out
+    /// T_s RMSE 1.40 K) made the core too hot for the electrochemistry (U RMSE 33 → 51 mV);
+    /// with both it reached 1.57 K and 23 mV on the VTC5A's held-out charges.
+    pub fn new(cell: &CellParameters, params: &[FitParameter]) -> Self {
+        Self {
+            parameters: params.iter().map(|&p| Bounded::new(p, cell)).collect(),
+            voltage_weight_per_mv: 0.1,
+            temperature_weight_per_k: 1.0,
+            from_s: 5.0,
+            max_evaluations: 60,
+            grid: GridSpec::converged(),
+        }
+    }
+
+    pub fn validate(&self) -> Result<(), Invalid> {
+        if self.parameters.is_empty() {
+            return Err(Invalid::new("fit.params", "none", "at least one parameter"));
+        }
+        for b in &self.parameters {
+            b.validate()?;
+        }
+        in_range(
+            "fit.voltage_weight_per_mv",
+            self.voltage_weight_per_mv,
+            0.0,
+            1e6,
+        )?;
+        in_range(
+            "fit.temperature_weight_per_k",
+            self.temperature_weight_per_k,
+            0.0,
+            1e6,
+        )?;
+        if self.voltage_weight_per_mv == 0.0 && self.temperature_weight_per_k == 0.0 {
+            return Err(Invalid::new(
+                "fit.weights",
+                "0 and 0",
+                "a positive weight on the voltage or the temperature",
+            ));
+        }
+        in_range("fit.from_s", self.from_s, 0.0, 1e6)?;
+        crate::error::count_in_range(
+            "fit.max_evaluations",
+            i64::try_from(self.max_evaluations).unwrap_or(i64::MAX),
+            1,
+            100_000,
+        )?;
+        self.grid.validate()
+    }
+
+    fn names(&self) -> Vec<FitParameter> {
+        self.parameters.iter().map(|b| b.parameter).collect()
+    }
+}
+
+/// Errors of a fit: bad settings, bad data, or a model that cannot run the starting point.
+#[derive(Debug, thiserror::Error)]
+pub enum FitError {
+    #[error(transparent)]
+    Invalid(#[from] Invalid),
+    #[error(transparent)]
+    Data(#[from] data::DataError),
+    #[error("{case}: the model cannot run it at the starting parameters: {message}")]
+    Start { case: String, message: String },
+}
+
+/// Errors of one charge under one parameter set.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct CaseFit {
+    pub case: String,
+    /// RMSE over t ≥ from_s: voltage in mV, surface temperature in K; rise of the measured
+    /// and simulated surface temperature, K (end minus start).
+    pub voltage_rmse_mv: f64,
+    pub surface_temperature_rmse_k: f64,
+    pub measured_rise_k: f64,
+    pub simulated_rise_k: f64,
+    /// The model stopped before the file's end (the reason); the errors are over what ran.
+    pub failed: Option<String>,
+}
+
+/// One fitted parameter.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FittedParameter {
+    pub name: String,
+    pub unit: String,
+    pub start: f64,
+    pub value: f64,
+    pub lower: f64,
+    pub upper: f64,
+    /// 95 % interval from the Jacobian at the optimum (multiplicative, in ln θ).
+    pub ci95: (f64, f64),
+    /// RMSE increase (fraction) when this parameter moves by 10 % and the others follow.
+    pub rmse_increase_at_10_percent: f64,
+    pub at_bound: bool,
+    /// At a bound, or a 10 % move costs < 1 % of the RMSE: the data do not fix it.
+    pub identified: bool,
+}
+
+/// What a fit found.
+#[derive(Clone, Debug, Serialize)]
+pub struct FitReport {
+    pub parameters: Vec<FittedParameter>,
+    /// Correlations of the fitted parameters (in ln θ), row-major.
+    pub correlations: Vec<Vec<f64>>,
+    pub train_before: Vec<CaseFit>,
+    pub train_after: Vec<CaseFit>,
+    pub test_before: Vec<CaseFit>,
+    pub test_after: Vec<CaseFit>,
+    pub evaluations: usize,
+    pub jacobians: usize,
+    pub termination: String,
+    pub success: bool,
+    pub residuals: usize,
+    pub wall_s: f64,
+    pub spec: FitSpec,
+    /// The fitted chamber R_out, K/W (the start's where it was not fitted).
+    pub chamber_r_out_k_per_w: f64,
+    #[serde(skip)]
+    pub fitted: CellParameters,
+}
+
+/// θ from the unconstrained p (per parameter, in its unit) and du/dp (u = ln θ).
+fn transform(b: &Bounded, p: f64) -> (f64, f64) {
+    let (a, c) = (b.lower.ln(), b.upper.ln());
+    let u = a + (c - a) * (1.0 + p.sin()) / 2.0;
+    (u.exp(), (c - a) * p.cos() / 2.0)
+}
+
+/// The p whose θ is `v` (v inside the bounds).
+fn inverse(b: &Bounded, v: f64) -> f64 {
+    let (a, c) = (b.lower.ln(), b.upper.ln());
+    let s = (2.0 * (v.ln() - a) / (c - a) - 1.0).clamp(-1.0, 1.0);
+    s.asin()
+}
+
+/// The least-squares problem the LM solver sees.
+struct Problem<'a> {
+    base: &'a CellParameters,
+    data: &'a [MeasuredCharge],
+    spec: &'a FitSpec,
+    p: DVector<f64>,
+    /// Jacobians evaluated (the trait's methods take &self).
+    jacobians: std::cell::Cell<usize>,
+    m: usize,
+}
+
+/// Cell values and chamber R_out for the parameter values `theta`.
+fn split(
+    spec: &FitSpec,
+    base: &CellParameters,
+    theta: &[f64],
+) -> Result<(CellParameters, f64), Invalid> {
+    let vals: Vec<(FitParameter, f64)> = spec
+        .names()
+        .into_iter()
+        .zip(theta.iter().copied())
+        .collect();
+    let cell = parameters::apply(base, &vals)?;
+    let r_out = vals
+        .iter()
+        .find(|(p, _)| *p == FitParameter::ChamberROut)
+        .map_or(base.thermal.r_out_max_k_per_w, |v| v.1);
+    Ok((cell, r_out))
+}
+
+/// Rows of a charge that enter the residuals.
+fn fitted_rows(c: &MeasuredCharge, from_s: f64) -> usize {
+    c.profile.time_s.iter().filter(|t| **t >= from_s).count()
+}
+
+/// Penalty residual of a row the model did not reach (finite: LM rejects the step).
+const FAILED_RESIDUAL: f64 = 1e3;
+
+impl Problem<'_> {
+    fn theta(&self) -> (Vec<f64>, Vec<f64>) {
+        self.spec
+            .parameters
+            .iter()
+            .zip(self.p.iter())
+            .map(|(b, &p)| transform(b, p))
+            .unzip()
+    }
+
+    /// Weighted residuals and (with `jac`) their Jacobian in ln θ, charge by charge in parallel.
+    fn evaluate(&self, jac: bool) -> (DVector<f64>, Option<DMatrix<f64>>) {
+        let (theta, _) = self.theta();
+        let n = theta.len();
+        let names = self.spec.names();
+        let per: Vec<(Vec<f64>, Vec<f64>)> = self
+            .data
+            .par_iter()
+            .map(|c| case_residuals(self.base, c, self.spec, &theta, jac.then_some(&names[..])))
+            .collect();
+        let mut r = Vec::with_capacity(self.m);
+        let mut j = Vec::with_capacity(if jac { self.m * n } else { 0 });
+        for (rc, jc) in per {
+            r.extend(rc);
+            j.extend(jc);
+        }
+        let jm = jac.then(|| DMatrix::from_row_slice(self.m, n, &j));
+        (DVector::from_vec(r), jm)
+    }
+}
+
+/// One charge's weighted residuals (and Jacobian rows in ln θ, row-major).
+fn case_residuals(
+    base: &CellParameters,
+    c: &MeasuredCharge,
+    spec: &FitSpec,
+    theta: &[f64],
+    params: Option<&[FitParameter]>,
+) -> (Vec<f64>, Vec<f64>) {
+    let n = theta.len();
+    let rows = fitted_rows(c, spec.from_s);
+    let channels = usize::from(spec.voltage_weight_per_mv > 0.0)
+        + usize::from(spec.temperature_weight_per_k > 0.0);
+    let failed = || {
+        (
+            vec![FAILED_RESIDUAL; rows * channels],
+            if params.is_some() {
+                vec![0.0; rows * channels * n]
+            } else {
+                vec![]
+            },
+        )
+    };
+    let Ok((cell, r_out)) = split(spec, base, theta) else {
+        return failed();
+    };
+    let Ok(model) = simulate::charge_model(&cell, c, spec.grid) else {
+        return failed();
+    };
+    let Ok(sim) = simulate::simulate(model, c, r_out, params) else {
+        return failed();
+    };
+    let mut r = Vec::with_capacity(rows * channels);
+    let mut jr = Vec::new();
+    let (wv, wt) = (spec.voltage_weight_per_mv, spec.temperature_weight_per_k);
+    for (k, &t) in c.profile.time_s.iter().enumerate() {
+        if t < spec.from_s {
+            continue;
+        }
+        if wv > 0.0 {
+            r.push(wv * 1e3 * (sim.voltage_v[k] - c.voltage_v[k]));
+            if params.is_some() {
+                jr.extend(
+                    sim.d_voltage[k * n..(k + 1) * n]
+                        .iter()
+                        .map(|d| wv * 1e3 * d),
+                );
+            }
+        }
+        if wt > 0.0 {
+            r.push(wt * (sim.surface_temperature_k[k] - c.surface_temperature_k[k]));
+            if params.is_some() {
+                jr.extend(
+                    sim.d_surface_temperature[k * n..(k + 1) * n]
+                        .iter()
+                        .map(|d| wt * d),
+                );
+            }
+        }
+    }
+    (r, jr)
+}
+
+impl LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_> {
+    type ResidualStorage = Owned<f64, Dyn>;
+    type JacobianStorage = Owned<f64, Dyn, Dyn>;
+    type ParameterStorage = Owned<f64, Dyn>;
+
+    fn set_params(&mut self, p: &DVector<f64>) {
+        self.p.copy_from(p);
+    }
+
+    fn params(&self) -> DVector<f64> {
+        self.p.clone()
+    }
+
+    fn residuals(&self) -> Option<DVector<f64>> {
+        Some(self.evaluate(false).0)
+    }
+
+    fn jacobian(&self) -> Option<DMatrix<f64>> {
+        let (_, j) = self.evaluate(true);
+        let (_, du) = self.theta();
+        let mut j = j?;
+        for (c, d) in du.iter().enumerate() {
+            j.column_mut(c).scale_mut(*d);
+        }
+        self.jacobians.set(self.jacobians.get() + 1);
+        Some(j)
+    }
+}
+
+/// Errors of each charge under `cell` with the chamber at `r_out` (what `validate` reports
+/// for the surface temperature, and a fit before and after).
+pub fn case_errors(
+    cell: &CellParameters,
+    data: &[MeasuredCharge],
+    r_out: f64,
+    grid: GridSpec,
+    from_s: f64,
+) -> Vec<CaseFit> {
+    data.par_iter()
+        .map(|c| {
+            let run = simulate::charge_model(cell, c, grid)
+                .map_err(|e| e.to_string())
+                .and_then(|m| simulate::simulate(m, c, r_out, None).map_err(|e| e.to_string()));
+            let (sim, failed) = match run {
+                Ok(s) => (s, None),
+                Err(e) => (simulate::Simulated::default(), Some(e)),
+            };
+            let (mut sv, mut st, mut nk) = (0.0, 0.0, 0usize);
+            for k in 0..sim.voltage_v.len() {
+                if c.profile.time_s[k] >= from_s {
+                    sv += (1e3 * (sim.voltage_v[k] - c.voltage_v[k])).powi(2);
+                    st += (sim.surface_temperature_k[k] - c.surface_temperature_k[k]).powi(2);
+                    nk += 1;
+                }
+            }
+            let last = sim.surface_temperature_k.len();
+            let nkf = nk.max(1) as f64;
+            CaseFit {
+                case: c.name.clone(),
+                voltage_rmse_mv: if nk > 0 { (sv / nkf).sqrt() } else { 0.0 },
+                surface_temperature_rmse_k: if nk > 0 { (st / nkf).sqrt() } else { 0.0 },
+                measured_rise_k: c.surface_temperature_k[c.surface_temperature_k.len() - 1]
+                    - c.surface_temperature_k[0],
+                simulated_rise_k: if last > 0 {
+                    sim.surface_temperature_k[last - 1] - sim.surface_temperature_k[0]
+                } else {
+                    0.0
+                },
+                failed: failed.or_else(|| {
+                    (last < c.profile.time_s.len()).then(|| "stopped early".to_string())
+                }),
+            }
+        })
+        .collect()
+}
+
+/// Fits `spec`'s parameters of `base` to the `train` charges, and reports the errors on
+/// `test` charges (held out) before and after.
+pub fn fit(
+    base: &CellParameters,
+    train: &[MeasuredCharge],
+    test: &[MeasuredCharge],
+    spec: &FitSpec,
+) -> Result<FitReport, FitError> {
+    spec.validate()?;
+    if train.is_empty() {
+        return Err(Invalid::new("fit.train", "no file", "at least one measured charge").into());
+    }
+    let clock = std::time::Instant::now();
+    let start: Vec<f64> = spec.parameters.iter().map(|b| b.start).collect();
+    let (cell0, r_out0) = split(spec, base, &start)?;
+    // the start must run: a file the model cannot follow is named, not fitted around
+    for c in train {
+        simulate::charge_model(&cell0, c, spec.grid)
+            .map_err(|e| e.to_string())
+            .and_then(|m| simulate::simulate(m, c, r_out0, None).map_err(|e| e.to_string()))
+            .map_err(|message| FitError::Start {
+                case: c.name.clone(),
+                message,
+            })?;
+    }
+    let m: usize = train
+        .iter()
+        .map(|c| fitted_rows(c, spec.from_s))
+        .sum::<usize>()
+        * (usize::from(spec.voltage_weight_per_mv > 0.0)
+            + usize::from(spec.temperature_weight_per_k > 0.0));
+    let n = spec.parameters.len();
+    let p0 = DVector::from_iterator(n, spec.parameters.iter().map(|b| inverse(b, b.start)));
+    let problem = Problem {
+        base,
+        data: train,
+        spec,
+        p: p0,
+        jacobians: std::cell::Cell::new(0),
+        m,
+    };
+    let patience = spec.max_evaluations.div_ceil(n + 1).max(1);
+    let (problem, report) = LevenbergMarquardt::new()
+        .with_patience(patience)
+        .with_ftol(1e-8)
+        .with_xtol(1e-8)
+        .minimize(problem);
+    let jacobians = problem.jacobians.get();
+    let (theta, _) = problem.theta();
+    // uncertainty at the optimum, in ln θ
+    let (r, j) = problem.evaluate(true);
+    let j = j.unwrap_or_else(|| DMatrix::zeros(m, n));
+    let ssr = r.norm_squared();
+    let dof = (m.saturating_sub(n)).max(1) as f64;
+    let jtj = j.transpose() * &j;
+    let cov_unscaled = jtj
+        .clone()
+        .try_inverse()
+        .unwrap_or_else(|| DMatrix::from_element(n, n, f64::INFINITY));
+    let s2 = ssr / dof;
+    let mut params = Vec::with_capacity(n);
+    for (k, b) in spec.parameters.iter().enumerate() {
+        let v = theta[k];
+        let var = (cov_unscaled[(k, k)] * s2).max(0.0);
+        let sd = var.sqrt();
+        let at_bound = (v / b.lower).ln().abs() < 1e-3 || (b.upper / v).ln().abs() < 1e-3;
+        // linearised: moving ln θ_k by δ with the others re-fitted raises SSR by δ²/C_kk
+        let d = 1.1f64.ln();
+        let inc = if cov_unscaled[(k, k)].is_finite() && cov_unscaled[(k, k)] > 0.0 {
+            ((ssr + d * d / cov_unscaled[(k, k)]) / ssr.max(1e-300)).sqrt() - 1.0
+        } else {
+            0.0
+        };
+        let ci = if sd.is_finite() {
+            (v * (-1.96 * sd).exp(), v * (1.96 * sd).exp())
+        } else {
+            (0.0, f64::INFINITY)
+        };
+        params.push(FittedParameter {
+            name: b.parameter.name().into(),
+            unit: b.parameter.unit().into(),
+            start: b.start,
+            value: v,
+            lower: b.lower,
+            upper: b.upper,
+            ci95: ci,
+            rmse_increase_at_10_percent: inc,
+            at_bound,
+            identified: !at_bound && inc >= 0.01,
+        });
+    }
+    let mut corr = vec![vec![0.0; n]; n];
+    for a in 0..n {
+        for c in 0..n {
+            let d = (cov_unscaled[(a, a)] * cov_unscaled[(c, c)]).sqrt();
+            corr[a][c] = if d.is_finite() && d > 0.0 {
+                cov_unscaled[(a, c)] / d
+            } else {
+                0.0
+            };
+        }
+    }
+    let (fitted, r_out) = split(spec, base, &theta)?;
+    let errs = |cell: &CellParameters, r: f64, d: &[MeasuredCharge]| {
+        case_errors(cell, d, r, spec.grid, spec.from_s)
+    };
+    Ok(FitReport {
+        parameters: params,
+        correlations: corr,
+        train_before: errs(&cell0, r_out0, train),
+        train_after: errs(&fitted, r_out, train),
+        test_before: errs(&cell0, r_out0, test),
+        test_after: errs(&fitted, r_out, test),
+        evaluations: report.number_of_evaluations,
+        jacobians,
+        termination: format!("{:?}", report.termination),
+        success: report.termination.was_successful(),
+        residuals: m,
+        wall_s: clock.elapsed().as_secs_f64(),
+        spec: spec.clone(),
+        chamber_r_out_k_per_w: r_out,
+        fitted,
+    })
+}

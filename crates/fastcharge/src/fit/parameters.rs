@@ -1,0 +1,205 @@
+//! What a fit can move: multipliers on the cell's own parameters and the test chamber's outer
+//! thermal resistance, each with bounds.
+
+use crate::error::{in_range, Invalid};
+use crate::mismatch::Mismatch;
+use crate::model::Factor;
+use crate::params::CellParameters;
+use serde::{Deserialize, Serialize};
+
+/// A fitted quantity. Cell parameters are fitted as multipliers on the starting set's values
+/// (the same ones [`Mismatch`] scales); the chamber's R_out is the test's, in K/W.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FitParameter {
+    /// Core-to-surface thermal resistance R_in (multiplier).
+    RIn,
+    /// Core heat capacity C_c (multiplier).
+    CoreHeatCapacity,
+    /// Surface heat capacity C_s (multiplier).
+    SurfaceHeatCapacity,
+    /// The test chamber's outer resistance R_out, K/W (not a cell parameter: reported, and
+    /// used to validate, but not written into the fitted cell).
+    ChamberROut,
+    /// Both electrodes' solid diffusivity D_s (multiplier).
+    SolidDiffusivity,
+    /// Both electrodes' reaction rate constant k (multiplier).
+    RateConstant,
+    /// Both electrodes' film resistance R_f (multiplier).
+    FilmResistance,
+}
+
+impl FitParameter {
+    pub const ALL: [FitParameter; 7] = [
+        FitParameter::RIn,
+        FitParameter::CoreHeatCapacity,
+        FitParameter::SurfaceHeatCapacity,
+        FitParameter::ChamberROut,
+        FitParameter::SolidDiffusivity,
+        FitParameter::RateConstant,
+        FitParameter::FilmResistance,
+    ];
+
+    /// The thermal set: what the surface temperature can speak to.
+    pub const THERMAL: [FitParameter; 4] = [
+        FitParameter::RIn,
+        FitParameter::CoreHeatCapacity,
+        FitParameter::SurfaceHeatCapacity,
+        FitParameter::ChamberROut,
+    ];
+
+    /// The electrochemical multipliers built so far (both electrodes together).
+    pub const ELECTROCHEMICAL: [FitParameter; 3] = [
+        FitParameter::SolidDiffusivity,
+        FitParameter::RateConstant,
+        FitParameter::FilmResistance,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            FitParameter::RIn => "r_in",
+            FitParameter::CoreHeatCapacity => "c_core",
+            FitParameter::SurfaceHeatCapacity => "c_surface",
+            FitParameter::ChamberROut => "r_out_chamber",
+            FitParameter::SolidDiffusivity => "d_s",
+            FitParameter::RateConstant => "k",
+            FitParameter::FilmResistance => "r_film",
+        }
+    }
+
+    /// What the fitted value is: a multiplier, or K/W for the chamber.
+    pub fn unit(self) -> &'static str {
+        match self {
+            FitParameter::ChamberROut => "K/W",
+            _ => "×",
+        }
+    }
+
+    /// The model parameter a multiplier moves ([`crate::Model::set_factor`]).
+    pub fn factor(self) -> Option<Factor> {
+        match self {
+            FitParameter::RIn => Some(Factor::RIn),
+            FitParameter::CoreHeatCapacity => Some(Factor::CoreHeatCapacity),
+            FitParameter::SurfaceHeatCapacity => Some(Factor::SurfaceHeatCapacity),
+            FitParameter::ChamberROut => None,
+            FitParameter::SolidDiffusivity => Some(Factor::SolidDiffusivity),
+            FitParameter::RateConstant => Some(Factor::RateConstant),
+            FitParameter::FilmResistance => Some(Factor::FilmResistance),
+        }
+    }
+
+    /// Default bounds: multipliers within [1/4, 4] (k, D_s within [1/10, 10]); the chamber's
+    /// R_out within [1, 50] K/W (forced air to still air around an 18650).
+    pub fn default_bounds(self) -> (f64, f64) {
+        match self {
+            FitParameter::ChamberROut => (1.0, 50.0),
+            FitParameter::SolidDiffusivity | FitParameter::RateConstant => (0.1, 10.0),
+            _ => (0.25, 4.0),
+        }
+    }
+
+    /// The starting value: multiplier 1, the chamber at the cell's natural-convection R_out.
+    pub fn start(self, cell: &CellParameters) -> f64 {
+        match self {
+            FitParameter::ChamberROut => cell.thermal.r_out_max_k_per_w,
+            _ => 1.0,
+        }
+    }
+
+    /// Parses `thermal`, `electrochemical`, `all` or a comma list of names.
+    pub fn parse_list(s: &str) -> Result<Vec<FitParameter>, Invalid> {
+        let mut out = Vec::new();
+        for w in s.split(',').map(str::trim).filter(|w| !w.is_empty()) {
+            match w {
+                "thermal" => out.extend(Self::THERMAL),
+                "electrochemical" => out.extend(Self::ELECTROCHEMICAL),
+                "all" => out.extend(Self::ALL),
+                _ => out.push(
+                    Self::ALL
+                        .into_iter()
+                        .find(|p| p.name() == w)
+                        .ok_or_else(|| {
+                            Invalid::new(
+                                "fit.params",
+                                w,
+                                format!(
+                                    "thermal, electrochemical, all or names among {}",
+                                    Self::ALL.map(|p| p.name()).join(", ")
+                                ),
+                            )
+                        })?,
+                ),
+            }
+        }
+        let mut seen = Vec::new();
+        out.retain(|p| {
+            let new = !seen.contains(p);
+            seen.push(*p);
+            new
+        });
+        if out.is_empty() {
+            return Err(Invalid::new("fit.params", s, "at least one parameter"));
+        }
+        Ok(out)
+    }
+}
+
+/// A parameter with its bounds, in its own unit.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Bounded {
+    pub parameter: FitParameter,
+    pub lower: f64,
+    pub upper: f64,
+    pub start: f64,
+}
+
+impl Bounded {
+    pub fn new(parameter: FitParameter, cell: &CellParameters) -> Self {
+        let (lower, upper) = parameter.default_bounds();
+        Self {
+            parameter,
+            lower,
+            upper,
+            start: parameter.start(cell),
+        }
+    }
+
+    /// 0 < lower < start < upper, finite.
+    pub fn validate(&self) -> Result<(), Invalid> {
+        let n = self.parameter.name();
+        in_range(&format!("fit.{n}.lower"), self.lower, 1e-6, 1e6)?;
+        in_range(
+            &format!("fit.{n}.upper"),
+            self.upper,
+            self.lower * (1.0 + 1e-9),
+            1e6,
+        )?;
+        in_range(
+            &format!("fit.{n}.start"),
+            self.start,
+            self.lower,
+            self.upper,
+        )?;
+        Ok(())
+    }
+}
+
+/// The cell with the fitted multipliers applied (the chamber's R_out is not the cell's).
+pub fn apply(
+    cell: &CellParameters,
+    values: &[(FitParameter, f64)],
+) -> Result<CellParameters, Invalid> {
+    let mut m = Mismatch::NONE;
+    for &(p, v) in values {
+        match p {
+            FitParameter::RIn => m.r_in = v,
+            FitParameter::CoreHeatCapacity => m.core_heat_capacity = v,
+            FitParameter::SurfaceHeatCapacity => m.surface_heat_capacity = v,
+            FitParameter::SolidDiffusivity => m.solid_diffusivity = v,
+            FitParameter::RateConstant => m.rate_constant = v,
+            FitParameter::FilmResistance => m.film_resistance = v,
+            FitParameter::ChamberROut => {}
+        }
+    }
+    m.apply(cell)
+}

@@ -1,0 +1,252 @@
+//! Issue 11: parameter identification. The sensitivities against finite differences of the
+//! whole simulation, recovery of known parameters from synthetic charges, bad data named by
+//! file and line, and the thermal validation of the built-in cell on the measured charges.
+
+use fastcharge::fit::data::MeasuredCharge;
+use fastcharge::fit::parameters::{apply, Bounded, FitParameter};
+use fastcharge::fit::simulate::{charge_model, simulate};
+use fastcharge::fit::{case_errors, fit, FitSpec};
+use fastcharge::{CellParameters, GridSpec};
+
+fn grid() -> GridSpec {
+    GridSpec::paper()
+}
+
+/// A constant-current charge of `secs` s at `current` A from 0 % SOC at `t_c` °C, rows at 1 s,
+/// with the measured columns from the model under `truth` (chamber R_out `r_out`).
+fn synthetic(
+    name: &str,
+    current: f64,
+    secs: usize,
+    t_c: f64,
+    truth: &CellParameters,
+    r_out: f64,
+) -> MeasuredCharge {
+    let t: Vec<f64> = (0..=secs).map(|k| k as f64).collect();
+    let i = vec![current; t.len()];
+    let k = t_c + 273.15;
+    let blank = MeasuredCharge::from_columns(
+        name,
+        t.clone(),
+        i.clone(),
+        vec![3.0; t.len()],
+        vec![k; t.len()],
+        None,
+    )
+    .unwrap();
+    let sim = simulate(
+        charge_model(truth, &blank, grid()).unwrap(),
+        &blank,
+        r_out,
+        None,
+    )
+    .unwrap();
+    MeasuredCharge::from_columns(name, t, i, sim.voltage_v, sim.surface_temperature_k, None)
+        .unwrap()
+}
+
+#[test]
+fn parameter_sensitivities_match_finite_differences() {
+    let cell = CellParameters::vtc5a();
+    let c = synthetic("s", 12.0, 240, 10.0, &cell, 14.0);
+    let params = FitParameter::ALL;
+    let n = params.len();
+    let s = simulate(
+        charge_model(&cell, &c, grid()).unwrap(),
+        &c,
+        14.0,
+        Some(&params),
+    )
+    .unwrap();
+    let h = 1e-4;
+    for (j, p) in params.iter().enumerate() {
+        let run = |f: f64| {
+            let cp = apply(&cell, &[(*p, f)]).unwrap();
+            let r = if *p == FitParameter::ChamberROut {
+                14.0 * f
+            } else {
+                14.0
+            };
+            simulate(charge_model(&cp, &c, grid()).unwrap(), &c, r, None).unwrap()
+        };
+        let (a, b) = (run(1.0 + h), run(1.0 - h));
+        for k in [60, 240] {
+            let fd_v = (a.voltage_v[k] - b.voltage_v[k]) / (2.0 * h);
+            let fd_t = (a.surface_temperature_k[k] - b.surface_temperature_k[k]) / (2.0 * h);
+            let (dv, dt) = (s.d_voltage[k * n + j], s.d_surface_temperature[k * n + j]);
+            assert!(
+                (dv - fd_v).abs() <= 1e-3 * fd_v.abs() + 1e-7,
+                "{} row {k}: dU/dlnθ {dv:e} vs {fd_v:e}",
+                p.name()
+            );
+            assert!(
+                (dt - fd_t).abs() <= 1e-3 * fd_t.abs() + 1e-6,
+                "{} row {k}: dT_s/dlnθ {dt:e} vs {fd_t:e}",
+                p.name()
+            );
+        }
+    }
+}
+
+#[test]
+fn a_fit_recovers_known_thermal_parameters() {
+    let base = CellParameters::vtc5a();
+    let truth_vals = [
+        (FitParameter::RIn, 1.4),
+        (FitParameter::CoreHeatCapacity, 1.3),
+        (FitParameter::SurfaceHeatCapacity, 0.8),
+    ];
+    let truth = apply(&base, &truth_vals).unwrap();
+    let r_out = 9.0;
+    let data = vec![
+        synthetic("a", 7.5, 600, 20.0, &truth, r_out),
+        synthetic("b", 15.0, 300, 0.0, &truth, r_out),
+    ];
+    let mut spec = FitSpec::new(&base, &FitParameter::THERMAL);
+    spec.grid = grid();
+    let r = fit(&base, &data, &[], &spec).unwrap();
+    assert!(r.success, "{}", r.termination);
+    for e in &r.train_after {
+        assert!(
+            e.surface_temperature_rmse_k < 0.02 && e.voltage_rmse_mv < 0.2,
+            "{e:?}"
+        );
+    }
+    let v = |name: &str| r.parameters.iter().find(|p| p.name == name).unwrap().value;
+    // what the surface temperature and voltage fix: the chamber, the heat capacities, R_in
+    assert!(
+        (v("r_out_chamber") / r_out - 1.0).abs() < 0.01,
+        "R_out {}",
+        v("r_out_chamber")
+    );
+    assert!(
+        (v("c_core") / 1.3 - 1.0).abs() < 0.02,
+        "C_c {}",
+        v("c_core")
+    );
+    assert!(
+        (v("c_surface") / 0.8 - 1.0).abs() < 0.05,
+        "C_s {}",
+        v("c_surface")
+    );
+    assert!((v("r_in") / 1.4 - 1.0).abs() < 0.05, "R_in {}", v("r_in"));
+    // the written set carries the fitted cell values
+    let t = &r.fitted.thermal;
+    assert!(
+        (t.core_heat_capacity_j_per_k / truth.thermal.core_heat_capacity_j_per_k - 1.0).abs()
+            < 0.02
+    );
+}
+
+#[test]
+fn bad_fit_settings_and_data_are_named() {
+    let cell = CellParameters::vtc5a();
+    let mut spec = FitSpec::new(&cell, &FitParameter::THERMAL);
+    spec.parameters[0] = Bounded {
+        lower: 2.0,
+        upper: 1.0,
+        ..spec.parameters[0]
+    };
+    let e = spec.validate().unwrap_err().to_string();
+    assert!(e.contains("fit.r_in.upper"), "{e}");
+    let e = FitParameter::parse_list("thermal,c_cor")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("c_cor") && e.contains("c_core"), "{e}");
+    let d = std::env::temp_dir().join(format!("fastcharge-fit-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    let cases = [
+        (
+            "nov.csv",
+            "time_s,current_A,T_surf_C\n0,1,20\n1,1,20\n",
+            "voltage_V",
+        ),
+        (
+            "nan.csv",
+            "# c\ntime_s,current_A,voltage_V,T_surf_C\n0,1,3.5,20\n1,NaN,3.5,20\n",
+            "line 4",
+        ),
+        (
+            "back.csv",
+            "time_s,current_A,voltage_V,T_surf_C\n0,1,3.5,20\n2,1,3.5,20\n1,1,3.5,20\n",
+            "line 4",
+        ),
+        (
+            "volt.csv",
+            "time_s,current_A,voltage_V,T_surf_C\n0,1,3.5,20\n1,1,35,20\n",
+            "line 3",
+        ),
+    ];
+    for (name, text, want) in cases {
+        let p = d.join(name);
+        std::fs::write(&p, text).unwrap();
+        let e = MeasuredCharge::load(&p).unwrap_err().to_string();
+        assert!(e.contains(name) && e.contains(want), "{name}: {e}");
+    }
+    std::fs::remove_dir_all(&d).ok();
+}
+
+/// Item 2: the two-node model driven by the measured current and the chamber temperature
+/// against the measured surface temperature on every measured charge (skips without the
+/// reference data). The built-in set's thermal values are TUM's whole-cell C = 28.1 J/K split
+/// by assumption; a fit of them is checked to generalise to the held-out charges.
+#[test]
+fn thermal_validation_on_the_measured_charges() {
+    let dir =
+        fastcharge::reference::reference_dir(std::path::Path::new("../../../shared/reference"))
+            .join("vtc5a-measured");
+    if !dir.is_dir() {
+        eprintln!(
+            "NOTICE: {} not found: thermal validation skipped",
+            dir.display()
+        );
+        return;
+    }
+    let data = MeasuredCharge::load_all(&[dir]).unwrap();
+    assert_eq!(data.len(), 48);
+    let cell = CellParameters::vtc5a();
+    // the built-in set: T_s RMSE 3.5 K mean (11 K at 6C −10 °C), the rise +20–56 % too high
+    // at −10 °C and up to 45 % too low at 50 °C (heat from the electrochemistry's voltage
+    // error; `fastcharge fit` moves both)
+    let check = |cell: &CellParameters| -> Result<f64, String> {
+        let e = case_errors(cell, &data, cell.thermal.r_out_max_k_per_w, grid(), 5.0);
+        if let Some(c) = e.iter().find(|c| c.failed.is_some()) {
+            return Err(format!("{c:?}"));
+        }
+        let mean = e.iter().map(|c| c.surface_temperature_rmse_k).sum::<f64>() / e.len() as f64;
+        if mean > 4.0 {
+            return Err(format!("T_s RMSE mean {mean:.2} K"));
+        }
+        for c in &e {
+            let ratio = c.simulated_rise_k / c.measured_rise_k;
+            if !(0.55..1.6).contains(&ratio) {
+                return Err(format!(
+                    "{}: rise {:.1} vs {:.1} K",
+                    c.case, c.simulated_rise_k, c.measured_rise_k
+                ));
+            }
+        }
+        Ok(mean)
+    };
+    let mean = check(&cell).unwrap();
+    eprintln!("built-in: T_s RMSE mean {mean:.2} K");
+    // halving C_c must fail the same check
+    let half = apply(&cell, &[(FitParameter::CoreHeatCapacity, 0.5)]).unwrap();
+    let e = check(&half).unwrap_err();
+    eprintln!("C_c halved: {e}");
+    // a fit of the thermal set on one charge in four lowers the held-out charges' error
+    let (train, test) = fastcharge::fit::data::split_train_test(data.clone(), 4);
+    assert_eq!((train.len(), test.len()), (12, 36));
+    let mut spec = FitSpec::new(&cell, &FitParameter::THERMAL);
+    spec.grid = grid();
+    let r = fit(&cell, &train, &test, &spec).unwrap();
+    let m = |v: &[fastcharge::fit::CaseFit]| {
+        v.iter().map(|c| c.surface_temperature_rmse_k).sum::<f64>() / v.len() as f64
+    };
+    let (before, after) = (m(&r.test_before), m(&r.test_after));
+    eprintln!("held-out T_s RMSE mean {before:.2} → {after:.2} K");
+    assert!(
+        after < 0.6 * before,
+        "held-out T_s RMSE mean {before:.2} → {after:.2} K"
+    );
+}
