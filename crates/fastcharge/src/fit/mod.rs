@@ -172,18 +172,24 @@ pub struct FitReport {
     pub fitted: CellParameters,
 }
 
-/// θ from the unconstrained p (per parameter, in its unit) and du/dp (u = ln θ).
-fn transform(b: &Bounded, p: f64) -> (f64, f64) {
+/// The solver's variable is q = p + this: MINPACK sizes its first trust region by ‖D q₀‖, and
+/// a start at the middle of its bounds (p₀ = 0: multipliers 1 within [1/4, 4]) left it a
+/// region of zero size (the fit stopped at the start after two steps of 1e-14).
+const Q_OFFSET: f64 = 1.0;
+
+/// θ from the unconstrained q (per parameter, in its unit) and du/dq (u = ln θ).
+fn transform(b: &Bounded, q: f64) -> (f64, f64) {
+    let p = q - Q_OFFSET;
     let (a, c) = (b.lower.ln(), b.upper.ln());
     let u = a + (c - a) * (1.0 + p.sin()) / 2.0;
     (u.exp(), (c - a) * p.cos() / 2.0)
 }
 
-/// The p whose θ is `v` (v inside the bounds).
+/// The q whose θ is `v` (v inside the bounds).
 fn inverse(b: &Bounded, v: f64) -> f64 {
     let (a, c) = (b.lower.ln(), b.upper.ln());
     let s = (2.0 * (v.ln() - a) / (c - a) - 1.0).clamp(-1.0, 1.0);
-    s.asin()
+    s.asin() + Q_OFFSET
 }
 
 /// The least-squares problem the LM solver sees.
@@ -331,7 +337,8 @@ impl LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_> {
     }
 
     fn residuals(&self) -> Option<DVector<f64>> {
-        Some(self.evaluate(false).0)
+        let r = self.evaluate(false).0;
+        Some(r)
     }
 
     fn jacobian(&self) -> Option<DMatrix<f64>> {
