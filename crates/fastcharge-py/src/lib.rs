@@ -1014,6 +1014,45 @@ fn _montecarlo_summary(
     ))
 }
 
+/// `_fit(data, params, parameters=None, train_every=4, voltage_weight_per_mv=0.1,
+/// temperature_weight_per_k=1.0, from_s=5.0, max_evaluations=60, grid="converged")`: the fit
+/// of `fastcharge fit` (issue 11) without the GIL; returns (report JSON, fitted Parameters).
+#[pyfunction]
+#[pyo3(signature = (data, params, parameters=None, train_every=4, voltage_weight_per_mv=0.1, temperature_weight_per_k=1.0, from_s=5.0, max_evaluations=60, grid="converged"))]
+#[allow(clippy::too_many_arguments)]
+fn _fit(
+    py: Python<'_>,
+    data: Vec<String>,
+    params: &str,
+    parameters: Option<PyRef<'_, PyParameters>>,
+    train_every: usize,
+    voltage_weight_per_mv: f64,
+    temperature_weight_per_k: f64,
+    from_s: f64,
+    max_evaluations: usize,
+    grid: &str,
+) -> PyResult<(String, PyParameters)> {
+    use fastcharge::fit::{data as fd, parameters::FitParameter, FitSpec};
+    let cell = params_or_default(parameters);
+    let list = FitParameter::parse_list(params).map_err(invalid)?;
+    let mut spec = FitSpec::new(&cell, &list);
+    spec.grid = GridSpec::parse(grid).map_err(invalid)?;
+    spec.voltage_weight_per_mv = voltage_weight_per_mv;
+    spec.temperature_weight_per_k = temperature_weight_per_k;
+    spec.from_s = from_s;
+    spec.max_evaluations = max_evaluations;
+    spec.validate().map_err(invalid)?;
+    count_in_range("train_every", train_every as i64, 1, 1000).map_err(invalid)?;
+    let paths: Vec<std::path::PathBuf> = data.iter().map(std::path::PathBuf::from).collect();
+    let all = fd::MeasuredCharge::load_all(&paths).map_err(value_error)?;
+    let (train, test) = fd::split_train_test(all, train_every);
+    let rep = py
+        .detach(|| fastcharge::fit::fit(&cell, &train, &test, &spec))
+        .map_err(value_error)?;
+    let json = serde_json::to_string(&rep).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+    Ok((json, PyParameters { inner: rep.fitted }))
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyParameters>()?;
@@ -1024,6 +1063,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(_montecarlo_default_spec, m)?)?;
     m.add_function(wrap_pyfunction!(_montecarlo_run, m)?)?;
     m.add_function(wrap_pyfunction!(_montecarlo_summary, m)?)?;
+    m.add_function(wrap_pyfunction!(_fit, m)?)?;
     // the one table of output columns: (name, unit, meaning, group)
     let cols: Vec<(&str, &str, &str, &str)> = COLUMNS
         .iter()

@@ -520,3 +520,36 @@ def test_sweep_settings_are_named():
         fastcharge.sweep(_small_sweep_spec(), engine="spark")
     with pytest.raises(ValueError, match="controller"):
         fastcharge.sweep(fastcharge.montecarlo_spec(candidates=["lqr+ekf"]))
+
+
+_MEASURED = _REF / "vtc5a-measured"
+
+
+def test_fit_refuses_bad_options_and_data_by_name(tmp_path):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("time_s,current_A,voltage_V\n0,1,3.5\n1,1,3.6\n")
+    with pytest.raises(ValueError, match="c_cor"):
+        fastcharge.fit(str(bad), "thermal,c_cor")
+    with pytest.raises(ValueError, match="T_surf_C"):
+        fastcharge.fit(str(bad))
+    with pytest.raises(ValueError, match="weights"):
+        fastcharge.fit(str(bad), weights={"x": 1.0})
+    with pytest.raises(ValueError, match="voltage_weight_per_mv"):
+        fastcharge.fit(str(bad), weights={"v": -1.0})
+
+
+@pytest.mark.skipif(not _MEASURED.is_dir(), reason="measured VTC5A charges absent")
+def test_fit_thermal_returns_report_and_parameters():
+    f = fastcharge.fit(_MEASURED, "thermal", train_every=8, grid="paper")
+    names = [p["name"] for p in f.report["parameters"]]
+    assert names == ["r_in", "c_core", "c_surface", "r_out_chamber"]
+    assert f.report["success"]
+    before = np.mean([c["surface_temperature_rmse_k"] for c in f.report["test_before"]])
+    after = np.mean([c["surface_temperature_rmse_k"] for c in f.report["test_after"]])
+    assert after < 0.7 * before
+    # the fitted set carries the fitted heat capacity and runs
+    c0 = fastcharge.Parameters.vtc5a().get("thermal.core_heat_capacity_j_per_k")
+    c1 = f.parameters.get("thermal.core_heat_capacity_j_per_k")
+    assert c1 == pytest.approx(c0 * f.values()["c_core"], rel=1e-9)
+    r = fastcharge.simulate(current_a=6.0, parameters=f.parameters, until_soc=0.3, grid="paper")
+    assert np.all(np.isfinite(r.voltage_v))

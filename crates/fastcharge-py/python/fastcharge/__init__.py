@@ -14,6 +14,7 @@ True
 
 from __future__ import annotations
 
+import os
 from typing import Any, Dict, Optional, Tuple
 
 import numpy as np
@@ -23,6 +24,7 @@ from ._core import (
     Parameters,
     _charge,
     _cycle,
+    _fit,
     _montecarlo_default_spec,
     _montecarlo_run,
     _montecarlo_summary,
@@ -30,6 +32,8 @@ from ._core import (
 )
 
 __all__ = [
+    "fit",
+    "Fit",
     "Cell",
     "Parameters",
     "Result",
@@ -420,3 +424,54 @@ def _ray_run(text: str, n: int, tasks: Optional[int], address: Optional[str], pa
 
     refs = [shard.remote(text, list(range(i, n, tasks)), cell) for i in range(tasks)]
     return ray.get(refs)
+
+
+class Fit:
+    """What :func:`fit` found: ``report`` (the dict of ``report.json``: ``parameters`` with
+    values, 95 % intervals and the identifiability verdict, ``correlations``, errors per charge
+    before and after on the training and held-out charges), ``parameters`` (the fitted cell as
+    :class:`Parameters`) and ``chamber_r_out_k_per_w``."""
+
+    def __init__(self, report: Dict[str, Any], parameters: "Parameters"):
+        self.report = report
+        self.parameters = parameters
+        self.chamber_r_out_k_per_w = report["chamber_r_out_k_per_w"]
+
+    def values(self) -> Dict[str, float]:
+        """The fitted values by name (multipliers; the chamber's R_out in K/W)."""
+        return {p["name"]: p["value"] for p in self.report["parameters"]}
+
+    def __repr__(self) -> str:
+        rows = ", ".join(f"{k}={v:.4g}" for k, v in self.values().items())
+        return f"Fit({rows}; {self.report['termination']})"
+
+
+def fit(
+    data: Any,
+    params: str = "thermal",
+    *,
+    parameters: Optional["Parameters"] = None,
+    train_every: int = 4,
+    weights: Optional[Dict[str, float]] = None,
+    from_s: float = 5.0,
+    max_evaluations: int = 60,
+    grid: str = "converged",
+) -> Fit:
+    """Fits ``params`` ("thermal": r_in, c_core, c_surface, r_out_chamber; "electrochemical":
+    d_s, k, r_film; "all"; or names, comma-separated) of ``parameters`` (default the built-in
+    VTC5A) to measured charges: ``data`` a directory or file path, or a list of them (CSV with
+    ``time_s, current_A, voltage_V, T_surf_C``). The options are those of ``fastcharge fit``:
+    one charge in ``train_every`` is trained on, the rest held out; ``weights`` per mV of
+    voltage and per K of surface temperature, ``{"v": 0.1, "t": 1.0}`` by default."""
+    import json
+
+    paths = [str(data)] if isinstance(data, (str, os.PathLike)) else [str(d) for d in data]
+    w = {"v": 0.1, "t": 1.0}
+    for k, v in (weights or {}).items():
+        if k not in ("v", "t"):
+            raise ValueError(f"weights: key {k!r} (allowed: 'v' per mV, 't' per K)")
+        w[k] = float(v)
+    text, fitted = _fit(
+        paths, params, parameters, train_every, w["v"], w["t"], from_s, max_evaluations, grid
+    )
+    return Fit(json.loads(text), fitted)

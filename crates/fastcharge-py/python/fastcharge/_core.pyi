@@ -111,3 +111,14 @@ def _montecarlo_run(
 def _montecarlo_summary(
     spec_json: str, samples_csv_texts: List[str], parameters: Optional[Parameters] = ...
 ) -> Tuple[str, str, str]: ...
+def _fit(
+    data: List[str],
+    params: str,
+    parameters: Optional[Parameters] = ...,
+    train_every: int = ...,
+    voltage_weight_per_mv: float = ...,
+    temperature_weight_per_k: float = ...,
+    from_s: float = ...,
+    max_evaluations: int = ...,
+    grid: str = ...,
+) -> Tuple[str, Parameters]: ...
