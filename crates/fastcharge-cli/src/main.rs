@@ -292,9 +292,8 @@ struct ValidateArgs {
     /// Grid for the second column of errors (the TUM scheme is always run too).
     #[arg(long, default_value = "converged")]
     grid: String,
-    /// Cell for the thermal comparison (the two-node model on the measured current; the
-    /// voltage comparison with the measured surface temperature as input is the built-in
-    /// set's): vtc5a or a TOML file (a `fastcharge fit` result).
+    /// Cell to validate: vtc5a or a TOML file (a `fastcharge fit` result); the comparison
+    /// with the published TUM model's own output always runs the built-in set.
     #[arg(long, default_value = "vtc5a")]
     cell: String,
     /// The test chamber's outer thermal resistance, K/W (default: the cell's natural
@@ -314,8 +313,9 @@ struct FitArgs {
     /// $FASTCHARGE_REFERENCE/vtc5a-measured, else ../shared/reference/vtc5a-measured).
     #[arg(long, value_delimiter = ',')]
     data: Vec<PathBuf>,
-    /// What to fit: thermal (r_in, c_core, c_surface, r_out_chamber), electrochemical (d_s, k,
-    /// r_film), all, or names, comma-separated.
+    /// What to fit: thermal (r_in, c_core, c_surface, r_out_chamber), electrochemical (d_s_neg,
+    /// d_s_pos, k_neg, k_pos, r_film, d_e, kappa), all, or names, comma-separated (also d_s
+    /// and k: both electrodes at once).
     #[arg(long, default_value = "thermal")]
     params: String,
     /// Train on one charge in this many (spread over C-rate and temperature), test on the

@@ -9,7 +9,7 @@ use anyhow::{anyhow, bail, Context, Result};
 use fastcharge::columns;
 use fastcharge::model::grid::GridSpec;
 use fastcharge::reference::{
-    compare_tum, parse_case_name, validate_measured, CaseResult, TUM_CASES,
+    compare_tum, parse_case_name, validate_measured_with, CaseResult, TUM_CASES,
 };
 use fastcharge::sim::SimulationResult;
 use fastcharge::Model;
@@ -429,9 +429,9 @@ pub fn run_validate(
     let results: Vec<Result<(CaseResult, CaseResult)>> = files
         .par_iter()
         .map(|f| {
-            let a = validate_measured(f, GridSpec::tum()).map_err(|e| anyhow!(e));
+            let a = validate_measured_with(f, GridSpec::tum(), cell).map_err(|e| anyhow!(e));
             pb.inc(1);
-            let b = validate_measured(f, *grid).map_err(|e| anyhow!(e));
+            let b = validate_measured_with(f, *grid, cell).map_err(|e| anyhow!(e));
             pb.inc(1);
             Ok((a?, b?))
         })

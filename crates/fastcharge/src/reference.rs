@@ -60,9 +60,19 @@ pub struct CaseResult {
     pub trace: Vec<(f64, f64, f64)>,
 }
 
-/// A model for a case: the cell with the case's capacity, measured-surface thermal mode.
+/// A model for a case: the built-in cell with the case's capacity, measured-surface thermal
+/// mode.
 pub fn case_model(grid: GridSpec, capacity_ah: f64) -> Result<Model, String> {
-    let mut p = CellParameters::vtc5a();
+    case_model_of(&CellParameters::vtc5a(), grid, capacity_ah)
+}
+
+/// [`case_model`] of another cell (a fitted one).
+pub fn case_model_of(
+    cell: &CellParameters,
+    grid: GridSpec,
+    capacity_ah: f64,
+) -> Result<Model, String> {
+    let mut p = cell.clone();
     p.capacity.capacity_ah = capacity_ah;
     Model::new(p, grid, ThermalMode::MeasuredSurface).map_err(|e| e.to_string())
 }
@@ -72,10 +82,23 @@ pub fn case_model(grid: GridSpec, capacity_ah: f64) -> Result<Model, String> {
 /// (then continues at the last current if the model has not reached 4.2 V, to find its end).
 /// Errors name the file.
 pub fn validate_measured(path: &Path, grid: GridSpec) -> Result<CaseResult, String> {
-    validate_measured_file(path, grid).map_err(|e| format!("{}: {e}", path.display()))
+    validate_measured_with(path, grid, &CellParameters::vtc5a())
 }
 
-fn validate_measured_file(path: &Path, grid: GridSpec) -> Result<CaseResult, String> {
+/// [`validate_measured`] with another cell (a fitted one).
+pub fn validate_measured_with(
+    path: &Path,
+    grid: GridSpec,
+    cell: &CellParameters,
+) -> Result<CaseResult, String> {
+    validate_measured_file(path, grid, cell).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+fn validate_measured_file(
+    path: &Path,
+    grid: GridSpec,
+    cell: &CellParameters,
+) -> Result<CaseResult, String> {
     let name = path
         .file_name()
         .map(|s| s.to_string_lossy().into_owned())
@@ -91,7 +114,7 @@ fn validate_measured_file(path: &Path, grid: GridSpec) -> Result<CaseResult, Str
         .surface_temperature_k
         .clone()
         .ok_or("no T_surf_C column")?;
-    let model = case_model(grid, cap)?;
+    let model = case_model_of(cell, grid, cap)?;
     let vmax = model.params.limits.max_voltage_v;
     let mut st = Stepper::new(model);
     let mut state = st.initial_state(0.0, ts[0]).map_err(|e| e.to_string())?;

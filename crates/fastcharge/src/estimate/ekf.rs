@@ -112,7 +112,7 @@ impl EkfSettings {
             50.0,
         )?;
         for (f, v) in self.parameter_std.carried() {
-            chk(&format!("parameter_std.{}", factor_name(f)), v, 0.0, 2.0)?;
+            chk(&format!("parameter_std.{}", f.name()), v, 0.0, 2.0)?;
         }
         if self.identify_r_in && self.parameter_std.r_in <= 0.0 {
             return Err(Invalid::new(
@@ -138,7 +138,7 @@ pub struct ParameterStd {
 }
 
 impl ParameterStd {
-    /// Every parameter with its σ (carried or not), in [`Factor::ALL`]'s order.
+    /// Every parameter the filter can carry with its σ (carried or not).
     pub fn carried(&self) -> [(Factor, f64); 6] {
         [
             (Factor::RIn, self.r_in),
@@ -172,17 +172,6 @@ impl ParameterStd {
             rate_constant: s(r.rate_constant),
             film_resistance: s(r.film_resistance),
         }
-    }
-}
-
-fn factor_name(f: Factor) -> &'static str {
-    match f {
-        Factor::RIn => "r_in",
-        Factor::CoreHeatCapacity => "core_heat_capacity",
-        Factor::SurfaceHeatCapacity => "surface_heat_capacity",
-        Factor::SolidDiffusivity => "solid_diffusivity",
-        Factor::RateConstant => "rate_constant",
-        Factor::FilmResistance => "film_resistance",
     }
 }
 

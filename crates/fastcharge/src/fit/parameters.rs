@@ -2,7 +2,6 @@
 //! thermal resistance, each with bounds.
 
 use crate::error::{in_range, Invalid};
-use crate::mismatch::Mismatch;
 use crate::model::Factor;
 use crate::params::CellParameters;
 use serde::{Deserialize, Serialize};
@@ -27,10 +26,19 @@ pub enum FitParameter {
     RateConstant,
     /// Both electrodes' film resistance R_f (multiplier).
     FilmResistance,
+    /// One electrode's solid diffusivity D_s (multiplier).
+    NegativeSolidDiffusivity,
+    PositiveSolidDiffusivity,
+    /// One electrode's rate constant k (multiplier).
+    NegativeRateConstant,
+    PositiveRateConstant,
+    /// The electrolyte's salt diffusivity D_e and conductivity κ (multipliers).
+    ElectrolyteDiffusivity,
+    ElectrolyteConductivity,
 }
 
 impl FitParameter {
-    pub const ALL: [FitParameter; 7] = [
+    pub const ALL: [FitParameter; 13] = [
         FitParameter::RIn,
         FitParameter::CoreHeatCapacity,
         FitParameter::SurfaceHeatCapacity,
@@ -38,6 +46,12 @@ impl FitParameter {
         FitParameter::SolidDiffusivity,
         FitParameter::RateConstant,
         FitParameter::FilmResistance,
+        FitParameter::NegativeSolidDiffusivity,
+        FitParameter::PositiveSolidDiffusivity,
+        FitParameter::NegativeRateConstant,
+        FitParameter::PositiveRateConstant,
+        FitParameter::ElectrolyteDiffusivity,
+        FitParameter::ElectrolyteConductivity,
     ];
 
     /// The thermal set: what the surface temperature can speak to.
@@ -48,11 +62,15 @@ impl FitParameter {
         FitParameter::ChamberROut,
     ];
 
-    /// The electrochemical multipliers built so far (both electrodes together).
-    pub const ELECTROCHEMICAL: [FitParameter; 3] = [
-        FitParameter::SolidDiffusivity,
-        FitParameter::RateConstant,
+    /// The electrochemical multipliers, electrode by electrode.
+    pub const ELECTROCHEMICAL: [FitParameter; 7] = [
+        FitParameter::NegativeSolidDiffusivity,
+        FitParameter::PositiveSolidDiffusivity,
+        FitParameter::NegativeRateConstant,
+        FitParameter::PositiveRateConstant,
         FitParameter::FilmResistance,
+        FitParameter::ElectrolyteDiffusivity,
+        FitParameter::ElectrolyteConductivity,
     ];
 
     pub fn name(self) -> &'static str {
@@ -64,6 +82,12 @@ impl FitParameter {
             FitParameter::SolidDiffusivity => "d_s",
             FitParameter::RateConstant => "k",
             FitParameter::FilmResistance => "r_film",
+            FitParameter::NegativeSolidDiffusivity => "d_s_neg",
+            FitParameter::PositiveSolidDiffusivity => "d_s_pos",
+            FitParameter::NegativeRateConstant => "k_neg",
+            FitParameter::PositiveRateConstant => "k_pos",
+            FitParameter::ElectrolyteDiffusivity => "d_e",
+            FitParameter::ElectrolyteConductivity => "kappa",
         }
     }
 
@@ -85,6 +109,12 @@ impl FitParameter {
             FitParameter::SolidDiffusivity => Some(Factor::SolidDiffusivity),
             FitParameter::RateConstant => Some(Factor::RateConstant),
             FitParameter::FilmResistance => Some(Factor::FilmResistance),
+            FitParameter::NegativeSolidDiffusivity => Some(Factor::NegativeSolidDiffusivity),
+            FitParameter::PositiveSolidDiffusivity => Some(Factor::PositiveSolidDiffusivity),
+            FitParameter::NegativeRateConstant => Some(Factor::NegativeRateConstant),
+            FitParameter::PositiveRateConstant => Some(Factor::PositiveRateConstant),
+            FitParameter::ElectrolyteDiffusivity => Some(Factor::ElectrolyteDiffusivity),
+            FitParameter::ElectrolyteConductivity => Some(Factor::ElectrolyteConductivity),
         }
     }
 
@@ -93,7 +123,12 @@ impl FitParameter {
     pub fn default_bounds(self) -> (f64, f64) {
         match self {
             FitParameter::ChamberROut => (1.0, 50.0),
-            FitParameter::SolidDiffusivity | FitParameter::RateConstant => (0.1, 10.0),
+            FitParameter::SolidDiffusivity
+            | FitParameter::RateConstant
+            | FitParameter::NegativeSolidDiffusivity
+            | FitParameter::PositiveSolidDiffusivity
+            | FitParameter::NegativeRateConstant
+            | FitParameter::PositiveRateConstant => (0.1, 10.0),
             _ => (0.25, 4.0),
         }
     }
@@ -184,22 +219,50 @@ impl Bounded {
     }
 }
 
-/// The cell with the fitted multipliers applied (the chamber's R_out is not the cell's).
+/// The cell with the fitted multipliers applied (the chamber's R_out is not the cell's): each
+/// multiplies its field; the whole-cell heat capacity follows the two nodes'.
 pub fn apply(
     cell: &CellParameters,
     values: &[(FitParameter, f64)],
 ) -> Result<CellParameters, Invalid> {
-    let mut m = Mismatch::NONE;
-    for &(p, v) in values {
-        match p {
-            FitParameter::RIn => m.r_in = v,
-            FitParameter::CoreHeatCapacity => m.core_heat_capacity = v,
-            FitParameter::SurfaceHeatCapacity => m.surface_heat_capacity = v,
-            FitParameter::SolidDiffusivity => m.solid_diffusivity = v,
-            FitParameter::RateConstant => m.rate_constant = v,
-            FitParameter::FilmResistance => m.film_resistance = v,
+    let mut p = cell.clone();
+    for &(q, v) in values {
+        in_range(&format!("fit.{}", q.name()), v, 1e-6, 1e6)?;
+        let t = &mut p.thermal;
+        match q {
+            FitParameter::RIn => t.r_in_k_per_w *= v,
+            FitParameter::CoreHeatCapacity | FitParameter::SurfaceHeatCapacity => {
+                let before = t.core_heat_capacity_j_per_k + t.surface_heat_capacity_j_per_k;
+                if q == FitParameter::CoreHeatCapacity {
+                    t.core_heat_capacity_j_per_k *= v;
+                } else {
+                    t.surface_heat_capacity_j_per_k *= v;
+                }
+                t.whole_cell_heat_capacity_j_per_k *=
+                    (t.core_heat_capacity_j_per_k + t.surface_heat_capacity_j_per_k) / before;
+            }
             FitParameter::ChamberROut => {}
+            FitParameter::SolidDiffusivity => {
+                p.negative.diffusivity.multiplier *= v;
+                p.positive.diffusivity.multiplier *= v;
+            }
+            FitParameter::RateConstant => {
+                p.negative.rate_constant.multiplier *= v;
+                p.positive.rate_constant.multiplier *= v;
+            }
+            FitParameter::FilmResistance => {
+                p.negative.film_resistance_ohm_m2 *= v;
+                p.positive.film_resistance_ohm_m2 *= v;
+            }
+            FitParameter::NegativeSolidDiffusivity => p.negative.diffusivity.multiplier *= v,
+            FitParameter::PositiveSolidDiffusivity => p.positive.diffusivity.multiplier *= v,
+            FitParameter::NegativeRateConstant => p.negative.rate_constant.multiplier *= v,
+            FitParameter::PositiveRateConstant => p.positive.rate_constant.multiplier *= v,
+            FitParameter::ElectrolyteDiffusivity => p.electrolyte.diffusivity.multiplier *= v,
+            FitParameter::ElectrolyteConductivity => p.electrolyte.conductivity.multiplier *= v,
         }
     }
-    m.apply(cell)
+    p.validate()
+        .map_err(|e| Invalid::new("fit", e, "a valid parameter set"))?;
+    Ok(p)
 }

@@ -240,16 +240,49 @@ pub enum Factor {
     RateConstant,
     /// Both electrodes' film resistance R_f.
     FilmResistance,
+    /// One electrode's solid diffusivity D_s (negative, positive).
+    NegativeSolidDiffusivity,
+    PositiveSolidDiffusivity,
+    /// One electrode's rate constant k (negative, positive).
+    NegativeRateConstant,
+    PositiveRateConstant,
+    /// The electrolyte's salt diffusivity D_e and conductivity κ.
+    ElectrolyteDiffusivity,
+    ElectrolyteConductivity,
 }
 
 impl Factor {
-    pub const ALL: [Factor; 6] = [
+    /// Its name in settings and errors.
+    pub fn name(self) -> &'static str {
+        match self {
+            Factor::RIn => "r_in",
+            Factor::CoreHeatCapacity => "core_heat_capacity",
+            Factor::SurfaceHeatCapacity => "surface_heat_capacity",
+            Factor::SolidDiffusivity => "solid_diffusivity",
+            Factor::RateConstant => "rate_constant",
+            Factor::FilmResistance => "film_resistance",
+            Factor::NegativeSolidDiffusivity => "negative_solid_diffusivity",
+            Factor::PositiveSolidDiffusivity => "positive_solid_diffusivity",
+            Factor::NegativeRateConstant => "negative_rate_constant",
+            Factor::PositiveRateConstant => "positive_rate_constant",
+            Factor::ElectrolyteDiffusivity => "electrolyte_diffusivity",
+            Factor::ElectrolyteConductivity => "electrolyte_conductivity",
+        }
+    }
+
+    pub const ALL: [Factor; 12] = [
         Factor::RIn,
         Factor::CoreHeatCapacity,
         Factor::SurfaceHeatCapacity,
         Factor::SolidDiffusivity,
         Factor::RateConstant,
         Factor::FilmResistance,
+        Factor::NegativeSolidDiffusivity,
+        Factor::PositiveSolidDiffusivity,
+        Factor::NegativeRateConstant,
+        Factor::PositiveRateConstant,
+        Factor::ElectrolyteDiffusivity,
+        Factor::ElectrolyteConductivity,
     ];
 }
 
@@ -262,6 +295,8 @@ struct Nominal {
     ds_multiplier: [f64; 2],
     k_multiplier: [f64; 2],
     r_film: [f64; 2],
+    /// The electrolyte's D_e and κ multipliers.
+    electrolyte_multiplier: [f64; 2],
 }
 
 /// Intermediate quantities at one (x, u), shared by the right-hand side, the Jacobian and the
@@ -462,6 +497,10 @@ impl Model {
                 params.positive.rate_constant.multiplier,
             ],
             r_film: d.r_film,
+            electrolyte_multiplier: [
+                params.electrolyte.diffusivity.multiplier,
+                params.electrolyte.conductivity.multiplier,
+            ],
         };
         Ok(Self {
             params,
@@ -500,6 +539,26 @@ impl Model {
             }
             Factor::FilmResistance => {
                 self.d.r_film = [n.r_film[0] * factor, n.r_film[1] * factor];
+            }
+            Factor::NegativeSolidDiffusivity => {
+                self.params.negative.diffusivity.multiplier = n.ds_multiplier[0] * factor;
+            }
+            Factor::PositiveSolidDiffusivity => {
+                self.params.positive.diffusivity.multiplier = n.ds_multiplier[1] * factor;
+            }
+            Factor::NegativeRateConstant => {
+                self.params.negative.rate_constant.multiplier = n.k_multiplier[0] * factor;
+            }
+            Factor::PositiveRateConstant => {
+                self.params.positive.rate_constant.multiplier = n.k_multiplier[1] * factor;
+            }
+            Factor::ElectrolyteDiffusivity => {
+                self.params.electrolyte.diffusivity.multiplier =
+                    n.electrolyte_multiplier[0] * factor;
+            }
+            Factor::ElectrolyteConductivity => {
+                self.params.electrolyte.conductivity.multiplier =
+                    n.electrolyte_multiplier[1] * factor;
             }
         }
     }
@@ -718,7 +777,8 @@ impl Model {
                 arr: pt.arr_de.0,
                 darr: pt.arr_de.1,
             },
-            Some(t) => t.at(pt.t_core),
+            // the tables with the property's multiplier
+            Some(_) => de.at(pt.t_core, self.d.r),
         }
     }
 

@@ -528,6 +528,7 @@ impl TemperatureTables {
             w,
             dw_dt,
             dt: false,
+            scale: 1.0,
         }
     }
 
@@ -550,13 +551,15 @@ pub enum PropertyAt<'a> {
         arr: f64,
         darr: f64,
     },
-    /// [`TemperatureTables`] at T: segment, weight of its upper table, dw/dT; `dt` selects ∂/∂T.
+    /// [`TemperatureTables`] at T: segment, weight of its upper table, dw/dT; `dt` selects ∂/∂T;
+    /// `scale` multiplies the tables (the property's multiplier).
     Tables {
         tables: &'a TemperatureTables,
         segment: usize,
         w: f64,
         dw_dt: f64,
         dt: bool,
+        scale: f64,
     },
 }
 
@@ -574,6 +577,7 @@ impl PropertyAt<'_> {
                 segment,
                 w,
                 dw_dt,
+                scale,
                 ..
             } => PropertyAt::Tables {
                 tables,
@@ -581,6 +585,7 @@ impl PropertyAt<'_> {
                 w,
                 dw_dt,
                 dt: true,
+                scale,
             },
         }
     }
@@ -610,7 +615,11 @@ impl OfConcentration for PropertyAt<'_> {
                 w,
                 dw_dt,
                 dt,
-            } => tables_eval2(tables, segment, w, dw_dt, dt, c),
+                scale,
+            } => {
+                let (v, d, dd) = tables_eval2(tables, segment, w, dw_dt, dt, c);
+                (v * scale, d * scale, dd * scale)
+            }
         }
     }
 }

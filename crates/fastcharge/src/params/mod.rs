@@ -141,6 +141,17 @@ pub struct ElectrolyteProperty {
     /// with the activation energy is not used.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub temperature_tables: Option<TemperatureTables>,
+    /// A factor on the property (1 for a set as published; a fit's or a mismatch's).
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub multiplier: f64,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+fn is_one(v: &f64) -> bool {
+    *v == 1.0
 }
 
 impl ElectrolyteProperty {
@@ -156,11 +167,28 @@ impl ElectrolyteProperty {
                 );
                 functions::PropertyAt::Separable {
                     f: &self.function,
-                    arr,
-                    darr,
+                    arr: arr * self.multiplier,
+                    darr: darr * self.multiplier,
                 }
             }
-            Some(tables) => tables.at(t_k),
+            Some(tables) => match tables.at(t_k) {
+                functions::PropertyAt::Tables {
+                    tables,
+                    segment,
+                    w,
+                    dw_dt,
+                    dt,
+                    ..
+                } => functions::PropertyAt::Tables {
+                    tables,
+                    segment,
+                    w,
+                    dw_dt,
+                    dt,
+                    scale: self.multiplier,
+                },
+                other => other,
+            },
         }
     }
 }
@@ -844,6 +872,7 @@ fn check_electrode(name: &str, e: &Electrode) -> Result<(), String> {
 
 fn check_property(field: &str, p: &ElectrolyteProperty) -> Result<(), String> {
     p.function.check(&format!("{field}.function"))?;
+    in_range(&format!("{field}.multiplier"), p.multiplier, 1e-3, 1e3)?;
     if let Some(t) = &p.temperature_tables {
         t.check(&format!("{field}.temperature_tables"))?;
     }

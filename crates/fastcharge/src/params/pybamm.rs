@@ -583,6 +583,7 @@ fn electrolyte_property(s: &Set, k: &str, r: f64) -> Result<ElectrolyteProperty,
             activation_energy_j_per_mol: 0.0,
             reference_temperature_k: T_REF,
             temperature_tables: None,
+            multiplier: 1.0,
         });
     }
     let tables = s.tables(k)?;
@@ -614,6 +615,7 @@ fn electrolyte_property(s: &Set, k: &str, r: f64) -> Result<ElectrolyteProperty,
         activation_energy_j_per_mol: e,
         reference_temperature_k: T_REF,
         temperature_tables,
+        multiplier: 1.0,
     })
 }
 

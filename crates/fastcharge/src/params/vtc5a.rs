@@ -190,6 +190,7 @@ pub(super) fn vtc5a() -> CellParameters {
                 activation_energy_j_per_mol: 17120.0,
                 reference_temperature_k: T_REF_ELECTROLYTE_K,
                 temperature_tables: None,
+                multiplier: 1.0,
             },
             // electrolyteCond.m (Capiglia 1999)
             conductivity: ElectrolyteProperty {
@@ -199,6 +200,7 @@ pub(super) fn vtc5a() -> CellParameters {
                 activation_energy_j_per_mol: 17120.0,
                 reference_temperature_k: T_REF_ELECTROLYTE_K,
                 temperature_tables: None,
+                multiplier: 1.0,
             },
             // electrolyteAct.m (Lundgren et al. 2014), returned as 1 + d ln f / d ln c
             thermodynamic_factor: ConcentrationFunction::Rational {
