@@ -143,6 +143,14 @@ struct SimulateArgs {
     /// Current profile CSV (`time_s,current_A[,T_surf_C]`, `#` comments); piecewise linear.
     #[arg(long, group = "protocol", value_name = "FILE.csv")]
     profile: Option<PathBuf>,
+    /// A step in PyBaMM's experiment words, repeatable, run in order: "Charge at 6 A until
+    /// 4.2 V", "Hold at 4.2 V until C/50", "Rest for 10 minutes", "Discharge at 1C for 30
+    /// minutes or until 3 V (10 second period)", "... at 25oC". The verb gives the direction.
+    #[arg(long, value_name = "STEP", conflicts_with_all = ["current", "cccv", "profile"])]
+    experiment: Vec<String>,
+    /// Run the experiment's steps this many times (PyBaMM's `[...] * N`).
+    #[arg(long, default_value_t = 1, requires = "experiment")]
+    repeat: usize,
     /// Take the surface temperature from the profile's T_surf_C column (TUM validation mode).
     #[arg(long)]
     measured_surface_temperature: bool,
@@ -482,6 +490,9 @@ fn load_cell(a: &CellArgs) -> Result<CellParameters> {
 }
 
 fn run_simulate(a: SimulateArgs) -> Result<()> {
+    if !a.experiment.is_empty() {
+        return run_experiment(&a);
+    }
     let params = load_cell(&a.cell)?;
     let grid = parse_grid(&a.cell.grid)?;
     let mode = if a.measured_surface_temperature {
@@ -572,6 +583,94 @@ fn run_simulate(a: SimulateArgs) -> Result<()> {
         s.min_anode_potential_v * 1e3,
         s.max_core_temperature_k - 273.15,
         wall * 1e3,
+        a.out.display()
+    );
+    Ok(())
+}
+
+/// `simulate --experiment …`: the steps in order from `--soc-start`; timeseries.csv (one
+/// table, times from the start), steps.csv (each step's span and end), summary.json, plot.png.
+fn run_experiment(a: &SimulateArgs) -> Result<()> {
+    use fastcharge::experiment::{combined, run, Conditions, Experiment};
+    let params = load_cell(&a.cell)?;
+    let grid = parse_grid(&a.cell.grid)?;
+    fastcharge::error::count_in_range("repeat", a.repeat as i64, 1, 100_000)
+        .map_err(|e| anyhow!("--{e}"))?;
+    let ex = Experiment::parse(&a.experiment)
+        .map_err(|e| anyhow!("--{e}"))?
+        .repeated(a.repeat);
+    use fastcharge::model::{AMBIENT_MAX_C, AMBIENT_MIN_C};
+    fastcharge::error::in_range("--ambient-c", a.ambient_c, AMBIENT_MIN_C, AMBIENT_MAX_C)?;
+    fastcharge::error::in_range("--soc-start", a.soc_start, 0.0, 1.0)?;
+    let ambient_k = a.ambient_c + 273.15;
+    let mode = if a.isothermal {
+        ThermalMode::Isothermal
+    } else {
+        ThermalMode::TwoNode
+    };
+    let mut stepper = Stepper::new(Model::new(params, grid, mode)?);
+    let mut state = stepper.initial_state(a.soc_start, ambient_k)?;
+    let env = Conditions {
+        ambient_k,
+        r_out_k_per_w: a.r_out,
+        dt_s: 1.0,
+    };
+    let t0 = std::time::Instant::now();
+    let steps = run(&mut stepper, &mut state, &ex, &env).context("nothing written")?;
+    let wall = t0.elapsed().as_secs_f64();
+    let res = combined(&steps).ok_or_else(|| anyhow!("the experiment has no step"))?;
+    let mut w = csv::Writer::from_writer(Vec::new());
+    w.write_record([
+        "step",
+        "text",
+        "start_s",
+        "end_s",
+        "end_reason",
+        "voltage_end_v",
+        "current_end_a",
+        "soc_end",
+    ])?;
+    let mut table = String::new();
+    for (k, s) in steps.iter().enumerate() {
+        let last = s.result.records.last();
+        let end = s.start_s + last.map_or(0.0, |r| r.time_s);
+        let y = last
+            .map(|r| (r.outputs.voltage_v, r.current_a, r.outputs.soc))
+            .unwrap_or_default();
+        w.write_record([
+            k.to_string(),
+            s.text.clone(),
+            format!("{}", s.start_s),
+            format!("{end}"),
+            s.result.end.to_string(),
+            format!("{}", y.0),
+            format!("{}", y.1),
+            format!("{}", y.2),
+        ])?;
+        table.push_str(&format!(
+            "  {k}: {:<44} {:>8.0} → {:>8.0} s  {} (U {:.4} V, I {:.3} A, SOC {:.1} %)\n",
+            s.text,
+            s.start_s,
+            end,
+            s.result.end,
+            y.0,
+            y.1,
+            y.2 * 100.0
+        ));
+    }
+    let steps_csv = w.into_inner().map_err(|e| anyhow!("{e}"))?;
+    output::write_simulation_with(
+        &a.out,
+        &res,
+        &stepper.model,
+        wall,
+        &[("steps.csv", &steps_csv)],
+    )?;
+    say!(
+        "{} steps; wall {:.1} ms\n{}wrote {}/timeseries.csv, steps.csv, summary.json, plot.png",
+        steps.len(),
+        wall * 1e3,
+        table,
         a.out.display()
     );
     Ok(())

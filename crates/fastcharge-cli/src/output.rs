@@ -301,7 +301,21 @@ pub fn write_simulation(
     model: &Model,
     wall_s: f64,
 ) -> Result<()> {
+    write_simulation_with(dir, res, model, wall_s, &[])
+}
+
+/// [`write_simulation`] with more files in the result (name, bytes).
+pub fn write_simulation_with(
+    dir: &Path,
+    res: &SimulationResult,
+    model: &Model,
+    wall_s: f64,
+    extra: &[(&str, &[u8])],
+) -> Result<()> {
     let out = ResultDir::create(dir)?;
+    for (name, bytes) in extra {
+        out.write(name, bytes)?;
+    }
     out.write("timeseries.csv", &timeseries_csv(res, false)?)?;
     let s = res.summary();
     let json = serde_json::json!({

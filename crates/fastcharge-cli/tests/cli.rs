@@ -808,3 +808,67 @@ fn fit_names_bad_input_and_writes_a_usable_set() {
     );
     assert!(ok, "{err}");
 }
+
+/// Issue 12 item 2: experiment strings on the command line; bad words named with their
+/// position, nothing written.
+#[test]
+fn experiments_run_from_the_command_line() {
+    let d = tmp("experiment");
+    let (ok, out, err) = run(
+        &[
+            "simulate",
+            "--grid",
+            "paper",
+            "--soc-start",
+            "0.5",
+            "--experiment",
+            "Charge at 6 A until 4.2 V",
+            "--experiment",
+            "Rest for 2 minutes (10 second period)",
+            "--repeat",
+            "2",
+            "--out",
+            "e",
+        ],
+        &d,
+    );
+    assert!(ok, "{err}");
+    assert!(out.contains("4 steps"), "{out}");
+    let steps = std::fs::read_to_string(d.join("e/steps.csv")).unwrap();
+    assert_eq!(steps.lines().count(), 5, "{steps}");
+    assert!(
+        steps.contains("voltage limit reached") && steps.contains("duration reached"),
+        "{steps}"
+    );
+    for f in ["timeseries.csv", "summary.json", "plot.png"] {
+        assert!(d.join("e").join(f).exists(), "{f}");
+    }
+    let (ok, _, err) = run(
+        &[
+            "simulate",
+            "--experiment",
+            "Charge at 6 A untl 4.2 V",
+            "--out",
+            "b",
+        ],
+        &d,
+    );
+    assert!(
+        !ok && err.contains("position 15") && err.contains("untl"),
+        "{err}"
+    );
+    assert!(!d.join("b").exists());
+    let (ok, _, err) = run(
+        &[
+            "simulate",
+            "--experiment",
+            "Rest for 1 minute",
+            "--current",
+            "1",
+            "--out",
+            "b",
+        ],
+        &d,
+    );
+    assert!(!ok && err.contains("--current"), "{err}");
+}

@@ -612,7 +612,7 @@ fn result_dict<'py>(
 /// Open-loop simulation (the protocols of `fastcharge simulate`). Exactly one of
 /// `current_a`, `cccv` = (A, V) or `profile` (CSV path) is required.
 #[pyfunction]
-#[pyo3(signature = (current_a=None, cccv=None, profile=None, parameters=None, grid="converged", soc_start=0.1, ambient_c=20.0, r_out_k_per_w=14.0, measured_surface_temperature=false, until_soc=None, until_voltage_v=None, duration_s=None, isothermal=false, side_reactions=None))]
+#[pyo3(signature = (current_a=None, cccv=None, profile=None, parameters=None, grid="converged", soc_start=0.1, ambient_c=20.0, r_out_k_per_w=14.0, measured_surface_temperature=false, until_soc=None, until_voltage_v=None, duration_s=None, isothermal=false, side_reactions=None, experiment=None))]
 #[allow(clippy::too_many_arguments)]
 fn _simulate<'py>(
     py: Python<'py>,
@@ -630,12 +630,45 @@ fn _simulate<'py>(
     duration_s: Option<f64>,
     isothermal: bool,
     side_reactions: Option<&str>,
+    experiment: Option<Vec<String>>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let n = current_a.is_some() as u8 + cccv.is_some() as u8 + profile.is_some() as u8;
+    let n = current_a.is_some() as u8
+        + cccv.is_some() as u8
+        + profile.is_some() as u8
+        + experiment.is_some() as u8;
     if n != 1 {
         return Err(PyValueError::new_err(
-            "exactly one of current_a, cccv=(A, V) or profile=PATH is required",
+            "exactly one of current_a, cccv=(A, V), profile=PATH or experiment=[...] is required",
         ));
+    }
+    if let Some(steps) = experiment {
+        use fastcharge::experiment::{combined, run, Conditions, Experiment};
+        let ex = Experiment::parse(&steps).map_err(invalid)?;
+        let mode = if isothermal {
+            ThermalMode::Isothermal
+        } else {
+            ThermalMode::TwoNode
+        };
+        let model = Model::new(
+            with_side_reactions(params_or_default(parameters), side_reactions)?,
+            GridSpec::parse(grid).map_err(invalid)?,
+            mode,
+        )
+        .map_err(py_error)?;
+        in_range("soc_start", soc_start, 0.0, 1.0).map_err(invalid)?;
+        let ambient_k = ambient_kelvin(ambient_c)?;
+        let mut st = Stepper::new(model);
+        let mut x = st.initial_state(soc_start, ambient_k).map_err(invalid)?;
+        let env = Conditions {
+            ambient_k,
+            r_out_k_per_w,
+            dt_s: 1.0,
+        };
+        let r = py
+            .detach(|| run(&mut st, &mut x, &ex, &env))
+            .map_err(py_error)?;
+        let c = combined(&r).ok_or_else(|| PyValueError::new_err("experiment: no step"))?;
+        return result_dict(py, &c, None);
     }
     let protocol = if let Some(i) = current_a {
         Protocol::ConstantCurrent { current_a: i }
@@ -1053,6 +1086,15 @@ fn _fit(
     Ok((json, PyParameters { inner: rep.fitted }))
 }
 
+/// `_experiment_check(steps)`: parses the steps (naming the string and position of what it
+/// cannot read); returns how many there are.
+#[pyfunction]
+fn _experiment_check(steps: Vec<String>) -> PyResult<usize> {
+    fastcharge::experiment::Experiment::parse(&steps)
+        .map(|e| e.steps.len())
+        .map_err(invalid)
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyParameters>()?;
@@ -1064,6 +1106,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(_montecarlo_run, m)?)?;
     m.add_function(wrap_pyfunction!(_montecarlo_summary, m)?)?;
     m.add_function(wrap_pyfunction!(_fit, m)?)?;
+    m.add_function(wrap_pyfunction!(_experiment_check, m)?)?;
     // the one table of output columns: (name, unit, meaning, group)
     let cols: Vec<(&str, &str, &str, &str)> = COLUMNS
         .iter()

@@ -553,3 +553,27 @@ def test_fit_thermal_returns_report_and_parameters():
     assert c1 == pytest.approx(c0 * f.values()["c_core"], rel=1e-9)
     r = fastcharge.simulate(current_a=6.0, parameters=f.parameters, until_soc=0.3, grid="paper")
     assert np.all(np.isfinite(r.voltage_v))
+
+
+def test_experiment_strings_run_with_their_meaning():
+    ex = fastcharge.Experiment(["Charge at 6 A until 4.2 V", "Hold at 4.2 V until C/20", "Rest for 5 minutes"])
+    assert len(ex) == 3 and len(ex * 2) == 6
+    r = fastcharge.simulate(experiment=ex, soc_start=0.3, grid="paper")
+    assert np.all(np.isfinite(r.voltage_v))
+    assert r.voltage_v.max() <= 4.2 + 2e-3
+    assert np.all(np.diff(r.time_s) > 0)
+    # the rest: the last 5 minutes carry no current
+    rest = r.time_s >= r.time_s[-1] - 300 + 1e-9
+    assert np.all(r.current_a[rest] == 0.0)
+    # a discharge is negative here (PyBaMM's "Discharge" current is positive in its own sign)
+    d = fastcharge.simulate(experiment=["Discharge at 1C for 2 minutes"], soc_start=0.5, grid="paper")
+    assert d.current_a[-1] == pytest.approx(-2.5)
+
+
+def test_experiment_refuses_unknown_words_with_their_position():
+    with pytest.raises(ValueError, match=r'experiment\[1\] "Charge at 6 A untl 4.2 V" at position 15'):
+        fastcharge.Experiment(["Rest for 1 minute", "Charge at 6 A untl 4.2 V"])
+    with pytest.raises(ValueError, match="power steps"):
+        fastcharge.Experiment("Discharge at 5 W for 1 hour")
+    with pytest.raises(ValueError, match="exactly one"):
+        fastcharge.simulate(current_a=1.0, experiment=["Rest for 1 minute"])

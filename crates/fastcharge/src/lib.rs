@@ -27,6 +27,7 @@ pub mod closed_loop;
 pub mod control;
 pub mod cycling;
 pub mod estimate;
+pub mod experiment;
 pub mod fit;
 pub mod paper;
 pub mod profile;

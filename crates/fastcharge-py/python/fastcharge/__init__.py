@@ -24,6 +24,7 @@ from ._core import (
     Parameters,
     _charge,
     _cycle,
+    _experiment_check,
     _fit,
     _montecarlo_default_spec,
     _montecarlo_run,
@@ -32,6 +33,7 @@ from ._core import (
 )
 
 __all__ = [
+    "Experiment",
     "fit",
     "Fit",
     "Cell",
@@ -108,9 +110,11 @@ def simulate(
     duration_s: Optional[float] = None,
     isothermal: bool = False,
     side_reactions: Optional[str] = None,
+    experiment: Any = None,
 ) -> Result:
     """Open-loop simulation, as ``fastcharge simulate``: a constant current (A), CCCV
-    ``(A, V)`` or a profile CSV (``time_s,current_A[,T_surf_C]``). ``side_reactions``:
+    ``(A, V)``, a profile CSV (``time_s,current_A[,T_surf_C]``) or an ``experiment``
+    (:class:`Experiment` or a list of PyBaMM-style step strings). ``side_reactions``:
     ``"none"``, ``"sei"``, ``"plating"`` or ``"sei,plating"`` (default: the set's own).
     Raises ``ValueError`` naming the bad field."""
     return Result(
@@ -129,8 +133,36 @@ def simulate(
             duration_s=duration_s,
             isothermal=isothermal,
             side_reactions=side_reactions,
+            experiment=None if experiment is None else list(Experiment(experiment).steps),
         )
     )
+
+
+class Experiment:
+    """A protocol in PyBaMM's experiment words, checked on construction (a string that
+    cannot be read is refused naming its index and position): ``Experiment(["Charge at 6 A
+    until 4.2 V", "Hold at 4.2 V until C/50", "Rest for 10 minutes"])``. The verb gives the
+    direction (fastcharge's current is > 0 charging; PyBaMM's "Discharge at 1 A" is −1 A
+    here). ``Experiment(steps) * 3`` and ``Experiment(steps * 3)`` repeat the steps."""
+
+    def __init__(self, steps: Any):
+        if isinstance(steps, Experiment):
+            steps = steps.steps
+        if isinstance(steps, str):
+            steps = [steps]
+        self.steps = tuple(str(s) for s in steps)
+        _experiment_check(list(self.steps))
+
+    def __mul__(self, n: int) -> "Experiment":
+        if not isinstance(n, int) or n < 1:
+            raise ValueError(f"repeat: value {n!r} (allowed: a whole number ≥ 1)")
+        return Experiment(list(self.steps) * n)
+
+    def __len__(self) -> int:
+        return len(self.steps)
+
+    def __repr__(self) -> str:
+        return f"Experiment({list(self.steps)!r})"
 
 
 def charge(controller: str = "mpc", **settings: Any) -> Result:
