@@ -145,7 +145,8 @@ struct SimulateArgs {
     profile: Option<PathBuf>,
     /// A step in PyBaMM's experiment words, repeatable, run in order: "Charge at 6 A until
     /// 4.2 V", "Hold at 4.2 V until C/50", "Rest for 10 minutes", "Discharge at 1C for 30
-    /// minutes or until 3 V (10 second period)", "... at 25oC". The verb gives the direction.
+    /// minutes or until 3 V (10 second period)", "Discharge at 8 W for 5 minutes", "... at
+    /// 25oC". The verb gives the direction (the current is > 0 charging).
     #[arg(long, value_name = "STEP", conflicts_with_all = ["current", "cccv", "profile"])]
     experiment: Vec<String>,
     /// Run the experiment's steps this many times (PyBaMM's `[...] * N`).

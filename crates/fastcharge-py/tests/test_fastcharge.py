@@ -573,7 +573,8 @@ def test_experiment_strings_run_with_their_meaning():
 def test_experiment_refuses_unknown_words_with_their_position():
     with pytest.raises(ValueError, match=r'experiment\[1\] "Charge at 6 A untl 4.2 V" at position 15'):
         fastcharge.Experiment(["Rest for 1 minute", "Charge at 6 A untl 4.2 V"])
-    with pytest.raises(ValueError, match="power steps"):
-        fastcharge.Experiment("Discharge at 5 W for 1 hour")
+    with pytest.raises(ValueError, match="drive cycles"):
+        fastcharge.Experiment("Run US06 (A)")
+    assert len(fastcharge.Experiment("Discharge at 5 W for 1 hour")) == 1
     with pytest.raises(ValueError, match="exactly one"):
         fastcharge.simulate(current_a=1.0, experiment=["Rest for 1 minute"])

@@ -8,12 +8,13 @@
 //! −1 A: fastcharge's current is > 0 charging). A negative magnitude ("Charge at −1 A") is
 //! refused rather than read as its opposite.
 //!
-//! Supported: charge/discharge at a C-rate (1C, 0.5 C, C/3), A or mA; hold at V or mV; rest;
+//! Supported: charge/discharge at a C-rate (1C, 0.5 C, C/3), A, mA, W or mW; hold at V or mV; rest;
 //! "for" a duration (s/sec/second(s), m/min/minute(s), h/hr/hour(s), day(s)); "until" a
 //! voltage (any step but a hold) or a current (a hold: A, mA or a C-rate); "or" between a
 //! duration and a condition; "(N unit period)" for the record interval; "at T oC" (or °C) for
-//! the ambient of the step. Refused, with the position in the string: power steps (W) and
-//! drive cycles ("Run …"), which this model does not run yet, and any other word.
+//! the ambient of the step. Refused, with the position in the string: drive cycles ("Run …"),
+//! which this model does not run yet, and any other word. A power step holds I·U at the set
+//! power at the end of every record interval (Newton on the one-step prediction).
 
 use crate::error::{Error, Invalid};
 use crate::integrate::{CellState, Stepper};
@@ -33,6 +34,10 @@ pub enum Drive {
     /// Hold the terminal voltage, V.
     Voltage {
         volts: f64,
+    },
+    /// Hold the terminal power, W (> 0 charges).
+    Power {
+        watts: f64,
     },
     Rest,
 }
@@ -273,7 +278,7 @@ fn parse_step(k: usize, s: &str) -> Result<Step, Invalid> {
     let drive = match verb.as_str() {
         "charge" | "discharge" => {
             p.expect("at", "at")?;
-            let q = p.quantity("a current: N C, C/N, N A or N mA")?;
+            let q = p.quantity("a current or power: N C, C/N, N A, N mA, N W or N mW")?;
             let sign = if verb == "charge" { 1.0 } else { -1.0 };
             if !(q.value.is_finite() && q.value > 0.0) {
                 return Err(refuse(
@@ -293,15 +298,20 @@ fn parse_step(k: usize, s: &str) -> Result<Step, Invalid> {
                 "ma" => Drive::Current {
                     amperes: sign * q.value * 1e-3,
                 },
-                "w" | "mw" | "kw" => {
+                "w" => Drive::Power {
+                    watts: sign * q.value,
+                },
+                "mw" => Drive::Power {
+                    watts: sign * q.value * 1e-3,
+                },
+                _ => {
                     return Err(refuse(
                         k,
                         s,
-                        q.at,
-                        "a current (power steps are not supported yet: C, A or mA)",
+                        q.unit_at,
+                        "a current or power: N C, C/N, N A, N mA, N W or N mW",
                     ))
                 }
-                _ => return Err(refuse(k, s, q.at, "a current: N C, C/N, N A or N mA")),
             }
         }
         "hold" => {
@@ -451,12 +461,24 @@ pub fn run(
     let mut out: Vec<StepOutcome> = Vec::with_capacity(experiment.steps.len());
     let mut t = 0.0;
     for (k, step) in experiment.steps.iter().enumerate() {
+        if let Drive::Power { watts } = step.drive {
+            let r = run_power(stepper, state, step, watts, env)?;
+            let end = r.records.last().map_or(0.0, |x| x.time_s);
+            out.push(StepOutcome {
+                text: step.text.clone(),
+                start_s: t,
+                result: r,
+            });
+            t += end;
+            continue;
+        }
         let protocol = match step.drive {
             Drive::Current { amperes } => Protocol::ConstantCurrent { current_a: amperes },
             Drive::CRate { c_rate } => Protocol::ConstantCurrent {
                 current_a: c_rate * nominal,
             },
             Drive::Rest => Protocol::ConstantCurrent { current_a: 0.0 },
+            Drive::Power { .. } => unreachable!("run above"),
             // the hold's current is bounded at 10C (the CCCV controller's CC phase)
             Drive::Voltage { volts } => Protocol::Cccv {
                 current_a: 10.0 * nominal,
@@ -502,6 +524,45 @@ pub fn run(
     Ok(out)
 }
 
+/// A constant-power step: the closed loop with [`crate::control::power::ConstantPower`] on
+/// the plant's own prediction model, ended by the step's voltage (the cell's limit in the
+/// step's direction when it gives none) or its duration.
+fn run_power(
+    stepper: &mut Stepper,
+    state: &mut CellState,
+    step: &Step,
+    watts: f64,
+    env: &Conditions,
+) -> Result<SimulationResult, Error> {
+    use crate::closed_loop::{run_from, ClosedLoopSpec, Environment, NO_SOC_TARGET};
+    use crate::run::EndReason;
+    let lim = stepper.model.params.limits.clone();
+    let charge = watts >= 0.0;
+    let v_end = step.until_voltage_v.unwrap_or(if charge {
+        lim.max_voltage_v
+    } else {
+        lim.min_voltage_v
+    });
+    let mut ctl =
+        crate::control::power::ConstantPower::new(watts, env.r_out_k_per_w, stepper.clone())?;
+    let cl = ClosedLoopSpec {
+        environment: Environment::constant(step.ambient_k.unwrap_or(env.ambient_k)),
+        soc_target: NO_SOC_TARGET,
+        dt_s: step.period_s.unwrap_or(env.dt_s),
+        max_duration_s: step.duration_s.unwrap_or(crate::sim::DEFAULT_HORIZON_S),
+        initial_action: crate::control::Action {
+            current_a: 0.0,
+            r_out_k_per_w: env.r_out_k_per_w,
+        },
+    };
+    let r = run_from(stepper, state, &mut ctl, &cl, &mut |r| {
+        let v = r.outputs.voltage_v;
+        let reached = if charge { v >= v_end } else { v <= v_end };
+        (r.time_s > 0.0 && reached).then_some(EndReason::VoltageLimit { voltage_v: v })
+    })?;
+    r.checked()
+}
+
 /// The steps' records as one run (times from the experiment's start; each later step's
 /// first record, the previous one's last, once), ending as the last step ended.
 pub fn combined(steps: &[StepOutcome]) -> Option<SimulationResult> {
@@ -528,7 +589,19 @@ mod tests {
     /// PyBaMM's documented strings and what they mean here (current > 0 charges).
     #[test]
     fn strings_pybamm_accepts_mean_the_same() {
-        let table: [(&str, Drive, Option<f64>, Option<f64>); 14] = [
+        let table: [(&str, Drive, Option<f64>, Option<f64>); 16] = [
+            (
+                "Discharge at 1W for 0.5 hours",
+                Drive::Power { watts: -1.0 },
+                Some(1800.0),
+                None,
+            ),
+            (
+                "Charge at 200mW for 45 minutes",
+                Drive::Power { watts: 0.2 },
+                Some(2700.0),
+                None,
+            ),
             (
                 "Discharge at 1C for 0.5 hours",
                 Drive::CRate { c_rate: -1.0 },
@@ -636,7 +709,7 @@ mod tests {
     fn unsupported_words_are_refused_with_their_position() {
         for (s, pos, want) in [
             ("Charge at 6 A untl 4.2 V", 15, "until"),
-            ("Charge at 5 W until 4.2 V", 11, "power"),
+            ("Charge at 5 kW until 4.2 V", 13, "N W or N mW"),
             ("Run US06 (A)", 1, "drive cycles"),
             ("Charge at -1 A until 4.2 V", 11, "positive magnitude"),
             ("Hold at 4.2 V", 14, "an end"),
@@ -691,6 +764,28 @@ mod tests {
         assert!(rest.last().unwrap().outputs.voltage_v < rest[0].outputs.voltage_v);
         let d = last(3);
         assert!((d.time_s - 300.0).abs() < 1e-9 && (d.current_a + 2.5).abs() < 1e-12);
+        // constant power: I·U at the set power at every record after the first
+        let p = Experiment::parse(&[
+            "Discharge at 8 W for 2 minutes",
+            "Charge at 10 W until 4.1 V",
+        ])
+        .unwrap();
+        let rp = run(&mut st, &mut x, &p, &env).unwrap();
+        for (k, watts) in [(0, -8.0), (1, 10.0)] {
+            let recs = &rp[k].result.records;
+            assert!(recs.len() > 10, "{}", rp[k].text);
+            for q in &recs[1..] {
+                let w = q.current_a * q.outputs.voltage_v;
+                assert!(
+                    (w - watts).abs() < 1e-3 * watts.abs(),
+                    "{}: {w} W at {} s",
+                    rp[k].text,
+                    q.time_s
+                );
+            }
+        }
+        assert!((rp[0].result.records.last().unwrap().time_s - 120.0).abs() < 1e-9);
+        assert!(rp[1].result.records.last().unwrap().outputs.voltage_v >= 4.1);
         // one table: times increase through the steps, each step starts where the last ended
         let c = combined(&r).unwrap();
         assert!(c.records.windows(2).all(|w| w[1].time_s > w[0].time_s));

@@ -9,6 +9,7 @@
 pub mod cccv;
 pub mod mpc;
 pub mod pid;
+pub mod power;
 pub mod qp;
 pub mod schedule;
 
