@@ -173,6 +173,10 @@ struct SimulateArgs {
     /// nominal capacity in A).
     #[arg(long, default_value_t = 0.05, allow_negative_numbers = true)]
     cv_cutoff_c_rate: f64,
+    /// Time-series format: fastcharge (timeseries.csv, our names, SI), bdf (timeseries.csv with
+    /// Battery Data Format labels and units) or bdf-parquet (timeseries.parquet, BDF labels).
+    #[arg(long, value_enum, default_value = "fastcharge")]
+    format: output::SeriesFormat,
     /// Output directory.
     #[arg(long, default_value = "out/simulate")]
     out: PathBuf,
@@ -560,7 +564,7 @@ fn run_simulate(a: SimulateArgs) -> Result<()> {
         .and_then(|r| r.checked())
         .context("nothing written")?;
     let wall = t0.elapsed().as_secs_f64();
-    output::write_simulation(&a.out, &res, &stepper.model, wall)?;
+    output::write_simulation_as(&a.out, &res, &stepper.model, wall, &[], a.format, None)?;
     let s = res.summary();
     let ageing = if stepper.model.params.side_reactions.enabled.any() {
         format!(
@@ -574,7 +578,7 @@ fn run_simulate(a: SimulateArgs) -> Result<()> {
         String::new()
     };
     say!(
-        "{}: {:.0} s ({:.2} min), SOC {:.1} → {:.1} %, max U {:.4} V, min φ⁻ {:.1} mV, max T_core {:.2} °C{ageing}; wall {:.1} ms\nwrote {}/timeseries.csv, summary.json, plot.png",
+        "{}: {:.0} s ({:.2} min), SOC {:.1} → {:.1} %, max U {:.4} V, min φ⁻ {:.1} mV, max T_core {:.2} °C{ageing}; wall {:.1} ms\nwrote {}/{}, summary.json, plot.png",
         s.end_reason_text,
         s.charge_time_s,
         s.charge_time_s / 60.0,
@@ -584,7 +588,8 @@ fn run_simulate(a: SimulateArgs) -> Result<()> {
         s.min_anode_potential_v * 1e3,
         s.max_core_temperature_k - 273.15,
         wall * 1e3,
-        a.out.display()
+        a.out.display(),
+        series_file(a.format)
     );
     Ok(())
 }
@@ -592,7 +597,7 @@ fn run_simulate(a: SimulateArgs) -> Result<()> {
 /// `simulate --experiment …`: the steps in order from `--soc-start`; timeseries.csv (one
 /// table, times from the start), steps.csv (each step's span and end), summary.json, plot.png.
 fn run_experiment(a: &SimulateArgs) -> Result<()> {
-    use fastcharge::experiment::{combined, run, Conditions, Experiment};
+    use fastcharge::experiment::{combined, record_steps, run, Conditions, Experiment};
     let params = load_cell(&a.cell)?;
     let grid = parse_grid(&a.cell.grid)?;
     fastcharge::error::count_in_range("repeat", a.repeat as i64, 1, 100_000)
@@ -660,21 +665,32 @@ fn run_experiment(a: &SimulateArgs) -> Result<()> {
         ));
     }
     let steps_csv = w.into_inner().map_err(|e| anyhow!("{e}"))?;
-    output::write_simulation_with(
+    let of_record = record_steps(&steps);
+    output::write_simulation_as(
         &a.out,
         &res,
         &stepper.model,
         wall,
         &[("steps.csv", &steps_csv)],
+        a.format,
+        Some(&of_record),
     )?;
     say!(
-        "{} steps; wall {:.1} ms\n{}wrote {}/timeseries.csv, steps.csv, summary.json, plot.png",
+        "{} steps; wall {:.1} ms\n{}wrote {}/{}, steps.csv, summary.json, plot.png",
         steps.len(),
         wall * 1e3,
         table,
-        a.out.display()
+        a.out.display(),
+        series_file(a.format)
     );
     Ok(())
+}
+
+fn series_file(f: output::SeriesFormat) -> &'static str {
+    match f {
+        output::SeriesFormat::BdfParquet => "timeseries.parquet",
+        _ => "timeseries.csv",
+    }
 }
 
 fn run_cycle(a: CycleArgs) -> Result<()> {

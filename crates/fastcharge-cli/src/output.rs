@@ -294,29 +294,67 @@ pub fn timeseries_csv(res: &SimulationResult, closed_loop: bool) -> Result<Vec<u
     w.into_inner().map_err(|e| anyhow!("{e}"))
 }
 
-/// timeseries.csv, summary.json and plot.png (+ .svg) of one run, as one result directory.
-pub fn write_simulation(
-    dir: &Path,
-    res: &SimulationResult,
-    model: &Model,
-    wall_s: f64,
-) -> Result<()> {
-    write_simulation_with(dir, res, model, wall_s, &[])
+/// How a run's time series is written.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum SeriesFormat {
+    /// timeseries.csv with fastcharge's column names (SI units).
+    Fastcharge,
+    /// timeseries.csv with Battery Data Format labels ("Test Time / s", "Voltage / V", …).
+    Bdf,
+    /// timeseries.parquet with Battery Data Format labels.
+    BdfParquet,
 }
 
-/// [`write_simulation`] with more files in the result (name, bytes).
-pub fn write_simulation_with(
+/// The BDF table as a Parquet file (one float64 column per label; uncompressed).
+pub fn bdf_parquet(table: &[fastcharge::bdf::BdfColumn]) -> Result<Vec<u8>> {
+    use arrow_array::{ArrayRef, Float64Array, RecordBatch};
+    use arrow_schema::{DataType, Field, Schema};
+    use std::sync::Arc;
+    let fields: Vec<Field> = table
+        .iter()
+        .map(|c| Field::new(c.label.as_str(), DataType::Float64, false))
+        .collect();
+    let arrays: Vec<ArrayRef> = table
+        .iter()
+        .map(|c| Arc::new(Float64Array::from(c.values.clone())) as ArrayRef)
+        .collect();
+    let schema = Arc::new(Schema::new(fields));
+    let batch = RecordBatch::try_new(schema.clone(), arrays).map_err(|e| anyhow!("{e}"))?;
+    let mut buf = Vec::new();
+    let mut w =
+        parquet::arrow::ArrowWriter::try_new(&mut buf, schema, None).map_err(|e| anyhow!("{e}"))?;
+    w.write(&batch).map_err(|e| anyhow!("{e}"))?;
+    w.close().map_err(|e| anyhow!("{e}"))?;
+    Ok(buf)
+}
+
+/// timeseries (in `format`), summary.json and plot.png (+ .svg) of one run, and `extra` files
+/// (name, bytes), as one result directory (`steps`: each record's step, for BDF's step
+/// counters).
+pub fn write_simulation_as(
     dir: &Path,
     res: &SimulationResult,
     model: &Model,
     wall_s: f64,
     extra: &[(&str, &[u8])],
+    format: SeriesFormat,
+    steps: Option<&[usize]>,
 ) -> Result<()> {
     let out = ResultDir::create(dir)?;
     for (name, bytes) in extra {
         out.write(name, bytes)?;
     }
-    out.write("timeseries.csv", &timeseries_csv(res, false)?)?;
+    match format {
+        SeriesFormat::Fastcharge => out.write("timeseries.csv", &timeseries_csv(res, false)?)?,
+        SeriesFormat::Bdf => out.write(
+            "timeseries.csv",
+            fastcharge::bdf::csv(&fastcharge::bdf::table(res, steps, false)).as_bytes(),
+        )?,
+        SeriesFormat::BdfParquet => out.write(
+            "timeseries.parquet",
+            &bdf_parquet(&fastcharge::bdf::table(res, steps, false))?,
+        )?,
+    }
     let s = res.summary();
     let json = serde_json::json!({
         "summary": s,

@@ -872,3 +872,109 @@ fn experiments_run_from_the_command_line() {
     );
     assert!(!ok && err.contains("--current"), "{err}");
 }
+
+/// Issue 12 item 4: `--format bdf` and `--format bdf-parquet` write the same table with the
+/// Battery Data Format's labels; read back, the Parquet file equals the CSV and both equal
+/// fastcharge's own columns where they overlap.
+#[test]
+fn bdf_csv_and_parquet_round_trip() {
+    use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+    let d = tmp("bdf");
+    let args = |f: &'static str, out: &'static str| {
+        vec![
+            "simulate",
+            "--grid",
+            "paper",
+            "--soc-start",
+            "0.2",
+            "--experiment",
+            "Charge at 6 A until 4.1 V",
+            "--experiment",
+            "Rest for 2 minutes",
+            "--format",
+            f,
+            "--out",
+            out,
+        ]
+    };
+    for (f, o) in [("fastcharge", "a"), ("bdf", "b"), ("bdf-parquet", "c")] {
+        let (ok, _, err) = run(&args(f, o), &d);
+        assert!(ok, "{f}: {err}");
+    }
+    let read_csv = |p: &str| -> (Vec<String>, Vec<Vec<f64>>) {
+        let mut r = csv::Reader::from_path(d.join(p)).unwrap();
+        let h: Vec<String> = r.headers().unwrap().iter().map(String::from).collect();
+        let mut cols = vec![vec![]; h.len()];
+        for rec in r.records() {
+            for (k, v) in rec.unwrap().iter().enumerate() {
+                cols[k].push(v.parse::<f64>().unwrap());
+            }
+        }
+        (h, cols)
+    };
+    let (ha, a) = read_csv("a/timeseries.csv");
+    let (hb, b) = read_csv("b/timeseries.csv");
+    assert_eq!(&hb[..3], ["Test Time / s", "Current / A", "Voltage / V"]);
+    assert!(
+        hb.contains(&"Step Count / 1".to_string()) && hb.contains(&"Net Capacity / Ah".to_string())
+    );
+    let col = |h: &[String], c: &[Vec<f64>], name: &str| {
+        c[h.iter().position(|x| x == name).unwrap()].clone()
+    };
+    // fastcharge's CSV rounds to the column's decimals (µV, mK), BDF's writes every digit
+    let close = |x: &[f64], y: &[f64], tol: f64| {
+        x.len() == y.len() && x.iter().zip(y).all(|(p, q)| (p - q).abs() <= tol)
+    };
+    assert!(close(
+        &col(&ha, &a, "voltage_v"),
+        &col(&hb, &b, "Voltage / V"),
+        5e-7
+    ));
+    assert!(close(
+        &col(&ha, &a, "core_temperature_k"),
+        &col(&hb, &b, "core_temperature_k"),
+        5e-4
+    ));
+    let ts: Vec<f64> = col(&ha, &a, "surface_temperature_k")
+        .iter()
+        .map(|k| k - 273.15)
+        .collect();
+    assert!(close(
+        &ts,
+        &col(&hb, &b, "Surface Temperature / degC"),
+        5e-4
+    ));
+    // the net charge is the SOC's change times the capacity (the model's own coulomb count)
+    let q = *col(&hb, &b, "Net Capacity / Ah").last().unwrap();
+    let soc = col(&ha, &a, "soc");
+    assert!(
+        (q - (soc.last().unwrap() - soc[0]) * 2.5).abs() < 0.01 * q,
+        "{q}"
+    );
+    // the Parquet file holds the same labels and numbers
+    let file = std::fs::File::open(d.join("c/timeseries.parquet")).unwrap();
+    let reader = ParquetRecordBatchReaderBuilder::try_new(file)
+        .unwrap()
+        .build()
+        .unwrap();
+    let mut pq: Vec<Vec<f64>> = vec![vec![]; hb.len()];
+    let mut names = vec![];
+    for batch in reader {
+        let batch = batch.unwrap();
+        names = batch
+            .schema()
+            .fields()
+            .iter()
+            .map(|f| f.name().clone())
+            .collect();
+        for (k, c) in batch.columns().iter().enumerate() {
+            let v = c
+                .as_any()
+                .downcast_ref::<arrow_array::Float64Array>()
+                .unwrap();
+            pq[k].extend(v.values().iter());
+        }
+    }
+    assert_eq!(names, hb);
+    assert!(pq == b, "the Parquet numbers differ from the CSV's");
+}

@@ -1086,6 +1086,33 @@ fn _fit(
     Ok((json, PyParameters { inner: rep.fitted }))
 }
 
+/// `_bdf_columns(time_s, current_a, voltage_v, surface_temperature_k)`: the Battery Data
+/// Format columns of a series (labels and values; see `fastcharge::bdf`).
+#[pyfunction]
+fn _bdf_columns(
+    time_s: Vec<f64>,
+    current_a: Vec<f64>,
+    voltage_v: Vec<f64>,
+    surface_temperature_k: Vec<f64>,
+) -> PyResult<Vec<(String, Vec<f64>)>> {
+    let n = time_s.len();
+    if [current_a.len(), voltage_v.len(), surface_temperature_k.len()] != [n; 3] {
+        return Err(PyValueError::new_err(
+            "time_s, current_a, voltage_v, surface_temperature_k: lengths differ",
+        ));
+    }
+    let x = fastcharge::bdf::Series {
+        time_s,
+        current_a,
+        voltage_v,
+        surface_temperature_k,
+    };
+    Ok(fastcharge::bdf::from_series(&x, None, vec![])
+        .into_iter()
+        .map(|c| (c.label, c.values))
+        .collect())
+}
+
 /// `_experiment_check(steps)`: parses the steps (naming the string and position of what it
 /// cannot read); returns how many there are.
 #[pyfunction]
@@ -1107,6 +1134,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(_montecarlo_summary, m)?)?;
     m.add_function(wrap_pyfunction!(_fit, m)?)?;
     m.add_function(wrap_pyfunction!(_experiment_check, m)?)?;
+    m.add_function(wrap_pyfunction!(_bdf_columns, m)?)?;
     // the one table of output columns: (name, unit, meaning, group)
     let cols: Vec<(&str, &str, &str, &str)> = COLUMNS
         .iter()

@@ -578,3 +578,21 @@ def test_experiment_refuses_unknown_words_with_their_position():
     assert len(fastcharge.Experiment("Discharge at 5 W for 1 hour")) == 1
     with pytest.raises(ValueError, match="exactly one"):
         fastcharge.simulate(current_a=1.0, experiment=["Rest for 1 minute"])
+
+
+def test_results_convert_to_a_bdf_table_and_round_trip_through_parquet(tmp_path):
+    pd = pytest.importorskip("pandas")
+    r = fastcharge.simulate(current_a=5.0, soc_start=0.2, until_soc=0.4, grid="paper")
+    df = r.to_bdf()
+    assert list(df.columns[:3]) == ["Test Time / s", "Current / A", "Voltage / V"]
+    assert np.array_equal(df["Voltage / V"].to_numpy(), r.voltage_v)
+    assert np.allclose(df["Surface Temperature / degC"], r.surface_temperature_k - 273.15)
+    # 5 A for the run's time, in A h (the current is constant from the first record)
+    assert df["Charging Capacity / Ah"].iloc[-1] == pytest.approx(5.0 * r.time_s[-1] / 3600, rel=1e-9)
+    assert df["Discharging Capacity / Ah"].iloc[-1] == 0.0
+    assert "core_temperature_k" in df.columns
+    pytest.importorskip("pyarrow")
+    p = tmp_path / "run.parquet"
+    df.to_parquet(p)
+    back = pd.read_parquet(p)
+    assert list(back.columns) == list(df.columns) and np.array_equal(back.to_numpy(), df.to_numpy())

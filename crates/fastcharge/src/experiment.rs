@@ -563,6 +563,19 @@ fn run_power(
     r.checked()
 }
 
+/// The step (index into `steps`) of each record of [`combined`]'s run.
+pub fn record_steps(steps: &[StepOutcome]) -> Vec<usize> {
+    let mut out = Vec::new();
+    for (k, s) in steps.iter().enumerate() {
+        let skip = usize::from(k > 0);
+        out.extend(std::iter::repeat_n(
+            k,
+            s.result.records.len().saturating_sub(skip),
+        ));
+    }
+    out
+}
+
 /// The steps' records as one run (times from the experiment's start; each later step's
 /// first record, the previous one's last, once), ending as the last step ended.
 pub fn combined(steps: &[StepOutcome]) -> Option<SimulationResult> {

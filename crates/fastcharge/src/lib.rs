@@ -9,6 +9,7 @@
 //! - [`sim`]: protocols, the closed-loop simulator, stopping events and results.
 //! - [`reference`]: readers for measured and published reference data, and validation.
 
+pub mod bdf;
 pub mod columns;
 pub mod error;
 pub mod fuzzing;

@@ -23,6 +23,7 @@ from ._core import (
     Cell,
     Parameters,
     _charge,
+    _bdf_columns,
     _cycle,
     _experiment_check,
     _fit,
@@ -93,6 +94,27 @@ class Result:
         import pandas as pd
 
         return pd.DataFrame({c: getattr(self, c) for c in COLUMNS})
+
+    def to_bdf(self):
+        """The run as a Battery Data Format table (``pandas.DataFrame``, needs pandas):
+        "Test Time / s", "Current / A", "Voltage / V", "Power / W", "Surface Temperature /
+        degC", cumulative charge and energy (Ah, Wh), "Record Index / 1", then the model's own
+        outputs under fastcharge's names (BDF has no term for them). BDF's current is > 0
+        charging, as ours."""
+        import pandas as pd
+
+        cols = _bdf_columns(
+            self.time_s.tolist(),
+            self.current_a.tolist(),
+            self.voltage_v.tolist(),
+            self.surface_temperature_k.tolist(),
+        )
+        data = {label: np.asarray(v) for label, v in cols}
+        mapped = ("time_s", "current_a", "voltage_v", "surface_temperature_k")
+        for c in COLUMNS:
+            if c not in mapped:
+                data[c] = getattr(self, c)
+        return pd.DataFrame(data)
 
 
 def simulate(
