@@ -42,6 +42,13 @@ enum Command {
     Paper {
         #[command(flatten)]
         cell: CellArgs,
+        /// Run the scenarios of this file (the format of `--write-scenarios`) instead of the
+        /// paper's; writes the runs, summaries and fig_runs.
+        #[arg(long, value_name = "FILE.toml")]
+        scenarios: Option<PathBuf>,
+        /// Write the paper's scenarios as a scenario file, DIR/paper.toml, and stop.
+        #[arg(long, value_name = "DIR")]
+        write_scenarios: Option<PathBuf>,
         /// Output directory.
         #[arg(long, default_value = "out/paper")]
         out: PathBuf,
@@ -66,6 +73,10 @@ enum Command {
     /// Run every measured charge of the reference data (measured current and surface
     /// temperature as inputs) and write per-case errors (CSV, Markdown) and overlay figures.
     Validate(ValidateArgs),
+    /// Run a scenario file (TOML: optional `cell` and `grid`, then `[[scenario]]` runs, each
+    /// its ambient, SOC window, ageing and controller with its settings); write runs/*.csv,
+    /// summary.csv/md, degradation.csv/md and fig_runs.png/svg into --out.
+    Run(RunArgs),
     /// Fit parameters to measured charges (current, voltage, surface temperature; the
     /// chamber at the first surface reading) by Levenberg–Marquardt with exact sensitivities;
     /// write fitted.toml, report.md, report.json and fig_fit_surface_temperature.png/svg.
@@ -319,6 +330,90 @@ struct ValidateArgs {
 }
 
 #[derive(Args)]
+struct RunArgs {
+    /// The scenario file.
+    file: PathBuf,
+    /// Cell (a built-in name or a TOML file); wins over the file's `cell` (default vtc5a).
+    #[arg(long)]
+    cell: Option<String>,
+    /// Grid; wins over the file's `grid` (default converged).
+    #[arg(long)]
+    grid: Option<String>,
+    /// Runs in parallel, 1..=256 (default: one per core).
+    #[arg(long, value_parser = parse_jobs)]
+    jobs: Option<usize>,
+    /// Output directory.
+    #[arg(long, default_value = "out/run")]
+    out: PathBuf,
+}
+
+/// Reads a scenario file, naming it in every error.
+fn read_scenarios(path: &Path) -> Result<fastcharge::paper::ScenarioFile> {
+    let text = fastcharge::error::read_input_file(path)
+        .with_context(|| format!("reading {}", path.display()))?;
+    Ok(fastcharge::paper::ScenarioFile::parse(
+        &text,
+        &path.display().to_string(),
+    )?)
+}
+
+fn run_run(a: RunArgs) -> Result<()> {
+    let f = read_scenarios(&a.file)?;
+    // a cell file named in the scenario file is relative to it
+    let cell = match (&a.cell, &f.cell) {
+        (Some(c), _) => c.clone(),
+        (None, Some(c)) if CellParameters::builtin(c).is_none() => a
+            .file
+            .parent()
+            .map(|d| d.join(c))
+            .unwrap_or_else(|| PathBuf::from(c))
+            .display()
+            .to_string(),
+        (None, Some(c)) => c.clone(),
+        (None, None) => "vtc5a".into(),
+    };
+    let grid = a
+        .grid
+        .clone()
+        .or(f.grid.clone())
+        .unwrap_or_else(|| "converged".into());
+    let params = load_cell(&CellArgs {
+        cell,
+        grid: grid.clone(),
+        capacity_ah: None,
+        side_reactions: None,
+        side_potential: None,
+    })?;
+    paper_cmd::run_scenarios(&params, parse_grid(&grid)?, &f.scenarios, &a.out, a.jobs)
+}
+
+fn run_paper_cmd(
+    cell: &CellArgs,
+    scenarios: Option<&Path>,
+    write: Option<&Path>,
+    out: &Path,
+    jobs: Option<usize>,
+) -> Result<()> {
+    if let Some(dir) = write {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let p = dir.join("paper.toml");
+        output::write_atomic(&p, fastcharge::paper::BUILTIN_SCENARIOS.as_bytes())?;
+        say!(
+            "wrote {} ({} scenarios)",
+            p.display(),
+            fastcharge::paper::scenarios().len()
+        );
+        return Ok(());
+    }
+    let p = load_cell(cell)?;
+    let grid = parse_grid(&cell.grid)?;
+    match scenarios {
+        Some(f) => paper_cmd::run_scenarios(&p, grid, &read_scenarios(f)?.scenarios, out, jobs),
+        None => paper_cmd::run_paper(&p, grid, out, jobs),
+    }
+}
+
+#[derive(Args)]
 struct FitArgs {
     #[command(flatten)]
     cell: CellArgs,
@@ -393,8 +488,20 @@ fn run_fit(a: FitArgs) -> Result<()> {
 fn main() {
     let cli = Cli::parse();
     let r = match cli.command {
-        Command::Paper { cell, out, jobs } => load_cell(&cell)
-            .and_then(|p| paper_cmd::run_paper(&p, parse_grid(&cell.grid)?, &out, jobs)),
+        Command::Paper {
+            cell,
+            scenarios,
+            write_scenarios,
+            out,
+            jobs,
+        } => run_paper_cmd(
+            &cell,
+            scenarios.as_deref(),
+            write_scenarios.as_deref(),
+            &out,
+            jobs,
+        ),
+        Command::Run(a) => run_run(a),
         Command::Simulate(a) => run_simulate(a),
         Command::Cycle(a) => run_cycle(a),
         Command::Montecarlo(a) => run_montecarlo(a),

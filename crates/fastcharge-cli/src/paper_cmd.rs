@@ -6,7 +6,7 @@ use crate::plot::{bar_chart, figure, protocol_style, Panel, Series, COLORS};
 use anyhow::{anyhow, Result};
 use fastcharge::control::{AnodePotentialAt, Limits};
 use fastcharge::model::grid::GridSpec;
-use fastcharge::paper::{run_scenario, scenarios, RunResult};
+use fastcharge::paper::{run_scenario, scenarios, RunResult, Scenario};
 use fastcharge::sim::Record;
 use fastcharge::CellParameters;
 use plotters::style::RGBColor;
@@ -23,6 +23,103 @@ pub fn run_paper(
         fastcharge::error::count_in_range("--jobs", j as i64, 1, 256)?;
     }
     job_pool(jobs)?.install(|| run_all(params, grid, out))
+}
+
+/// Runs every scenario of `list` on `params` in parallel; the runs in the list's order.
+fn run_list(
+    params: &CellParameters,
+    grid: GridSpec,
+    list: &[Scenario],
+) -> Result<(Vec<RunResult>, f64)> {
+    let pb = progress_bar(list.len() as u64, "runs");
+    let t0 = std::time::Instant::now();
+    let runs: Vec<Result<RunResult>> = list
+        .par_iter()
+        .map(|s| {
+            let r = run_scenario(params, grid, s).map_err(|e| anyhow!("{}: {e}", s.id()));
+            pb.set_message(s.id());
+            pb.inc(1);
+            r
+        })
+        .collect();
+    pb.finish_and_clear();
+    let wall = t0.elapsed().as_secs_f64();
+    Ok((runs.into_iter().collect::<Result<_>>()?, wall))
+}
+
+/// `fastcharge run FILE` and `fastcharge paper --scenarios FILE`: the file's scenarios on
+/// `params`; runs/*.csv, summary.csv/md, degradation.csv/md and fig_runs (every run's current,
+/// R_out, φ⁻, U and T_c).
+pub fn run_scenarios(
+    params: &CellParameters,
+    grid: GridSpec,
+    list: &[Scenario],
+    out: &Path,
+    jobs: Option<usize>,
+) -> Result<()> {
+    let pool = job_pool(jobs)?;
+    let dir = ResultDir::create(out)?;
+    let (runs, wall) = pool.install(|| run_list(params, grid, list))?;
+    for r in &runs {
+        dir.write(
+            &format!("runs/{}.csv", r.scenario.id()),
+            &timeseries_csv(&r.result, true)?,
+        )?;
+    }
+    let (csv, md) = summary_tables(&runs, wall);
+    dir.write("summary.csv", csv.as_bytes())?;
+    dir.write("summary.md", md.as_bytes())?;
+    let (dcsv, dmd) = degradation_tables(&runs, &params.side_reactions.enabled.to_string());
+    dir.write("degradation.csv", dcsv.as_bytes())?;
+    dir.write("degradation.md", dmd.as_bytes())?;
+    runs_figure(&runs, &dir.path("fig_runs"))?;
+    dir.commit()?;
+    say!("{}", md.trim_end());
+    say!(
+        "\nwrote {}/summary.csv, summary.md, degradation.csv, degradation.md, runs/*.csv, fig_runs.png/svg ({} runs, wall {wall:.1} s)",
+        out.display(),
+        runs.len()
+    );
+    Ok(())
+}
+
+/// Every run's current, R_out, φ⁻, U and T_c over time, one colour per run.
+fn runs_figure(runs: &[RunResult], stem: &Path) -> Result<()> {
+    let mut panels: Vec<Panel> = [
+        "current [A]",
+        "R_out [K/W]",
+        "anode potential [mV]",
+        "voltage [V]",
+        "core temperature [°C]",
+    ]
+    .into_iter()
+    .map(Panel::new)
+    .collect();
+    let time = |p: &Record| p.time_s;
+    for (k, r) in runs.iter().enumerate() {
+        let c = COLORS[k % COLORS.len()];
+        let label = r.scenario.id();
+        panels[0]
+            .series
+            .push(series(r, &label, c, false, &time, &|p| p.current_a));
+        panels[1]
+            .series
+            .push(series(r, &label, c, false, &time, &|p| p.r_out_k_per_w));
+        panels[2]
+            .series
+            .push(series(r, &label, c, false, &time, &|p| {
+                p.outputs.anode_potential_v * 1e3
+            }));
+        panels[3]
+            .series
+            .push(series(r, &label, c, false, &time, &|p| p.outputs.voltage_v));
+        panels[4]
+            .series
+            .push(series(r, &label, c, false, &time, &|p| {
+                p.outputs.core_temperature_k - 273.15
+            }));
+    }
+    figure(stem, "Scenario runs", "time [s]", &panels, true)
 }
 
 fn run_all(params: &CellParameters, grid: GridSpec, out: &Path) -> Result<()> {

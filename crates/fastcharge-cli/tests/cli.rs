@@ -978,3 +978,41 @@ fn bdf_csv_and_parquet_round_trip() {
     assert_eq!(names, hb);
     assert!(pq == b, "the Parquet numbers differ from the CSV's");
 }
+
+/// Issue 12 item 3: `paper --write-scenarios` writes the study's scenario file; `run` runs a
+/// file whose cell is a TOML beside it; bad files are named.
+#[test]
+fn scenario_files_from_the_command_line() {
+    let d = tmp("scenarios");
+    let (ok, _, err) = run(&["paper", "--write-scenarios", "sc"], &d);
+    assert!(ok, "{err}");
+    let text = std::fs::read_to_string(d.join("sc/paper.toml")).unwrap();
+    assert_eq!(text, fastcharge::paper::BUILTIN_SCENARIOS);
+    let (ok, _, err) = run(&["export-cell", "--out", "sc/cell.toml"], &d);
+    assert!(ok, "{err}");
+    std::fs::write(
+        d.join("sc/mine.toml"),
+        "cell = \"cell.toml\"\ngrid = \"paper\"\n[[scenario]]\nscenario = \"warm\"\nambient_c = 30.0\nsoc_target = 0.3\n[scenario.controller]\ntype = \"cccv\"\ncurrent_a = 8.0\nr_out_k_per_w = 4.2\n",
+    )
+    .unwrap();
+    let (ok, out, err) = run(&["run", "sc/mine.toml", "--out", "r"], &d);
+    assert!(ok, "{err}");
+    assert!(out.contains("warm"), "{out}");
+    for f in [
+        "summary.md",
+        "summary.csv",
+        "runs/warm_CCCV-8A.csv",
+        "fig_runs.png",
+    ] {
+        assert!(d.join("r").join(f).exists(), "{f}");
+    }
+    std::fs::write(d.join("sc/bad.toml"), "[[scenario]]\nscenario = \"x\"\nambient_c = 20.0\n[scenario.controller]\ntype = \"mpc\"\nbta = 3\n").unwrap();
+    let (ok, _, err) = run(&["run", "sc/bad.toml", "--out", "b"], &d);
+    assert!(
+        !ok && err.contains("bad.toml") && err.contains("bta") && err.contains("line 4"),
+        "{err}"
+    );
+    assert!(!d.join("b").exists());
+    let (ok, _, err) = run(&["run", "sc/none.toml", "--out", "b"], &d);
+    assert!(!ok && err.contains("none.toml"), "{err}");
+}

@@ -1096,7 +1096,12 @@ fn _bdf_columns(
     surface_temperature_k: Vec<f64>,
 ) -> PyResult<Vec<(String, Vec<f64>)>> {
     let n = time_s.len();
-    if [current_a.len(), voltage_v.len(), surface_temperature_k.len()] != [n; 3] {
+    if [
+        current_a.len(),
+        voltage_v.len(),
+        surface_temperature_k.len(),
+    ] != [n; 3]
+    {
         return Err(PyValueError::new_err(
             "time_s, current_a, voltage_v, surface_temperature_k: lengths differ",
         ));

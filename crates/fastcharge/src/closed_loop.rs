@@ -17,7 +17,8 @@ use serde::Serialize;
 use std::time::Instant;
 
 /// A step of the ambient temperature that starts when the SOC first reaches `from_soc`.
-#[derive(Clone, Copy, Debug, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct AmbientStep {
     pub from_soc: f64,
     pub duration_s: f64,

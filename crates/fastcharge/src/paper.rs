@@ -7,15 +7,18 @@ use crate::control::mpc::{Mpc, MpcMode, MpcSettings};
 use crate::control::pid::{ParallelPid, PidSettings};
 use crate::control::schedule::{Pulse, Schedule};
 use crate::control::{Action, Controller, Limits};
+use crate::error::Invalid;
 use crate::model::grid::GridSpec;
 use crate::params::SideReactionSet;
 pub use crate::run::StepTimes;
 use crate::sim::SimulationResult;
 use crate::{CellParameters, Model, Stepper, ThermalMode};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
-/// Which controller a run uses.
-#[derive(Clone, Debug, Serialize)]
+/// Which controller a run uses (in a scenario file: `type = "cccv" | "pid" | "mpc" |
+/// "schedule"` with its settings beside; PID and MPC settings not given take their defaults).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ControllerSpec {
     /// CCCV at this current, 4.2 V, fixed R_out (natural convection unless stated).
     Cccv {
@@ -53,25 +56,55 @@ impl ControllerSpec {
     }
 }
 
-/// One run of the study.
-#[derive(Clone, Debug, Serialize)]
+/// One run of the study (a `[[scenario]]` of a scenario file; fields not given take the
+/// defaults of [`Scenario::new`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Scenario {
     /// Group name (`ambient_20C`, `ageing_soh90`, `beta_sweep`, `characterisation`).
     pub scenario: String,
     /// Distinguishes runs of a group with the same controller (e.g. `beta10`).
+    #[serde(default, skip_serializing_if = "String::is_empty")]
     pub variant: String,
     pub controller: ControllerSpec,
+    /// Ambient (coolant) temperature, °C; the cell starts at it.
     pub ambient_c: f64,
+    #[serde(default = "defaults::soc_start")]
     pub soc_start: f64,
+    #[serde(default = "defaults::soc_target")]
     pub soc_target: f64,
+    /// Ageing: the fraction of the capacity left and the factor on the anode film resistance.
+    #[serde(default = "defaults::one")]
     pub capacity_fraction: f64,
+    #[serde(default = "defaults::one")]
     pub film_resistance_multiplier: f64,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub ambient_steps: Vec<AmbientStep>,
     /// The paper's charge time for this run where it gives one, s.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub paper_charge_time_s: Option<f64>,
     /// Side reactions for this run when the cell enables none (None: the cell's own setting;
     /// a cell that enables some — `--side-reactions sei` — keeps its own).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub side_reactions: Option<SideReactionSet>,
+    /// What the controller sees: the sensors (default ideal) and the estimator (default the
+    /// paper's open-loop virtual sensor, started at the plant's state).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sensors: Option<crate::sensors::SensorSpec>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub estimator: Option<crate::estimate::EstimatorSpec>,
+}
+
+mod defaults {
+    pub fn soc_start() -> f64 {
+        0.1
+    }
+    pub fn soc_target() -> f64 {
+        0.8
+    }
+    pub fn one() -> f64 {
+        1.0
+    }
 }
 
 impl Scenario {
@@ -89,7 +122,47 @@ impl Scenario {
             ambient_steps: vec![],
             paper_charge_time_s: None,
             side_reactions: None,
+            sensors: None,
+            estimator: None,
         }
+    }
+
+    /// Checks the run's own values (the controller's settings are checked when it is built).
+    pub fn validate(&self) -> Result<(), Invalid> {
+        use crate::error::in_range;
+        let amb = crate::model::AMBIENT_MIN_C..=crate::model::AMBIENT_MAX_C;
+        in_range("ambient_c", self.ambient_c, *amb.start(), *amb.end())?;
+        in_range("soc_start", self.soc_start, 0.0, 1.0)?;
+        in_range("soc_target", self.soc_target, self.soc_start, 1.0)?;
+        in_range("capacity_fraction", self.capacity_fraction, 0.5, 1.0)?;
+        in_range(
+            "film_resistance_multiplier",
+            self.film_resistance_multiplier,
+            1.0,
+            10.0,
+        )?;
+        for (k, a) in self.ambient_steps.iter().enumerate() {
+            in_range(
+                &format!("ambient_steps[{k}].from_soc"),
+                a.from_soc,
+                0.0,
+                1.0,
+            )?;
+            in_range(
+                &format!("ambient_steps[{k}].duration_s"),
+                a.duration_s,
+                0.0,
+                1e6,
+            )?;
+            let k_range = crate::model::AMBIENT_RANGE_K;
+            in_range(
+                &format!("ambient_steps[{k}].ambient_k"),
+                a.ambient_k,
+                *k_range.start(),
+                *k_range.end(),
+            )?;
+        }
+        Ok(())
     }
 
     /// File-name stem `<scenario>_<controller>[_<variant>]`.
@@ -101,146 +174,6 @@ impl Scenario {
         }
         s
     }
-}
-
-/// Every run of `fastcharge paper`.
-pub fn scenarios() -> Vec<Scenario> {
-    let natural = Limits::default().max_r_out_k_per_w;
-    let mut v = vec![];
-    // §V, Fig. 5: CCCV 6 A / 15 A, PID and MPC at 20, 0 and 35 °C, 10 → 80 % SOC
-    for (amb, paper) in [
-        (
-            20.0,
-            [
-                Some(16.6 * 60.0),
-                None,
-                Some(9.63 * 60.0),
-                Some(9.08 * 60.0),
-            ],
-        ),
-        (0.0, [None; 4]),
-        (35.0, [None, None, Some(780.0), Some(628.0)]),
-    ] {
-        let name = format!("ambient_{amb:.0}C");
-        let ctl = [
-            ControllerSpec::Cccv {
-                current_a: 6.0,
-                r_out_k_per_w: natural,
-            },
-            ControllerSpec::Cccv {
-                current_a: 15.0,
-                r_out_k_per_w: natural,
-            },
-            ControllerSpec::Pid(PidSettings::default()),
-            ControllerSpec::Mpc(MpcSettings::default()),
-            ControllerSpec::Mpc(MpcSettings {
-                mode: MpcMode::Rti,
-                ..Default::default()
-            }),
-        ];
-        for (k, c) in ctl.into_iter().enumerate() {
-            let mut s = Scenario::new(&name, c, amb);
-            s.paper_charge_time_s = paper.get(k).copied().flatten();
-            v.push(s);
-        }
-    }
-    // the PID gains exactly as printed (Table I), to document why the voltage loop is retuned
-    v.push(Scenario::new(
-        "ambient_20C",
-        ControllerSpec::Pid(PidSettings::paper_table1()),
-        20.0,
-    ));
-    // a PID that starts cooling only 1 K below the limit (the paper's "reactive" PID): how much
-    // of the MPC's advantage is the PID's thermal target
-    for amb in [20.0, 35.0] {
-        let pid = PidSettings {
-            core_temperature_target_k: 273.15 + 44.0,
-            ..PidSettings::default()
-        };
-        let mut s = Scenario::new(&format!("ambient_{amb:.0}C"), ControllerSpec::Pid(pid), amb);
-        s.variant = "target44C".into();
-        v.push(s);
-    }
-    v.extend(degradation_scenarios());
-    // Fig. 7: ageing at 20 °C with MPC
-    for (q, rf) in [
-        (1.0, 1.0),
-        (0.95, 1.25),
-        (0.9, 1.5),
-        (0.85, 1.75),
-        (0.8, 2.0),
-    ] {
-        let mut s = Scenario::new(
-            &format!("ageing_soh{:.0}", q * 100.0),
-            ControllerSpec::Mpc(MpcSettings::default()),
-            20.0,
-        );
-        s.capacity_fraction = q;
-        s.film_resistance_multiplier = rf;
-        v.push(s);
-    }
-    // charge time against β (the smoothing weight, scaled increments)
-    for beta in [0.1, 1.0, 10.0, 100.0] {
-        let mut s = Scenario::new(
-            "beta_sweep",
-            ControllerSpec::Mpc(MpcSettings {
-                beta,
-                ..Default::default()
-            }),
-            20.0,
-        );
-        s.variant = format!("beta{beta}");
-        v.push(s);
-    }
-    // Fig. 2: 1C charge at 25 °C; current steps at 30 % SOC; ambient steps to −20 / +60 °C with
-    // forced convection at 70 % SOC
-    let one_c = CellParameters::vtc5a().capacity.nominal_capacity_ah;
-    let base = Action {
-        current_a: one_c,
-        r_out_k_per_w: natural,
-    };
-    let mut add = |variant: &str, pulses: Vec<Pulse>, steps: Vec<AmbientStep>| {
-        let mut s = Scenario::new(
-            "characterisation",
-            ControllerSpec::Schedule { base, pulses },
-            25.0,
-        );
-        s.variant = variant.into();
-        s.soc_start = 0.0;
-        s.soc_target = 0.9;
-        s.ambient_steps = steps;
-        v.push(s);
-    };
-    add("baseline", vec![], vec![]);
-    for c in [2.0, 4.0, 6.0] {
-        add(
-            &format!("current{c:.0}C"),
-            vec![Pulse {
-                from_soc: 0.3,
-                duration_s: 60.0,
-                current_a: Some(c * one_c),
-                r_out_k_per_w: None,
-            }],
-            vec![],
-        );
-    }
-    for t in [-20.0, 60.0] {
-        add(
-            &format!("ambient{t:.0}C"),
-            vec![Pulse {
-                from_soc: 0.7,
-                duration_s: 300.0,
-                current_a: None,
-                r_out_k_per_w: Some(Limits::default().min_r_out_k_per_w),
-            }],
-            vec![AmbientStep {
-                from_soc: 0.7,
-                duration_s: 300.0,
-                ambient_k: t + 273.15,
-            }],
-        );
-    }
-    v
 }
 
 /// The degradation study: the Fig. 5 protocols again at 20, 0 and 35 °C with SEI growth and
@@ -301,6 +234,70 @@ pub fn degradation_scenarios() -> Vec<Scenario> {
     }
     v
 }
+
+/// The paper's runs: the built-in scenario file ([`BUILTIN_SCENARIOS`]).
+pub fn scenarios() -> Vec<Scenario> {
+    ScenarioFile::parse(BUILTIN_SCENARIOS, "scenarios/paper.toml")
+        .expect("the built-in scenario file parses (tested)")
+        .scenarios
+}
+
+/// A scenario file: optionally the cell and grid, and its `[[scenario]]` runs.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScenarioFile {
+    /// A built-in set name or a TOML parameter file (relative to the scenario file); the
+    /// command line's `--cell` when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cell: Option<String>,
+    /// `converged`, `paper`, `tum` or NR,NXN,NXS,NXP; the command line's when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub grid: Option<String>,
+    #[serde(rename = "scenario")]
+    pub scenarios: Vec<Scenario>,
+}
+
+impl ScenarioFile {
+    /// Reads and checks a scenario file's text; errors name the origin, the line and the
+    /// field (an unknown key, a value out of range, `scenario[i].…`).
+    pub fn parse(text: &str, origin: &str) -> Result<Self, Invalid> {
+        let f: Self = toml::from_str(text).map_err(|e| {
+            Invalid::new(
+                origin.to_string(),
+                e.message().trim(),
+                match e.span() {
+                    Some(sp) => format!(
+                        "a scenario file (at line {})",
+                        text[..sp.start.min(text.len())].matches('\n').count() + 1
+                    ),
+                    None => "a scenario file".to_string(),
+                },
+            )
+        })?;
+        if f.scenarios.is_empty() {
+            return Err(Invalid::new(
+                origin,
+                "no [[scenario]]",
+                "at least one scenario",
+            ));
+        }
+        for (k, sc) in f.scenarios.iter().enumerate() {
+            sc.validate().map_err(|e| Invalid {
+                field: format!("{origin}: scenario[{k}] ({}).{}", sc.id(), e.field),
+                ..e
+            })?;
+        }
+        Ok(f)
+    }
+
+    /// The file's TOML text.
+    pub fn to_toml(&self) -> Result<String, Invalid> {
+        toml::to_string(self).map_err(|e| Invalid::new("scenarios", e, "a serialisable set"))
+    }
+}
+
+/// The built-in scenario file: the paper's study as data.
+pub const BUILTIN_SCENARIOS: &str = include_str!("../scenarios/paper.toml");
 
 /// A finished run.
 #[derive(Clone, Debug)]
@@ -367,7 +364,31 @@ pub fn run_scenario(
             r_out_k_per_w: Limits::default().max_r_out_k_per_w,
         },
     };
-    let result = run(&mut plant, state, ctl.as_mut(), &spec)?.checked()?;
+    let result = if s.sensors.is_none() && s.estimator.is_none() {
+        run(&mut plant, state, ctl.as_mut(), &spec)?.checked()?
+    } else {
+        // the loop through the scenario's sensors and estimator (on the plant's own model)
+        let sensor_spec = s.sensors.unwrap_or_default();
+        let mut sensors = crate::sensors::Sensors::new(sensor_spec)?;
+        let guess = crate::estimate::InitialGuess {
+            soc: s.soc_start,
+            temperature_k: amb,
+        };
+        let mut estimator = crate::estimate::build(
+            &s.estimator.unwrap_or_default(),
+            plant.clone(),
+            guess,
+            &sensor_spec,
+        )?;
+        let bms = crate::closed_loop::Bms {
+            sensors: &mut sensors,
+            estimator: estimator.as_mut(),
+            controller: ctl.as_mut(),
+        };
+        let mut state = state;
+        crate::closed_loop::run_with(&mut plant, &mut state, bms, &spec, &mut |_| None)?
+            .checked()?
+    };
     let ms: Vec<f64> = result
         .records
         .iter()

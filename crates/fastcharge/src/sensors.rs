@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 
 /// One channel's errors, in the channel's unit (V, K or A).
 #[derive(Clone, Copy, Debug, PartialEq, Default, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct Channel {
     /// Standard deviation of the white noise.
     #[serde(default)]
@@ -60,7 +60,7 @@ impl Channel {
 
 /// The sensors of a cell: one channel each, the sample period and the seed.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct SensorSpec {
     /// Terminal voltage, V.
     #[serde(default)]

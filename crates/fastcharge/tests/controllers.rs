@@ -202,6 +202,8 @@ fn short_scenario_end_to_end() {
         ambient_steps: vec![],
         paper_charge_time_s: None,
         side_reactions: Some(fastcharge::params::SideReactionSet::ALL),
+        sensors: None,
+        estimator: None,
     };
     let r = run_scenario(&CellParameters::vtc5a(), GridSpec::paper(), &s).unwrap();
     let sm = r.result.summary();
@@ -243,6 +245,8 @@ fn mpc_holds_the_separator_potential_when_asked() {
             ambient_steps: vec![],
             paper_charge_time_s: None,
             side_reactions: None,
+            sensors: None,
+            estimator: None,
         };
         run_scenario(&CellParameters::vtc5a(), GridSpec::converged(), &s)
             .unwrap()

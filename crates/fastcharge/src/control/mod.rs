@@ -33,6 +33,7 @@ pub enum AnodePotentialAt {
 
 /// Operating limits (paper §IV): SI units.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct Limits {
     /// Upper terminal voltage U_lim in V (4.2 V).
     pub max_voltage_v: f64,
@@ -126,7 +127,8 @@ impl Limits {
 }
 
 /// What a controller applies for the next interval.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Action {
     pub current_a: f64,
     pub r_out_k_per_w: f64,

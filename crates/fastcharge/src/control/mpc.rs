@@ -44,6 +44,7 @@ pub enum MpcMode {
 
 /// MPC settings; defaults from the paper (§IV) where it gives them.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct MpcSettings {
     pub n_fine: usize,
     pub n_coarse: usize,

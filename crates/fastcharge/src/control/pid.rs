@@ -26,6 +26,7 @@ use serde::{Deserialize, Serialize};
 
 /// Gains of one loop (units in the module doc).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Gains {
     pub kp: f64,
     pub ki: f64,
@@ -35,6 +36,7 @@ pub struct Gains {
 /// Settings of the parallel PID; the defaults are the paper's Table I with the voltage loop
 /// retuned (see [`PidSettings::paper_table1`]).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct PidSettings {
     /// PID_U,I: A per mV of e_U.
     pub voltage: Gains,

@@ -3,10 +3,11 @@
 
 use super::{Action, ControlInfo, Controller, Estimate};
 use crate::model::ModelError;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// A pulse of current and/or R_out lasting `duration_s` from when SOC ≥ `from_soc`.
-#[derive(Clone, Copy, Debug, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Pulse {
     pub from_soc: f64,
     pub duration_s: f64,
