@@ -19,6 +19,8 @@ pub struct FitOptions {
     pub from_s: f64,
     pub max_evaluations: usize,
     pub jobs: Option<usize>,
+    /// The measured surface temperature as the model's input (then the voltage alone is fitted).
+    pub measured_surface: bool,
 }
 
 /// Parses `--weights v=W,t=W` (per mV, per K).
@@ -54,6 +56,11 @@ pub fn run(
     spec.grid = grid;
     spec.from_s = o.from_s;
     spec.max_evaluations = o.max_evaluations;
+    if o.measured_surface {
+        spec.measured_surface = true;
+        spec.voltage_weight_per_mv = 1.0;
+        spec.temperature_weight_per_k = 0.0;
+    }
     if let Some(w) = &o.weights {
         weights(&mut spec, w)?;
     }

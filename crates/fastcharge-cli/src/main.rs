@@ -440,6 +440,11 @@ struct FitArgs {
     /// Most residual evaluations of the solver.
     #[arg(long, default_value_t = 60)]
     max_evaluations: usize,
+    /// The surface temperature: `modelled` (the two-node model on the measured current and
+    /// the chamber; default) or `measured` (an input, as TUM's model takes it: a voltage fit
+    /// of the electrochemistry, weights v=1,t=0).
+    #[arg(long, value_parser = ["modelled", "measured"], default_value = "modelled")]
+    surface: String,
     /// Threads, 1..=256 (default: one per core).
     #[arg(long, value_parser = parse_jobs)]
     jobs: Option<usize>,
@@ -481,6 +486,7 @@ fn run_fit(a: FitArgs) -> Result<()> {
         from_s: a.from_s,
         max_evaluations: a.max_evaluations,
         jobs: a.jobs,
+        measured_surface: a.surface == "measured",
     };
     fit_cmd::run(&cell, grid, &data, &o, &a.out)
 }

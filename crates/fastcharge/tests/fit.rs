@@ -250,3 +250,51 @@ fn thermal_validation_on_the_measured_charges() {
         "held-out T_s RMSE mean {before:.2} → {after:.2} K"
     );
 }
+
+/// The measured-surface mode (the TUM protocol): T_s follows the measured one (held over each
+/// row), the voltage's sensitivities still match finite differences, and a temperature
+/// weight is refused.
+#[test]
+fn measured_surface_mode_fits_the_voltage_only() {
+    use fastcharge::fit::simulate::charge_model_in;
+    use fastcharge::ThermalMode;
+    let cell = CellParameters::vtc5a();
+    let mut c = synthetic("m", 12.0, 200, 10.0, &cell, 14.0);
+    // a surface temperature that rises on its own (not the model's)
+    for (k, t) in c.surface_temperature_k.iter_mut().enumerate() {
+        *t = 283.15 + 0.02 * k as f64;
+    }
+    let params = [
+        FitParameter::NegativeRateConstant,
+        FitParameter::PositiveSolidDiffusivity,
+    ];
+    let model = |cp: &CellParameters| {
+        charge_model_in(cp, &c, grid(), ThermalMode::MeasuredSurface).unwrap()
+    };
+    let s = simulate(model(&cell), &c, 14.0, Some(&params)).unwrap();
+    for k in 1..s.surface_temperature_k.len() {
+        assert!((s.surface_temperature_k[k] - c.surface_temperature_k[k - 1]).abs() < 1e-9);
+    }
+    let h = 1e-4;
+    for (j, p) in params.iter().enumerate() {
+        let run =
+            |f: f64| simulate(model(&apply(&cell, &[(*p, f)]).unwrap()), &c, 14.0, None).unwrap();
+        let (a, b) = (run(1.0 + h), run(1.0 - h));
+        let k = 150;
+        let fd = (a.voltage_v[k] - b.voltage_v[k]) / (2.0 * h);
+        let dv = s.d_voltage[k * 2 + j];
+        assert!(
+            (dv - fd).abs() <= 1e-3 * fd.abs() + 1e-7,
+            "{}: {dv:e} vs {fd:e}",
+            p.name()
+        );
+        assert_eq!(s.d_surface_temperature[k * 2 + j], 0.0);
+    }
+    let mut spec = FitSpec::new(&cell, &params);
+    spec.measured_surface = true;
+    let e = spec.validate().unwrap_err().to_string();
+    assert!(e.contains("fit.temperature_weight_per_k"), "{e}");
+    spec.temperature_weight_per_k = 0.0;
+    spec.voltage_weight_per_mv = 1.0;
+    spec.validate().unwrap();
+}

@@ -126,6 +126,21 @@ impl MeasuredCharge {
         })
     }
 
+    /// The charge's first `rows` rows (at least 2).
+    pub fn truncated(&self, rows: usize) -> Result<Self, DataError> {
+        let n = rows.clamp(2, self.profile.time_s.len());
+        let mut c = Self::from_columns(
+            &self.name,
+            self.profile.time_s[..n].to_vec(),
+            self.profile.current_a[..n].to_vec(),
+            self.voltage_v[..n].to_vec(),
+            self.surface_temperature_k[..n].to_vec(),
+            self.capacity_ah,
+        )?;
+        c.path = self.path.clone();
+        Ok(c)
+    }
+
     /// Every `*.csv` measured charge under `dir` (sorted by name), or the files given.
     /// Files that are not charges (no current column, e.g. an OCV table) are refused by name
     /// when given explicitly and skipped in a directory only when their name says so

@@ -46,6 +46,10 @@ pub struct FitSpec {
     /// Most residual evaluations (LM's patience × (n + 1)).
     pub max_evaluations: usize,
     pub grid: GridSpec,
+    /// Take the measured surface temperature as an input (the TUM protocol: a voltage fit
+    /// of the electrochemistry that the thermal model cannot disturb); the temperature's
+    /// weight must then be 0.
+    pub measured_surface: bool,
 }
 
 impl FitSpec {
@@ -62,6 +66,7 @@ impl FitSpec {
             from_s: 5.0,
             max_evaluations: 60,
             grid: GridSpec::converged(),
+            measured_surface: false,
         }
     }
 
@@ -91,6 +96,13 @@ impl FitSpec {
                 "a positive weight on the voltage or the temperature",
             ));
         }
+        if self.measured_surface && self.temperature_weight_per_k != 0.0 {
+            return Err(Invalid::number(
+                "fit.temperature_weight_per_k",
+                self.temperature_weight_per_k,
+                "0 with the measured surface temperature as input (it is not fitted then)",
+            ));
+        }
         in_range("fit.from_s", self.from_s, 0.0, 1e6)?;
         crate::error::count_in_range(
             "fit.max_evaluations",
@@ -99,6 +111,15 @@ impl FitSpec {
             100_000,
         )?;
         self.grid.validate()
+    }
+
+    /// The thermal mode the charges are simulated in.
+    pub fn mode(&self) -> crate::ThermalMode {
+        if self.measured_surface {
+            crate::ThermalMode::MeasuredSurface
+        } else {
+            crate::ThermalMode::TwoNode
+        }
     }
 
     fn names(&self) -> Vec<FitParameter> {
@@ -286,7 +307,7 @@ fn case_residuals(
     let Ok((cell, r_out)) = split(spec, base, theta) else {
         return failed();
     };
-    let Ok(model) = simulate::charge_model(&cell, c, spec.grid) else {
+    let Ok(model) = simulate::charge_model_in(&cell, c, spec.grid, spec.mode()) else {
         return failed();
     };
     let Ok(sim) = simulate::simulate(model, c, r_out, params) else {
@@ -362,9 +383,21 @@ pub fn case_errors(
     grid: GridSpec,
     from_s: f64,
 ) -> Vec<CaseFit> {
+    case_errors_in(cell, data, r_out, grid, from_s, crate::ThermalMode::TwoNode)
+}
+
+/// [`case_errors`] in a thermal mode.
+pub fn case_errors_in(
+    cell: &CellParameters,
+    data: &[MeasuredCharge],
+    r_out: f64,
+    grid: GridSpec,
+    from_s: f64,
+    mode: crate::ThermalMode,
+) -> Vec<CaseFit> {
     data.par_iter()
         .map(|c| {
-            let run = simulate::charge_model(cell, c, grid)
+            let run = simulate::charge_model_in(cell, c, grid, mode)
                 .map_err(|e| e.to_string())
                 .and_then(|m| simulate::simulate(m, c, r_out, None).map_err(|e| e.to_string()));
             let (sim, failed) = match run {
@@ -415,16 +448,34 @@ pub fn fit(
     let clock = std::time::Instant::now();
     let start: Vec<f64> = spec.parameters.iter().map(|b| b.start).collect();
     let (cell0, r_out0) = split(spec, base, &start)?;
-    // the start must run: a file the model cannot follow is named, not fitted around
+    // the start must run: a charge the model cannot follow to its end (a particle full or
+    // empty in the last seconds of a charge to 4.2 V) is fitted up to 30 s before where it
+    // stopped; one it cannot start is named
+    let mut kept = Vec::with_capacity(train.len());
     for c in train {
-        simulate::charge_model(&cell0, c, spec.grid)
-            .map_err(|e| e.to_string())
-            .and_then(|m| simulate::simulate(m, c, r_out0, None).map_err(|e| e.to_string()))
-            .map_err(|message| FitError::Start {
+        let m = simulate::charge_model_in(&cell0, c, spec.grid, spec.mode()).map_err(|e| {
+            FitError::Start {
                 case: c.name.clone(),
-                message,
-            })?;
+                message: e.to_string(),
+            }
+        })?;
+        match simulate::simulate_partial(m, c, r_out0, None) {
+            (_, None) => kept.push(c.clone()),
+            (s, Some(e)) => {
+                let reached = s.voltage_v.len();
+                let t_end = c.profile.time_s[reached.saturating_sub(1)] - 30.0;
+                let rows = c.profile.time_s.iter().take_while(|&&t| t <= t_end).count();
+                if rows < 10 || c.profile.time_s[rows - 1] < spec.from_s + 60.0 {
+                    return Err(FitError::Start {
+                        case: c.name.clone(),
+                        message: e.to_string(),
+                    });
+                }
+                kept.push(c.truncated(rows)?);
+            }
+        }
     }
+    let train = &kept[..];
     let m: usize = train
         .iter()
         .map(|c| fitted_rows(c, spec.from_s))
@@ -504,7 +555,7 @@ pub fn fit(
     }
     let (fitted, r_out) = split(spec, base, &theta)?;
     let errs = |cell: &CellParameters, r: f64, d: &[MeasuredCharge]| {
-        case_errors(cell, d, r, spec.grid, spec.from_s)
+        case_errors_in(cell, d, r, spec.grid, spec.from_s, spec.mode())
     };
     Ok(FitReport {
         parameters: params,

@@ -139,24 +139,62 @@ pub fn charge_model(
     charge: &MeasuredCharge,
     grid: GridSpec,
 ) -> Result<Model, crate::Error> {
+    charge_model_in(cell, charge, grid, ThermalMode::TwoNode)
+}
+
+/// [`charge_model`] in a thermal mode: `MeasuredSurface` takes the measured surface
+/// temperature as an input (the TUM protocol: only the core is modelled).
+pub fn charge_model_in(
+    cell: &CellParameters,
+    charge: &MeasuredCharge,
+    grid: GridSpec,
+    mode: ThermalMode,
+) -> Result<Model, crate::Error> {
     let mut p = cell.clone();
     if let Some(c) = charge.capacity_ah {
         p.capacity.capacity_ah = c;
     }
-    Model::new(p, grid, ThermalMode::TwoNode)
+    Model::new(p, grid, mode)
 }
 
 /// Simulates `charge` from 0 % SOC at the first measured temperature, each row interval one
-/// map step at the interval's mean current, the chamber at `chamber_r_out` K/W. With
-/// `params`, also the sensitivities to them.
+/// map step at the interval's mean current, the chamber at `chamber_r_out` K/W (a model in
+/// the measured-surface mode instead holds T_s at the measured value of each row's start,
+/// and T_s then carries no sensitivity). With `params`, also the sensitivities to them.
 pub fn simulate(
     model: Model,
     charge: &MeasuredCharge,
     chamber_r_out: f64,
     params: Option<&[FitParameter]>,
 ) -> Result<Simulated, ModelError> {
+    match simulate_partial(model, charge, chamber_r_out, params) {
+        (s, None) => Ok(s),
+        (_, Some(e)) => Err(e),
+    }
+}
+
+/// [`simulate`] that keeps the rows it reached when the model stops (with why).
+pub fn simulate_partial(
+    model: Model,
+    charge: &MeasuredCharge,
+    chamber_r_out: f64,
+    params: Option<&[FitParameter]>,
+) -> (Simulated, Option<ModelError>) {
+    let mut out = Simulated::default();
+    let r = run_rows(model, charge, chamber_r_out, params, &mut out);
+    (out, r.err())
+}
+
+fn run_rows(
+    model: Model,
+    charge: &MeasuredCharge,
+    chamber_r_out: f64,
+    params: Option<&[FitParameter]>,
+    out: &mut Simulated,
+) -> Result<(), ModelError> {
     let n = model.n_states();
     let is = model.surface_index();
+    let measured = model.thermal_mode == ThermalMode::MeasuredSurface;
     let forcing = params.map(|p| Forcing::new(&model, p));
     let m = params.map_or(0, |p| p.len());
     let mut st = Stepper::new(model);
@@ -168,7 +206,7 @@ pub fn simulate(
         .map_err(ModelError::InvalidInput)?;
     let mut s = vec![0.0; n * m];
     let rows = t.len();
-    let mut out = Simulated {
+    *out = Simulated {
         voltage_v: Vec::with_capacity(rows),
         surface_temperature_k: Vec::with_capacity(rows),
         d_voltage: Vec::with_capacity(rows * m),
@@ -197,18 +235,22 @@ pub fn simulate(
         }
         Ok::<(), ModelError>(())
     };
-    record(&st, &x, &s, &inputs(i[0]), &mut out)?;
+    record(&st, &x, &s, &inputs(i[0]), out)?;
     for k in 0..rows - 1 {
         let u = inputs(0.5 * (i[k] + i[k + 1]));
         crate::integrate::check_inputs(&st.model, &u)?;
         let dt = t[k + 1] - t[k];
+        if measured {
+            x[is] = charge.surface_temperature_k[k];
+            s[is * m..(is + 1) * m].iter_mut().for_each(|v| *v = 0.0);
+        }
         match &forcing {
             Some(f) => st
                 .map
                 .step_parameter_tangents(&st.model, &mut x, &u, dt, &mut s, f)?,
             None => st.map.step(&st.model, &mut x, &u, dt)?,
         }
-        record(&st, &x, &s, &inputs(i[k + 1]), &mut out)?;
+        record(&st, &x, &s, &inputs(i[k + 1]), out)?;
     }
-    Ok(out)
+    Ok(())
 }
