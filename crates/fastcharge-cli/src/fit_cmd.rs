@@ -65,11 +65,22 @@ pub fn run(
         weights(&mut spec, w)?;
     }
     spec.validate().map_err(|e| {
-        anyhow!(
-            "--{}",
-            e.to_string().trim_start_matches("fit.").replace('_', "-")
-        )
+        let t = e.to_string();
+        let t = t.trim_start_matches("fit.");
+        match t.split_once(':') {
+            Some(("voltage_weight_per_mv", r)) => anyhow!("--weights v:{r}"),
+            Some(("temperature_weight_per_k", r)) => anyhow!("--weights t:{r}"),
+            Some((f, r)) => anyhow!("--{}:{r}", f.replace('_', "-")),
+            None => anyhow!("--{t}"),
+        }
     })?;
+    fastcharge::error::count_in_range(
+        "train-every",
+        i64::try_from(o.train_every).unwrap_or(i64::MAX),
+        1,
+        10_000,
+    )
+    .map_err(|e| anyhow!("--{e}"))?;
     let all = MeasuredCharge::load_all(data)?;
     let (train, test) = split_train_test(all, o.train_every);
     let pool = job_pool(o.jobs)?;
@@ -105,12 +116,26 @@ pub fn run(
     Ok(())
 }
 
+/// Mean over the charges the model ran to their end (a failed one is listed, not averaged).
 fn mean(v: &[CaseFit], f: impl Fn(&CaseFit) -> f64) -> f64 {
-    v.iter().map(f).sum::<f64>() / v.len().max(1) as f64
+    let ok: Vec<f64> = v.iter().filter(|c| c.failed.is_none()).map(f).collect();
+    ok.iter().sum::<f64>() / ok.len().max(1) as f64
 }
 
 fn worst(v: &[CaseFit], f: impl Fn(&CaseFit) -> f64) -> f64 {
-    v.iter().map(f).fold(0.0, f64::max)
+    v.iter()
+        .filter(|c| c.failed.is_none())
+        .map(f)
+        .fold(0.0, f64::max)
+}
+
+/// A number for the report: "unbounded" beyond 1e6 (an interval the data do not close).
+fn short(v: f64) -> String {
+    if v.is_finite() && v.abs() < 1e6 {
+        format!("{v:.4}")
+    } else {
+        "unbounded".into()
+    }
 }
 
 /// report.md: the parameters with their intervals and identifiability, correlations, and the
@@ -134,13 +159,13 @@ pub fn report_md(r: &FitReport, train: &[MeasuredCharge], test: &[MeasuredCharge
     s.push_str("| parameter | start | fitted | 95 % interval | bounds | RMSE +% at ±10 % | identified |\n|---|---|---|---|---|---|---|\n");
     for p in &r.parameters {
         s.push_str(&format!(
-            "| {} [{}] | {:.4} | {:.4} | {:.4}–{:.4} | {}–{} | {:.2} | {} |\n",
+            "| {} [{}] | {:.4} | {:.4} | {}–{} | {}–{} | {:.2} | {} |\n",
             p.name,
             p.unit,
             p.start,
             p.value,
-            p.ci95.0,
-            p.ci95.1,
+            short(p.ci95.0),
+            short(p.ci95.1),
             p.lower,
             p.upper,
             100.0 * p.rmse_increase_at_10_percent,
@@ -174,7 +199,7 @@ pub fn report_md(r: &FitReport, train: &[MeasuredCharge], test: &[MeasuredCharge
             return;
         }
         s.push_str(&format!(
-            "\n## {title}: surface temperature RMSE mean {:.2} → {:.2} K (worst {:.2} → {:.2} K), voltage RMSE mean {:.1} → {:.1} mV\n\n| case | T_s RMSE before [K] | after [K] | rise measured [K] | rise before [K] | after [K] | U RMSE before [mV] | after [mV] |\n|---|---|---|---|---|---|---|---|\n",
+            "\n## {title}: surface temperature RMSE mean {:.2} → {:.2} K (worst {:.2} → {:.2} K), voltage RMSE mean {:.1} → {:.1} mV (over the charges the model ran to their end)\n\n| case | T_s RMSE before [K] | after [K] | rise measured [K] | rise before [K] | after [K] | U RMSE before [mV] | after [mV] |\n|---|---|---|---|---|---|---|---|\n",
             mean(before, |c| c.surface_temperature_rmse_k),
             mean(after, |c| c.surface_temperature_rmse_k),
             worst(before, |c| c.surface_temperature_rmse_k),

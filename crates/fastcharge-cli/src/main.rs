@@ -158,7 +158,7 @@ struct SimulateArgs {
     /// 4.2 V", "Hold at 4.2 V until C/50", "Rest for 10 minutes", "Discharge at 1C for 30
     /// minutes or until 3 V (10 second period)", "Discharge at 8 W for 5 minutes", "... at
     /// 25oC". The verb gives the direction (the current is > 0 charging).
-    #[arg(long, value_name = "STEP", conflicts_with_all = ["current", "cccv", "profile"])]
+    #[arg(long, value_name = "STEP", conflicts_with_all = ["current", "cccv", "profile", "until_soc", "until_voltage", "duration", "cv_cutoff_c_rate", "measured_surface_temperature"])]
     experiment: Vec<String>,
     /// Run the experiment's steps this many times (PyBaMM's `[...] * N`).
     #[arg(long, default_value_t = 1, requires = "experiment")]
@@ -611,6 +611,12 @@ fn run_simulate(a: SimulateArgs) -> Result<()> {
     if !a.experiment.is_empty() {
         return run_experiment(&a);
     }
+    if a.repeat != 1 {
+        bail!(
+            "--repeat: value {} (allowed: only with --experiment)",
+            a.repeat
+        );
+    }
     let params = load_cell(&a.cell)?;
     let grid = parse_grid(&a.cell.grid)?;
     let mode = if a.measured_surface_temperature {
@@ -713,8 +719,13 @@ fn run_experiment(a: &SimulateArgs) -> Result<()> {
     use fastcharge::experiment::{combined, record_steps, run, Conditions, Experiment};
     let params = load_cell(&a.cell)?;
     let grid = parse_grid(&a.cell.grid)?;
-    fastcharge::error::count_in_range("repeat", a.repeat as i64, 1, 100_000)
-        .map_err(|e| anyhow!("--{e}"))?;
+    fastcharge::error::count_in_range(
+        "repeat",
+        i64::try_from(a.repeat).unwrap_or(i64::MAX),
+        1,
+        100_000,
+    )
+    .map_err(|e| anyhow!("--{e}"))?;
     let ex = Experiment::parse(&a.experiment)
         .map_err(|e| anyhow!("--{e}"))?
         .repeated(a.repeat);

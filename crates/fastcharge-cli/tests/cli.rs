@@ -740,7 +740,15 @@ fn fit_names_bad_input_and_writes_a_usable_set() {
         ),
         (
             vec!["fit", "--weights", "v=-1", "--data", "bad.csv"],
-            "voltage-weight-per-mv",
+            "--weights v: value -1",
+        ),
+        (
+            vec!["fit", "--train-every", "0", "--data", "bad.csv"],
+            "--train-every",
+        ),
+        (
+            vec!["fit", "--surface", "measured", "--data", "bad.csv"],
+            "no surface-node parameter",
         ),
         (
             vec!["fit", "--weights", "q=1", "--data", "bad.csv"],

@@ -5,8 +5,10 @@
 //! anode potential). BDF's current is > 0 charging, as ours.
 //!
 //! Derived quantities follow the BDF definitions: Q_chg = ∫ max(I, 0) dt / 3600, Q_dchg =
-//! ∫ max(−I, 0) dt / 3600, Q_net = Q_chg − Q_dchg, the energies with P = U I, by the trapezoid
-//! rule between records (exact for a piecewise-linear current).
+//! ∫ max(−I, 0) dt / 3600, Q_net = Q_chg − Q_dchg, the energies with P = U I. A record's
+//! current is the one applied over the interval that ends at it (fastcharge's runs hold it
+//! over the interval), so each interval counts I_k (t_k − t_{k−1}) and, for the energy,
+//! I_k (U_{k−1} + U_k)/2: exact for the charge, a step change counted in the right interval.
 
 use crate::columns::{self, Column};
 use crate::run::SimulationResult;
@@ -62,12 +64,13 @@ pub fn from_series(
     let i = &x.current_a;
     let u = &x.voltage_v;
     let p: Vec<f64> = i.iter().zip(u).map(|(a, b)| a * b).collect();
-    let cumulate = |f: &dyn Fn(f64) -> f64, y: &[f64]| {
+    // the interval (t_{k−1}, t_k] at the record's current; its power at the mean voltage
+    let cumulate = |f: &dyn Fn(f64) -> f64, y: &dyn Fn(usize) -> f64| {
         let mut out = Vec::with_capacity(n);
         let mut acc = 0.0;
         for k in 0..n {
             if k > 0 {
-                acc += 0.5 * (f(y[k]) + f(y[k - 1])) * (t[k] - t[k - 1]) / 3600.0;
+                acc += f(y(k)) * (t[k] - t[k - 1]) / 3600.0;
             }
             out.push(acc);
         }
@@ -75,10 +78,12 @@ pub fn from_series(
     };
     let pos = |v: f64| v.max(0.0);
     let neg = |v: f64| (-v).max(0.0);
-    let q_chg = cumulate(&pos, i);
-    let q_dchg = cumulate(&neg, i);
-    let e_chg = cumulate(&pos, &p);
-    let e_dchg = cumulate(&neg, &p);
+    let current = |k: usize| i[k];
+    let power = |k: usize| i[k] * 0.5 * (u[k] + u[k - 1]);
+    let q_chg = cumulate(&pos, &current);
+    let q_dchg = cumulate(&neg, &current);
+    let e_chg = cumulate(&pos, &power);
+    let e_dchg = cumulate(&neg, &power);
     let diff = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x - y).collect::<Vec<_>>();
     let sum = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x + y).collect::<Vec<_>>();
     let col = |label: &str, values: Vec<f64>| BdfColumn {
@@ -185,11 +190,10 @@ mod tests {
         let tab = from_series(&x, Some(&steps), vec![("soc".into(), vec![0.5; 1261])]);
         let get = |l: &str| &tab.iter().find(|c| c.label == l).unwrap().values;
         let last = |l: &str| *get(l).last().unwrap();
-        // the current's steps between records are ramps: ∫ = 6·600 − (6/2)·1 … to 1e-3 Ah
-        assert!((last("Charging Capacity / Ah") - 1.0).abs() < 1e-3);
-        assert!((last("Discharging Capacity / Ah") - 0.5).abs() < 1e-3);
-        assert!((last("Net Capacity / Ah") - 0.5).abs() < 2e-3);
-        assert!((last("Cumulative Capacity / Ah") - 1.5).abs() < 2e-3);
+        // each record's current over the interval ending at it: 6 A over (0, 599] … exactly
+        assert!((last("Charging Capacity / Ah") - 6.0 * 599.0 / 3600.0).abs() < 1e-12);
+        assert!((last("Discharging Capacity / Ah") - 3.0 * 601.0 / 3600.0).abs() < 1e-12);
+        assert!((last("Net Capacity / Ah") - (6.0 * 599.0 - 3.0 * 601.0) / 3600.0).abs() < 1e-12);
         assert!((last("Net Energy / Wh") - 4.0 * last("Net Capacity / Ah")).abs() < 1e-12);
         assert_eq!(get("Surface Temperature / degC")[0], 25.0);
         assert_eq!(last("Step Count / 1"), 2.0);

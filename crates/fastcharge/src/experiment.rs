@@ -488,7 +488,9 @@ pub fn run(
         let mut spec = SimulationSpec::new(protocol);
         spec.ambient_k = step.ambient_k.unwrap_or(env.ambient_k);
         spec.r_out_k_per_w = env.r_out_k_per_w;
-        spec.dt_s = step.period_s.unwrap_or(env.dt_s);
+        // the period only samples the output (PyBaMM's meaning): the step runs at the
+        // experiment's interval, so its ends land where they would without it
+        spec.dt_s = env.dt_s;
         spec.duration_s = step.duration_s;
         spec.until_voltage_v = step.until_voltage_v;
         if let Some(c) = step.until_current {
@@ -497,8 +499,8 @@ pub fn run(
                 CurrentThreshold::CRate(r) => r,
             };
         } else if matches!(step.drive, Drive::Voltage { .. }) {
-            // a hold without a current end runs its duration
-            spec.cv_cutoff_c_rate = 0.0;
+            // a hold without a current end runs its duration (the smallest cut-off allowed)
+            spec.cv_cutoff_c_rate = 1e-4;
         }
         let at = |e: Error| -> Error {
             match e {
@@ -513,6 +515,10 @@ pub fn run(
         let r = simulate_from(stepper, state, &spec, &mut || false)
             .map_err(at)?
             .checked()?;
+        let r = match step.period_s {
+            Some(p) => thinned(r, p),
+            None => r,
+        };
         let end = r.records.last().map_or(0.0, |x| x.time_s);
         out.push(StepOutcome {
             text: step.text.clone(),
@@ -522,6 +528,20 @@ pub fn run(
         t += end;
     }
     Ok(out)
+}
+
+/// The records at least `period_s` apart (the first and the last kept).
+fn thinned(r: SimulationResult, period_s: f64) -> SimulationResult {
+    let n = r.records.len();
+    let mut keep = Vec::with_capacity(n);
+    let mut next = f64::NEG_INFINITY;
+    for (k, q) in r.records.iter().enumerate() {
+        if q.time_s >= next - 1e-9 || k + 1 == n {
+            keep.push(*q);
+            next = q.time_s + period_s;
+        }
+    }
+    SimulationResult { records: keep, ..r }
 }
 
 /// A constant-power step: the closed loop with [`crate::control::power::ConstantPower`] on
@@ -548,7 +568,7 @@ fn run_power(
     let cl = ClosedLoopSpec {
         environment: Environment::constant(step.ambient_k.unwrap_or(env.ambient_k)),
         soc_target: NO_SOC_TARGET,
-        dt_s: step.period_s.unwrap_or(env.dt_s),
+        dt_s: env.dt_s,
         max_duration_s: step.duration_s.unwrap_or(crate::sim::DEFAULT_HORIZON_S),
         initial_action: crate::control::Action {
             current_a: 0.0,
@@ -560,7 +580,11 @@ fn run_power(
         let reached = if charge { v >= v_end } else { v <= v_end };
         (r.time_s > 0.0 && reached).then_some(EndReason::VoltageLimit { voltage_v: v })
     })?;
-    r.checked()
+    let r = r.checked()?;
+    Ok(match step.period_s {
+        Some(p) => thinned(r, p),
+        None => r,
+    })
 }
 
 /// The step (index into `steps`) of each record of [`combined`]'s run.

@@ -130,6 +130,21 @@ impl Scenario {
     /// Checks the run's own values (the controller's settings are checked when it is built).
     pub fn validate(&self) -> Result<(), Invalid> {
         use crate::error::in_range;
+        // names become file names (runs/<id>.csv) and CSV cells: a plain word only
+        for (field, v) in [("scenario", &self.scenario), ("variant", &self.variant)] {
+            let ok = v
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || "_-.+".contains(c))
+                && !v.contains("..")
+                && v.len() <= 64;
+            if !ok || (field == "scenario" && v.is_empty()) {
+                return Err(Invalid::new(
+                    field,
+                    format!("{v:?}"),
+                    "a name of letters, digits, _ - . + (at most 64; no path)",
+                ));
+            }
+        }
         let amb = crate::model::AMBIENT_MIN_C..=crate::model::AMBIENT_MAX_C;
         in_range("ambient_c", self.ambient_c, *amb.start(), *amb.end())?;
         in_range("soc_start", self.soc_start, 0.0, 1.0)?;
@@ -283,9 +298,17 @@ impl ScenarioFile {
         }
         for (k, sc) in f.scenarios.iter().enumerate() {
             sc.validate().map_err(|e| Invalid {
-                field: format!("{origin}: scenario[{k}] ({}).{}", sc.id(), e.field),
+                field: format!("{origin}: scenario[{k}].{}", e.field),
                 ..e
             })?;
+            // each run has its own file: ids are unique
+            if let Some(j) = f.scenarios[..k].iter().position(|o| o.id() == sc.id()) {
+                return Err(Invalid::new(
+                    format!("{origin}: scenario[{k}]"),
+                    sc.id(),
+                    format!("an id (scenario_controller_variant) unlike scenario[{j}]'s: give a variant"),
+                ));
+            }
         }
         Ok(f)
     }

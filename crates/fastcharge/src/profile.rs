@@ -87,10 +87,11 @@ impl Profile {
                             cols.len()
                         ));
                     }
-                    if let Some(v) = vals.iter().find(|v| !v.is_finite()) {
+                    if let Some((i, v)) = vals.iter().enumerate().find(|(_, v)| !v.is_finite()) {
                         return Err(format!(
-                            "line {}: value {v} (allowed: finite numbers)",
-                            ln + 1
+                            "line {}: {}: value {v} (allowed: finite numbers)",
+                            ln + 1,
+                            cols[i]
                         ));
                     }
                     rows.push(vals);

@@ -40,13 +40,22 @@ fn bad_scenario_files_are_named() {
         ),
         (
             "[[scenario]]\nscenario = \"a\"\nambient_c = 20.0\n[scenario.controller]\ntype = \"pid\"\n[[scenario]]\nscenario = \"b\"\nambient_c = 190.0\n[scenario.controller]\ntype = \"pid\"\n",
-            &["scenario[1] (b_PID).ambient_c", "190"][..],
+            &["scenario[1].ambient_c", "190"][..],
         ),
         (
             "[[scenario]]\nscenario = \"a\"\nambient_c = 20.0\n[scenario.controller]\ntype = \"mpc\"\nbta = 1.0\n",
             &["bta", "beta"][..],
         ),
         ("cell = \"vtc5a\"\nscenario = []\n", &["at least one scenario"][..]),
+        // names become file names: no paths; each run its own id
+        (
+            "[[scenario]]\nscenario = \"../../escape\"\nambient_c = 20.0\n[scenario.controller]\ntype = \"pid\"\n",
+            &["scenario[0].scenario", "no path"][..],
+        ),
+        (
+            "[[scenario]]\nscenario = \"a\"\nambient_c = 20.0\n[scenario.controller]\ntype = \"pid\"\n[[scenario]]\nscenario = \"a\"\nambient_c = 30.0\n[scenario.controller]\ntype = \"pid\"\n",
+            &["scenario[1]", "a_PID", "scenario[0]"][..],
+        ),
     ];
     for (text, want) in cases {
         let e = ScenarioFile::parse(text, "f.toml").unwrap_err().to_string();

@@ -96,6 +96,20 @@ impl FitSpec {
                 "a positive weight on the voltage or the temperature",
             ));
         }
+        if self.measured_surface {
+            if let Some(b) = self.parameters.iter().find(|b| {
+                matches!(
+                    b.parameter,
+                    FitParameter::ChamberROut | FitParameter::SurfaceHeatCapacity
+                )
+            }) {
+                return Err(Invalid::new(
+                    "fit.params",
+                    b.parameter.name(),
+                    "no surface-node parameter with the measured surface temperature as input (it does not enter the model then)",
+                ));
+            }
+        }
         if self.measured_surface && self.temperature_weight_per_k != 0.0 {
             return Err(Invalid::number(
                 "fit.temperature_weight_per_k",
@@ -482,6 +496,14 @@ pub fn fit(
         .sum::<usize>()
         * (usize::from(spec.voltage_weight_per_mv > 0.0)
             + usize::from(spec.temperature_weight_per_k > 0.0));
+    if m == 0 {
+        return Err(Invalid::new(
+            "fit.from_s",
+            crate::error::num(spec.from_s),
+            "a time before the training charges end (no residual is left)",
+        )
+        .into());
+    }
     let n = spec.parameters.len();
     let p0 = DVector::from_iterator(n, spec.parameters.iter().map(|b| inverse(b, b.start)));
     let problem = Problem {
