@@ -536,6 +536,11 @@ def test_fit_refuses_bad_options_and_data_by_name(tmp_path):
         fastcharge.fit(str(bad), weights={"x": 1.0})
     with pytest.raises(ValueError, match="voltage_weight_per_mv"):
         fastcharge.fit(str(bad), weights={"v": -1.0})
+    with pytest.raises(ValueError, match="surface"):
+        fastcharge.fit(str(bad), surface="guessed")
+    # the measured surface as input fits no surface-node parameter
+    with pytest.raises(ValueError, match="no surface-node parameter"):
+        fastcharge.fit(str(bad), "thermal", surface="measured")
 
 
 @pytest.mark.skipif(not _MEASURED.is_dir(), reason="measured VTC5A charges absent")

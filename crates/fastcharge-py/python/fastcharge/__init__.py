@@ -510,22 +510,28 @@ def fit(
     from_s: float = 5.0,
     max_evaluations: int = 60,
     grid: str = "converged",
+    surface: str = "modelled",
 ) -> Fit:
     """Fits ``params`` ("thermal": r_in, c_core, c_surface, r_out_chamber; "electrochemical":
     d_s, k, r_film; "all"; or names, comma-separated) of ``parameters`` (default the built-in
     VTC5A) to measured charges: ``data`` a directory or file path, or a list of them (CSV with
     ``time_s, current_A, voltage_V, T_surf_C``). The options are those of ``fastcharge fit``:
     one charge in ``train_every`` is trained on, the rest held out; ``weights`` per mV of
-    voltage and per K of surface temperature, ``{"v": 0.1, "t": 1.0}`` by default."""
+    voltage and per K of surface temperature, ``{"v": 0.1, "t": 1.0}`` by default;
+    ``surface="measured"`` takes the measured surface temperature as the model's input (TUM's
+    protocol: the voltage alone is fitted, weights ``{"v": 1.0, "t": 0.0}``)."""
     import json
 
     paths = [str(data)] if isinstance(data, (str, os.PathLike)) else [str(d) for d in data]
-    w = {"v": 0.1, "t": 1.0}
+    if surface not in ("modelled", "measured"):
+        raise ValueError(f'surface: value {surface!r} (allowed: "modelled", "measured")')
+    measured = surface == "measured"
+    w = {"v": 1.0, "t": 0.0} if measured else {"v": 0.1, "t": 1.0}
     for k, v in (weights or {}).items():
         if k not in ("v", "t"):
             raise ValueError(f"weights: key {k!r} (allowed: 'v' per mV, 't' per K)")
         w[k] = float(v)
     text, fitted = _fit(
-        paths, params, parameters, train_every, w["v"], w["t"], from_s, max_evaluations, grid
+        paths, params, parameters, train_every, w["v"], w["t"], from_s, max_evaluations, grid, measured
     )
     return Fit(json.loads(text), fitted)

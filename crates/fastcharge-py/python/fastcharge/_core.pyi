@@ -121,6 +121,7 @@ def _fit(
     from_s: float = ...,
     max_evaluations: int = ...,
     grid: str = ...,
+    measured_surface: bool = ...,
 ) -> Tuple[str, Parameters]: ...
 def _experiment_check(steps: List[str]) -> int: ...
 def _bdf_columns(
