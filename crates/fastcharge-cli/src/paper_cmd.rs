@@ -60,18 +60,12 @@ pub fn run_scenarios(
     let pool = job_pool(jobs)?;
     let dir = ResultDir::create(out)?;
     let (runs, wall) = pool.install(|| run_list(params, grid, list))?;
-    for r in &runs {
-        dir.write(
-            &format!("runs/{}.csv", r.scenario.id()),
-            &timeseries_csv(&r.result, true)?,
-        )?;
-    }
-    let (csv, md) = summary_tables(&runs, wall);
-    dir.write("summary.csv", csv.as_bytes())?;
-    dir.write("summary.md", md.as_bytes())?;
-    let (dcsv, dmd) = degradation_tables(&runs, &params.side_reactions.enabled.to_string());
-    dir.write("degradation.csv", dcsv.as_bytes())?;
-    dir.write("degradation.md", dmd.as_bytes())?;
+    let (md, _) = write_tables(
+        &dir,
+        &runs,
+        wall,
+        &params.side_reactions.enabled.to_string(),
+    )?;
     runs_figure(&runs, &dir.path("fig_runs"))?;
     dir.commit()?;
     say!("{}", md.trim_end());
@@ -123,39 +117,14 @@ fn runs_figure(runs: &[RunResult], stem: &Path) -> Result<()> {
 }
 
 fn run_all(params: &CellParameters, grid: GridSpec, out: &Path) -> Result<()> {
-    let list = scenarios();
-    let pb = progress_bar(list.len() as u64, "runs");
     let dir = ResultDir::create(out)?;
-    let t0 = std::time::Instant::now();
-    let runs: Vec<Result<RunResult>> = list
-        .par_iter()
-        .map(|s| {
-            let r = run_scenario(params, grid, s).map_err(|e| anyhow!("{}: {e}", s.id()));
-            pb.set_message(s.id());
-            pb.inc(1);
-            r
-        })
-        .collect();
-    pb.finish_and_clear();
-    let wall = t0.elapsed().as_secs_f64();
-    let runs: Vec<RunResult> = runs.into_iter().collect::<Result<_>>()?;
-    for r in &runs {
-        dir.write(
-            &format!("runs/{}.csv", r.scenario.id()),
-            &timeseries_csv(&r.result, true)?,
-        )?;
-    }
-    let (csv, md) = summary_tables(&runs, wall);
-    dir.write("summary.csv", csv.as_bytes())?;
-    dir.write("summary.md", md.as_bytes())?;
+    let (runs, wall) = run_list(params, grid, &scenarios())?;
     let side = if params.side_reactions.enabled.any() {
         params.side_reactions.enabled
     } else {
         fastcharge::params::SideReactionSet::ALL
     };
-    let (dcsv, dmd) = degradation_tables(&runs, &side.to_string());
-    dir.write("degradation.csv", dcsv.as_bytes())?;
-    dir.write("degradation.md", dmd.as_bytes())?;
+    let (md, dmd) = write_tables(&dir, &runs, wall, &side.to_string())?;
     figures(&runs, &dir.path(""))?;
     degradation_figures(&runs, &dir.path(""))?;
     dir.commit()?;
@@ -166,6 +135,29 @@ fn run_all(params: &CellParameters, grid: GridSpec, out: &Path) -> Result<()> {
         runs.len()
     );
     Ok(())
+}
+
+/// runs/*.csv, summary.csv/md and degradation.csv/md of `runs` into `dir`; the two Markdown
+/// tables back.
+fn write_tables(
+    dir: &ResultDir,
+    runs: &[RunResult],
+    wall: f64,
+    side: &str,
+) -> Result<(String, String)> {
+    for r in runs {
+        dir.write(
+            &format!("runs/{}.csv", r.scenario.id()),
+            &timeseries_csv(&r.result, true)?,
+        )?;
+    }
+    let (csv, md) = summary_tables(runs, wall);
+    dir.write("summary.csv", csv.as_bytes())?;
+    dir.write("summary.md", md.as_bytes())?;
+    let (dcsv, dmd) = degradation_tables(runs, side);
+    dir.write("degradation.csv", dcsv.as_bytes())?;
+    dir.write("degradation.md", dmd.as_bytes())?;
+    Ok((md, dmd))
 }
 
 /// Which of its own limits a run broke (beyond the tolerances: 1 mV, 1 mV, 0.1 K).
