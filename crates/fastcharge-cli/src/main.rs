@@ -81,11 +81,15 @@ enum Command {
     /// chamber at the first surface reading) by Levenberg–Marquardt with exact sensitivities;
     /// write fitted.toml, report.md, report.json and fig_fit_surface_temperature.png/svg.
     Fit(FitArgs),
-    /// Write a built-in parameter set as TOML (to edit and load with --cell FILE.toml).
+    /// Write a parameter set as TOML (to edit and load with --cell FILE.toml) or as a BPX file
+    /// (JSON, the Battery Parameter eXchange format; load with --cell bpx:FILE.json).
     ExportCell {
-        /// Built-in set name.
+        /// The set: a built-in name (vtc5a), a TOML file, pybamm:FILE.json or bpx:FILE.json.
         #[arg(long, default_value = "vtc5a")]
         cell: String,
+        /// toml or bpx (default: bpx for an --out ending in .json, else toml).
+        #[arg(long)]
+        format: Option<String>,
         /// Output file.
         #[arg(long)]
         out: PathBuf,
@@ -94,8 +98,9 @@ enum Command {
 
 #[derive(Args, Clone)]
 struct CellArgs {
-    /// Cell parameters: a built-in set (vtc5a), a TOML file, or a PyBaMM JSON export as
-    /// `pybamm:FILE.json` (then --soc-start is on PyBaMM's SOC scale, 1C its nominal capacity).
+    /// Cell parameters: a built-in set (vtc5a), a TOML file, a PyBaMM JSON export as
+    /// `pybamm:FILE.json` or a BPX file as `bpx:FILE.json` (for both, --soc-start is on the
+    /// set's stoichiometry window, 1C its nominal capacity).
     #[arg(long, default_value = "vtc5a")]
     cell: String,
     /// Spatial grid: `tum` (the published TUM finite-difference scheme, Nr 20, Nx 10/5/10),
@@ -362,14 +367,7 @@ fn run_run(a: RunArgs) -> Result<()> {
     // a cell file named in the scenario file is relative to it
     let cell = match (&a.cell, &f.cell) {
         (Some(c), _) => c.clone(),
-        (None, Some(c)) if CellParameters::builtin(c).is_none() => a
-            .file
-            .parent()
-            .map(|d| d.join(c))
-            .unwrap_or_else(|| PathBuf::from(c))
-            .display()
-            .to_string(),
-        (None, Some(c)) => c.clone(),
+        (None, Some(c)) => relative_cell(c, a.file.parent()),
         (None, None) => "vtc5a".into(),
     };
     let grid = a
@@ -513,7 +511,7 @@ fn main() {
         Command::Montecarlo(a) => run_montecarlo(a),
         Command::Validate(a) => run_validate(a),
         Command::Fit(a) => run_fit(a),
-        Command::ExportCell { cell, out } => export_cell(&cell, &out),
+        Command::ExportCell { cell, format, out } => export_cell(&cell, format.as_deref(), &out),
     };
     if let Err(e) = r {
         fail(e);
@@ -569,31 +567,50 @@ pub fn parse_grid(s: &str) -> Result<GridSpec> {
     GridSpec::parse(s).map_err(|e| anyhow!("--{e}"))
 }
 
+/// Reads a cell given as a built-in name, a TOML file, `pybamm:FILE.json` or `bpx:FILE.json`.
+fn read_cell(spec: &str) -> Result<CellParameters> {
+    if let Some(p) = CellParameters::builtin(spec) {
+        return Ok(p);
+    }
+    if let Some(f) = spec.strip_prefix("pybamm:") {
+        return Ok(fastcharge::params::pybamm::load_pybamm(Path::new(f))?);
+    }
+    if let Some(f) = spec.strip_prefix("bpx:") {
+        return Ok(fastcharge::params::bpx::load_bpx(Path::new(f))?);
+    }
+    let path = Path::new(spec);
+    if !path.exists() {
+        bail!("--cell: value {spec:?} is neither a built-in set (vtc5a) nor an existing file (TOML; pybamm:FILE.json or bpx:FILE.json for the JSON formats)");
+    }
+    if path
+        .extension()
+        .is_some_and(|x| x.eq_ignore_ascii_case("json"))
+    {
+        bail!(
+            "--cell: value {spec:?} is a JSON file; give a BPX file as bpx:{spec}, a PyBaMM export as pybamm:{spec} (a fastcharge parameter set is TOML)"
+        );
+    }
+    Ok(CellParameters::load(path)?)
+}
+
+/// A cell spec named in a file, with its path taken relative to that file's directory.
+fn relative_cell(spec: &str, dir: Option<&Path>) -> String {
+    if CellParameters::builtin(spec).is_some() {
+        return spec.to_string();
+    }
+    let (prefix, file) = match spec.split_once(':') {
+        Some((p @ ("pybamm" | "bpx"), f)) => (format!("{p}:"), f),
+        _ => (String::new(), spec),
+    };
+    let path = dir
+        .map(|d| d.join(file))
+        .unwrap_or_else(|| PathBuf::from(file));
+    format!("{prefix}{}", path.display())
+}
+
 /// Loads `--cell`.
 fn load_cell(a: &CellArgs) -> Result<CellParameters> {
-    let mut p = match CellParameters::builtin(&a.cell) {
-        Some(p) => p,
-        None if a.cell.starts_with("pybamm:") => {
-            fastcharge::params::pybamm::load_pybamm(Path::new(&a.cell["pybamm:".len()..]))?
-        }
-        None => {
-            let path = Path::new(&a.cell);
-            if !path.exists() {
-                bail!("--cell: value {:?} is neither a built-in set (vtc5a) nor an existing TOML file", a.cell);
-            }
-            if path
-                .extension()
-                .is_some_and(|x| x.eq_ignore_ascii_case("json"))
-            {
-                bail!(
-                    "--cell: value {:?} is a JSON file; a PyBaMM export is given as pybamm:{} (a fastcharge parameter set is TOML)",
-                    a.cell,
-                    a.cell
-                );
-            }
-            CellParameters::load(path)?
-        }
-    };
+    let mut p = read_cell(&a.cell)?;
     if let Some(c) = a.capacity_ah {
         p.capacity.capacity_ah = c;
         p.validate().map_err(|e| anyhow!("--capacity-ah: {e}"))?;
@@ -929,10 +946,22 @@ fn montecarlo_flag(e: fastcharge::Invalid) -> anyhow::Error {
     anyhow!("--{flag}: value {} (allowed: {})", e.value, e.allowed)
 }
 
-fn export_cell(name: &str, out: &Path) -> Result<()> {
-    let p = CellParameters::builtin(name)
-        .ok_or_else(|| anyhow!("--cell: value {name:?} (allowed: vtc5a)"))?;
-    let text = p.to_toml_string()?;
+fn export_cell(spec: &str, format: Option<&str>, out: &Path) -> Result<()> {
+    let json = out
+        .extension()
+        .is_some_and(|x| x.eq_ignore_ascii_case("json"));
+    let bpx = match format {
+        Some("bpx") => true,
+        Some("toml") => false,
+        None => json,
+        Some(f) => bail!("--format: value {f:?} (allowed: toml, bpx)"),
+    };
+    let p = read_cell(spec)?;
+    let text = if bpx {
+        fastcharge::params::bpx::to_bpx_json(&p)? + "\n"
+    } else {
+        p.to_toml_string()?
+    };
     output::write_atomic(out, text.as_bytes())?;
     say!("wrote {}", out.display());
     Ok(())

@@ -1024,3 +1024,92 @@ fn scenario_files_from_the_command_line() {
     let (ok, _, err) = run(&["run", "sc/none.toml", "--out", "b"], &d);
     assert!(!ok && err.contains("none.toml"), "{err}");
 }
+
+/// Issue 12 item 1: a set written as BPX and read back with --cell bpx:FILE runs as the set
+/// itself; JSON without its prefix, unknown formats and bad files are refused by name.
+#[test]
+fn cells_round_trip_through_bpx_files() {
+    let d = tmp("bpx");
+    let (ok, _, err) = run(&["export-cell", "--out", "vtc5a.bpx.json"], &d);
+    assert!(ok, "{err}");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("vtc5a.bpx.json")).unwrap()).unwrap();
+    assert_eq!(v["Header"]["BPX"], "1.1.0");
+    assert!(v["Parameterisation"]["Negative electrode"]["OCP [V]"]
+        .as_str()
+        .unwrap()
+        .contains("tanh"));
+    let sim = |cell: &str, out: &str| {
+        run(
+            &[
+                "simulate",
+                "--cell",
+                cell,
+                "--grid",
+                "paper",
+                "--current",
+                "10",
+                "--soc-start",
+                "0.1",
+                "--until-soc",
+                "0.6",
+                "--out",
+                out,
+            ],
+            &d,
+        )
+    };
+    let (ok, _, err) = sim("vtc5a", "a");
+    assert!(ok, "{err}");
+    let (ok, _, err) = sim("bpx:vtc5a.bpx.json", "b");
+    assert!(ok, "{err}");
+    let (a, b) = (summary_of(&d, "a"), summary_of(&d, "b"));
+    for k in [
+        "charge_time_s",
+        "max_core_temperature_k",
+        "min_anode_potential_v",
+    ] {
+        let (x, y) = (
+            a["summary"][k].as_f64().unwrap(),
+            b["summary"][k].as_f64().unwrap(),
+        );
+        assert!((x - y).abs() <= 1e-6 * x.abs(), "{k}: {x} vs {y}");
+    }
+    // and to TOML from the BPX file
+    let (ok, _, err) = run(
+        &[
+            "export-cell",
+            "--cell",
+            "bpx:vtc5a.bpx.json",
+            "--format",
+            "toml",
+            "--out",
+            "back.toml",
+        ],
+        &d,
+    );
+    assert!(ok, "{err}");
+    assert!(std::fs::read_to_string(d.join("back.toml"))
+        .unwrap()
+        .contains("kind = \"expression\""));
+    let (ok, _, err) = sim("vtc5a.bpx.json", "c");
+    assert!(!ok && err.contains("bpx:vtc5a.bpx.json"), "{err}");
+    let (ok, _, err) = run(&["export-cell", "--format", "xml", "--out", "x"], &d);
+    assert!(
+        !ok && err.contains("--format") && err.contains("xml"),
+        "{err}"
+    );
+    std::fs::write(
+        d.join("bad.json"),
+        std::fs::read_to_string(d.join("vtc5a.bpx.json"))
+            .unwrap()
+            .replace("\"Porosity\"", "\"Porosty\""),
+    )
+    .unwrap();
+    let (ok, _, err) = sim("bpx:bad.json", "e");
+    assert!(
+        !ok && err.contains("Porosty") && err.contains("not a field"),
+        "{err}"
+    );
+    assert!(!d.join("e").exists());
+}

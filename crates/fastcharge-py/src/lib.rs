@@ -137,6 +137,30 @@ impl PyParameters {
             .map_err(value_error)
     }
 
+    /// Reads a BPX file (the Battery Parameter eXchange format, JSON; SPMe/DFN content, v0.x
+    /// and v1.x). Refuses, naming the BPX field, what the model has not (blended electrodes,
+    /// hysteresis, a degraded state).
+    #[staticmethod]
+    fn from_bpx(path: &str) -> PyResult<Self> {
+        fastcharge::params::bpx::load_bpx(std::path::Path::new(path))
+            .map(|inner| Self { inner })
+            .map_err(value_error)
+    }
+
+    /// As `from_bpx`, from the JSON text.
+    #[staticmethod]
+    fn from_bpx_str(text: &str) -> PyResult<Self> {
+        fastcharge::params::bpx::from_bpx_json(text, "<string>")
+            .map(|inner| Self { inner })
+            .map_err(value_error)
+    }
+
+    /// The set as BPX JSON text (v1.1; what BPX has no field for is under `User-defined`
+    /// with names starting "fastcharge: ", so that `from_bpx_str` gives the same set back).
+    fn to_bpx(&self) -> PyResult<String> {
+        fastcharge::params::bpx::to_bpx_json(&self.inner).map_err(value_error)
+    }
+
     /// The set as TOML text (round trip exact).
     fn to_toml(&self) -> PyResult<String> {
         self.inner.to_toml_string().map_err(value_error)

@@ -601,3 +601,79 @@ def test_results_convert_to_a_bdf_table_and_round_trip_through_parquet(tmp_path)
     df.to_parquet(p)
     back = pd.read_parquet(p)
     assert list(back.columns) == list(df.columns) and np.array_equal(back.to_numpy(), df.to_numpy())
+
+
+_BPX_CHEN = pathlib.Path(__file__).resolve().parents[2] / "fastcharge" / "tests" / "data" / "chen2020.bpx.json"
+
+
+def _voltages(p, n=120, current_a=5.0):
+    cell = fastcharge.Cell(parameters=p, soc=0.2, ambient_c=25.0)
+    return [cell.step(current_a, r_out_k_per_w=p.get("thermal.r_out_max_k_per_w"), dt_s=5.0)["voltage_v"] for _ in range(n)]
+
+
+def test_bpx_export_is_valid_bpx_and_reads_back():
+    """Issue 12 item 1: our BPX files pass the `bpx` package's validation (CI installs it) and
+    read back as the same cell; the PyBaMM-made Chen2020 BPX reads, writes and validates too."""
+    bpx = pytest.importorskip("bpx")
+    import warnings
+
+    p = fastcharge.Parameters.vtc5a()
+    text = p.to_bpx()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DeprecationWarning)
+        parsed = bpx.parse_bpx_str(text)
+    assert parsed.header.model == "SPMe"
+    assert parsed.parameterisation.cell.nominal_cell_capacity == p.get("capacity.nominal_capacity_ah")
+    q = fastcharge.Parameters.from_bpx_str(text)
+    assert max(abs(a - b) for a, b in zip(_voltages(p), _voltages(q))) < 1e-9
+    chen = fastcharge.Parameters.from_bpx(str(_BPX_CHEN))
+    assert abs(chen.get("capacity.capacity_ah") - 5.15) < 0.05
+    bpx.parse_bpx_str(chen.to_bpx())
+    again = fastcharge.Parameters.from_bpx_str(chen.to_bpx())
+    assert max(abs(a - b) for a, b in zip(_voltages(chen), _voltages(again))) < 1e-9
+
+
+def test_bpx_refusals_name_the_field():
+    import json
+
+    doc = json.loads(_BPX_CHEN.read_text())
+    doc["Parameterisation"]["Positive electrode"]["Particle"] = {"Primary": {}, "Secondary": {}}
+    with pytest.raises(ValueError, match="Positive electrode.*Particle.*blended"):
+        fastcharge.Parameters.from_bpx_str(json.dumps(doc))
+    doc = json.loads(_BPX_CHEN.read_text())
+    doc["Parameterisation"]["Negative electrode"]["OCP [V]"] = "0.1 + exp(-x"
+    with pytest.raises(ValueError, match="OCP.*position 13"):
+        fastcharge.Parameters.from_bpx_str(json.dumps(doc))
+    with pytest.raises(ValueError, match="cannot read"):
+        fastcharge.Parameters.from_bpx("/nonexistent.json")
+
+
+def test_our_bpx_runs_in_pybamm_when_importable():
+    """PyBaMM reads our BPX of its own Chen2020 as it reads the file it came from (same voltage
+    to 1 µV), and its SPMe gives the voltage of ours within 2 mV RMS over a 1C charge."""
+    pybamm = pytest.importorskip("pybamm")
+    import tempfile
+    import warnings
+
+    chen = fastcharge.Parameters.from_bpx(str(_BPX_CHEN))
+
+    def pybamm_voltage(path):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # PyBaMM's defaulted State fields
+            pv = pybamm.ParameterValues.create_from_bpx(str(path))
+        sim = pybamm.Simulation(pybamm.lithium_ion.SPMe(), parameter_values=pv,
+                                experiment=pybamm.Experiment(["Charge at 1C for 10 minutes (5 second period)"]))
+        return np.array(sim.solve(initial_soc=0.2)["Voltage [V]"].entries)
+
+    with tempfile.TemporaryDirectory() as d:
+        f = pathlib.Path(d) / "chen.json"
+        f.write_text(chen.to_bpx())
+        v_ours_file = pybamm_voltage(f)
+    v_their_file = pybamm_voltage(_BPX_CHEN)
+    assert len(v_ours_file) == len(v_their_file) == 121
+    assert np.max(np.abs(v_ours_file - v_their_file)) < 1e-6
+    cell = fastcharge.Cell(parameters=chen, soc=0.2, ambient_c=25.0, thermal="isothermal")
+    # PyBaMM's first sample is with the current on; compare from the first interval's end
+    v_ours = np.array([cell.step(5.0, r_out_k_per_w=chen.get("thermal.r_out_max_k_per_w"), dt_s=5.0)["voltage_v"] for _ in range(120)])
+    rmse = float(np.sqrt(np.mean((v_their_file[1:] - v_ours) ** 2)))
+    assert rmse < 2e-3, rmse

@@ -486,6 +486,7 @@ pub fn run(
             },
         };
         let mut spec = SimulationSpec::new(protocol);
+        spec.cccv_current_is_bound = matches!(step.drive, Drive::Voltage { .. });
         spec.ambient_k = step.ambient_k.unwrap_or(env.ambient_k);
         spec.r_out_k_per_w = env.r_out_k_per_w;
         // the period only samples the output (PyBaMM's meaning): the step runs at the

@@ -1,5 +1,5 @@
 //! Fuzz targets: what a user can hand the library — a TOML cell, a profile CSV, a PyBaMM
-//! export, a scenario of settings (every value a CLI flag or Python argument reaches) — fed
+//! export, a BPX file, a scenario of settings (every value a CLI flag or Python argument reaches) — fed
 //! arbitrary bytes. Each target panics when a property is broken (a panic inside the library,
 //! a result holding a non-finite number, an error without a message); anything else (a
 //! refusal, a result) is fine. Hangs are the engine's to detect (a time limit per input).
@@ -22,6 +22,7 @@ pub const TARGETS: &[(&str, Target)] = &[
     ("toml_cell", toml_cell),
     ("profile_csv", profile_csv),
     ("pybamm_json", pybamm_json),
+    ("bpx_json", bpx_json),
     ("scenario", scenario),
 ];
 
@@ -71,6 +72,25 @@ pub fn pybamm_json(data: &[u8]) {
     };
     match crate::params::pybamm::from_pybamm_json(text, "fuzz.json") {
         Ok(p) => short_charge(p),
+        Err(e) => assert!(!e.to_string().is_empty()),
+    }
+}
+
+/// A BPX file: read, validate, and a short charge when it maps; a set that maps is written
+/// back as BPX and must read again.
+pub fn bpx_json(data: &[u8]) {
+    let Ok(text) = std::str::from_utf8(data) else {
+        return;
+    };
+    match crate::params::bpx::from_bpx_json(text, "fuzz.json") {
+        Ok(p) => {
+            if let Ok(out) = crate::params::bpx::to_bpx_json(&p) {
+                if let Err(e) = crate::params::bpx::from_bpx_json(&out, "fuzz-again.json") {
+                    panic!("a set read from BPX, written back, does not read again: {e}");
+                }
+            }
+            short_charge(p)
+        }
         Err(e) => assert!(!e.to_string().is_empty()),
     }
 }

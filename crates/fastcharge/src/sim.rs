@@ -43,6 +43,10 @@ pub struct SimulationSpec {
     /// CCCV ends when the CV current falls below this C-rate (1C = the cell's nominal capacity
     /// in A); default C/20.
     pub cv_cutoff_c_rate: f64,
+    /// The CCCV current is only a bound (an experiment's hold: the voltage is the set point
+    /// from the start); a bound the model cannot take for one interval goes to the CV phase
+    /// instead of ending the run.
+    pub cccv_current_is_bound: bool,
 }
 
 impl SimulationSpec {
@@ -58,6 +62,7 @@ impl SimulationSpec {
             duration_s: None,
             dt_s: 1.0,
             cv_cutoff_c_rate: 0.05,
+            cccv_current_is_bound: false,
         }
     }
 
@@ -366,6 +371,7 @@ fn run_validated(
     let predictor = stepper.clone();
     let mut ctl =
         crate::control::cccv::Cccv::new(current_a, voltage_v, spec.r_out_k_per_w, predictor)?;
+    ctl.current_is_bound = spec.cccv_current_is_bound;
     let cl = crate::closed_loop::ClosedLoopSpec {
         environment: crate::closed_loop::Environment::constant(spec.ambient_k),
         soc_target: spec.until_soc.unwrap_or(crate::closed_loop::NO_SOC_TARGET),

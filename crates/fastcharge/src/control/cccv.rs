@@ -19,6 +19,10 @@ pub struct Cccv {
     model: Stepper,
     /// In the CV phase.
     pub cv: bool,
+    /// The CC current is only a bound (an experiment's hold): a CC step the prediction model
+    /// cannot take goes to the CV phase. Otherwise it is the user's CC current, and the error
+    /// ends the run (the plant would leave the model's range too).
+    pub current_is_bound: bool,
 }
 
 impl Cccv {
@@ -43,6 +47,7 @@ impl Cccv {
             r_out_k_per_w,
             model,
             cv: false,
+            current_is_bound: false,
         })
     }
 }
@@ -60,16 +65,42 @@ impl Controller for Cccv {
             ambient_k: m.ambient_k,
         };
         if !self.cv {
-            let p = one_step(&mut self.model, &e.x, &u, dt_s)?;
-            if p.outputs.voltage_v <= self.voltage_v {
-                return Ok((self.action(u.current_a), ControlInfo::default()));
+            // a bound that drives the prediction out of the model's range (the electrolyte
+            // depleted in one interval, as a hold's 10C bound can on a large cell) is past the
+            // voltage limit too: the CV phase finds the current that holds it
+            match one_step(&mut self.model, &e.x, &u, dt_s) {
+                Ok(p) if p.outputs.voltage_v <= self.voltage_v => {
+                    return Ok((self.action(u.current_a), ControlInfo::default()));
+                }
+                Ok(_) => self.cv = true,
+                Err(_) if self.current_is_bound => self.cv = true,
+                Err(err) => return Err(err),
             }
-            self.cv = true;
         }
-        // CV: Newton on U(I) = U_lim from the last applied current
+        // CV: Newton on U(I) = U_lim from the last applied current; a trial current the
+        // prediction cannot take is halved back towards the last one it could
         u.current_a = m.last_action.current_a.min(self.current_a);
-        for _ in 0..8 {
-            let p = one_step(&mut self.model, &e.x, &u, dt_s)?;
+        let mut good: Option<f64> = None;
+        let (mut newton, mut failed_last) = (0, false);
+        for _ in 0..24 {
+            if newton == 8 {
+                break;
+            }
+            let p = match one_step(&mut self.model, &e.x, &u, dt_s) {
+                Ok(p) => p,
+                Err(err) => {
+                    let back = good.unwrap_or(0.0);
+                    if (u.current_a - back).abs() < 1e-6 {
+                        return Err(err);
+                    }
+                    u.current_a = 0.5 * (u.current_a + back);
+                    failed_last = true;
+                    continue;
+                }
+            };
+            newton += 1;
+            failed_last = false;
+            good = Some(u.current_a);
             let f = p.outputs.voltage_v - self.voltage_v;
             if f.abs() < 1e-7 || p.voltage_d_current <= 0.0 {
                 break;
@@ -80,6 +111,9 @@ impl Controller for Cccv {
             if done {
                 break;
             }
+        }
+        if failed_last {
+            u.current_a = good.unwrap_or(0.0);
         }
         Ok((self.action(u.current_a), ControlInfo::default()))
     }

@@ -4,6 +4,7 @@
 //! Every function returns its value together with its first (and where the model needs it,
 //! second) derivative, because the model's Jacobian is exact (analytic), not finite-differenced.
 
+use super::expression::Expression;
 use serde::{Deserialize, Serialize};
 
 /// Which variable a function of stoichiometry θ is written in.
@@ -47,6 +48,8 @@ pub enum StoichFunction {
         #[serde(skip)]
         lookup: TableLookup,
     },
+    /// A formula in x = θ (BPX's expression syntax, see [`Expression`]).
+    Expression { expression: Expression },
 }
 
 impl StoichFunction {
@@ -72,6 +75,7 @@ impl StoichFunction {
                 let (v, d) = lookup.interp(x, y, xx);
                 (v, d * dxdt)
             }
+            StoichFunction::Expression { expression } => expression.eval(theta),
         }
     }
 
@@ -105,8 +109,33 @@ impl StoichFunction {
                 Ok(())
             }
             StoichFunction::Table { x, y, .. } => check_table(field, x, y),
+            StoichFunction::Expression { expression } => {
+                // finite on the stoichiometry range (midpoints of 100 intervals: a formula
+                // with log(x) is singular at 0 only)
+                check_formula(
+                    field,
+                    expression,
+                    (0..100).map(|k| (k as f64 + 0.5) / 100.0),
+                )
+            }
         }
     }
+}
+
+/// A formula must be finite (with its slope) where the model evaluates it.
+fn check_formula(field: &str, e: &Expression, xs: impl Iterator<Item = f64>) -> Result<(), String> {
+    for x in xs {
+        let (v, d) = e.eval(x);
+        if !(v.is_finite() && d.is_finite()) {
+            return Err(format!(
+                "{field}.expression: value {} (slope {}) at x = {x} (allowed: finite; formula {:?})",
+                crate::error::num(v),
+                crate::error::num(d),
+                e.text()
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Horner evaluation of p(x) = Σ c_i x^(n−i) and p'(x), coefficients highest power first.
@@ -367,6 +396,8 @@ pub enum ConcentrationFunction {
         #[serde(skip)]
         lookup: TableLookup,
     },
+    /// A formula in x = c in mol/m³ (not c̃: BPX's convention, see [`Expression`]).
+    Expression { expression: Expression },
 }
 
 impl ConcentrationFunction {
@@ -405,6 +436,7 @@ impl ConcentrationFunction {
                 let (v, d) = lookup.interp(x_mol_per_m3, y, c);
                 (v, d, 0.0)
             }
+            ConcentrationFunction::Expression { expression } => expression.eval2(c),
         }
     }
 
@@ -448,6 +480,10 @@ impl ConcentrationFunction {
             ConcentrationFunction::Table {
                 x_mol_per_m3, y, ..
             } => check_table(field, x_mol_per_m3, y),
+            // 10 to 4000 mol/m³: the range an electrolyte sees in a charge
+            ConcentrationFunction::Expression { expression } => {
+                check_formula(field, expression, (1..=400).map(|k| k as f64 * 10.0))
+            }
         }
     }
 }

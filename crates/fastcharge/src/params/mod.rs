@@ -3,6 +3,8 @@
 //! SI units throughout; every field name carries its unit (`_m`, `_m2`, `_k`, `_j_per_mol`, …)
 //! or the doc comment says "dimensionless".
 
+pub mod bpx;
+pub mod expression;
 pub mod functions;
 pub mod pybamm;
 pub mod side_reactions;
@@ -39,6 +41,10 @@ pub enum ParameterError {
     /// A PyBaMM export that cannot be mapped; the message names the PyBaMM parameter.
     #[error("{0}")]
     Pybamm(String),
+    /// A BPX file that cannot be read or a set that cannot be written as one; the message
+    /// names the BPX field (or ours).
+    #[error("{0}")]
+    Bpx(String),
 }
 
 /// Physical constants (kept in the set so a port can match its source bit for bit).
