@@ -142,9 +142,11 @@ struct SimulateArgs {
     /// Ambient (coolant) temperature in °C; the cell starts at it.
     #[arg(long, default_value_t = 20.0, allow_negative_numbers = true)]
     ambient_c: f64,
-    /// Outer thermal resistance R_out in K/W (4.2 forced … 14 natural convection).
-    #[arg(long, default_value_t = 14.0, allow_negative_numbers = true)]
-    r_out: f64,
+    /// Outer thermal resistance R_out in K/W (default: the cell's natural convection, its
+    /// largest R_out — 14 K/W for the VTC5A, whose forced convection is 4.2; 1/(h A) for a
+    /// lumped PyBaMM or BPX cell).
+    #[arg(long, allow_negative_numbers = true)]
+    r_out: Option<f64>,
     /// Constant current in A (> 0 charges, < 0 discharges).
     #[arg(long, group = "protocol", allow_negative_numbers = true)]
     current: Option<f64>,
@@ -681,7 +683,7 @@ fn run_simulate(a: SimulateArgs) -> Result<()> {
     let mut spec = SimulationSpec::new(protocol);
     spec.soc_start = a.soc_start;
     spec.ambient_k = ambient_k;
-    spec.r_out_k_per_w = a.r_out;
+    spec.r_out_k_per_w = a.r_out.unwrap_or(params.thermal.r_out_max_k_per_w);
     spec.until_soc = a.until_soc;
     spec.until_voltage_v = a.until_voltage;
     spec.duration_s = a.duration;
@@ -759,7 +761,9 @@ fn run_experiment(a: &SimulateArgs) -> Result<()> {
     let mut state = stepper.initial_state(a.soc_start, ambient_k)?;
     let env = Conditions {
         ambient_k,
-        r_out_k_per_w: a.r_out,
+        r_out_k_per_w: a
+            .r_out
+            .unwrap_or(stepper.model.params.thermal.r_out_max_k_per_w),
         dt_s: 1.0,
     };
     let t0 = std::time::Instant::now();

@@ -451,15 +451,19 @@ impl PyCell {
     /// ambient from now on (in the two-node mode; an isothermal cell stays at its initial
     /// temperature and a measured-surface cell at its surface temperature). A step whose end
     /// lies outside the model's range raises `RuntimeError` and leaves the cell as it was.
-    #[pyo3(signature = (current_a, r_out_k_per_w=14.0, dt_s=1.0, ambient_c=None))]
+    /// `r_out_k_per_w` defaults to the set's natural convection (its largest R_out: 14 K/W for
+    /// the VTC5A, 1/(h A) for a lumped PyBaMM or BPX cell).
+    #[pyo3(signature = (current_a, r_out_k_per_w=None, dt_s=1.0, ambient_c=None))]
     fn step<'py>(
         &mut self,
         py: Python<'py>,
         current_a: f64,
-        r_out_k_per_w: f64,
+        r_out_k_per_w: Option<f64>,
         dt_s: f64,
         ambient_c: Option<f64>,
     ) -> PyResult<Bound<'py, PyDict>> {
+        let r_out_k_per_w =
+            r_out_k_per_w.unwrap_or(self.stepper.model.params.thermal.r_out_max_k_per_w);
         if !(dt_s.is_finite() && dt_s > 0.0 && dt_s <= 86400.0) {
             return Err(invalid(Invalid::number("dt_s", dt_s, "(0, 86400] s")));
         }
@@ -830,7 +834,7 @@ fn _cycle<'py>(
 
 /// Closed-loop charge with one of the paper's controllers: "cccv", "pid" or "mpc".
 #[pyfunction]
-#[pyo3(signature = (controller, parameters=None, grid="converged", ambient_c=20.0, soc_start=0.1, soc_target=0.8, current_a=6.0, r_out_k_per_w=14.0, mode="sqp", beta=10.0, gamma=1e-3, n_fine=4, n_coarse=4, dt_coarse_s=15.0, core_temperature_target_c=42.0, max_duration_s=14400.0, side_reactions=None, anode_potential_at="x_average", min_anode_potential_v=0.045))]
+#[pyo3(signature = (controller, parameters=None, grid="converged", ambient_c=20.0, soc_start=0.1, soc_target=0.8, current_a=6.0, r_out_k_per_w=14.0, mode="sqp", beta=None, gamma=None, n_fine=4, n_coarse=4, dt_coarse_s=15.0, core_temperature_target_c=42.0, max_duration_s=14400.0, side_reactions=None, anode_potential_at="x_average", min_anode_potential_v=0.045))]
 #[allow(clippy::too_many_arguments)]
 fn _charge<'py>(
     py: Python<'py>,
@@ -843,8 +847,8 @@ fn _charge<'py>(
     current_a: f64,
     r_out_k_per_w: f64,
     mode: &str,
-    beta: f64,
-    gamma: f64,
+    beta: Option<f64>,
+    gamma: Option<f64>,
     n_fine: i64,
     n_coarse: i64,
     dt_coarse_s: f64,
@@ -933,10 +937,12 @@ fn _charge<'py>(
                     )))
                 }
             };
+            // the library's defaults (γ = 1e-2 against R_out chatter, not the paper's 1e-3)
+            let d = MpcSettings::default();
             let s = MpcSettings {
                 mode,
-                beta,
-                gamma,
+                beta: beta.unwrap_or(d.beta),
+                gamma: gamma.unwrap_or(d.gamma),
                 n_fine,
                 n_coarse,
                 dt_coarse_s,

@@ -202,7 +202,9 @@ def test_other_pybamm_sets_match_pybamm_spme(name, ambient_k, thermal):
     i_1c = pv["Nominal cell capacity [A.h]"]
     cut = pv["Upper voltage cut-off [V]"]
     exp = pybamm.Experiment([f"Charge at {i_1c} A for 1800 seconds or until {cut} V"], period="10 seconds")
-    model = pybamm.lithium_ion.SPMe(options={"thermal": thermal})
+    # no heat of mixing: the model has none (PyBaMM 26.12 turned it on by default, which
+    # moved Mohtat2020's lumped temperature by 0.06 K)
+    model = pybamm.lithium_ion.SPMe(options={"thermal": thermal, "heat of mixing": "false"})
     sol = pybamm.Simulation(model, parameter_values=pv, experiment=exp).solve(initial_soc=0.1)
     t, v = sol["Time [s]"].entries, sol["Voltage [V]"].entries
     temp = sol["Volume-averaged cell temperature [K]"].entries

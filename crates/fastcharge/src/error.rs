@@ -56,6 +56,14 @@ pub enum Error {
     /// solver).
     #[error(transparent)]
     Model(#[from] ModelError),
+    /// An error in one step of an experiment, named with the step (its index from 0 and text).
+    #[error("experiment[{index}] {text:?}: {source}")]
+    Step {
+        index: usize,
+        text: String,
+        #[source]
+        source: Box<Error>,
+    },
 }
 
 impl Error {
@@ -65,6 +73,7 @@ impl Error {
         match self {
             Error::Invalid(_) | Error::Parameter(_) | Error::Profile(_) => true,
             Error::Model(m) => matches!(m, ModelError::InvalidInput(_)),
+            Error::Step { source, .. } => source.is_input(),
         }
     }
 }

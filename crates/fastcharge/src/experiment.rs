@@ -462,7 +462,7 @@ pub fn run(
     let mut t = 0.0;
     for (k, step) in experiment.steps.iter().enumerate() {
         if let Drive::Power { watts } = step.drive {
-            let r = run_power(stepper, state, step, watts, env)?;
+            let r = run_power(stepper, state, step, watts, env).map_err(|e| named(k, step, e))?;
             let end = r.records.last().map_or(0.0, |x| x.time_s);
             out.push(StepOutcome {
                 text: step.text.clone(),
@@ -514,8 +514,13 @@ pub fn run(
             }
         };
         let r = simulate_from(stepper, state, &spec, &mut || false)
-            .map_err(at)?
-            .checked()?;
+            .map_err(at)
+            .and_then(|r| r.checked())
+            .map_err(|e| match e {
+                // already named by `at`
+                Error::Invalid(i) => Error::Invalid(i),
+                e => named(k, step, e),
+            })?;
         let r = match step.period_s {
             Some(p) => thinned(r, p),
             None => r,
@@ -529,6 +534,19 @@ pub fn run(
         t += end;
     }
     Ok(out)
+}
+
+/// A model error of step `k`, named with the step (the step's own settings are named by
+/// their field already).
+fn named(k: usize, step: &Step, e: Error) -> Error {
+    match e {
+        e @ (Error::Invalid(_) | Error::Step { .. }) => e,
+        e => Error::Step {
+            index: k,
+            text: step.text.clone(),
+            source: Box::new(e),
+        },
+    }
 }
 
 /// The records at least `period_s` apart (the first and the last kept).
@@ -766,6 +784,36 @@ mod tests {
             );
         }
         assert!(Experiment::parse::<&str>(&[]).is_err());
+    }
+
+    /// A step the model cannot start is named in the error with its index and text.
+    #[test]
+    fn a_failing_step_is_named() {
+        use crate::model::{grid::GridSpec, Model, ThermalMode};
+        let m = Model::new(
+            crate::CellParameters::vtc5a(),
+            GridSpec::paper(),
+            ThermalMode::TwoNode,
+        )
+        .unwrap();
+        let mut st = Stepper::new(m);
+        let mut x = st.initial_state(0.2, 298.15).unwrap();
+        let ex = Experiment::parse(&["Rest for 10 s", "Charge at 400 A for 10 s"]).unwrap();
+        let env = Conditions {
+            ambient_k: 298.15,
+            r_out_k_per_w: 14.0,
+            dt_s: 1.0,
+        };
+        let e = run(&mut st, &mut x, &ex, &env).unwrap_err();
+        let msg = e.to_string();
+        assert!(
+            msg.starts_with("experiment[1] \"Charge at 400 A for 10 s\": "),
+            "{msg}"
+        );
+        assert!(
+            !e.is_input(),
+            "a model that cannot go on, not a bad input: {msg}"
+        );
     }
 
     /// A CCCV charge, a rest and a discharge written as steps run as the steps say.

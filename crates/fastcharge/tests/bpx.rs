@@ -149,15 +149,11 @@ fn a_pybamm_set_round_trips_through_bpx() {
 
 /// The BPX of Chen2020 that PyBaMM reads as its own set (tools/chen2020_bpx.py checks that
 /// PyBaMM's SPMe gives the same voltage on both) against our mapping of PyBaMM's export of
-/// that set. The two differ only in the functions' form: the file has the set's formulas, the
-/// export tables on 101 points. (1) With the export's OCP and electrolyte tables replaced by the
-/// file's formulas the two mappings give the same outputs (≤ 1e-9 V): the BPX reading is
-/// exact. (2) As they are, the voltage RMS difference is ≤ 0.5 mV (0.11–0.18 mV measured);
-/// the largest difference (0.87 mV, in the first minute of a charge from 10 % SOC, at a
-/// negative surface stoichiometry near 0.1) is the export's
-/// linear interpolation of graphite's OCP between its 101 points, h² U''/8 ≈ 0.8 mV at
-/// θ⁻ = 0.1 with the OCP's exp(−39 θ) term: the 0.5 mV target is missed there by the
-/// reference's tabulation, not by the BPX reading.
+/// that set, within 0.5 mV at every record (0.010 mV measured). The two differ only in the
+/// functions' form — the file has the set's formulas, the export their values on 101 points,
+/// read by a cubic spline (read by straight lines they were 0.87 mV off near θ⁻ = 0.1, where
+/// graphite's OCP has its exp(−39 θ) term) — and with the export's OCP and electrolyte tables
+/// replaced by the file's formulas the two mappings give the same outputs (≤ 1e-9 V).
 #[test]
 fn pybamms_chen2020_as_bpx_gives_the_mapped_sets_voltage() {
     let Some(f) = chen2020_export() else { return };
@@ -208,8 +204,12 @@ fn pybamms_chen2020_as_bpx_gives_the_mapped_sets_voltage() {
             w[1] * 1e3,
             w[2]
         );
-        assert!(rms <= 0.5e-3, "{steps:?}: RMS {} mV", rms * 1e3);
-        assert!(w[0] <= 1e-3, "{steps:?}: {} mV", w[0] * 1e3);
+        assert!(
+            w[0] <= 0.5e-3,
+            "{steps:?}: {} mV (RMS {} mV)",
+            w[0] * 1e3,
+            rms * 1e3
+        );
         assert!(
             a.len().abs_diff(b.len()) <= 1,
             "{steps:?}: {} vs {} records",
@@ -329,10 +329,10 @@ fn bad_values_are_named() {
         serde_json::json!("1e-14 * (1 + x)");
     assert!(from_bpx_json(&v.to_string(), "t.json").is_ok());
     v["Parameterisation"]["Positive electrode"]["Diffusivity [m2.s-1]"] =
-        serde_json::json!("1e-14 * log(x - 0.5)");
+        serde_json::json!("1e-14 * (x - 0.5) ** 0.5");
     let e = refusal(&v);
     assert!(
-        e.contains("positive.diffusivity") && e.contains("finite"),
+        e.contains("Positive electrode") && e.contains("Diffusivity") && e.contains("> 0"),
         "{e}"
     );
     assert!(from_bpx_json("{\"Header\": 3}", "t.json")
@@ -372,4 +372,188 @@ fn legacy_files_read() {
     let mut v = chen();
     v["Parameterisation"]["Cell"]["Ambient temperature [K]"] = serde_json::json!(298.15);
     assert!(refusal(&v).contains("Ambient temperature"));
+}
+
+/// What a hostile probe found: each is refused naming the BPX field (and nothing overflows
+/// the stack), or read as the standard means.
+#[test]
+fn hostile_files_are_refused_by_name() {
+    type Edit = Box<dyn Fn(&mut Value)>;
+    let cases: Vec<(Edit, &[&str])> = vec![
+        (
+            Box::new(|v| {
+                v["Parameterisation"]["Negative electrode"]["Diffusivity [m2.s-1]"] = Value::String(
+                    format!("{}3.3e-14{}", "(".repeat(100_000), ")".repeat(100_000)),
+                )
+            }),
+            &["Diffusivity", "levels"],
+        ),
+        (
+            Box::new(|v| {
+                v["Parameterisation"]["User-defined"] = serde_json::json!({
+                    "Negative electrode lithiation OCP [V]": "0.1 + x"})
+            }),
+            &["lithiation OCP", "hysteresis"],
+        ),
+        (
+            Box::new(|v| {
+                v["Parameterisation"]["Negative electrode"]["OCP [V]"] = serde_json::json!(0)
+            }),
+            &["OCP [V]", "constant"],
+        ),
+        (
+            Box::new(|v| {
+                v["Parameterisation"]["Negative electrode"]["OCP [V]"] =
+                    serde_json::json!({"x": [0.3, 0.5], "y": [0.2, 0.1]})
+            }),
+            &["OCP [V]", "covering the stoichiometry window"],
+        ),
+        (
+            Box::new(|v| {
+                v["Parameterisation"]["Negative electrode"]["Diffusivity [m2.s-1]"] =
+                    serde_json::json!(-3.3e-14)
+            }),
+            &["Negative electrode", "Diffusivity", "> 0"],
+        ),
+        (
+            Box::new(|v| {
+                v["State"]["Initial conditions"]["Initial electrolyte concentration [mol.m-3]"] =
+                    serde_json::json!(-5)
+            }),
+            &["Initial electrolyte concentration", "-5"],
+        ),
+        (
+            Box::new(|v| {
+                v["Parameterisation"]["Separator"]["Transport efficiency"] = serde_json::json!(0.6)
+            }),
+            &["Separator", "transport efficiency 0.6 above the porosity"],
+        ),
+        (
+            Box::new(|v| {
+                v["Parameterisation"]["Positive electrode"]["Minimum stoichiometry"] =
+                    serde_json::json!(0.99)
+            }),
+            &[
+                "Positive electrode",
+                "Minimum stoichiometry",
+                "minimum < maximum",
+            ],
+        ),
+        (
+            Box::new(|v| {
+                v["Parameterisation"]["Cell"]["Lower voltage cut-off [V]"] = serde_json::json!(4.3)
+            }),
+            &["Lower voltage cut-off", "lower < upper"],
+        ),
+        (
+            Box::new(|v| {
+                v["Parameterisation"]["Cell"]["Electrode area [m2]"] = serde_json::json!(1e308)
+            }),
+            &["Electrode area", "≤ 100"],
+        ),
+        (
+            Box::new(|v| {
+                v["Parameterisation"]["Cell"]["Reference temperature [K]"] = serde_json::json!(0)
+            }),
+            &["Reference temperature", "[150, 500]"],
+        ),
+        (
+            Box::new(|v| v["Parameterisation"]["User-defined"] = serde_json::json!([1, 2])),
+            &["User-defined", "expected an object"],
+        ),
+        (
+            Box::new(|v| {
+                v["Parameterisation"]["User-defined"] = serde_json::json!({
+                    "fastcharge: Core heat capacity [J.K-1]": 40.0})
+            }),
+            &["all six", "Surface heat capacity"],
+        ),
+        (
+            Box::new(|v| {
+                v["Parameterisation"]["Positive electrode"]["Particle radius [m]"] =
+                    serde_json::json!(1.0)
+            }),
+            &[
+                "Parameterisation.Positive electrode.\"Particle radius [m]\"",
+                "mapped to positive.particle_radius_m",
+            ],
+        ),
+    ];
+    for (k, (edit, needles)) in cases.iter().enumerate() {
+        let mut v = chen();
+        edit(&mut v);
+        let e = refusal(&v);
+        for n in *needles {
+            assert!(
+                e.contains(n),
+                "case {k}: {n:?} not in {}",
+                &e[..e.len().min(400)]
+            );
+        }
+        assert!(
+            e.len() < 1000,
+            "case {k}: a message of {} characters",
+            e.len()
+        );
+    }
+    // adiabatic (h = 0, PyBaMM's default) reads as the largest outer resistance
+    let mut v = chen();
+    v["State"]["Thermal environment"]["Heat transfer coefficient [W.m-2.K-1]"] =
+        serde_json::json!(0);
+    let p = from_bpx_json(&v.to_string(), "adiabatic.json").unwrap();
+    assert!(
+        (p.thermal.r_out_max_k_per_w - 1e4).abs() < 1e-6,
+        "{}",
+        p.thermal.r_out_max_k_per_w
+    );
+}
+
+/// A file read and written again keeps its description (no growth, no local path), writes
+/// what PyBaMM needs (an entropic change, the lumped cell) and a conductivity the model takes.
+#[test]
+fn exports_are_stable_and_complete() {
+    let p = CellParameters::vtc5a();
+    let once = to_bpx_json(&p).unwrap();
+    let back = from_bpx_json(&once, "/some/where/vtc5a.json").unwrap();
+    let twice = to_bpx_json(&back).unwrap();
+    let thrice = to_bpx_json(&from_bpx_json(&twice, "/else/where/x.json").unwrap()).unwrap();
+    let d = |t: &str| {
+        let v: Value = serde_json::from_str(t).unwrap();
+        v["Header"]["Description"].as_str().unwrap().to_string()
+    };
+    assert_eq!(d(&once), d(&twice));
+    assert_eq!(d(&twice), d(&thrice));
+    assert!(!d(&twice).contains("/some/where"), "{}", d(&twice));
+    let v: Value = serde_json::from_str(&once).unwrap();
+    for side in ["Negative electrode", "Positive electrode"] {
+        let e = &v["Parameterisation"][side];
+        assert_eq!(
+            e["Entropic change coefficient [V.K-1]"],
+            serde_json::json!(0.0)
+        );
+        assert!(e["Conductivity [S.m-1]"].as_f64().unwrap() <= 1e9);
+    }
+    for k in [
+        "Volume [m3]",
+        "Density [kg.m-3]",
+        "Specific heat capacity [J.K-1.kg-1]",
+        "External surface area [m2]",
+    ] {
+        assert!(
+            v["Parameterisation"]["Cell"][k].as_f64().unwrap() > 0.0,
+            "{k}"
+        );
+    }
+    assert!(d(&once).contains("TUM voltage form"), "{}", d(&once));
+    // without our User-defined entries the file is still a valid cell for us
+    let mut bare = v.clone();
+    bare["Parameterisation"]
+        .as_object_mut()
+        .unwrap()
+        .remove("User-defined");
+    let q = from_bpx_json(&bare.to_string(), "bare.json").unwrap();
+    assert_eq!(q.voltage_form, fastcharge::params::VoltageForm::Pybamm);
+    let c = p.thermal.whole_cell_heat_capacity_j_per_k;
+    assert!((q.thermal.whole_cell_heat_capacity_j_per_k / c - 1.0).abs() < 1e-12);
+    assert!((q.thermal.r_out_max_k_per_w / p.thermal.r_out_max_k_per_w - 1.0).abs() < 1e-12);
 }

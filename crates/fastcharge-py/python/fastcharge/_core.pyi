@@ -13,6 +13,13 @@ class Parameters:
     def from_pybamm_json(path: str) -> "Parameters": ...
     @staticmethod
     def from_pybamm_json_str(text: str) -> "Parameters": ...
+    @staticmethod
+    def from_bpx(path: str) -> "Parameters":
+        """A BPX file (JSON, v0.x/v1.x, SPMe/DFN content); ``ValueError`` names the BPX field."""
+    @staticmethod
+    def from_bpx_str(text: str) -> "Parameters": ...
+    def to_bpx(self) -> str:
+        """BPX v1.1 JSON; what BPX has no field for is under ``User-defined`` ("fastcharge: …")."""
     def to_toml(self) -> str: ...
     def get(self, field: str) -> Any:
         """Value at a dotted path, e.g. ``"negative.thickness_m"``."""
@@ -46,7 +53,7 @@ class Cell:
     def step(
         self,
         current_a: float,
-        r_out_k_per_w: float = 14.0,
+        r_out_k_per_w: Optional[float] = None,
         dt_s: float = 1.0,
         ambient_c: Optional[float] = None,
     ) -> Dict[str, float]:

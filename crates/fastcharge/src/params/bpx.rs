@@ -41,6 +41,8 @@ const DEFAULT_T_REF: f64 = 298.15;
 /// The density written for the lumped cell of an exported set, kg/m³ (an 18650's 47 g in
 /// 16.5 cm³ is 2850; only ρ c_p V matters to a lumped model).
 const LUMPED_DENSITY: f64 = 2500.0;
+/// The path of the file's top level in messages.
+const TOP: &str = "file";
 /// Our keys in `User-defined`.
 const OURS: &str = "fastcharge: ";
 /// The BPX version written (the schema with the `State` section).
@@ -55,12 +57,74 @@ pub fn from_bpx_json(text: &str, origin: &str) -> Result<CellParameters, Paramet
     let p =
         read(&v, origin).map_err(|m| ParameterError::Bpx(format!("{m} (BPX file {origin})")))?;
     p.validate().map_err(|e| match e {
-        ParameterError::Invalid(m) => {
-            ParameterError::Bpx(format!("{m} (mapped from the BPX file {origin})"))
-        }
+        ParameterError::Invalid(m) => ParameterError::Bpx(match bpx_key_of(&m) {
+            Some(k) => format!("BPX {k} (mapped to {m}) in {origin}"),
+            None => format!("{m} (mapped from the BPX file {origin})"),
+        }),
         e => e,
     })?;
     Ok(p)
+}
+
+/// The BPX field a mapped field comes from, for a refusal of the mapped set (the user edits
+/// the file's field, not ours). `message` starts with our field.
+fn bpx_key_of(message: &str) -> Option<String> {
+    let field = message.split([':', ' ']).next()?;
+    let (side, rest) = match field.split_once('.') {
+        Some(("negative", r)) => ("Negative electrode", r),
+        Some(("positive", r)) => ("Positive electrode", r),
+        _ => ("", field),
+    };
+    let cell = |k: &str| format!("Parameterisation.Cell.{k:?}");
+    let key = match (side, rest) {
+        ("", "electrode_area_m2") => cell("Electrode area [m2]"),
+        ("", f) if f.starts_with("separator.") => {
+            "Parameterisation.Separator (\"Thickness [m]\", \"Porosity\")".into()
+        }
+        ("", "electrolyte.transference_number") => {
+            "Parameterisation.Electrolyte.\"Cation transference number\"".into()
+        }
+        ("", f) if f.starts_with("electrolyte.bruggeman") => {
+            "\"Transport efficiency\" and \"Porosity\" of the electrodes and separator (b = ln τ / ln ε)".into()
+        }
+        ("", f) if f.starts_with("electrolyte.diffusivity") => {
+            "Parameterisation.Electrolyte.\"Diffusivity [m2.s-1]\"".into()
+        }
+        ("", f) if f.starts_with("electrolyte.conductivity") => {
+            "Parameterisation.Electrolyte.\"Conductivity [S.m-1]\"".into()
+        }
+        ("", f) if f.starts_with("electrolyte.thermodynamic_factor") => {
+            format!("Parameterisation.User-defined.\"{OURS}Thermodynamic factor\"")
+        }
+        ("", "capacity.nominal_capacity_ah") => cell("Nominal cell capacity [A.h]"),
+        ("", f) if f.starts_with("capacity.") => {
+            "the electrodes' geometry and stoichiometry window (the capacity they give)".into()
+        }
+        ("", f) if f.starts_with("thermal.") => {
+            "Parameterisation.Cell (\"Density [kg.m-3]\", \"Specific heat capacity [J.K-1.kg-1]\", \"Volume [m3]\", \"External surface area [m2]\") and State.\"Thermal environment\"".into()
+        }
+        ("", "limits.max_voltage_v") => cell("Upper voltage cut-off [V]"),
+        ("", "limits.min_voltage_v") => cell("Lower voltage cut-off [V]"),
+        ("", _) => return None,
+        (_, f) => {
+            let k = match f {
+                "thickness_m" => "Thickness [m]",
+                "particle_radius_m" => "Particle radius [m]",
+                "active_volume_fraction" => "Surface area per unit volume [m-1]",
+                "porosity" => "Porosity",
+                "max_concentration_mol_per_m3" => "Maximum concentration [mol.m-3]",
+                "conductivity_s_per_m" => "Conductivity [S.m-1]",
+                f if f.starts_with("stoichiometry_at_soc") => "Minimum stoichiometry",
+                f if f.starts_with("ocp") => "OCP [V]",
+                f if f.starts_with("entropic_change") => "Entropic change coefficient [V.K-1]",
+                f if f.starts_with("diffusivity") => "Diffusivity [m2.s-1]",
+                f if f.starts_with("rate_constant") => "Reaction rate constant [mol.m-2.s-1]",
+                _ => return None,
+            };
+            format!("Parameterisation.{side}.{k:?}")
+        }
+    };
+    Some(key)
 }
 
 /// Loads a BPX file.
@@ -90,7 +154,12 @@ impl<'a> Section<'a> {
         match self.obj.get(key) {
             None | Some(Value::Null) => Ok(None),
             Some(Value::Object(o)) => Ok(Some(Section {
-                path: format!("{}.{key}", self.path),
+                // the top level's sections are named alone ("Parameterisation.Cell")
+                path: if self.path == TOP {
+                    key.to_string()
+                } else {
+                    format!("{}.{key}", self.path)
+                },
                 obj: o,
             })),
             Some(v) => Err(format!(
@@ -245,10 +314,12 @@ impl Fft {
                 coefficients: vec![v],
             },
             Fft::Formula(expression) => StoichFunction::Expression { expression },
+            // linear, as PyBaMM reads a BPX table
             Fft::Table(x, y) => StoichFunction::Table {
                 variable: StoichVariable::Stoichiometry,
                 x,
                 y,
+                interpolation: Interpolation::Linear,
                 lookup: Default::default(),
             },
         }
@@ -263,6 +334,7 @@ impl Fft {
             Fft::Table(x, y) => ConcentrationFunction::Table {
                 x_mol_per_m3: x,
                 y,
+                interpolation: Interpolation::Linear,
                 lookup: Default::default(),
             },
         }
@@ -394,7 +466,7 @@ fn major_version(header: &Section) -> Result<u32, String> {
 
 fn read(v: &Value, origin: &str) -> Result<CellParameters, String> {
     let top = Section {
-        path: "file".into(),
+        path: TOP.into(),
         obj: v
             .as_object()
             .ok_or("not a BPX file: the top level is not an object")?,
@@ -443,7 +515,16 @@ fn read(v: &Value, origin: &str) -> Result<CellParameters, String> {
         }
     }
     let extras = Extras {
-        obj: par.obj.get("User-defined").and_then(|u| u.as_object()),
+        obj: match par.obj.get("User-defined") {
+            None | Some(Value::Null) => None,
+            Some(Value::Object(u)) => Some(u),
+            Some(v) => {
+                return Err(format!(
+                    "BPX Parameterisation.\"User-defined\": expected an object, found {}",
+                    kind(v)
+                ))
+            }
+        },
     };
     let mut notes = vec![];
     if let Some(u) = extras.obj {
@@ -451,6 +532,16 @@ fn read(v: &Value, origin: &str) -> Result<CellParameters, String> {
             .keys()
             .filter(|k| !k.starts_with(OURS) && *k != "description")
             .collect();
+        // a file that keeps its OCP branches here (BPX's user-defined hysteresis example)
+        // means a cell the model would get wrong
+        if let Some(k) = foreign.iter().find(|k| {
+            let l = k.to_lowercase();
+            l.contains("hysteresis") || l.contains("lithiation ocp") || l.contains("ocp (")
+        }) {
+            return Err(format!(
+                "BPX Parameterisation.User-defined.{k:?}: {HYSTERESIS}"
+            ));
+        }
         if !foreign.is_empty() {
             notes.push(format!("User-defined entries not used: {foreign:?}"));
         }
@@ -485,6 +576,11 @@ fn read(v: &Value, origin: &str) -> Result<CellParameters, String> {
             }
         },
     };
+    if !(ce0 > 0.0) {
+        return Err(format!(
+            "BPX State.\"Initial conditions\".\"Initial electrolyte concentration [mol.m-3]\": value {ce0} (allowed: > 0)"
+        ));
+    }
     let f = extras.num("Faraday constant [C.mol-1]")?.unwrap_or(FARADAY);
     let r = extras.num("Gas constant [J.mol-1.K-1]")?.unwrap_or(GAS);
     let t_ref = match cell.num_opt("Reference temperature [K]")? {
@@ -496,6 +592,20 @@ fn read(v: &Value, origin: &str) -> Result<CellParameters, String> {
             DEFAULT_T_REF
         }
     };
+    if !(150.0..=500.0).contains(&t_ref) {
+        return Err(format!(
+            "BPX Parameterisation.Cell.\"Reference temperature [K]\": value {t_ref} (allowed: [150, 500] K)"
+        ));
+    }
+    let (v_lo, v_hi) = (
+        cell.num("Lower voltage cut-off [V]")?,
+        cell.num("Upper voltage cut-off [V]")?,
+    );
+    if !(v_lo < v_hi) {
+        return Err(format!(
+            "BPX Parameterisation.Cell: \"Lower voltage cut-off [V]\" {v_lo} and \"Upper voltage cut-off [V]\" {v_hi} (allowed: lower < upper)"
+        ));
+    }
     let ctx = Ctx { f, t_ref, ce0 };
     let negative = read_electrode(
         &par.required("Negative electrode")?,
@@ -581,15 +691,22 @@ fn read(v: &Value, origin: &str) -> Result<CellParameters, String> {
         .get("Description")
         .and_then(|t| t.as_str())
         .unwrap_or("");
-    let version = header
-        .obj
-        .get("BPX")
-        .map(|v| v.to_string())
+    let version = match header.obj.get("BPX") {
+        Some(Value::String(v)) => v.clone(),
+        Some(v) => v.to_string(),
+        None => String::new(),
+    };
+    // the file's own description first (what a re-export writes back), then where it came
+    // from, by file name only (a path of this machine does not belong in a shared file)
+    let file = Path::new(origin)
+        .file_name()
+        .map(|f| f.to_string_lossy().into_owned())
         .unwrap_or_default();
-    let mut source = format!("BPX file {origin} (BPX {version}, model {model})");
-    if !description.is_empty() {
-        source.push_str(&format!(": {description}"));
-    }
+    let mut source = if description.is_empty() {
+        format!("from the BPX file {file} (BPX {version}, model {model})")
+    } else {
+        format!("{description} [from the BPX file {file}, BPX {version}, model {model}]")
+    };
     if !notes.is_empty() {
         source.push_str(&format!(" [read with {}]", notes.join("; ")));
     }
@@ -600,7 +717,16 @@ fn read(v: &Value, origin: &str) -> Result<CellParameters, String> {
             faraday_c_per_mol: f,
             gas_constant_j_per_mol_k: r,
         },
-        electrode_area_m2: cell.positive("Electrode area [m2]")? * pairs,
+        electrode_area_m2: {
+            let a = cell.positive("Electrode area [m2]")? * pairs;
+            if !(a <= 100.0) {
+                return Err(format!(
+                    "BPX Parameterisation.Cell: \"Electrode area [m2]\" × electrode pairs = {} m² (allowed: ≤ 100 m²)",
+                    crate::error::num(a)
+                ));
+            }
+            a
+        },
         charge_transfer_coefficient: extras.num("Charge transfer coefficient")?.unwrap_or(0.5),
         negative,
         separator,
@@ -628,7 +754,72 @@ fn read(v: &Value, origin: &str) -> Result<CellParameters, String> {
     };
     // the capacity is what the geometry and the stoichiometry window give (no scaling)
     p.capacity.capacity_ah = p.geometric_capacity_ah();
+    if let Some(c) = extras
+        .obj
+        .and_then(|u| u.get(&format!("{OURS}cubic spline tables")))
+    {
+        let Some(c) = c.as_object() else {
+            return Err(format!(
+                "BPX Parameterisation.User-defined.\"{OURS}cubic spline tables\": expected an object of table names, found {}",
+                kind(c)
+            ));
+        };
+        for path in c.keys() {
+            make_cubic(&mut p, path)?;
+        }
+    }
     Ok(p)
+}
+
+/// Marks the table at a BPX path (as our export names it) as read by a cubic spline.
+fn make_cubic(p: &mut CellParameters, path: &str) -> Result<(), String> {
+    let at = || format!("BPX Parameterisation.User-defined.\"{OURS}cubic spline tables\".{path:?}");
+    let not_table = || format!("{}: not a table", at());
+    let stoich = |f: &mut StoichFunction| match f {
+        StoichFunction::Table { interpolation, .. } => {
+            *interpolation = Interpolation::Cubic;
+            Ok(())
+        }
+        _ => Err(not_table()),
+    };
+    let conc = |f: &mut ConcentrationFunction| match f {
+        ConcentrationFunction::Table { interpolation, .. } => {
+            *interpolation = Interpolation::Cubic;
+            Ok(())
+        }
+        _ => Err(not_table()),
+    };
+    let tdf = format!("User-defined.{OURS}Thermodynamic factor");
+    if path == "Electrolyte.Diffusivity [m2.s-1]" {
+        return conc(&mut p.electrolyte.diffusivity.function);
+    }
+    if path == "Electrolyte.Conductivity [S.m-1]" {
+        return conc(&mut p.electrolyte.conductivity.function);
+    }
+    if path == tdf {
+        return conc(&mut p.electrolyte.thermodynamic_factor);
+    }
+    for (side, e) in [("Negative", &mut p.negative), ("Positive", &mut p.positive)] {
+        let rate = format!(
+            "User-defined.{OURS}{side} electrode rate constant of the bulk stoichiometry [A.m-2.(m3.mol-1)1.5]"
+        );
+        if path == format!("{side} electrode.OCP [V]") {
+            return stoich(&mut e.ocp);
+        }
+        if path == format!("{side} electrode.Diffusivity [m2.s-1]") {
+            return stoich(&mut e.diffusivity.base);
+        }
+        if path == rate {
+            return stoich(&mut e.rate_constant.base);
+        }
+        if path == format!("{side} electrode.Entropic change coefficient [V.K-1]") {
+            return match &mut e.entropic_change {
+                Some(ec) => stoich(&mut ec.dudt_v_per_k),
+                None => Err(not_table()),
+            };
+        }
+    }
+    Err(format!("{}: not a table this reader knows", at()))
 }
 
 /// The file's reference temperature, constants and c_e0, which the functions are written about.
@@ -644,6 +835,12 @@ fn bruggeman(s: &Section) -> Result<f64, String> {
     if !(eps < 1.0 && tau < 1.0) {
         return Err(format!(
             "BPX {}: porosity {eps} and transport efficiency {tau} (allowed: both in (0, 1))",
+            s.path
+        ));
+    }
+    if tau > eps {
+        return Err(format!(
+            "BPX {}: transport efficiency {tau} above the porosity {eps} (allowed: τ ≤ ε, a Bruggeman exponent b = ln τ / ln ε ≥ 1)",
             s.path
         ));
     }
@@ -716,6 +913,12 @@ fn read_electrode(
         s.num("Minimum stoichiometry")?,
         s.num("Maximum stoichiometry")?,
     );
+    if !(0.0 <= lo && lo < hi && hi <= 1.0) {
+        return Err(format!(
+            "BPX {}: \"Minimum stoichiometry\" {lo} and \"Maximum stoichiometry\" {hi} (allowed: 0 ≤ minimum < maximum ≤ 1)",
+            s.path
+        ));
+    }
     // the negative lithiates on charge (100 % SOC at its maximum), the positive delithiates
     let (soc0, soc100) = if side == "Negative" {
         (lo, hi)
@@ -752,6 +955,26 @@ fn read_electrode(
         ))?
         .unwrap_or(1e-30);
     let sigma = s.positive("Conductivity [S.m-1]")?;
+    let ocp = s.fft("OCP [V]")?;
+    if let Fft::Number(v) = ocp {
+        return Err(format!(
+            "BPX {}.\"OCP [V]\": the constant {v} (allowed: a function of the stoichiometry; a file that keeps its OCP branches elsewhere, as for hysteresis, is not modelled)",
+            s.path
+        ));
+    }
+    let ocp = ocp.stoich();
+    let window = (lo, hi);
+    covers(s, "OCP [V]", &ocp, window)?;
+    finite_on(s, "OCP [V]", &ocp, window)?;
+    let dudt = s
+        .fft_opt("Entropic change coefficient [V.K-1]")?
+        .map(Fft::stoich);
+    if let Some(f) = &dudt {
+        covers(s, "Entropic change coefficient [V.K-1]", f, window)?;
+        finite_on(s, "Entropic change coefficient [V.K-1]", f, window)?;
+    }
+    let diffusivity = s.fft("Diffusivity [m2.s-1]")?.stoich();
+    positive_on(s, "Diffusivity [m2.s-1]", &diffusivity, window)?;
     Ok(Electrode {
         thickness_m: s.positive("Thickness [m]")?,
         particle_radius_m: radius,
@@ -765,16 +988,14 @@ fn read_electrode(
             .unwrap_or(0.0),
         conductivity_s_per_m: (!extras.flag(&format!("{side} electrode conductivity is ideal"))?)
             .then_some(sigma),
-        ocp: s.fft("OCP [V]")?.stoich(),
-        entropic_change: s.fft_opt("Entropic change coefficient [V.K-1]")?.map(|f| {
-            EntropicChange {
-                dudt_v_per_k: f.stoich(),
-                reference_temperature_k: ctx.t_ref,
-            }
+        ocp,
+        entropic_change: dudt.map(|f| EntropicChange {
+            dudt_v_per_k: f,
+            reference_temperature_k: ctx.t_ref,
         }),
         ocp_shift_v: 0.0,
         diffusivity: arrhenius(
-            s.fft("Diffusivity [m2.s-1]")?.stoich(),
+            diffusivity,
             "Diffusivity activation energy [J.mol-1]",
             d_min,
         )?,
@@ -784,6 +1005,67 @@ fn read_electrode(
             k_min,
         )?,
     })
+}
+
+/// A table of θ must cover the electrode's stoichiometry window: outside its points it is held
+/// flat here but extended linearly by PyBaMM, so a short table would mean two different cells.
+fn covers(s: &Section, key: &str, f: &StoichFunction, (lo, hi): (f64, f64)) -> Result<(), String> {
+    if let StoichFunction::Table { x, .. } = f {
+        let (a, b) = (x[0], x[x.len() - 1]);
+        if a > lo + 1e-9 || b < hi - 1e-9 {
+            return Err(format!(
+                "BPX {}.{key:?}: a table over x in [{a}, {b}] (allowed: covering the stoichiometry window [{lo}, {hi}])",
+                s.path
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// A formula must be finite on the window (its ends included: the model reaches them).
+fn finite_on(
+    s: &Section,
+    key: &str,
+    f: &StoichFunction,
+    (lo, hi): (f64, f64),
+) -> Result<(), String> {
+    for k in 0..=200 {
+        let x = lo + (hi - lo) * k as f64 / 200.0;
+        let (v, d) = f.eval(x);
+        if !(v.is_finite() && d.is_finite()) {
+            return Err(format!(
+                "BPX {}.{key:?}: value {} at x = {x} (allowed: finite on the stoichiometry window [{lo}, {hi}])",
+                s.path,
+                crate::error::num(v)
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// A particle diffusivity must be positive where the model evaluates it, the window with 5 %
+/// margin (it clamps to a floor, which would hide a zero or negative one; our own export's
+/// polynomial fits may dip below zero outside, as the floor in `User-defined` says).
+fn positive_on(
+    s: &Section,
+    key: &str,
+    f: &StoichFunction,
+    (lo, hi): (f64, f64),
+) -> Result<(), String> {
+    let m = 0.05 * (hi - lo);
+    let (a, b) = ((lo - m).max(0.0), (hi + m).min(1.0));
+    for k in 0..=200 {
+        let x = a + (b - a) * k as f64 / 200.0;
+        let v = f.eval(x).0;
+        if !(v.is_finite() && v > 0.0) {
+            return Err(format!(
+                "BPX {}.{key:?}: value {} at x = {x} (allowed: > 0 on the stoichiometry window [{lo}, {hi}] and 5 % beyond)",
+                s.path,
+                crate::error::num(v)
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// The lumped cell of BPX as two nodes, or our own two-node model from `User-defined`.
@@ -800,6 +1082,17 @@ fn read_thermal(cell: &Section, env: Option<&Section>, extras: &Extras) -> Resul
         .iter()
         .map(|k| extras.num(k))
         .collect::<Result<_, _>>()?;
+    if v.iter().any(Option::is_some) && !v.iter().all(Option::is_some) {
+        let missing: Vec<String> = ours
+            .iter()
+            .zip(&v)
+            .filter(|(_, x)| x.is_none())
+            .map(|(k, _)| format!("{OURS}{k}"))
+            .collect();
+        return Err(format!(
+            "BPX Parameterisation.User-defined: fastcharge's two-node thermal model needs all six entries; missing {missing:?}"
+        ));
+    }
     if v.iter().all(Option::is_some) {
         let v: Vec<f64> = v.into_iter().flatten().collect();
         return Ok(Thermal {
@@ -835,9 +1128,11 @@ fn read_thermal(cell: &Section, env: Option<&Section>, extras: &Extras) -> Resul
     let (h, said) = match env.map(|e| e.num_opt("Heat transfer coefficient [W.m-2.K-1]")) {
         Some(Err(e)) => return Err(e),
         Some(Ok(Some(h))) if h > 0.0 => (h, "the file's"),
+        // adiabatic (PyBaMM's default): the largest outer resistance the model takes
+        Some(Ok(Some(0.0))) => (1.0 / (1e4 * area), "adiabatic in the file: R_out 1e4 K/W"),
         Some(Ok(Some(h))) => {
             return Err(format!(
-                "BPX State.\"Thermal environment\".\"Heat transfer coefficient [W.m-2.K-1]\": value {h} (allowed: > 0; an adiabatic cell is not modelled)"
+                "BPX State.\"Thermal environment\".\"Heat transfer coefficient [W.m-2.K-1]\": value {h} (allowed: ≥ 0)"
             ))
         }
         _ => (DEFAULT_H, "natural convection, the file gives none"),
@@ -865,6 +1160,22 @@ fn read_thermal(cell: &Section, env: Option<&Section>, extras: &Extras) -> Resul
 pub fn to_bpx_json(p: &CellParameters) -> Result<String, ParameterError> {
     let v = write(p).map_err(ParameterError::Bpx)?;
     serde_json::to_string_pretty(&v).map_err(|e| ParameterError::Serialize(e.to_string()))
+}
+
+/// The description a set read from a file had, without what this reader and writer added
+/// (so that a file read and written again does not grow).
+fn original_description(source: &str) -> &str {
+    let cut = [
+        " Written by fastcharge",
+        " [from the BPX file",
+        " [read with",
+        "from the BPX file",
+    ]
+    .iter()
+    .filter_map(|m| source.find(m))
+    .min()
+    .unwrap_or(source.len());
+    source[..cut].trim()
 }
 
 /// Our number in JSON: finite always (the set is validated).
@@ -1011,17 +1322,37 @@ fn floored(
     minimum: f64,
     window: (f64, f64),
     floor_outside: &mut bool,
-) -> Value {
+) -> (Value, bool) {
     if stays_above(f, factor, minimum, 0.0, 1.0) {
-        return stoich_fft(f, factor, 0.0);
+        return (stoich_fft(f, factor, 0.0), true);
     }
     let (a, b) = (window.0.min(window.1), window.0.max(window.1));
     let m = 0.05 * (b - a);
     if stays_above(f, factor, minimum, (a - m).max(0.0), (b + m).min(1.0)) {
         *floor_outside = true;
-        return stoich_fft(f, factor, 0.0);
+        return (stoich_fft(f, factor, 0.0), true);
     }
-    clamped_table(f, factor, minimum)
+    (clamped_table(f, factor, minimum), false)
+}
+
+fn is_cubic_stoich(f: &StoichFunction) -> bool {
+    matches!(
+        f,
+        StoichFunction::Table {
+            interpolation: Interpolation::Cubic,
+            ..
+        }
+    )
+}
+
+fn is_cubic_concentration(f: &ConcentrationFunction) -> bool {
+    matches!(
+        f,
+        ConcentrationFunction::Table {
+            interpolation: Interpolation::Cubic,
+            ..
+        }
+    )
 }
 
 fn clamped_table(f: &StoichFunction, factor: f64, minimum: f64) -> Value {
@@ -1067,6 +1398,9 @@ fn write(p: &CellParameters) -> Result<Value, String> {
     let scale = p.thickness_scale();
     let ce0 = p.electrolyte.initial_concentration_mol_per_m3;
     let brug = p.electrolyte.bruggeman_by_region();
+    // tables read by a cubic spline here (sampled formulas of PyBaMM's exports): named in
+    // User-defined so that they read back so (other readers take them linearly)
+    let cubic: std::cell::RefCell<Vec<String>> = Default::default();
     let mut user = Map::new();
     let mut put = |k: &str, v: Value| {
         user.insert(format!("{OURS}{k}"), v);
@@ -1083,6 +1417,7 @@ fn write(p: &CellParameters) -> Result<Value, String> {
     }
     if p.voltage_form == VoltageForm::Tum {
         put("TUM voltage form", jnum(1.0));
+        missed.push("the TUM voltage form (L/2 electrolyte ohmic drop per electrode, concentration overpotential collector to collector)");
     }
     let t = &p.thermal;
     for (k, v) in [
@@ -1114,6 +1449,11 @@ fn write(p: &CellParameters) -> Result<Value, String> {
         })
     {
         put("Thermodynamic factor", concentration_fft(tdf, 1.0));
+        if is_cubic_concentration(tdf) {
+            cubic
+                .borrow_mut()
+                .push(format!("User-defined.{OURS}Thermodynamic factor"));
+        }
         missed.push("the thermodynamic factor");
     }
     let mut electrode = |side: &str, e: &Electrode, b: f64| -> Result<Value, String> {
@@ -1137,7 +1477,8 @@ fn write(p: &CellParameters) -> Result<Value, String> {
                     &format!("{side} electrode conductivity is ideal"),
                     jnum(1.0),
                 );
-                1e10
+                // the largest conductivity the model takes (L/σ is then 1e-13 Ω m²)
+                1e9
             }
         };
         let d = &e.diffusivity;
@@ -1154,7 +1495,12 @@ fn write(p: &CellParameters) -> Result<Value, String> {
         );
         let window = (e.stoichiometry_at_soc0, e.stoichiometry_at_soc100);
         let mut outside = false;
-        let diffusivity = floored(&d.base, d_factor, d.minimum, window, &mut outside);
+        let (diffusivity, as_is) = floored(&d.base, d_factor, d.minimum, window, &mut outside);
+        if as_is && is_cubic_stoich(&d.base) {
+            cubic
+                .borrow_mut()
+                .push(format!("{side} electrode.Diffusivity [m2.s-1]"));
+        }
         let k = &e.rate_constant;
         let k_factor = k.multiplier
             * rereference(
@@ -1172,7 +1518,12 @@ fn write(p: &CellParameters) -> Result<Value, String> {
         let theta_mid = e.stoichiometry_at_soc(0.5);
         let k_mid = (k.base.eval(theta_mid).0 * k_factor).max(k.minimum);
         if !constant {
-            let fun = floored(&k.base, k_factor, k.minimum, window, &mut outside);
+            let (fun, as_is) = floored(&k.base, k_factor, k.minimum, window, &mut outside);
+            if as_is && is_cubic_stoich(&k.base) {
+                cubic.borrow_mut().push(format!(
+                    "User-defined.{OURS}{side} electrode rate constant of the bulk stoichiometry [A.m-2.(m3.mol-1)1.5]"
+                ));
+            }
             put(
                 &format!("{side} electrode rate constant of the bulk stoichiometry [A.m-2.(m3.mol-1)1.5]"),
                 fun,
@@ -1215,12 +1566,26 @@ fn write(p: &CellParameters) -> Result<Value, String> {
             jnum(d.activation_energy_j_per_mol),
         );
         set("OCP [V]", stoich_fft(&e.ocp, 1.0, e.ocp_shift_v));
-        if let Some(ec) = &e.entropic_change {
-            set(
-                "Entropic change coefficient [V.K-1]",
-                stoich_fft(&ec.dudt_v_per_k, 1.0, 0.0),
-            );
+        if is_cubic_stoich(&e.ocp) {
+            cubic.borrow_mut().push(format!("{side} electrode.OCP [V]"));
         }
+        if e.entropic_change
+            .as_ref()
+            .is_some_and(|ec| is_cubic_stoich(&ec.dudt_v_per_k))
+        {
+            cubic.borrow_mut().push(format!(
+                "{side} electrode.Entropic change coefficient [V.K-1]"
+            ));
+        }
+        // 0 when the set has none: PyBaMM's SPMe needs the field even isothermal (the
+        // reversible heat and the OCP's temperature dependence it gives are then nil, as here)
+        set(
+            "Entropic change coefficient [V.K-1]",
+            match &e.entropic_change {
+                Some(ec) => stoich_fft(&ec.dudt_v_per_k, 1.0, 0.0),
+                None => jnum(0.0),
+            },
+        );
         set("Reaction rate constant [mol.m-2.s-1]", jnum(kk));
         set(
             "Reaction rate constant activation energy [J.mol-1]",
@@ -1244,6 +1609,14 @@ fn write(p: &CellParameters) -> Result<Value, String> {
                 t_ref,
                 r,
             );
+        if is_cubic_concentration(&q.function) {
+            let key = if name == "diffusivity" {
+                "Diffusivity [m2.s-1]"
+            } else {
+                "Conductivity [S.m-1]"
+            };
+            cubic.borrow_mut().push(format!("Electrolyte.{key}"));
+        }
         Ok(concentration_fft(&q.function, factor))
     };
     let electrolyte = json!({
@@ -1253,6 +1626,12 @@ fn write(p: &CellParameters) -> Result<Value, String> {
         "Conductivity [S.m-1]": property("conductivity", &el.conductivity)?,
         "Conductivity activation energy [J.mol-1]": el.conductivity.activation_energy_j_per_mol,
     });
+    let cubic = cubic.into_inner();
+    if !cubic.is_empty() {
+        let m: Map<String, Value> = cubic.iter().map(|k| (k.clone(), jnum(1.0))).collect();
+        user.insert(format!("{OURS}cubic spline tables"), Value::Object(m));
+        missed.push("the cubic-spline reading of some tables (they are read linearly elsewhere)");
+    }
     missed.sort();
     missed.dedup();
     // BPX's lumped cell for other readers (PyBaMM needs it even isothermal): the set has no
@@ -1266,7 +1645,7 @@ fn write(p: &CellParameters) -> Result<Value, String> {
     let area = 1.0 / (DEFAULT_H * t.r_out_max_k_per_w);
     let mut description = format!(
         "{} Written by fastcharge {} from its parameter set {:?}. fastcharge's two-node thermal model is in User-defined; the lumped cell of the Cell section has its heat capacity ({:.4} J/K) and its cooling at the largest outer resistance ({:.4} K/W), with the volume the electrode stack's and the density {density} kg/m³ assumed.",
-        p.source.trim(),
+        original_description(&p.source),
         env!("CARGO_PKG_VERSION"),
         p.name,
         t.whole_cell_heat_capacity_j_per_k,

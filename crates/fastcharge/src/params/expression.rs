@@ -1,5 +1,6 @@
 //! Formulas of one variable `x` in the expression syntax of BPX files (Python syntax: numbers,
-//! `+ - * / **`, parentheses, `exp`, `tanh`, `cosh`, and here also `sinh`, `log`, `sqrt`).
+//! `+ - * / **`, parentheses and the functions BPX readers provide, `exp`, `tanh`, `cosh`;
+//! PyBaMM's reader has no others, so a file with `sqrt` would not run there).
 //!
 //! Why by hand: the model's Jacobian is analytic, so a formula must give its first and second
 //! derivatives; the expression crates on crates.io (evalexpr, meval, exmex) either use `^`
@@ -42,25 +43,26 @@ impl<'de> Deserialize<'de> for Expression {
     }
 }
 
+/// Nesting deeper than this is refused (the parser recurses; a hostile file must not overflow
+/// the stack). Published formulas nest a handful of levels; a degree-14 polynomial in Horner
+/// form, 15.
+const MAX_DEPTH: usize = 200;
+
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum Func {
     Exp,
+    /// Only inside `u ** w` with w depending on x (exp(w ln u)); not a name in a formula.
     Log,
-    Sqrt,
     Tanh,
     Cosh,
-    Sinh,
 }
 
 impl Func {
     fn by_name(name: &str) -> Option<Self> {
         Some(match name {
             "exp" => Func::Exp,
-            "log" => Func::Log,
-            "sqrt" => Func::Sqrt,
             "tanh" => Func::Tanh,
             "cosh" => Func::Cosh,
-            "sinh" => Func::Sinh,
             _ => return None,
         })
     }
@@ -73,17 +75,12 @@ impl Func {
                 (e, e, e)
             }
             Func::Log => (u.ln(), 1.0 / u, -1.0 / (u * u)),
-            Func::Sqrt => {
-                let s = u.sqrt();
-                (s, 0.5 / s, -0.25 / (s * u))
-            }
             Func::Tanh => {
                 let t = u.tanh();
                 let d = 1.0 - t * t;
                 (t, d, -2.0 * t * d)
             }
             Func::Cosh => (u.cosh(), u.sinh(), u.cosh()),
-            Func::Sinh => (u.sinh(), u.cosh(), u.sinh()),
         }
     }
 }
@@ -218,10 +215,14 @@ impl Expression {
             s: text.as_bytes(),
             i: 0,
             text,
+            depth: 0,
         };
         p.skip_ws();
         if p.i == p.s.len() {
-            return Err(format!("formula {text:?}: empty (allowed: a formula in x)"));
+            return Err(format!(
+                "formula {}: empty (allowed: a formula in x)",
+                excerpt(text)
+            ));
         }
         let root = p.expr()?;
         p.skip_ws();
@@ -257,10 +258,23 @@ impl Expression {
     }
 }
 
+/// A formula as a message shows it: whole up to 120 characters, else its start and length.
+pub(crate) fn excerpt(text: &str) -> String {
+    let n = text.chars().count();
+    if n <= 120 {
+        format!("{text:?}")
+    } else {
+        let head: String = text.chars().take(60).collect();
+        format!("{head:?}… ({n} characters)")
+    }
+}
+
 struct Parser<'a> {
     s: &'a [u8],
     i: usize,
     text: &'a str,
+    /// Recursion depth of `expr` and `unary`.
+    depth: usize,
 }
 
 impl Parser<'_> {
@@ -270,8 +284,8 @@ impl Parser<'_> {
             Some(c) => format!("{c:?}"),
         };
         format!(
-            "formula {:?}: at position {}: expected {expected}, found {found}",
-            self.text,
+            "formula {}: at position {}: expected {expected}, found {found}",
+            excerpt(self.text),
             self.text[..self.i].chars().count() + 1
         )
     }
@@ -291,8 +305,25 @@ impl Parser<'_> {
         self.peek() == Some(b'*') && self.s.get(self.i + 1) == Some(&b'*')
     }
 
+    fn enter(&mut self) -> Result<(), String> {
+        self.depth += 1;
+        if self.depth > MAX_DEPTH {
+            return Err(self.error(&format!(
+                "at most {MAX_DEPTH} levels of nested parentheses, signs and powers"
+            )));
+        }
+        Ok(())
+    }
+
     /// expr := term (('+' | '-') term)*
     fn expr(&mut self) -> Result<Node, String> {
+        self.enter()?;
+        let r = self.expr_inner();
+        self.depth -= 1;
+        r
+    }
+
+    fn expr_inner(&mut self) -> Result<Node, String> {
         let mut a = self.term()?;
         while let Some(c @ (b'+' | b'-')) = self.peek() {
             self.i += 1;
@@ -328,6 +359,13 @@ impl Parser<'_> {
 
     /// unary := ('+' | '-') unary | power  (Python: -x**2 = -(x**2))
     fn unary(&mut self) -> Result<Node, String> {
+        self.enter()?;
+        let r = self.unary_inner();
+        self.depth -= 1;
+        r
+    }
+
+    fn unary_inner(&mut self) -> Result<Node, String> {
         match self.peek() {
             Some(b'-') => {
                 self.i += 1;
@@ -379,7 +417,7 @@ impl Parser<'_> {
                 let Some(f) = Func::by_name(name) else {
                     self.i = start;
                     return Err(self.error(&format!(
-                        "x, a number or one of exp, log, sqrt, tanh, cosh, sinh (not {name:?})"
+                        "x, a number or one of BPX's functions exp, tanh, cosh (not {name:?})"
                     )));
                 };
                 if self.peek() != Some(b'(') {
@@ -482,7 +520,7 @@ mod tests {
                 "(-0.1112 * x + 0.02914 + 0.3561 * exp(-((x - 0.08309) ** 2) / 0.004616)) / 1000",
                 0.1,
             ),
-            ("x ** x + log(x) * sqrt(x) / cosh(x) - sinh(x)", 0.7),
+            ("x ** x + x ** 0.5 / cosh(x) - tanh(2 * x) ** 3", 0.7),
             ("1 / (1 + x ** 2)", 0.3),
         ] {
             let e = Expression::parse(s).unwrap();

@@ -40,11 +40,14 @@ pub enum StoichFunction {
     /// The TUM anode OCP form (research §2.4):
     /// U = p1 + p2·exp(p3·θ) + Σ_{k=0..3} p(4+3k)·tanh((θ + p(5+3k))/p(6+3k)).
     ExpTanh { p: Vec<f64> },
-    /// Linear interpolation in a table, flat outside the table (x strictly increasing).
+    /// Interpolation in a table, flat outside the table (x strictly increasing).
     Table {
         variable: StoichVariable,
         x: Vec<f64>,
         y: Vec<f64>,
+        /// Linear (default) or a cubic spline.
+        #[serde(default, skip_serializing_if = "Interpolation::is_linear")]
+        interpolation: Interpolation,
         #[serde(skip)]
         lookup: TableLookup,
     },
@@ -69,10 +72,17 @@ impl StoichFunction {
                 variable,
                 x,
                 y,
+                interpolation,
                 lookup,
             } => {
                 let (xx, dxdt) = variable.map(theta);
-                let (v, d) = lookup.interp(x, y, xx);
+                let (v, d) = match interpolation {
+                    Interpolation::Linear => lookup.interp(x, y, xx),
+                    Interpolation::Cubic => {
+                        let (v, d, _) = lookup.cubic(x, y, xx);
+                        (v, d)
+                    }
+                };
                 (v, d * dxdt)
             }
             StoichFunction::Expression { expression } => expression.eval(theta),
@@ -128,10 +138,10 @@ fn check_formula(field: &str, e: &Expression, xs: impl Iterator<Item = f64>) -> 
         let (v, d) = e.eval(x);
         if !(v.is_finite() && d.is_finite()) {
             return Err(format!(
-                "{field}.expression: value {} (slope {}) at x = {x} (allowed: finite; formula {:?})",
+                "{field}.expression: value {} (slope {}) at x = {x} (allowed: finite; formula {})",
                 crate::error::num(v),
                 crate::error::num(d),
-                e.text()
+                super::expression::excerpt(e.text())
             ));
         }
     }
@@ -185,6 +195,63 @@ pub fn interp(x: &[f64], y: &[f64], xx: f64) -> (f64, f64) {
     (y[i] + s * (xx - x[i]), s)
 }
 
+/// How a table is read between its points.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Interpolation {
+    /// Straight lines (PyBaMM's default for measured data; a kink at every point).
+    #[default]
+    Linear,
+    /// A not-a-knot cubic spline (C², error O(h⁴) for a smooth function): for a formula
+    /// sampled at points, as PyBaMM's exports of its sets' functions are. Linear below 4
+    /// points.
+    Cubic,
+}
+
+impl Interpolation {
+    pub fn is_linear(&self) -> bool {
+        *self == Interpolation::Linear
+    }
+}
+
+/// The knot slopes of the not-a-knot cubic spline through (x, y), n ≥ 4 (the tridiagonal
+/// system of C² continuity, closed by a continuous third derivative at x₁ and x_{n−2}; SciPy
+/// `CubicSpline(bc_type="not-a-knot")` solves the same), by the Thomas algorithm. By hand:
+/// a dozen lines, where a spline crate would add a dependency for one function.
+fn spline_slopes(x: &[f64], y: &[f64]) -> Vec<f64> {
+    let n = x.len();
+    let h: Vec<f64> = x.windows(2).map(|w| w[1] - w[0]).collect();
+    let del: Vec<f64> = (0..n - 1).map(|i| (y[i + 1] - y[i]) / h[i]).collect();
+    // rows: a s_{i-1} + b s_i + c s_{i+1} = r
+    let (mut a, mut b, mut c, mut r) = (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    let d0 = x[2] - x[0];
+    b[0] = h[1];
+    c[0] = d0;
+    r[0] = ((h[0] + 2.0 * d0) * h[1] * del[0] + h[0] * h[0] * del[1]) / d0;
+    for i in 1..n - 1 {
+        a[i] = h[i];
+        b[i] = 2.0 * (h[i - 1] + h[i]);
+        c[i] = h[i - 1];
+        r[i] = 3.0 * (h[i] * del[i - 1] + h[i - 1] * del[i]);
+    }
+    let dn = x[n - 1] - x[n - 3];
+    a[n - 1] = dn;
+    b[n - 1] = h[n - 3];
+    r[n - 1] =
+        (h[n - 2] * h[n - 2] * del[n - 3] + (2.0 * dn + h[n - 2]) * h[n - 3] * del[n - 2]) / dn;
+    for i in 1..n {
+        let w = a[i] / b[i - 1];
+        b[i] -= w * c[i - 1];
+        r[i] -= w * r[i - 1];
+    }
+    let mut s = vec![0.0; n];
+    s[n - 1] = r[n - 1] / b[n - 1];
+    for i in (0..n - 1).rev() {
+        s[i] = (r[i] - c[i] * s[i + 1]) / b[i];
+    }
+    s
+}
+
 /// What a table lookup derives from the points (not parameter data; filled on the first
 /// evaluation): each interval's slope and, for a uniform table, the inverse spacing. The model
 /// evaluates its tables ~100 times per internal step; this takes the two divisions of
@@ -198,6 +265,9 @@ struct Lookup {
     /// (n − 1)/(x_last − x_0) when the points are uniform to 1e-9 of the spacing, else 0.
     inv_dx: f64,
     slopes: Vec<f64>,
+    /// The cubic spline's [s_i, c2, c3] of each interval (p = y_i + s_i u + c2 u² + c3 u³,
+    /// u = x − x_i), filled on the first cubic evaluation.
+    cubic: std::sync::OnceLock<Vec<[f64; 3]>>,
 }
 
 /// Derived data carries no information of its own: two tables are equal when their points are.
@@ -222,6 +292,7 @@ impl TableLookup {
             Lookup {
                 inv_dx: if uniform { 1.0 / dx } else { 0.0 },
                 slopes,
+                cubic: std::sync::OnceLock::new(),
             }
         });
         if lk.slopes.len() + 1 != n {
@@ -241,6 +312,55 @@ impl TableLookup {
         };
         let s = lk.slopes[i];
         (y[i] + s * (xx - x[i]), s)
+    }
+
+    /// The not-a-knot cubic spline at xx: value, slope, second derivative; flat outside the
+    /// table (value of the end point, zero slope), linear below 4 points.
+    pub fn cubic(&self, x: &[f64], y: &[f64], xx: f64) -> (f64, f64, f64) {
+        let n = x.len();
+        if n < 4 {
+            let (v, d) = self.interp(x, y, xx);
+            return (v, d, 0.0);
+        }
+        // the interval as the linear lookup finds it (and its derived data, initialised)
+        let (_, _) = self.interp(x, y, xx);
+        let Some(lk) = self.0.get() else {
+            let (v, d) = interp(x, y, xx);
+            return (v, d, 0.0);
+        };
+        if xx <= x[0] {
+            return (y[0], 0.0, 0.0);
+        }
+        if xx >= x[n - 1] {
+            return (y[n - 1], 0.0, 0.0);
+        }
+        let coef = lk.cubic.get_or_init(|| {
+            let s = spline_slopes(x, y);
+            (0..n - 1)
+                .map(|i| {
+                    let h = x[i + 1] - x[i];
+                    let del = (y[i + 1] - y[i]) / h;
+                    [
+                        s[i],
+                        (3.0 * del - 2.0 * s[i] - s[i + 1]) / h,
+                        (s[i] + s[i + 1] - 2.0 * del) / (h * h),
+                    ]
+                })
+                .collect()
+        });
+        let g = ((xx - x[0]) * lk.inv_dx) as usize;
+        let i = if lk.inv_dx > 0.0 && g < n - 1 && x[g] <= xx && xx < x[g + 1] {
+            g
+        } else {
+            interval(x, xx)
+        };
+        let [s, c2, c3] = coef[i];
+        let u = xx - x[i];
+        (
+            y[i] + u * (s + u * (c2 + u * c3)),
+            s + u * (2.0 * c2 + 3.0 * c3 * u),
+            2.0 * c2 + 6.0 * c3 * u,
+        )
     }
 }
 
@@ -389,10 +509,13 @@ pub enum ConcentrationFunction {
         numerator: Vec<f64>,
         denominator: Vec<f64>,
     },
-    /// Linear interpolation over c in mol/m³ (not c̃), flat outside.
+    /// Interpolation over c in mol/m³ (not c̃), flat outside.
     Table {
         x_mol_per_m3: Vec<f64>,
         y: Vec<f64>,
+        /// Linear (default) or a cubic spline.
+        #[serde(default, skip_serializing_if = "Interpolation::is_linear")]
+        interpolation: Interpolation,
         #[serde(skip)]
         lookup: TableLookup,
     },
@@ -431,11 +554,15 @@ impl ConcentrationFunction {
             ConcentrationFunction::Table {
                 x_mol_per_m3,
                 y,
+                interpolation,
                 lookup,
-            } => {
-                let (v, d) = lookup.interp(x_mol_per_m3, y, c);
-                (v, d, 0.0)
-            }
+            } => match interpolation {
+                Interpolation::Linear => {
+                    let (v, d) = lookup.interp(x_mol_per_m3, y, c);
+                    (v, d, 0.0)
+                }
+                Interpolation::Cubic => lookup.cubic(x_mol_per_m3, y, c),
+            },
             ConcentrationFunction::Expression { expression } => expression.eval2(c),
         }
     }
@@ -753,12 +880,67 @@ mod tests {
         assert!((dd - fdd).abs() < 1e-8);
     }
 
+    /// The not-a-knot spline reproduces a cubic exactly, reads graphite's exp(−39 θ) OCP
+    /// from 101 points to a few µV where straight lines are off by 0.8 mV, and its slope and
+    /// curvature are its value's derivatives.
+    #[test]
+    fn cubic_tables_are_splines() {
+        let x: Vec<f64> = (0..=20).map(|k| (k as f64 / 20.0).powf(1.3)).collect();
+        let p = |t: f64| 2.0 - t + 3.0 * t * t - 1.5 * t * t * t;
+        let f = ConcentrationFunction::Table {
+            x_mol_per_m3: x.clone(),
+            y: x.iter().map(|&t| p(t)).collect(),
+            interpolation: Interpolation::Cubic,
+            lookup: Default::default(),
+        };
+        for t in [0.013, 0.37, 0.5, 0.91, 0.999] {
+            let (v, d, dd) = f.eval2(t);
+            assert!((v - p(t)).abs() < 1e-12, "{t}: {v}");
+            assert!(
+                (d - (-1.0 + 6.0 * t - 4.5 * t * t)).abs() < 1e-10,
+                "{t}: {d}"
+            );
+            assert!((dd - (6.0 - 9.0 * t)).abs() < 1e-8, "{t}: {dd}");
+        }
+        assert_eq!(f.eval2(-1.0), (2.0, 0.0, 0.0));
+        let ocp = |t: f64| {
+            1.9793 * (-39.3631 * t).exp() + 0.2482
+                - 0.0909 * (29.8538 * (t - 0.1234)).tanh()
+                - 0.04478 * (14.9159 * (t - 0.2769)).tanh()
+                - 0.0205 * (30.4444 * (t - 0.6103)).tanh()
+        };
+        let xs: Vec<f64> = (0..=100).map(|k| k as f64 / 100.0).collect();
+        let ys: Vec<f64> = xs.iter().map(|&t| ocp(t)).collect();
+        let table = |interpolation| StoichFunction::Table {
+            variable: StoichVariable::Stoichiometry,
+            x: xs.clone(),
+            y: ys.clone(),
+            interpolation,
+            lookup: Default::default(),
+        };
+        let (lin, cub) = (table(Interpolation::Linear), table(Interpolation::Cubic));
+        let worst = |f: &StoichFunction| {
+            (0..=2000)
+                .map(|k| 0.08 + 0.9 * k as f64 / 2000.0)
+                .map(|t| (f.eval(t).0 - ocp(t)).abs())
+                .fold(0.0, f64::max)
+        };
+        let (el, ec) = (worst(&lin), worst(&cub));
+        assert!(el > 5e-4 && ec < 2e-5, "linear {el} V, cubic {ec} V");
+        let (v, d) = cub.eval(0.1234);
+        let h = 1e-6;
+        let fd = (cub.eval(0.1234 + h).0 - cub.eval(0.1234 - h).0) / (2.0 * h);
+        assert!((d - fd).abs() < 1e-6 * d.abs().max(1.0), "{d} vs {fd}");
+        assert!((v - ocp(0.1234)).abs() < 2e-5);
+    }
+
     #[test]
     fn table_interpolates_and_clamps() {
         let f = StoichFunction::Table {
             variable: StoichVariable::Stoichiometry,
             x: vec![0.0, 0.5, 1.0],
             y: vec![1.0, 2.0, 0.0],
+            interpolation: Interpolation::Linear,
             lookup: Default::default(),
         };
         assert_eq!(f.eval(0.25), (1.5, 2.0));
@@ -773,6 +955,7 @@ mod tests {
             variable: StoichVariable::Stoichiometry,
             x: vec![0.0, 0.0],
             y: vec![1.0, 2.0],
+            interpolation: Interpolation::Linear,
             lookup: Default::default(),
         };
         assert!(bad.check("ocp").unwrap_err().contains("ocp.x[1]"));

@@ -14,8 +14,8 @@ use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 pub use functions::{
-    ArrheniusFunction, CoefValue, ConcentrationFunction, StoichFunction, StoichVariable,
-    TemperatureTables,
+    ArrheniusFunction, CoefValue, ConcentrationFunction, Interpolation, StoichFunction,
+    StoichVariable, TemperatureTables,
 };
 pub use side_reactions::{
     Plating, PlatingModel, Sei, SeiFilm, SeiModel, SidePotential, SideReactionSet, SideReactions,

@@ -282,6 +282,15 @@ impl<'a> Set<'a> {
 
     /// The tables of a function parameter.
     fn tables(&self, k: &str) -> Result<Vec<Table>, String> {
+        // a formula sampled at points is read back by a cubic spline (error O(h⁴): the
+        // linear reading of graphite's exp(−39 θ) OCP between 101 points was off by 0.8 mV
+        // at θ = 0.1); PyBaMM's own data tables (an Interpolant in the source) stay linear,
+        // as PyBaMM reads them
+        let source = self.raw(k)?.get("source").and_then(|v| v.as_str());
+        let interpolation = match source {
+            Some(src) if !src.contains("Interpolant") => Interpolation::Cubic,
+            _ => Interpolation::Linear,
+        };
         let t = self
             .raw(k)?
             .get("tables")
@@ -324,6 +333,7 @@ impl<'a> Set<'a> {
                     ));
                 }
                 Ok(Table {
+                    interpolation,
                     vary,
                     temperature_k: fixed("T"),
                     fixed_ce: fixed("c_e"),
@@ -337,6 +347,8 @@ impl<'a> Set<'a> {
 }
 
 struct Table {
+    /// How the points are read between them (cubic for a sampled formula).
+    interpolation: Interpolation,
     vary: String,
     temperature_k: Option<f64>,
     /// The electrolyte concentration the table was taken at (mol/m³), where it says.
@@ -480,6 +492,7 @@ fn stoich_table(t: &Table) -> StoichFunction {
         variable: StoichVariable::Stoichiometry,
         x: t.x.clone(),
         y: t.y.clone(),
+        interpolation: t.interpolation,
         lookup: Default::default(),
     }
 }
@@ -610,6 +623,7 @@ fn electrolyte_property(s: &Set, k: &str, r: f64) -> Result<ElectrolyteProperty,
         function: ConcentrationFunction::Table {
             x_mol_per_m3: x,
             y,
+            interpolation: tr.interpolation,
             lookup: Default::default(),
         },
         activation_energy_j_per_mol: e,
