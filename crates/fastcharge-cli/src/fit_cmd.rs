@@ -156,8 +156,9 @@ pub fn report_md(r: &FitReport, train: &[MeasuredCharge], test: &[MeasuredCharge
         r.spec.from_s,
         r.chamber_r_out_k_per_w,
     );
-    s.push_str("| parameter | start | fitted | 95 % interval | bounds | RMSE +% at ±10 % | identified |\n|---|---|---|---|---|---|---|\n");
+    s.push_str("| parameter | start | fitted | 95 % interval | bounds | RMSE +% at ±10 % (±10 mV for an offset) | identified |\n|---|---|---|---|---|---|---|\n");
     for p in &r.parameters {
+        let step = if p.unit == "V" { "10 mV" } else { "10 %" };
         s.push_str(&format!(
             "| {} [{}] | {:.4} | {:.4} | {}–{} | {}–{} | {:.2} | {} |\n",
             p.name,
@@ -166,17 +167,17 @@ pub fn report_md(r: &FitReport, train: &[MeasuredCharge], test: &[MeasuredCharge
             p.value,
             short(p.ci95.0),
             short(p.ci95.1),
-            p.lower,
-            p.upper,
+            short(p.lower),
+            short(p.upper),
             100.0 * p.rmse_increase_at_10_percent,
             if p.identified {
-                "yes"
+                "yes".to_string()
             } else if p.at_bound {
-                "no (at a bound)"
+                "no (at a bound)".to_string()
             } else if p.rmse_increase_at_10_percent >= 0.001 {
-                "weakly (a 10 % move costs 0.1–1 % of the RMSE)"
+                format!("weakly (a {step} move costs 0.1–1 % of the RMSE)")
             } else {
-                "no (a 10 % move costs < 0.1 % of the RMSE)"
+                format!("no (a {step} move costs < 0.1 % of the RMSE)")
             }
         ));
     }

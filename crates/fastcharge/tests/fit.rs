@@ -298,3 +298,57 @@ fn measured_surface_mode_fits_the_voltage_only() {
     spec.voltage_weight_per_mv = 1.0;
     spec.validate().unwrap();
 }
+
+/// Issue 11 item 1's OCV offset: an offset in the data is recovered in volts, with the
+/// multipliers it competes with, and the fitted set carries it as the positive OCP's shift.
+#[test]
+fn a_fit_recovers_an_ocv_offset() {
+    let base = CellParameters::vtc5a();
+    let truth = apply(
+        &base,
+        &[
+            (FitParameter::OcvOffset, 0.012f64.exp()),
+            (FitParameter::FilmResistance, 1.5),
+        ],
+    )
+    .unwrap();
+    assert!((truth.positive.ocp_shift_v - 0.012).abs() < 1e-15);
+    let data = vec![
+        synthetic("a", 5.0, 900, 25.0, &truth, 14.0),
+        synthetic("b", 12.0, 400, 10.0, &truth, 14.0),
+    ];
+    let mut spec = FitSpec::new(
+        &base,
+        &[FitParameter::OcvOffset, FitParameter::FilmResistance],
+    );
+    spec.grid = grid();
+    spec.temperature_weight_per_k = 0.0;
+    let r = fit(&base, &data, &[], &spec).unwrap();
+    assert!(r.success, "{}", r.termination);
+    let p = |name: &str| {
+        r.parameters
+            .iter()
+            .find(|p| p.name == name)
+            .unwrap()
+            .clone()
+    };
+    let off = p("ocv_offset");
+    assert_eq!(off.unit, "V");
+    assert!((off.value - 0.012).abs() < 2e-4, "offset {} V", off.value);
+    assert!(
+        off.ci95.0 < off.value && off.value < off.ci95.1,
+        "{:?}",
+        off.ci95
+    );
+    assert!((off.lower + 0.05).abs() < 1e-12 && (off.upper - 0.05).abs() < 1e-12);
+    assert!(off.identified, "{off:?}");
+    assert!(
+        (p("r_film").value / 1.5 - 1.0).abs() < 0.02,
+        "{}",
+        p("r_film").value
+    );
+    assert!((r.fitted.positive.ocp_shift_v - 0.012).abs() < 2e-4);
+    for e in &r.train_after {
+        assert!(e.voltage_rmse_mv < 0.2, "{e:?}");
+    }
+}

@@ -540,7 +540,7 @@ pub fn fit(
         let sd = var.sqrt();
         let at_bound = (v / b.lower).ln().abs() < 1e-3 || (b.upper / v).ln().abs() < 1e-3;
         // linearised: moving ln θ_k by δ with the others re-fitted raises SSR by δ²/C_kk
-        let d = 1.1f64.ln();
+        let d = b.parameter.verdict_step();
         let inc = if cov_unscaled[(k, k)].is_finite() && cov_unscaled[(k, k)] > 0.0 {
             ((ssr + d * d / cov_unscaled[(k, k)]) / ssr.max(1e-300)).sqrt() - 1.0
         } else {
@@ -551,14 +551,15 @@ pub fn fit(
         } else {
             (0.0, f64::INFINITY)
         };
+        let shown = |x: f64| b.parameter.reported(x);
         params.push(FittedParameter {
             name: b.parameter.name().into(),
             unit: b.parameter.unit().into(),
-            start: b.start,
-            value: v,
-            lower: b.lower,
-            upper: b.upper,
-            ci95: ci,
+            start: shown(b.start),
+            value: shown(v),
+            lower: shown(b.lower),
+            upper: shown(b.upper),
+            ci95: (shown(ci.0), shown(ci.1)),
             rmse_increase_at_10_percent: inc,
             at_bound,
             identified: !at_bound && inc >= 0.01,

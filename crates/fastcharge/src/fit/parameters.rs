@@ -35,10 +35,14 @@ pub enum FitParameter {
     /// The electrolyte's salt diffusivity D_e and conductivity κ (multipliers).
     ElectrolyteDiffusivity,
     ElectrolyteConductivity,
+    /// An offset of the open-circuit voltage, V (the positive OCP shifted; the anode potential
+    /// is not moved). Fitted as θ = e^offset so that ln θ is the offset itself: the fit's
+    /// sensitivities, intervals and correlations, all in ln θ, are then in volts; reported in V.
+    OcvOffset,
 }
 
 impl FitParameter {
-    pub const ALL: [FitParameter; 13] = [
+    pub const ALL: [FitParameter; 14] = [
         FitParameter::RIn,
         FitParameter::CoreHeatCapacity,
         FitParameter::SurfaceHeatCapacity,
@@ -52,6 +56,7 @@ impl FitParameter {
         FitParameter::PositiveRateConstant,
         FitParameter::ElectrolyteDiffusivity,
         FitParameter::ElectrolyteConductivity,
+        FitParameter::OcvOffset,
     ];
 
     /// The thermal set: what the surface temperature can speak to.
@@ -62,8 +67,8 @@ impl FitParameter {
         FitParameter::ChamberROut,
     ];
 
-    /// The electrochemical multipliers, electrode by electrode.
-    pub const ELECTROCHEMICAL: [FitParameter; 7] = [
+    /// The electrochemical multipliers, electrode by electrode, and the OCV offset.
+    pub const ELECTROCHEMICAL: [FitParameter; 8] = [
         FitParameter::NegativeSolidDiffusivity,
         FitParameter::PositiveSolidDiffusivity,
         FitParameter::NegativeRateConstant,
@@ -71,6 +76,7 @@ impl FitParameter {
         FitParameter::FilmResistance,
         FitParameter::ElectrolyteDiffusivity,
         FitParameter::ElectrolyteConductivity,
+        FitParameter::OcvOffset,
     ];
 
     pub fn name(self) -> &'static str {
@@ -88,14 +94,33 @@ impl FitParameter {
             FitParameter::PositiveRateConstant => "k_pos",
             FitParameter::ElectrolyteDiffusivity => "d_e",
             FitParameter::ElectrolyteConductivity => "kappa",
+            FitParameter::OcvOffset => "ocv_offset",
         }
     }
 
-    /// What the fitted value is: a multiplier, or K/W for the chamber.
+    /// What the fitted value is: a multiplier, K/W for the chamber, V for the OCV offset.
     pub fn unit(self) -> &'static str {
         match self {
             FitParameter::ChamberROut => "K/W",
+            FitParameter::OcvOffset => "V",
             _ => "×",
+        }
+    }
+
+    /// The value as reported, from the fit's θ: θ itself, or ln θ for the offset (V).
+    pub fn reported(self, theta: f64) -> f64 {
+        match self {
+            FitParameter::OcvOffset => theta.ln(),
+            _ => theta,
+        }
+    }
+
+    /// The move of ln θ the identifiability verdict tries: 10 % for a multiplier, 10 mV for
+    /// the offset.
+    pub fn verdict_step(self) -> f64 {
+        match self {
+            FitParameter::OcvOffset => 0.01,
+            _ => 1.1f64.ln(),
         }
     }
 
@@ -115,14 +140,17 @@ impl FitParameter {
             FitParameter::PositiveRateConstant => Some(Factor::PositiveRateConstant),
             FitParameter::ElectrolyteDiffusivity => Some(Factor::ElectrolyteDiffusivity),
             FitParameter::ElectrolyteConductivity => Some(Factor::ElectrolyteConductivity),
+            FitParameter::OcvOffset => Some(Factor::PositiveOcpShift),
         }
     }
 
     /// Default bounds: multipliers within [1/4, 4] (k, D_s within [1/10, 10]); the chamber's
-    /// R_out within [1, 50] K/W (forced air to still air around an 18650).
+    /// R_out within [1, 50] K/W (forced air to still air around an 18650); the OCV offset
+    /// within ±50 mV (as θ = e^offset).
     pub fn default_bounds(self) -> (f64, f64) {
         match self {
             FitParameter::ChamberROut => (1.0, 50.0),
+            FitParameter::OcvOffset => ((-0.05f64).exp(), 0.05f64.exp()),
             FitParameter::SolidDiffusivity
             | FitParameter::RateConstant
             | FitParameter::NegativeSolidDiffusivity
@@ -260,6 +288,7 @@ pub fn apply(
             FitParameter::PositiveRateConstant => p.positive.rate_constant.multiplier *= v,
             FitParameter::ElectrolyteDiffusivity => p.electrolyte.diffusivity.multiplier *= v,
             FitParameter::ElectrolyteConductivity => p.electrolyte.conductivity.multiplier *= v,
+            FitParameter::OcvOffset => p.positive.ocp_shift_v += v.ln(),
         }
     }
     p.validate()

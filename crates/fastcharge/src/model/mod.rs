@@ -249,6 +249,9 @@ pub enum Factor {
     /// The electrolyte's salt diffusivity D_e and conductivity κ.
     ElectrolyteDiffusivity,
     ElectrolyteConductivity,
+    /// An OCV offset, additive: a factor f shifts the positive OCP by ln f volts from the set's
+    /// (so that a fit's ln θ is the offset in V, and f = 1 is the set itself).
+    PositiveOcpShift,
 }
 
 impl Factor {
@@ -267,6 +270,7 @@ impl Factor {
             Factor::PositiveRateConstant => "positive_rate_constant",
             Factor::ElectrolyteDiffusivity => "electrolyte_diffusivity",
             Factor::ElectrolyteConductivity => "electrolyte_conductivity",
+            Factor::PositiveOcpShift => "positive_ocp_shift",
         }
     }
 
@@ -297,6 +301,8 @@ struct Nominal {
     r_film: [f64; 2],
     /// The electrolyte's D_e and κ multipliers.
     electrolyte_multiplier: [f64; 2],
+    /// The positive OCP's shift, V.
+    positive_ocp_shift_v: f64,
 }
 
 /// Intermediate quantities at one (x, u), shared by the right-hand side, the Jacobian and the
@@ -497,6 +503,7 @@ impl Model {
                 params.positive.rate_constant.multiplier,
             ],
             r_film: d.r_film,
+            positive_ocp_shift_v: params.positive.ocp_shift_v,
             electrolyte_multiplier: [
                 params.electrolyte.diffusivity.multiplier,
                 params.electrolyte.conductivity.multiplier,
@@ -559,6 +566,9 @@ impl Model {
             Factor::ElectrolyteConductivity => {
                 self.params.electrolyte.conductivity.multiplier =
                     n.electrolyte_multiplier[1] * factor;
+            }
+            Factor::PositiveOcpShift => {
+                self.params.positive.ocp_shift_v = n.positive_ocp_shift_v + factor.ln();
             }
         }
     }
