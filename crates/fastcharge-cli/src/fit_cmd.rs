@@ -160,7 +160,7 @@ pub fn report_md(r: &FitReport, train: &[MeasuredCharge], test: &[MeasuredCharge
     for p in &r.parameters {
         let step = if p.unit == "V" { "10 mV" } else { "10 %" };
         s.push_str(&format!(
-            "| {} [{}] | {:.4} | {:.4} | {}–{} | {}–{} | {:.2} | {} |\n",
+            "| {} [{}] | {:.4} | {:.4} | {} to {} | {} to {} | {:.2} | {} |\n",
             p.name,
             p.unit,
             p.start,
@@ -180,6 +180,9 @@ pub fn report_md(r: &FitReport, train: &[MeasuredCharge], test: &[MeasuredCharge
                 format!("no (a {step} move costs < 0.1 % of the RMSE)")
             }
         ));
+    }
+    if r.parameters.iter().any(|p| p.name == "ocv_offset") {
+        s.push_str("\n`ocv_offset` shifts the positive electrode's OCP, so the cell's OCV by the same (> 0: the model's voltage up); the anode potential does not move. In `fitted.toml` it is `positive.ocp_shift_v`.\n");
     }
     s.push_str("\nThe intervals assume independent residuals; a time series' residuals are not, so they are optimistic. The RMSE column is the practical test: how much worse the fit gets when the parameter moves by 10 % and the others follow (linearised).\n\nCorrelations:\n\n|  |");
     for p in &r.parameters {

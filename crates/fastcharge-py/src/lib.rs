@@ -640,7 +640,7 @@ fn result_dict<'py>(
 /// Open-loop simulation (the protocols of `fastcharge simulate`). Exactly one of
 /// `current_a`, `cccv` = (A, V) or `profile` (CSV path) is required.
 #[pyfunction]
-#[pyo3(signature = (current_a=None, cccv=None, profile=None, parameters=None, grid="converged", soc_start=0.1, ambient_c=20.0, r_out_k_per_w=14.0, measured_surface_temperature=false, until_soc=None, until_voltage_v=None, duration_s=None, isothermal=false, side_reactions=None, experiment=None))]
+#[pyo3(signature = (current_a=None, cccv=None, profile=None, parameters=None, grid="converged", soc_start=0.1, ambient_c=20.0, r_out_k_per_w=None, measured_surface_temperature=false, until_soc=None, until_voltage_v=None, duration_s=None, isothermal=false, side_reactions=None, experiment=None))]
 #[allow(clippy::too_many_arguments)]
 fn _simulate<'py>(
     py: Python<'py>,
@@ -651,7 +651,7 @@ fn _simulate<'py>(
     grid: &str,
     soc_start: f64,
     ambient_c: f64,
-    r_out_k_per_w: f64,
+    r_out_k_per_w: Option<f64>,
     measured_surface_temperature: bool,
     until_soc: Option<f64>,
     until_voltage_v: Option<f64>,
@@ -689,7 +689,7 @@ fn _simulate<'py>(
         let mut x = st.initial_state(soc_start, ambient_k).map_err(invalid)?;
         let env = Conditions {
             ambient_k,
-            r_out_k_per_w,
+            r_out_k_per_w: r_out_k_per_w.unwrap_or(st.model.params.thermal.r_out_max_k_per_w),
             dt_s: 1.0,
         };
         let r = py
@@ -733,7 +733,8 @@ fn _simulate<'py>(
     let mut spec = SimulationSpec::new(protocol);
     spec.soc_start = soc_start;
     spec.ambient_k = ambient_kelvin(ambient_c)?;
-    spec.r_out_k_per_w = r_out_k_per_w;
+    // default: the set's natural convection (its largest R_out)
+    spec.r_out_k_per_w = r_out_k_per_w.unwrap_or(model.params.thermal.r_out_max_k_per_w);
     spec.until_soc = until_soc;
     spec.until_voltage_v = until_voltage_v;
     spec.duration_s = duration_s;
@@ -834,7 +835,7 @@ fn _cycle<'py>(
 
 /// Closed-loop charge with one of the paper's controllers: "cccv", "pid" or "mpc".
 #[pyfunction]
-#[pyo3(signature = (controller, parameters=None, grid="converged", ambient_c=20.0, soc_start=0.1, soc_target=0.8, current_a=6.0, r_out_k_per_w=14.0, mode="sqp", beta=None, gamma=None, n_fine=4, n_coarse=4, dt_coarse_s=15.0, core_temperature_target_c=42.0, max_duration_s=14400.0, side_reactions=None, anode_potential_at="x_average", min_anode_potential_v=0.045))]
+#[pyo3(signature = (controller, parameters=None, grid="converged", ambient_c=20.0, soc_start=0.1, soc_target=0.8, current_a=6.0, r_out_k_per_w=None, mode="sqp", beta=None, gamma=None, n_fine=4, n_coarse=4, dt_coarse_s=15.0, core_temperature_target_c=42.0, max_duration_s=14400.0, side_reactions=None, anode_potential_at="x_average", min_anode_potential_v=0.045))]
 #[allow(clippy::too_many_arguments)]
 fn _charge<'py>(
     py: Python<'py>,
@@ -845,7 +846,7 @@ fn _charge<'py>(
     soc_start: f64,
     soc_target: f64,
     current_a: f64,
-    r_out_k_per_w: f64,
+    r_out_k_per_w: Option<f64>,
     mode: &str,
     beta: Option<f64>,
     gamma: Option<f64>,
@@ -914,7 +915,7 @@ fn _charge<'py>(
             Cccv::new(
                 current_a,
                 Limits::default().max_voltage_v,
-                r_out_k_per_w,
+                r_out_k_per_w.unwrap_or(plant.model.params.thermal.r_out_max_k_per_w),
                 predictor,
             )
             .map_err(value_error)?,

@@ -679,3 +679,17 @@ def test_our_bpx_runs_in_pybamm_when_importable():
     v_ours = np.array([cell.step(5.0, r_out_k_per_w=chen.get("thermal.r_out_max_k_per_w"), dt_s=5.0)["voltage_v"] for _ in range(120)])
     rmse = float(np.sqrt(np.mean((v_their_file[1:] - v_ours) ** 2)))
     assert rmse < 2e-3, rmse
+
+
+def test_r_out_defaults_to_the_cells_natural_convection():
+    """Without r_out_k_per_w, simulate, charge("cccv") and Cell.step cool a BPX/PyBaMM cell by
+    its own h A (R_out max), not the VTC5A's 14 K/W."""
+    chen = fastcharge.Parameters.from_bpx(str(_BPX_CHEN))
+    r = chen.get("thermal.r_out_max_k_per_w")
+    assert abs(r - 1.0 / (10.0 * 0.00531)) < 1e-9
+    res = fastcharge.simulate(current_a=5.0, parameters=chen, grid="paper", duration_s=60.0)
+    assert np.all(res.r_out_k_per_w == r)
+    c = fastcharge.charge("cccv", parameters=chen, grid="paper", current_a=5.0, soc_target=0.2)
+    assert np.all(c.r_out_k_per_w[1:] == r)
+    cell = fastcharge.Cell(parameters=chen, soc=0.2)
+    assert cell.step(5.0)["r_out_k_per_w"] == r

@@ -404,6 +404,20 @@ fn hostile_files_are_refused_by_name() {
         (
             Box::new(|v| {
                 v["Parameterisation"]["Negative electrode"]["OCP [V]"] =
+                    serde_json::json!("0.1 + 0 * x")
+            }),
+            &["OCP [V]", "varies by 0.000 V"],
+        ),
+        (
+            Box::new(|v| {
+                v["Parameterisation"]["Positive electrode"]["OCP [V]"] =
+                    Value::String(format!("4 - 0.5 * x{}", " + x - x".repeat(5000)))
+            }),
+            &["Positive electrode", "OCP [V]", "at most 2000"],
+        ),
+        (
+            Box::new(|v| {
+                v["Parameterisation"]["Negative electrode"]["OCP [V]"] =
                     serde_json::json!({"x": [0.3, 0.5], "y": [0.2, 0.1]})
             }),
             &["OCP [V]", "covering the stoichiometry window"],

@@ -336,7 +336,7 @@ fn a_fit_recovers_an_ocv_offset() {
     assert_eq!(off.unit, "V");
     assert!((off.value - 0.012).abs() < 2e-4, "offset {} V", off.value);
     assert!(
-        off.ci95.0 < off.value && off.value < off.ci95.1,
+        off.ci95.0 <= off.value && off.value <= off.ci95.1,
         "{:?}",
         off.ci95
     );

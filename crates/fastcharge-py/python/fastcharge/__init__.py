@@ -125,7 +125,7 @@ def simulate(
     grid: str = "converged",
     soc_start: float = 0.1,
     ambient_c: float = 20.0,
-    r_out_k_per_w: float = 14.0,
+    r_out_k_per_w: Optional[float] = None,
     measured_surface_temperature: bool = False,
     until_soc: Optional[float] = None,
     until_voltage_v: Optional[float] = None,
@@ -138,6 +138,8 @@ def simulate(
     ``(A, V)``, a profile CSV (``time_s,current_A[,T_surf_C]``) or an ``experiment``
     (:class:`Experiment` or a list of PyBaMM-style step strings). ``side_reactions``:
     ``"none"``, ``"sei"``, ``"plating"`` or ``"sei,plating"`` (default: the set's own).
+    ``r_out_k_per_w`` defaults to the set's natural convection (its largest R_out: 14 K/W for
+    the VTC5A, 1/(h A) for a lumped PyBaMM or BPX cell).
     Raises ``ValueError`` naming the bad field."""
     return Result(
         _simulate(

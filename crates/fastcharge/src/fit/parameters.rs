@@ -110,7 +110,8 @@ impl FitParameter {
     /// The value as reported, from the fit's θ: θ itself, or ln θ for the offset (V).
     pub fn reported(self, theta: f64) -> f64 {
         match self {
-            FitParameter::OcvOffset => theta.ln(),
+            // to 1e-12 V: ln(e^0.05) is 0.05000000000000007
+            FitParameter::OcvOffset => (theta.ln() * 1e12).round() / 1e12,
             _ => theta,
         }
     }

@@ -964,6 +964,20 @@ fn read_electrode(
     }
     let ocp = ocp.stoich();
     let window = (lo, hi);
+    // an OCP that does not vary over the window (a formula "0", a flat table) is no OCP:
+    // a file that keeps its branches elsewhere, as for hysteresis, under other names
+    let span = (0..=50)
+        .map(|k| ocp.eval(lo + (hi - lo) * k as f64 / 50.0).0)
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+            (a.min(v), b.max(v))
+        });
+    if span.1 - span.0 < 0.01 {
+        return Err(format!(
+            "BPX {}.\"OCP [V]\": varies by {:.3} V over the stoichiometry window [{lo}, {hi}] (allowed: ≥ 10 mV; an OCP kept elsewhere, as for hysteresis, is not modelled)",
+            s.path,
+            span.1 - span.0
+        ));
+    }
     covers(s, "OCP [V]", &ocp, window)?;
     finite_on(s, "OCP [V]", &ocp, window)?;
     let dudt = s

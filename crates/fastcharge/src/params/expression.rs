@@ -47,6 +47,10 @@ impl<'de> Deserialize<'de> for Expression {
 /// the stack). Published formulas nest a handful of levels; a degree-14 polynomial in Horner
 /// form, 15.
 const MAX_DEPTH: usize = 200;
+/// Formulas with more numbers, x's and operations than this are refused: evaluation (and the
+/// tree's drop) recurse as deep as the tree, which a long flat chain of `+` makes as deep as it
+/// is long. Published formulas have tens; a degree-120 polynomial in Horner form, 480.
+const MAX_NODES: usize = 2000;
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum Func {
@@ -216,6 +220,7 @@ impl Expression {
             i: 0,
             text,
             depth: 0,
+            nodes: 0,
         };
         p.skip_ws();
         if p.i == p.s.len() {
@@ -273,8 +278,10 @@ struct Parser<'a> {
     s: &'a [u8],
     i: usize,
     text: &'a str,
-    /// Recursion depth of `expr` and `unary`.
+    /// Nesting: parentheses, function calls, signs and exponents open.
     depth: usize,
+    /// Nodes built so far.
+    nodes: usize,
 }
 
 impl Parser<'_> {
@@ -315,24 +322,36 @@ impl Parser<'_> {
         Ok(())
     }
 
-    /// expr := term (('+' | '-') term)*
-    fn expr(&mut self) -> Result<Node, String> {
+    /// Counts a node against [`MAX_NODES`].
+    fn node(&mut self, n: Node) -> Result<Node, String> {
+        self.nodes += 1;
+        if self.nodes > MAX_NODES {
+            return Err(self.error(&format!(
+                "at most {MAX_NODES} numbers, x's and operations in a formula"
+            )));
+        }
+        Ok(n)
+    }
+
+    /// A nested `expr` (inside parentheses or a call), counted against [`MAX_DEPTH`].
+    fn nested(&mut self) -> Result<Node, String> {
         self.enter()?;
-        let r = self.expr_inner();
+        let r = self.expr();
         self.depth -= 1;
         r
     }
 
-    fn expr_inner(&mut self) -> Result<Node, String> {
+    /// expr := term (('+' | '-') term)*
+    fn expr(&mut self) -> Result<Node, String> {
         let mut a = self.term()?;
         while let Some(c @ (b'+' | b'-')) = self.peek() {
             self.i += 1;
             let b = self.term()?;
-            a = if c == b'+' {
+            a = self.node(if c == b'+' {
                 Node::Add(Box::new(a), Box::new(b))
             } else {
                 Node::Sub(Box::new(a), Box::new(b))
-            };
+            })?;
         }
         Ok(a)
     }
@@ -345,12 +364,12 @@ impl Parser<'_> {
                 Some(b'*') if !self.is_pow() => {
                     self.i += 1;
                     let b = self.unary()?;
-                    a = Node::Mul(Box::new(a), Box::new(b));
+                    a = self.node(Node::Mul(Box::new(a), Box::new(b)))?;
                 }
                 Some(b'/') => {
                     self.i += 1;
                     let b = self.unary()?;
-                    a = Node::Div(Box::new(a), Box::new(b));
+                    a = self.node(Node::Div(Box::new(a), Box::new(b)))?;
                 }
                 _ => return Ok(a),
             }
@@ -369,7 +388,8 @@ impl Parser<'_> {
         match self.peek() {
             Some(b'-') => {
                 self.i += 1;
-                Ok(Node::Neg(Box::new(self.unary()?)))
+                let a = self.unary()?;
+                self.node(Node::Neg(Box::new(a)))
             }
             Some(b'+') => {
                 self.i += 1;
@@ -385,7 +405,7 @@ impl Parser<'_> {
         if self.is_pow() {
             self.i += 2;
             let b = self.unary()?;
-            return Ok(Node::Pow(Box::new(a), Box::new(b)));
+            return self.node(Node::Pow(Box::new(a), Box::new(b)));
         }
         Ok(a)
     }
@@ -395,7 +415,7 @@ impl Parser<'_> {
         match self.peek() {
             Some(b'(') => {
                 self.i += 1;
-                let e = self.expr()?;
+                let e = self.nested()?;
                 if self.peek() != Some(b')') {
                     return Err(self.error("\")\""));
                 }
@@ -412,7 +432,7 @@ impl Parser<'_> {
                 }
                 let name = &self.text[start..self.i];
                 if name == "x" {
-                    return Ok(Node::X);
+                    return self.node(Node::X);
                 }
                 let Some(f) = Func::by_name(name) else {
                     self.i = start;
@@ -424,14 +444,14 @@ impl Parser<'_> {
                     return Err(self.error(&format!("\"(\" after {name}")));
                 }
                 self.i += 1;
-                let a = self.expr()?;
+                let a = self.nested()?;
                 if self.peek() != Some(b')') {
                     return Err(self.error(&format!(
                         "\")\" closing {name}( (functions take one argument)"
                     )));
                 }
                 self.i += 1;
-                Ok(Node::Call(f, Box::new(a)))
+                self.node(Node::Call(f, Box::new(a)))
             }
             _ => Err(self.error("x, a number, a function or \"(\"")),
         }
@@ -470,7 +490,7 @@ impl Parser<'_> {
         let v: f64 = self.text[start..self.i]
             .parse()
             .map_err(|_| self.error("a number"))?;
-        Ok(Node::Num(v))
+        self.node(Node::Num(v))
     }
 }
 

@@ -203,10 +203,14 @@ pub enum Interpolation {
     #[default]
     Linear,
     /// A not-a-knot cubic spline (C², error O(h⁴) for a smooth function): for a formula
-    /// sampled at points, as PyBaMM's exports of its sets' functions are. Linear below 4
-    /// points.
+    /// sampled densely, as PyBaMM's exports of its sets' functions are (101 points). Linear
+    /// below [`CUBIC_MIN_POINTS`]: through a few points a spline overshoots (an OCP table of 4
+    /// points went to −20 mV between them).
     Cubic,
 }
+
+/// The fewest points a table is read by a cubic spline from.
+pub const CUBIC_MIN_POINTS: usize = 21;
 
 impl Interpolation {
     pub fn is_linear(&self) -> bool {
@@ -315,10 +319,10 @@ impl TableLookup {
     }
 
     /// The not-a-knot cubic spline at xx: value, slope, second derivative; flat outside the
-    /// table (value of the end point, zero slope), linear below 4 points.
+    /// table (value of the end point, zero slope); linear below [`CUBIC_MIN_POINTS`].
     pub fn cubic(&self, x: &[f64], y: &[f64], xx: f64) -> (f64, f64, f64) {
         let n = x.len();
-        if n < 4 {
+        if n < CUBIC_MIN_POINTS {
             let (v, d) = self.interp(x, y, xx);
             return (v, d, 0.0);
         }
@@ -885,7 +889,7 @@ mod tests {
     /// curvature are its value's derivatives.
     #[test]
     fn cubic_tables_are_splines() {
-        let x: Vec<f64> = (0..=20).map(|k| (k as f64 / 20.0).powf(1.3)).collect();
+        let x: Vec<f64> = (0..=24).map(|k| (k as f64 / 24.0).powf(1.3)).collect();
         let p = |t: f64| 2.0 - t + 3.0 * t * t - 1.5 * t * t * t;
         let f = ConcentrationFunction::Table {
             x_mol_per_m3: x.clone(),

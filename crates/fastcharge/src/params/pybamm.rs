@@ -284,8 +284,9 @@ impl<'a> Set<'a> {
     fn tables(&self, k: &str) -> Result<Vec<Table>, String> {
         // a formula sampled at points is read back by a cubic spline (error O(h⁴): the
         // linear reading of graphite's exp(−39 θ) OCP between 101 points was off by 0.8 mV
-        // at θ = 0.1); PyBaMM's own data tables (an Interpolant in the source) stay linear,
-        // as PyBaMM reads them
+        // at θ = 0.1); PyBaMM's own data tables (an Interpolant in the source) are read
+        // linearly: the 101 samples do not recover the data's own knots either way (OKane2022's
+        // OCP, a cubic Interpolant in PyBaMM, is 18 mV off near θ = 0.04 read so or so)
         let source = self.raw(k)?.get("source").and_then(|v| v.as_str());
         let interpolation = match source {
             Some(src) if !src.contains("Interpolant") => Interpolation::Cubic,
