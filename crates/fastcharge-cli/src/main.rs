@@ -423,7 +423,8 @@ struct FitArgs {
     data: Vec<PathBuf>,
     /// What to fit: thermal (r_in, c_core, c_surface, r_out_chamber), electrochemical (d_s_neg,
     /// d_s_pos, k_neg, k_pos, r_film, d_e, kappa and ocv_offset, in V, within ±50 mV), all, or
-    /// names, comma-separated (also d_s and k: both electrodes at once).
+    /// names, comma-separated (also d_s and k: both electrodes at once; r_contact, a contact
+    /// resistance in Ω within [0, 50 mΩ], which the voltage cannot tell from r_film).
     #[arg(long, default_value = "thermal")]
     params: String,
     /// Train on one charge in this many (spread over C-rate and temperature), test on the

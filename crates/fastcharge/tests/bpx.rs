@@ -67,7 +67,11 @@ fn round_trip(p: &CellParameters) -> CellParameters {
 /// varying with θ̄, a film, a clamped diffusivity, the two-node thermal model).
 #[test]
 fn vtc5a_round_trips_through_bpx() {
-    let p = CellParameters::vtc5a();
+    // with a contact resistance, which BPX has no field for either
+    let p = CellParameters {
+        contact_resistance_ohm: 0.004,
+        ..CellParameters::vtc5a()
+    };
     let back = round_trip(&p);
     let w = worst(&trace(&p, &PROTOCOL, 0.1), &trace(&back, &PROTOCOL, 0.1));
     println!(
@@ -75,6 +79,7 @@ fn vtc5a_round_trips_through_bpx() {
         w[0], w[1], w[2]
     );
     assert!(w[0] < 1e-6 && w[1] < 1e-6 && w[2] < 1e-6, "{w:?}");
+    assert_eq!(back.contact_resistance_ohm, 0.004);
     // a second trip changes nothing in the parameterisation
     let once: Value = serde_json::from_str(&to_bpx_json(&back).unwrap()).unwrap();
     let twice: Value = serde_json::from_str(&to_bpx_json(&round_trip(&back)).unwrap()).unwrap();

@@ -47,7 +47,11 @@ fn synthetic(
 
 #[test]
 fn parameter_sensitivities_match_finite_differences() {
-    let cell = CellParameters::vtc5a();
+    // with a contact resistance to move both ways from (r_contact's θ = 1 is R_c + 0)
+    let cell = CellParameters {
+        contact_resistance_ohm: 0.005,
+        ..CellParameters::vtc5a()
+    };
     let c = synthetic("s", 12.0, 240, 10.0, &cell, 14.0);
     let params = FitParameter::ALL;
     let n = params.len();
@@ -351,4 +355,53 @@ fn a_fit_recovers_an_ocv_offset() {
     for e in &r.train_after {
         assert!(e.voltage_rmse_mv < 0.2, "{e:?}");
     }
+}
+
+/// The contact resistance: U rises by I R_c at once, φ⁻ does not move, and a fit recovers it
+/// from the voltage when the film resistance is held (the two are the same to the voltage).
+#[test]
+fn a_contact_resistance_is_in_series_and_recovered() {
+    use fastcharge::{Inputs, Model, ThermalMode};
+    let base = CellParameters::vtc5a();
+    let with = CellParameters {
+        contact_resistance_ohm: 0.012,
+        ..base.clone()
+    };
+    let (m0, m1) = (
+        Model::new(base.clone(), grid(), ThermalMode::TwoNode).unwrap(),
+        Model::new(with.clone(), grid(), ThermalMode::TwoNode).unwrap(),
+    );
+    let x = fastcharge::Stepper::new(m0.clone())
+        .initial_state(0.4, 298.15)
+        .unwrap()
+        .x;
+    let u = Inputs {
+        current_a: 7.5,
+        r_out_k_per_w: 14.0,
+        ambient_k: 298.15,
+    };
+    let (y0, y1) = (
+        m0.outputs(&x, &m0.point(&x, &u)),
+        m1.outputs(&x, &m1.point(&x, &u)),
+    );
+    assert!((y1.voltage_v - y0.voltage_v - 7.5 * 0.012).abs() < 1e-12);
+    assert_eq!(y1.anode_potential_v, y0.anode_potential_v);
+    let (g0, g1) = (
+        m0.output_gradients(&x, &m0.point(&x, &u)),
+        m1.output_gradients(&x, &m1.point(&x, &u)),
+    );
+    assert!((g1.voltage_d_current - g0.voltage_d_current - 0.012).abs() < 1e-12);
+    let data = vec![
+        synthetic("a", 5.0, 600, 25.0, &with, 14.0),
+        synthetic("b", 12.0, 300, 10.0, &with, 14.0),
+    ];
+    let mut spec = FitSpec::new(&base, &[FitParameter::ContactResistance]);
+    spec.grid = grid();
+    spec.temperature_weight_per_k = 0.0;
+    let r = fit(&base, &data, &[], &spec).unwrap();
+    let p = &r.parameters[0];
+    assert_eq!((p.name.as_str(), p.unit.as_str()), ("r_contact", "Ω"));
+    assert!((p.value - 0.012).abs() < 1e-4, "R_c {} Ω", p.value);
+    assert!((r.fitted.contact_resistance_ohm - 0.012).abs() < 1e-4);
+    assert!(p.lower == 0.0 && (p.upper - 0.05).abs() < 1e-12, "{p:?}");
 }

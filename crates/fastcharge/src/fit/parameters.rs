@@ -2,7 +2,7 @@
 //! thermal resistance, each with bounds.
 
 use crate::error::{in_range, Invalid};
-use crate::model::Factor;
+use crate::model::{Factor, CONTACT_OHM_PER_LN};
 use crate::params::CellParameters;
 use serde::{Deserialize, Serialize};
 
@@ -39,10 +39,14 @@ pub enum FitParameter {
     /// is not moved). Fitted as θ = e^offset so that ln θ is the offset itself: the fit's
     /// sensitivities, intervals and correlations, all in ln θ, are then in volts; reported in V.
     OcvOffset,
+    /// A contact resistance in series, Ω, within [0, 50 mΩ] (θ = e^{R_c/10 mΩ}, as the
+    /// offset). Not in the `electrochemical` set: the terminal voltage cannot tell it from the
+    /// film resistance (both are constant resistances in series; only φ⁻ differs).
+    ContactResistance,
 }
 
 impl FitParameter {
-    pub const ALL: [FitParameter; 14] = [
+    pub const ALL: [FitParameter; 15] = [
         FitParameter::RIn,
         FitParameter::CoreHeatCapacity,
         FitParameter::SurfaceHeatCapacity,
@@ -57,6 +61,7 @@ impl FitParameter {
         FitParameter::ElectrolyteDiffusivity,
         FitParameter::ElectrolyteConductivity,
         FitParameter::OcvOffset,
+        FitParameter::ContactResistance,
     ];
 
     /// The thermal set: what the surface temperature can speak to.
@@ -95,6 +100,7 @@ impl FitParameter {
             FitParameter::ElectrolyteDiffusivity => "d_e",
             FitParameter::ElectrolyteConductivity => "kappa",
             FitParameter::OcvOffset => "ocv_offset",
+            FitParameter::ContactResistance => "r_contact",
         }
     }
 
@@ -103,6 +109,7 @@ impl FitParameter {
         match self {
             FitParameter::ChamberROut => "K/W",
             FitParameter::OcvOffset => "V",
+            FitParameter::ContactResistance => "Ω",
             _ => "×",
         }
     }
@@ -112,6 +119,9 @@ impl FitParameter {
         match self {
             // to 1e-12 V: ln(e^0.05) is 0.05000000000000007
             FitParameter::OcvOffset => (theta.ln() * 1e12).round() / 1e12,
+            FitParameter::ContactResistance => {
+                (CONTACT_OHM_PER_LN * theta.ln() * 1e12).round() / 1e12
+            }
             _ => theta,
         }
     }
@@ -121,6 +131,8 @@ impl FitParameter {
     pub fn verdict_step(self) -> f64 {
         match self {
             FitParameter::OcvOffset => 0.01,
+            // 1 mΩ
+            FitParameter::ContactResistance => 1e-3 / CONTACT_OHM_PER_LN,
             _ => 1.1f64.ln(),
         }
     }
@@ -142,6 +154,7 @@ impl FitParameter {
             FitParameter::ElectrolyteDiffusivity => Some(Factor::ElectrolyteDiffusivity),
             FitParameter::ElectrolyteConductivity => Some(Factor::ElectrolyteConductivity),
             FitParameter::OcvOffset => Some(Factor::PositiveOcpShift),
+            FitParameter::ContactResistance => Some(Factor::ContactResistance),
         }
     }
 
@@ -152,6 +165,7 @@ impl FitParameter {
         match self {
             FitParameter::ChamberROut => (1.0, 50.0),
             FitParameter::OcvOffset => ((-0.05f64).exp(), 0.05f64.exp()),
+            FitParameter::ContactResistance => (1.0, (0.05 / CONTACT_OHM_PER_LN).exp()),
             FitParameter::SolidDiffusivity
             | FitParameter::RateConstant
             | FitParameter::NegativeSolidDiffusivity
@@ -162,10 +176,12 @@ impl FitParameter {
         }
     }
 
-    /// The starting value: multiplier 1, the chamber at the cell's natural-convection R_out.
+    /// The starting value: multiplier 1, the chamber at the cell's natural-convection R_out,
+    /// the contact resistance 5 mΩ above the cell's (a start on the bound cannot move).
     pub fn start(self, cell: &CellParameters) -> f64 {
         match self {
             FitParameter::ChamberROut => cell.thermal.r_out_max_k_per_w,
+            FitParameter::ContactResistance => (0.005 / CONTACT_OHM_PER_LN).exp(),
             _ => 1.0,
         }
     }
@@ -290,6 +306,9 @@ pub fn apply(
             FitParameter::ElectrolyteDiffusivity => p.electrolyte.diffusivity.multiplier *= v,
             FitParameter::ElectrolyteConductivity => p.electrolyte.conductivity.multiplier *= v,
             FitParameter::OcvOffset => p.positive.ocp_shift_v += v.ln(),
+            FitParameter::ContactResistance => {
+                p.contact_resistance_ohm += CONTACT_OHM_PER_LN * v.ln()
+            }
         }
     }
     p.validate()

@@ -156,8 +156,9 @@ impl Model {
             v.ce_avg[k] += -i * term * dk / kv;
             v.t += -i * term * dkt / kv;
         }
-        v.value += (res + d.r_solid) * i;
-        v.i += res + d.r_solid;
+        // solid-phase and contact resistances in series (neither is seen by φ⁻)
+        v.value += (res + d.r_solid + d.r_contact) * i;
+        v.i += res + d.r_solid + d.r_contact;
         // concentration overpotential (2RT/F)(1 − t⁺) Σ tf_k Δ ln c_e: across the whole cell
         // (collector to collector, TUM) or between the electrode averages (PyBaMM's SPMe)
         let tf = &p.electrolyte.thermodynamic_factor;

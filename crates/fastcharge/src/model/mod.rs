@@ -185,6 +185,8 @@ struct Derived {
     r_film: [f64; 2],
     /// Solid-phase ohmic resistance (L⁻/σ⁻ + L⁺/σ⁺)/(3A) in Ω (0 for an ideal matrix).
     r_solid: f64,
+    /// Contact resistance R_c in Ω (in series, outside the electrodes).
+    r_contact: f64,
     /// Electrolyte source (1 − t⁺) a j/ε per ampere in each region, mol/(m³ s A).
     ce_src_per_a: [f64; 3],
     /// (L⁻/2, L_s, L⁺/2)/(A ε^brug) in 1/m: V_cond = I Σ geom/κ(c̄).
@@ -252,7 +254,12 @@ pub enum Factor {
     /// An OCV offset, additive: a factor f shifts the positive OCP by ln f volts from the set's
     /// (so that a fit's ln θ is the offset in V, and f = 1 is the set itself).
     PositiveOcpShift,
+    /// The contact resistance, additive: a factor f adds [`CONTACT_OHM_PER_LN`] × ln f Ω.
+    ContactResistance,
 }
+
+/// Ω per unit of ln f for [`Factor::ContactResistance`] (a fit's ln θ in units of 10 mΩ).
+pub const CONTACT_OHM_PER_LN: f64 = 0.01;
 
 impl Factor {
     /// Its name in settings and errors.
@@ -271,6 +278,7 @@ impl Factor {
             Factor::ElectrolyteDiffusivity => "electrolyte_diffusivity",
             Factor::ElectrolyteConductivity => "electrolyte_conductivity",
             Factor::PositiveOcpShift => "positive_ocp_shift",
+            Factor::ContactResistance => "contact_resistance",
         }
     }
 
@@ -303,6 +311,8 @@ struct Nominal {
     electrolyte_multiplier: [f64; 2],
     /// The positive OCP's shift, V.
     positive_ocp_shift_v: f64,
+    /// The contact resistance, Ω.
+    r_contact: f64,
 }
 
 /// Intermediate quantities at one (x, u), shared by the right-hand side, the Jacobian and the
@@ -429,6 +439,7 @@ impl Model {
             .map(|(s, l)| s.map(|s| l / s).unwrap_or(0.0))
             .sum::<f64>()
                 / (3.0 * area),
+            r_contact: params.contact_resistance_ohm,
             ce_src_per_a: [
                 (1.0 - tplus) * a_n * j_per_a[0] / neg.porosity,
                 0.0,
@@ -504,6 +515,7 @@ impl Model {
             ],
             r_film: d.r_film,
             positive_ocp_shift_v: params.positive.ocp_shift_v,
+            r_contact: d.r_contact,
             electrolyte_multiplier: [
                 params.electrolyte.diffusivity.multiplier,
                 params.electrolyte.conductivity.multiplier,
@@ -569,6 +581,10 @@ impl Model {
             }
             Factor::PositiveOcpShift => {
                 self.params.positive.ocp_shift_v = n.positive_ocp_shift_v + factor.ln();
+            }
+            Factor::ContactResistance => {
+                self.d.r_contact = n.r_contact + CONTACT_OHM_PER_LN * factor.ln();
+                self.params.contact_resistance_ohm = self.d.r_contact;
             }
         }
     }

@@ -751,6 +751,7 @@ fn read(v: &Value, origin: &str) -> Result<CellParameters, String> {
             VoltageForm::Pybamm
         },
         side_reactions: SideReactions::default(),
+        contact_resistance_ohm: extras.num("Contact resistance [Ohm]")?.unwrap_or(0.0),
     };
     // the capacity is what the geometry and the stoichiometry window give (no scaling)
     p.capacity.capacity_ah = p.geometric_capacity_ah();
@@ -1428,6 +1429,10 @@ fn write(p: &CellParameters) -> Result<Value, String> {
             jnum(p.charge_transfer_coefficient),
         );
         missed.push("a charge-transfer coefficient other than 0.5");
+    }
+    if p.contact_resistance_ohm != 0.0 {
+        put("Contact resistance [Ohm]", jnum(p.contact_resistance_ohm));
+        missed.push("the contact resistance");
     }
     if p.voltage_form == VoltageForm::Tum {
         put("TUM voltage form", jnum(1.0));

@@ -329,6 +329,12 @@ pub struct CellParameters {
     /// does not give its own).
     #[serde(default)]
     pub side_reactions: SideReactions,
+    /// Contact (tab and collector) resistance R_c in Ω, in series with the cell: U += I R_c,
+    /// its heat I² R_c with the cell's; outside the electrodes, so φ⁻ does not see it (a fit
+    /// tells it from the film resistance only through the anode potential, which is not
+    /// measured). 0 for the published sets.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub contact_resistance_ohm: f64,
 }
 
 fn is_tum(v: &VoltageForm) -> bool {
@@ -518,6 +524,12 @@ impl CellParameters {
             t.r_out_max_k_per_w,
             t.r_out_min_k_per_w,
             1e4,
+        )?;
+        in_range(
+            "contact_resistance_ohm",
+            self.contact_resistance_ohm,
+            0.0,
+            1.0,
         )?;
         let a = &self.ageing;
         in_range("ageing.capacity_fraction", a.capacity_fraction, 0.05, 1.5)?;

@@ -797,6 +797,7 @@ fn map(v: &Value) -> Result<CellParameters, String> {
         limits: Limits { max_voltage_v: s.num("Upper voltage cut-off [V]")?, min_voltage_v: s.num("Lower voltage cut-off [V]")? },
         voltage_form: VoltageForm::Pybamm,
         side_reactions: side_reactions(&s, &name)?,
+        contact_resistance_ohm: 0.0,
     };
     let pa = s.num_or("Positive electrode charge transfer coefficient", 0.5)?;
     if (pa - cell.charge_transfer_coefficient).abs() > 1e-12 {

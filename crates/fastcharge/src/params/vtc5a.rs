@@ -232,6 +232,7 @@ pub(super) fn vtc5a() -> CellParameters {
         // the paper's study is unchanged; the TUM film R_f is the fresh cell's SEI, so the
         // SEI's film adds its growth only
         side_reactions: super::SideReactions::okane2022(),
+        contact_resistance_ohm: 0.0,
         limits: Limits {
             max_voltage_v: 4.2,
             // manufacturer discharge cut-off
