@@ -583,9 +583,11 @@ pub fn fit(
     Ok(FitReport {
         parameters: params,
         correlations: corr,
-        train_before: errs(&cell0, r_out0, train),
+        // "before" is the cell as given (a start off the cell's own value, as r_contact's
+        // 5 mΩ, is the solver's business, not the user's baseline)
+        train_before: errs(base, r_out0, train),
         train_after: errs(&fitted, r_out, train),
-        test_before: errs(&cell0, r_out0, test),
+        test_before: errs(base, r_out0, test),
         test_after: errs(&fitted, r_out, test),
         evaluations: report.number_of_evaluations,
         jacobians,
