@@ -786,9 +786,8 @@ mod tests {
         assert!(Experiment::parse::<&str>(&[]).is_err());
     }
 
-    /// A step the model cannot start is named in the error with its index and text.
-    #[test]
-    fn a_failing_step_is_named() {
+    /// The built-in cell on the paper's grid at 20 % SOC and 25 °C.
+    fn vtc5a_at_20_percent() -> (Stepper, CellState) {
         use crate::model::{grid::GridSpec, Model, ThermalMode};
         let m = Model::new(
             crate::CellParameters::vtc5a(),
@@ -796,8 +795,15 @@ mod tests {
             ThermalMode::TwoNode,
         )
         .unwrap();
-        let mut st = Stepper::new(m);
-        let mut x = st.initial_state(0.2, 298.15).unwrap();
+        let st = Stepper::new(m);
+        let x = st.initial_state(0.2, 298.15).unwrap();
+        (st, x)
+    }
+
+    /// A step the model cannot start is named in the error with its index and text.
+    #[test]
+    fn a_failing_step_is_named() {
+        let (mut st, mut x) = vtc5a_at_20_percent();
         let ex = Experiment::parse(&["Rest for 10 s", "Charge at 400 A for 10 s"]).unwrap();
         let env = Conditions {
             ambient_k: 298.15,
@@ -819,15 +825,7 @@ mod tests {
     /// A CCCV charge, a rest and a discharge written as steps run as the steps say.
     #[test]
     fn steps_run_in_order_from_the_state_the_last_left() {
-        use crate::model::{grid::GridSpec, Model, ThermalMode};
-        let m = Model::new(
-            crate::CellParameters::vtc5a(),
-            GridSpec::paper(),
-            ThermalMode::TwoNode,
-        )
-        .unwrap();
-        let mut st = Stepper::new(m);
-        let mut x = st.initial_state(0.2, 298.15).unwrap();
+        let (mut st, mut x) = vtc5a_at_20_percent();
         let ex = Experiment::parse(&[
             "Charge at 6 A until 4.2 V",
             "Hold at 4.2 V until 1 A",

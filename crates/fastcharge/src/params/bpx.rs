@@ -35,7 +35,8 @@ use serde_json::{json, Map, Value};
 /// CODATA 2018 (PyBaMM's `constants`): what a BPX reader uses when the file does not say.
 const FARADAY: f64 = 96485.33212;
 const GAS: f64 = 8.314462618;
-/// h when `Thermal environment` gives none: natural convection in still air, W/(m² K).
+/// h when `Thermal environment` gives none: natural convection in still air, W/(m² K) (the
+/// 5–25 W/(m² K) of free convection in air; PyBaMM's sets use 10, as Chen2020).
 const DEFAULT_H: f64 = 10.0;
 const DEFAULT_T_REF: f64 = 298.15;
 /// The density written for the lumped cell of an exported set, kg/m³ (an 18650's 47 g in
@@ -129,11 +130,7 @@ fn bpx_key_of(message: &str) -> Option<String> {
 
 /// Loads a BPX file.
 pub fn load_bpx(path: &Path) -> Result<CellParameters, ParameterError> {
-    let text = crate::error::read_input_file(path).map_err(|e| ParameterError::Io {
-        path: path.display().to_string(),
-        source: e,
-    })?;
-    from_bpx_json(&text, &path.display().to_string())
+    from_bpx_json(&read_param_file(path)?, &path.display().to_string())
 }
 
 /// A JSON object of the file with its path, for messages ("Parameterisation.Cell").
@@ -294,17 +291,7 @@ impl<'a> Section<'a> {
     }
 }
 
-/// What a JSON value is, for a message.
-fn kind(v: &Value) -> String {
-    match v {
-        Value::String(s) => format!("the string {s:?}"),
-        Value::Object(_) => "an object".into(),
-        Value::Array(_) => "a list".into(),
-        Value::Bool(b) => format!("the boolean {b}"),
-        Value::Null => "null".into(),
-        Value::Number(n) => format!("the number {n}"),
-    }
-}
+use super::json_kind as kind;
 
 impl Fft {
     fn stoich(self) -> StoichFunction {
@@ -1312,6 +1299,12 @@ fn concentration_fft(f: &ConcentrationFunction, factor: f64) -> Value {
     }
 }
 
+/// A property's own multiplier times the factor that moves its Arrhenius reference from
+/// `own` to the file's `to` (what the exported function is scaled by).
+fn scale_to(multiplier: f64, e: f64, own: f64, to: f64, r: f64) -> f64 {
+    multiplier * rereference(e, own, to, r)
+}
+
 /// The factor that moves an Arrhenius function's reference temperature from `own` to `to`:
 /// f(T) = f_own exp(E/R (1/own − 1/T)) = [f_own exp(E/R (1/own − 1/to))] exp(E/R (1/to − 1/T)).
 fn rereference(e: f64, own: f64, to: f64, r: f64) -> f64 {
@@ -1501,13 +1494,13 @@ fn write(p: &CellParameters) -> Result<Value, String> {
             }
         };
         let d = &e.diffusivity;
-        let d_factor = d.multiplier
-            * rereference(
-                d.activation_energy_j_per_mol,
-                d.reference_temperature_k,
-                t_ref,
-                r,
-            );
+        let d_factor = scale_to(
+            d.multiplier,
+            d.activation_energy_j_per_mol,
+            d.reference_temperature_k,
+            t_ref,
+            r,
+        );
         put(
             &format!("{side} particle diffusivity minimum [m2.s-1]"),
             jnum(d.minimum),
@@ -1521,13 +1514,13 @@ fn write(p: &CellParameters) -> Result<Value, String> {
                 .push(format!("{side} electrode.Diffusivity [m2.s-1]"));
         }
         let k = &e.rate_constant;
-        let k_factor = k.multiplier
-            * rereference(
-                k.activation_energy_j_per_mol,
-                k.reference_temperature_k,
-                t_ref,
-                r,
-            );
+        let k_factor = scale_to(
+            k.multiplier,
+            k.activation_energy_j_per_mol,
+            k.reference_temperature_k,
+            t_ref,
+            r,
+        );
         put(
             &format!("{side} electrode rate constant minimum [A.m-2.(m3.mol-1)1.5]"),
             jnum(k.minimum),
@@ -1621,13 +1614,13 @@ fn write(p: &CellParameters) -> Result<Value, String> {
                 "electrolyte.{name}.temperature_tables: tables at several temperatures (not an Arrhenius factor times a function of c) have no BPX form"
             ));
         }
-        let factor = q.multiplier
-            * rereference(
-                q.activation_energy_j_per_mol,
-                q.reference_temperature_k,
-                t_ref,
-                r,
-            );
+        let factor = scale_to(
+            q.multiplier,
+            q.activation_energy_j_per_mol,
+            q.reference_temperature_k,
+            t_ref,
+            r,
+        );
         if is_cubic_concentration(&q.function) {
             let key = if name == "diffusivity" {
                 "Diffusivity [m2.s-1]"

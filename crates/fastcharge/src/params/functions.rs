@@ -285,7 +285,25 @@ impl TableLookup {
     /// [`interp`] with the derived data: the same interval and the same slope, bit for bit.
     pub fn interp(&self, x: &[f64], y: &[f64], xx: f64) -> (f64, f64) {
         let n = x.len();
-        let lk = self.0.get_or_init(|| {
+        let lk = self.derived(x, y);
+        if lk.slopes.len() + 1 != n {
+            return interp(x, y, xx);
+        }
+        if xx <= x[0] {
+            return (y[0], 0.0);
+        }
+        if xx >= x[n - 1] {
+            return (y[n - 1], 0.0);
+        }
+        let i = lk.interval(x, xx);
+        let s = lk.slopes[i];
+        (y[i] + s * (xx - x[i]), s)
+    }
+
+    /// The derived data, filled on the first evaluation.
+    fn derived(&self, x: &[f64], y: &[f64]) -> &Lookup {
+        let n = x.len();
+        self.0.get_or_init(|| {
             let slopes: Vec<f64> = (0..n.saturating_sub(1))
                 .map(|i| (y[i + 1] - y[i]) / (x[i + 1] - x[i]))
                 .collect();
@@ -298,24 +316,7 @@ impl TableLookup {
                 slopes,
                 cubic: std::sync::OnceLock::new(),
             }
-        });
-        if lk.slopes.len() + 1 != n {
-            return interp(x, y, xx);
-        }
-        if xx <= x[0] {
-            return (y[0], 0.0);
-        }
-        if xx >= x[n - 1] {
-            return (y[n - 1], 0.0);
-        }
-        let g = ((xx - x[0]) * lk.inv_dx) as usize;
-        let i = if lk.inv_dx > 0.0 && g < n - 1 && x[g] <= xx && xx < x[g + 1] {
-            g
-        } else {
-            interval(x, xx)
-        };
-        let s = lk.slopes[i];
-        (y[i] + s * (xx - x[i]), s)
+        })
     }
 
     /// The not-a-knot cubic spline at xx: value, slope, second derivative; flat outside the
@@ -326,12 +327,11 @@ impl TableLookup {
             let (v, d) = self.interp(x, y, xx);
             return (v, d, 0.0);
         }
-        // the interval as the linear lookup finds it (and its derived data, initialised)
-        let (_, _) = self.interp(x, y, xx);
-        let Some(lk) = self.0.get() else {
+        let lk = self.derived(x, y);
+        if lk.slopes.len() + 1 != n {
             let (v, d) = interp(x, y, xx);
             return (v, d, 0.0);
-        };
+        }
         if xx <= x[0] {
             return (y[0], 0.0, 0.0);
         }
@@ -352,12 +352,7 @@ impl TableLookup {
                 })
                 .collect()
         });
-        let g = ((xx - x[0]) * lk.inv_dx) as usize;
-        let i = if lk.inv_dx > 0.0 && g < n - 1 && x[g] <= xx && xx < x[g + 1] {
-            g
-        } else {
-            interval(x, xx)
-        };
+        let i = lk.interval(x, xx);
         let [s, c2, c3] = coef[i];
         let u = xx - x[i];
         (
@@ -365,6 +360,20 @@ impl TableLookup {
             s + u * (2.0 * c2 + 3.0 * c3 * u),
             2.0 * c2 + 6.0 * c3 * u,
         )
+    }
+}
+
+impl Lookup {
+    /// The interval [x[i], x[i+1]) holding xx, x[0] < xx < x[n−1]: guessed for a uniform
+    /// table (O(1)), else by binary search.
+    fn interval(&self, x: &[f64], xx: f64) -> usize {
+        let n = x.len();
+        let g = ((xx - x[0]) * self.inv_dx) as usize;
+        if self.inv_dx > 0.0 && g < n - 1 && x[g] <= xx && xx < x[g + 1] {
+            g
+        } else {
+            interval(x, xx)
+        }
     }
 }
 

@@ -109,6 +109,28 @@ pub struct EntropicChange {
     pub reference_temperature_k: f64,
 }
 
+/// What a JSON value is, for a message ("the string \"abc\"", "a list"): the PyBaMM and BPX
+/// readers' refusals share it.
+pub(crate) fn json_kind(v: &serde_json::Value) -> String {
+    use serde_json::Value;
+    match v {
+        Value::String(s) => format!("the string {s:?}"),
+        Value::Object(_) => "an object".into(),
+        Value::Array(_) => "a list".into(),
+        Value::Bool(b) => format!("the boolean {b}"),
+        Value::Null => "null".into(),
+        Value::Number(n) => format!("the number {n}"),
+    }
+}
+
+/// Reads a parameter file whole (the TOML, PyBaMM and BPX loaders share it).
+fn read_param_file(path: &Path) -> Result<String, ParameterError> {
+    crate::error::read_input_file(path).map_err(|e| ParameterError::Io {
+        path: path.display().to_string(),
+        source: e,
+    })
+}
+
 fn is_zero(v: &f64) -> bool {
     *v == 0.0
 }
@@ -367,10 +389,7 @@ impl CellParameters {
 
     /// Loads and validates a TOML file.
     pub fn load(path: &Path) -> Result<Self, ParameterError> {
-        let text = crate::error::read_input_file(path).map_err(|e| ParameterError::Io {
-            path: path.display().to_string(),
-            source: e,
-        })?;
+        let text = read_param_file(path)?;
         Self::from_toml_str(&text, &path.display().to_string())
     }
 

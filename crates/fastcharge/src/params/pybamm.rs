@@ -217,25 +217,16 @@ fn side_reactions(s: &Set, name: &str) -> Result<super::SideReactions, String> {
 
 /// Loads a PyBaMM export file.
 pub fn load_pybamm(path: &Path) -> Result<CellParameters, ParameterError> {
-    let text = crate::error::read_input_file(path).map_err(|e| ParameterError::Io {
-        path: path.display().to_string(),
-        source: e,
-    })?;
-    from_pybamm_json(&text, &path.display().to_string())
+    from_pybamm_json(&read_param_file(path)?, &path.display().to_string())
 }
 
 /// What a JSON value is, for a message ("a function", "the string \"abc\"").
 fn kind(v: &Value) -> String {
     match v {
-        Value::String(s) => format!("the string {s:?}"),
         Value::Object(o) if o.get("type").and_then(|t| t.as_str()) == Some("function") => {
             "a function (not mapped)".into()
         }
-        Value::Object(_) => "an object".into(),
-        Value::Array(_) => "a list".into(),
-        Value::Bool(b) => format!("the boolean {b}"),
-        Value::Null => "null".into(),
-        Value::Number(n) => format!("the number {n}"),
+        v => json_kind(v),
     }
 }
 
