@@ -156,11 +156,11 @@ pub fn report_md(r: &FitReport, train: &[MeasuredCharge], test: &[MeasuredCharge
         r.spec.from_s,
         r.chamber_r_out_k_per_w,
     );
-    s.push_str("| parameter | start | fitted | 95 % interval | bounds | RMSE +% at ±10 % (±10 mV for an offset) | identified |\n|---|---|---|---|---|---|---|\n");
+    s.push_str("| parameter | start | fitted | 95 % interval | bounds | move tried | RMSE +% at that move | identified |\n|---|---|---|---|---|---|---|---|\n");
     for p in &r.parameters {
-        let step = if p.unit == "V" { "10 mV" } else { "10 %" };
+        let step = &p.verdict_move;
         s.push_str(&format!(
-            "| {} [{}] | {:.4} | {:.4} | {} to {} | {} to {} | {:.2} | {} |\n",
+            "| {} [{}] | {:.4} | {:.4} | {} to {} | {} to {} | ±{step} | {:.2} | {} |\n",
             p.name,
             p.unit,
             p.start,
@@ -184,7 +184,10 @@ pub fn report_md(r: &FitReport, train: &[MeasuredCharge], test: &[MeasuredCharge
     if r.parameters.iter().any(|p| p.name == "ocv_offset") {
         s.push_str("\n`ocv_offset` shifts the positive electrode's OCP, so the cell's OCV by the same (> 0: the model's voltage up); the anode potential does not move. In `fitted.toml` it is `positive.ocp_shift_v`.\n");
     }
-    s.push_str("\nThe intervals assume independent residuals; a time series' residuals are not, so they are optimistic. The RMSE column is the practical test: how much worse the fit gets when the parameter moves by 10 % and the others follow (linearised).\n\nCorrelations:\n\n|  |");
+    if r.parameters.iter().any(|p| p.name.starts_with("window_")) {
+        s.push_str("\n`window_neg` and `window_pos` shift an electrode's stoichiometry window (both ends, its width kept): > 0 starts the charge with more lithium in that electrode. They enter only the charges' start at 0 % SOC; in `fitted.toml` they move `stoichiometry_at_soc0` and `stoichiometry_at_soc100`, and so where every SOC sits on the OCPs.\n");
+    }
+    s.push_str("\nThe intervals assume independent residuals; a time series' residuals are not, so they are optimistic. The RMSE column is the practical test: how much worse the fit gets when the parameter makes the move tried and the others follow (linearised).\n\nCorrelations:\n\n|  |");
     for p in &r.parameters {
         s.push_str(&format!(" {} |", p.name));
     }

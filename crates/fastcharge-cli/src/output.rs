@@ -546,7 +546,8 @@ pub fn run_validate(
             None if (1..=4).contains(&a.c_rate) && (10..=50).contains(&a.ambient_c) => 30.0,
             None => 60.0,
         };
-        let ok = b.rmse_v * 1e3 <= target;
+        // a run that stopped before its end has errors over part of the charge only
+        let ok = b.rmse_v * 1e3 <= target && b.stopped_at_s.is_none();
         within += ok as usize;
         let pr = pub_rmse
             .map(|r| format!("{:.2}", r * 1e3))
@@ -559,7 +560,7 @@ pub fn run_validate(
             format!("{:.2}", a.rmse_v * 1e3),
             format!("{:.2}", b.rmse_v * 1e3),
             format!("{:.1}", b.max_error_v * 1e3),
-            format!("{:.0}", b.end_time_error_s),
+            end_time(b),
             pr.clone(),
             format!("{target:.1}"),
             ok.to_string(),
@@ -569,14 +570,18 @@ pub fn run_validate(
             format!("{:.2}", th.voltage_rmse_mv),
         ])?;
         md.push_str(&format!(
-            "| {} | {}C | {} | {:.2} | {:.2} | {:.1} | {:+.0} | {} | {:.1} | {} |\n",
+            "| {} | {}C | {} | {} | {} | {:.1} | {} | {} | {:.1} | {} |\n",
             a.case,
             a.c_rate,
             a.ambient_c,
-            a.rmse_v * 1e3,
-            b.rmse_v * 1e3,
+            rmse_md(a),
+            rmse_md(b),
             b.max_error_v * 1e3,
-            b.end_time_error_s,
+            if b.stopped_at_s.is_some() {
+                "unknown".to_string()
+            } else {
+                format!("{:+.0}", b.end_time_error_s)
+            },
             pr,
             target,
             if ok { "yes" } else { "**no**" }
@@ -586,6 +591,12 @@ pub fn run_validate(
         "\n{within} of {} cases within target.\n",
         results.len()
     ));
+    if results
+        .iter()
+        .any(|(a, b)| a.stopped_at_s.is_some() || b.stopped_at_s.is_some())
+    {
+        md.push_str("\n*stopped at t*: a particle ran out of its stoichiometry range before the model reached 4.2 V; the RMSE is over what ran, and the case does not count as within target.\n");
+    }
     md.push_str(&thermal_md(&thermal, r_out));
     if !tum.is_empty() {
         md.push_str("\n## Same equations as the published model (TUM scheme vs the TUM model's own output)\n\n| case | max abs ΔU [mV] | max abs Δφ⁻ [mV] |\n|---|---|---|\n");
@@ -646,6 +657,22 @@ pub fn run_validate(
 }
 
 /// The thermal section of validation.md.
+/// A case's voltage RMSE in mV for validation.md, with where it stopped if it did.
+fn rmse_md(c: &CaseResult) -> String {
+    match c.stopped_at_s {
+        Some(t) => format!("{:.2} (*stopped at {t:.0} s*)", c.rmse_v * 1e3),
+        None => format!("{:.2}", c.rmse_v * 1e3),
+    }
+}
+
+/// A case's end-time error for validation.csv: empty where the model stopped before 4.2 V.
+fn end_time(c: &CaseResult) -> String {
+    match c.stopped_at_s {
+        Some(_) => String::new(),
+        None => format!("{:.0}", c.end_time_error_s),
+    }
+}
+
 fn thermal_md(thermal: &[fastcharge::fit::CaseFit], r_out: f64) -> String {
     let mean = thermal
         .iter()

@@ -55,6 +55,9 @@ pub struct CaseResult {
     /// Model end time (4.2 V reached) minus measured end time, s.
     pub end_time_error_s: f64,
     pub measured_end_s: f64,
+    /// The model's particles ran out of range before it reached 4.2 V, at this time (s): the
+    /// errors are over what ran and say nothing of the rest; the end-time error is unknown.
+    pub stopped_at_s: Option<f64>,
     /// Time series for plots: (t, measured V, model V).
     #[serde(skip)]
     pub trace: Vec<(f64, f64, f64)>,
@@ -128,6 +131,8 @@ fn validate_measured_file(
     }
     let measured_end = *prof.time_s.last().unwrap_or(&0.0);
     let crossing = samples.iter().find(|s| s.outputs.voltage_v >= vmax);
+    let stopped_at_s =
+        (err.is_some() && crossing.is_none()).then(|| samples.last().map_or(0.0, |s| s.time_s));
     let mut model_end = crossing.map(|s| s.time_s).unwrap_or(measured_end);
     if crossing.is_none() && err.is_none() {
         // hold the last current and surface temperature until 4.2 V (at most 20 min)
@@ -164,6 +169,7 @@ fn validate_measured_file(
         max_error_v: maxe,
         end_time_error_s: model_end - measured_end,
         measured_end_s: measured_end,
+        stopped_at_s,
         trace,
     })
 }

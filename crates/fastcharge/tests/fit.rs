@@ -405,3 +405,64 @@ fn a_contact_resistance_is_in_series_and_recovered() {
     assert!((r.fitted.contact_resistance_ohm - 0.012).abs() < 1e-4);
     assert!(p.lower == 0.0 && (p.upper - 0.05).abs() < 1e-12, "{p:?}");
 }
+
+/// Issue 11 item 1's balancing offsets: shifts of both electrodes' stoichiometry windows in
+/// the data are recovered from the voltage (they enter only the start of each charge, through
+/// the initial-state sensitivities), bounded so that a window stays inside (0, 1), and the
+/// fitted set carries them in its windows with the width (so the capacity scaling) kept.
+#[test]
+fn a_fit_recovers_the_electrodes_balancing() {
+    let base = CellParameters::vtc5a();
+    let shifts = [
+        (FitParameter::NegativeWindowShift, 0.010),
+        (FitParameter::PositiveWindowShift, 0.020),
+    ];
+    let theta: Vec<_> = shifts
+        .iter()
+        .map(|&(p, d)| (p, (d / 0.01f64).exp()))
+        .collect();
+    let truth = apply(&base, &theta).unwrap();
+    assert!(
+        (truth.negative.stoichiometry_at_soc0 - base.negative.stoichiometry_at_soc0 - 0.01).abs()
+            < 1e-12
+    );
+    assert!((truth.thickness_scale() - base.thickness_scale()).abs() < 1e-12);
+    let data = vec![
+        synthetic("a", 5.0, 900, 25.0, &truth, 14.0),
+        synthetic("b", 12.0, 300, 10.0, &truth, 14.0),
+    ];
+    let mut spec = FitSpec::new(&base, &FitParameter::BALANCING);
+    spec.grid = grid();
+    spec.temperature_weight_per_k = 0.0;
+    let r = fit(&base, &data, &[], &spec).unwrap();
+    assert!(r.success, "{}", r.termination);
+    for (p, (q, d)) in r.parameters.iter().zip(shifts) {
+        assert_eq!(
+            (p.name.as_str(), p.unit.as_str()),
+            (q.name(), "stoichiometry")
+        );
+        assert!(
+            (p.value - d).abs() < 2e-4,
+            "{}: {} against {d}",
+            p.name,
+            p.value
+        );
+        assert!(p.ci95.0 <= p.value && p.value <= p.ci95.1, "{p:?}");
+        assert!(p.identified, "{p:?}");
+    }
+    // the negative window starts at θ = 0.0042: it may move down by no more than to 0.001
+    let neg = &r.parameters[0];
+    let room = base.negative.stoichiometry_at_soc0 - 0.001;
+    assert!(
+        (neg.lower + room).abs() < 1e-9 && (neg.upper - 0.05).abs() < 1e-9,
+        "{neg:?}"
+    );
+    let f = &r.fitted;
+    assert!(
+        (f.positive.stoichiometry_at_soc100 - base.positive.stoichiometry_at_soc100 - 0.02).abs()
+            < 2e-4
+    );
+    for e in &r.train_after {
+        assert!(e.voltage_rmse_mv < 0.2, "{e:?}");
+    }
+}

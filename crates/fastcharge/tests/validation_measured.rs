@@ -50,6 +50,8 @@ fn measured_charges_within_target() {
     for f in files {
         let ours = validate_measured(&f, GridSpec::converged()).unwrap();
         let published = validate_measured(&f, GridSpec::tum()).unwrap();
+        assert_eq!(ours.stopped_at_s, None, "{}", ours.case);
+        assert_eq!(published.stopped_at_s, None, "{}", ours.case);
         let target = match tum.iter().find(|t| t.case == ours.case) {
             Some(t) => t.tum_rmse_v + 3e-3,
             None if (1..=4).contains(&ours.c_rate) && (10..=50).contains(&ours.ambient_c) => 30e-3,
@@ -80,4 +82,25 @@ fn measured_charges_within_target() {
             );
         }
     }
+}
+
+/// A run the model cannot take to its end says so: a negative electrode that starts at
+/// θ = 0.001 is emptied by the 0.22 s discharge pulse before the 1C charge at −10 °C, and the
+/// case reports where it stopped instead of an RMSE of nothing (which read as 0.00 mV).
+#[test]
+fn a_run_that_stops_is_flagged() {
+    let root =
+        reference_dir(&PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/reference"));
+    let f = root.join("vtc5a-measured/US18650VTC5A_1C_m10deg.csv");
+    if !f.is_file() {
+        eprintln!("NOTICE: {} not found: test skipped", f.display());
+        return;
+    }
+    let mut cell = fastcharge::CellParameters::vtc5a();
+    let shift = 0.001 - cell.negative.stoichiometry_at_soc0;
+    cell.negative.stoichiometry_at_soc0 += shift;
+    cell.negative.stoichiometry_at_soc100 += shift;
+    let r = fastcharge::reference::validate_measured_with(&f, GridSpec::tum(), &cell).unwrap();
+    let t = r.stopped_at_s.expect("the run stops");
+    assert!(t < 1.0, "stopped at {t} s");
 }

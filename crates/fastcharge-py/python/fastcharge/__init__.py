@@ -515,9 +515,10 @@ def fit(
     surface: str = "modelled",
 ) -> Fit:
     """Fits ``params`` ("thermal": r_in, c_core, c_surface, r_out_chamber; "electrochemical":
-    d_s, k, r_film; "all"; or names, comma-separated) of ``parameters`` (default the built-in
-    VTC5A) to measured charges: ``data`` a directory or file path, or a list of them (CSV with
-    ``time_s, current_A, voltage_V, T_surf_C``). The options are those of ``fastcharge fit``:
+    d_s_neg, d_s_pos, k_neg, k_pos, r_film, d_e, kappa, ocv_offset; "balancing": window_neg,
+    window_pos; "all"; or names, comma-separated, as ``fastcharge fit --params``) of
+    ``parameters`` (default the built-in VTC5A) to measured charges: ``data`` a directory or
+    file path, or a list of them (CSV with ``time_s, current_A, voltage_V, T_surf_C``). The options are those of ``fastcharge fit``:
     one charge in ``train_every`` is trained on, the rest held out; ``weights`` per mV of
     voltage and per K of surface temperature, ``{"v": 0.1, "t": 1.0}`` by default;
     ``surface="measured"`` takes the measured surface temperature as the model's input (TUM's

@@ -177,8 +177,11 @@ pub struct FittedParameter {
     pub upper: f64,
     /// 95 % interval from the Jacobian at the optimum (multiplicative, in ln θ).
     pub ci95: (f64, f64),
-    /// RMSE increase (fraction) when this parameter moves by 10 % and the others follow.
+    /// RMSE increase (fraction) when this parameter moves by `verdict_move` (10 % for a
+    /// multiplier) and the others follow.
     pub rmse_increase_at_10_percent: f64,
+    /// The move tried: "10 %", "10 mV", "1 mΩ", "0.01" (a stoichiometry).
+    pub verdict_move: String,
     pub at_bound: bool,
     /// At a bound, or a 10 % move costs < 1 % of the RMSE: the data do not fix it.
     pub identified: bool,
@@ -561,6 +564,7 @@ pub fn fit(
             upper: shown(b.upper),
             ci95: (shown(ci.0), shown(ci.1)),
             rmse_increase_at_10_percent: inc,
+            verdict_move: b.parameter.verdict_move().into(),
             at_bound,
             identified: !at_bound && inc >= 0.01,
         });

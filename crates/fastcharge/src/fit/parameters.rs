@@ -43,10 +43,34 @@ pub enum FitParameter {
     /// offset). Not in the `electrochemical` set: the terminal voltage cannot tell it from the
     /// film resistance (both are constant resistances in series; only φ⁻ differs).
     ContactResistance,
+    /// A shift Δθ of the negative electrode's stoichiometry window (both ends, so its width —
+    /// and the capacity scaling — stays): where the cell's 0 % SOC sits on the graphite's OCP,
+    /// the electrodes' balancing that a loss of lithium moves. Fitted as θ = e^{Δθ/0.01}
+    /// ([`WINDOW_PER_LN`]); it enters only the initial state (the charges start at 0 % SOC).
+    NegativeWindowShift,
+    /// The same for the positive electrode's window.
+    PositiveWindowShift,
+}
+
+/// Stoichiometry per unit of ln θ for the window shifts (a fit's ln θ in units of 0.01).
+pub const WINDOW_PER_LN: f64 = 0.01;
+
+/// Largest window shift a fit tries by default, either way.
+const WINDOW_SHIFT_MAX: f64 = 0.05;
+
+/// How a fitted quantity enters a simulated charge.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Enters {
+    /// Through the model's equations ([`crate::Model::set_factor`]).
+    Model(Factor),
+    /// Through the inputs: the chamber's R_out.
+    ChamberROut,
+    /// Through the initial state only: electrode 0 (negative) or 1's stoichiometry window.
+    InitialWindow(usize),
 }
 
 impl FitParameter {
-    pub const ALL: [FitParameter; 15] = [
+    pub const ALL: [FitParameter; 17] = [
         FitParameter::RIn,
         FitParameter::CoreHeatCapacity,
         FitParameter::SurfaceHeatCapacity,
@@ -62,6 +86,14 @@ impl FitParameter {
         FitParameter::ElectrolyteConductivity,
         FitParameter::OcvOffset,
         FitParameter::ContactResistance,
+        FitParameter::NegativeWindowShift,
+        FitParameter::PositiveWindowShift,
+    ];
+
+    /// The electrodes' balancing: both windows' shifts.
+    pub const BALANCING: [FitParameter; 2] = [
+        FitParameter::NegativeWindowShift,
+        FitParameter::PositiveWindowShift,
     ];
 
     /// The thermal set: what the surface temperature can speak to.
@@ -101,15 +133,21 @@ impl FitParameter {
             FitParameter::ElectrolyteConductivity => "kappa",
             FitParameter::OcvOffset => "ocv_offset",
             FitParameter::ContactResistance => "r_contact",
+            FitParameter::NegativeWindowShift => "window_neg",
+            FitParameter::PositiveWindowShift => "window_pos",
         }
     }
 
-    /// What the fitted value is: a multiplier, K/W for the chamber, V for the OCV offset.
+    /// What the fitted value is: a multiplier, K/W for the chamber, V for the OCV offset, Ω
+    /// for the contact resistance, a stoichiometry for a window shift.
     pub fn unit(self) -> &'static str {
         match self {
             FitParameter::ChamberROut => "K/W",
             FitParameter::OcvOffset => "V",
             FitParameter::ContactResistance => "Ω",
+            FitParameter::NegativeWindowShift | FitParameter::PositiveWindowShift => {
+                "stoichiometry"
+            }
             _ => "×",
         }
     }
@@ -122,50 +160,81 @@ impl FitParameter {
             FitParameter::ContactResistance => {
                 (CONTACT_OHM_PER_LN * theta.ln() * 1e12).round() / 1e12
             }
+            FitParameter::NegativeWindowShift | FitParameter::PositiveWindowShift => {
+                (WINDOW_PER_LN * theta.ln() * 1e12).round() / 1e12
+            }
             _ => theta,
         }
     }
 
     /// The move of ln θ the identifiability verdict tries: 10 % for a multiplier, 10 mV for
-    /// the offset.
+    /// the offset, 1 mΩ for the contact resistance, 0.01 for a window shift.
     pub fn verdict_step(self) -> f64 {
         match self {
             FitParameter::OcvOffset => 0.01,
-            // 1 mΩ
             FitParameter::ContactResistance => 1e-3 / CONTACT_OHM_PER_LN,
+            FitParameter::NegativeWindowShift | FitParameter::PositiveWindowShift => {
+                0.01 / WINDOW_PER_LN
+            }
             _ => 1.1f64.ln(),
         }
     }
 
-    /// The model parameter a multiplier moves ([`crate::Model::set_factor`]).
-    pub fn factor(self) -> Option<Factor> {
+    /// [`Self::verdict_step`] in words, for reports.
+    pub fn verdict_move(self) -> &'static str {
         match self {
-            FitParameter::RIn => Some(Factor::RIn),
-            FitParameter::CoreHeatCapacity => Some(Factor::CoreHeatCapacity),
-            FitParameter::SurfaceHeatCapacity => Some(Factor::SurfaceHeatCapacity),
-            FitParameter::ChamberROut => None,
-            FitParameter::SolidDiffusivity => Some(Factor::SolidDiffusivity),
-            FitParameter::RateConstant => Some(Factor::RateConstant),
-            FitParameter::FilmResistance => Some(Factor::FilmResistance),
-            FitParameter::NegativeSolidDiffusivity => Some(Factor::NegativeSolidDiffusivity),
-            FitParameter::PositiveSolidDiffusivity => Some(Factor::PositiveSolidDiffusivity),
-            FitParameter::NegativeRateConstant => Some(Factor::NegativeRateConstant),
-            FitParameter::PositiveRateConstant => Some(Factor::PositiveRateConstant),
-            FitParameter::ElectrolyteDiffusivity => Some(Factor::ElectrolyteDiffusivity),
-            FitParameter::ElectrolyteConductivity => Some(Factor::ElectrolyteConductivity),
-            FitParameter::OcvOffset => Some(Factor::PositiveOcpShift),
-            FitParameter::ContactResistance => Some(Factor::ContactResistance),
+            FitParameter::OcvOffset => "10 mV",
+            FitParameter::ContactResistance => "1 mΩ",
+            FitParameter::NegativeWindowShift | FitParameter::PositiveWindowShift => "0.01",
+            _ => "10 %",
         }
+    }
+
+    /// How it enters a simulated charge.
+    pub fn enters(self) -> Enters {
+        let f = match self {
+            FitParameter::ChamberROut => return Enters::ChamberROut,
+            FitParameter::NegativeWindowShift => return Enters::InitialWindow(0),
+            FitParameter::PositiveWindowShift => return Enters::InitialWindow(1),
+            FitParameter::RIn => Factor::RIn,
+            FitParameter::CoreHeatCapacity => Factor::CoreHeatCapacity,
+            FitParameter::SurfaceHeatCapacity => Factor::SurfaceHeatCapacity,
+            FitParameter::SolidDiffusivity => Factor::SolidDiffusivity,
+            FitParameter::RateConstant => Factor::RateConstant,
+            FitParameter::FilmResistance => Factor::FilmResistance,
+            FitParameter::NegativeSolidDiffusivity => Factor::NegativeSolidDiffusivity,
+            FitParameter::PositiveSolidDiffusivity => Factor::PositiveSolidDiffusivity,
+            FitParameter::NegativeRateConstant => Factor::NegativeRateConstant,
+            FitParameter::PositiveRateConstant => Factor::PositiveRateConstant,
+            FitParameter::ElectrolyteDiffusivity => Factor::ElectrolyteDiffusivity,
+            FitParameter::ElectrolyteConductivity => Factor::ElectrolyteConductivity,
+            FitParameter::OcvOffset => Factor::PositiveOcpShift,
+            FitParameter::ContactResistance => Factor::ContactResistance,
+        };
+        Enters::Model(f)
     }
 
     /// Default bounds: multipliers within [1/4, 4] (k, D_s within [1/10, 10]); the chamber's
     /// R_out within [1, 50] K/W (forced air to still air around an 18650); the OCV offset
-    /// within ±50 mV (as θ = e^offset).
-    pub fn default_bounds(self) -> (f64, f64) {
+    /// within ±50 mV (as θ = e^offset); a window shift within ±0.05 and as far as keeps the
+    /// window inside [0.001, 0.999] (as θ = e^{Δθ/0.01}).
+    pub fn default_bounds(self, cell: &CellParameters) -> (f64, f64) {
         match self {
             FitParameter::ChamberROut => (1.0, 50.0),
             FitParameter::OcvOffset => ((-0.05f64).exp(), 0.05f64.exp()),
             FitParameter::ContactResistance => (1.0, (0.05 / CONTACT_OHM_PER_LN).exp()),
+            FitParameter::NegativeWindowShift | FitParameter::PositiveWindowShift => {
+                let e = if self == FitParameter::NegativeWindowShift {
+                    &cell.negative
+                } else {
+                    &cell.positive
+                };
+                let lo = e.stoichiometry_at_soc0.min(e.stoichiometry_at_soc100);
+                let hi = e.stoichiometry_at_soc0.max(e.stoichiometry_at_soc100);
+                let down = (lo - 0.001).clamp(0.0, WINDOW_SHIFT_MAX);
+                let up = (0.999 - hi).clamp(0.0, WINDOW_SHIFT_MAX);
+                ((-down / WINDOW_PER_LN).exp(), (up / WINDOW_PER_LN).exp())
+            }
             FitParameter::SolidDiffusivity
             | FitParameter::RateConstant
             | FitParameter::NegativeSolidDiffusivity
@@ -186,13 +255,14 @@ impl FitParameter {
         }
     }
 
-    /// Parses `thermal`, `electrochemical`, `all` or a comma list of names.
+    /// Parses `thermal`, `electrochemical`, `balancing`, `all` or a comma list of names.
     pub fn parse_list(s: &str) -> Result<Vec<FitParameter>, Invalid> {
         let mut out = Vec::new();
         for w in s.split(',').map(str::trim).filter(|w| !w.is_empty()) {
             match w {
                 "thermal" => out.extend(Self::THERMAL),
                 "electrochemical" => out.extend(Self::ELECTROCHEMICAL),
+                "balancing" => out.extend(Self::BALANCING),
                 "all" => out.extend(Self::ALL),
                 _ => out.push(
                     Self::ALL
@@ -203,7 +273,7 @@ impl FitParameter {
                                 "fit.params",
                                 w,
                                 format!(
-                                    "thermal, electrochemical, all or names among {}",
+                                    "thermal, electrochemical, balancing, all or names among {}",
                                     Self::ALL.map(|p| p.name()).join(", ")
                                 ),
                             )
@@ -235,7 +305,7 @@ pub struct Bounded {
 
 impl Bounded {
     pub fn new(parameter: FitParameter, cell: &CellParameters) -> Self {
-        let (lower, upper) = parameter.default_bounds();
+        let (lower, upper) = parameter.default_bounds(cell);
         Self {
             parameter,
             lower,
@@ -308,6 +378,15 @@ pub fn apply(
             FitParameter::OcvOffset => p.positive.ocp_shift_v += v.ln(),
             FitParameter::ContactResistance => {
                 p.contact_resistance_ohm += CONTACT_OHM_PER_LN * v.ln()
+            }
+            FitParameter::NegativeWindowShift | FitParameter::PositiveWindowShift => {
+                let e = if q == FitParameter::NegativeWindowShift {
+                    &mut p.negative
+                } else {
+                    &mut p.positive
+                };
+                e.stoichiometry_at_soc0 += WINDOW_PER_LN * v.ln();
+                e.stoichiometry_at_soc100 += WINDOW_PER_LN * v.ln();
             }
         }
     }

@@ -3,7 +3,7 @@
 //! the exact forward sensitivities of U and T_s to the fitted parameters.
 
 use super::data::MeasuredCharge;
-use super::parameters::FitParameter;
+use super::parameters::{Enters, FitParameter, WINDOW_PER_LN};
 use crate::integrate::{ParameterForcing, Stepper};
 use crate::model::{grid::GridSpec, Inputs, Model, ModelError, Ramp, ThermalMode};
 use crate::params::CellParameters;
@@ -44,18 +44,18 @@ impl Forcing {
         }
     }
 
-    /// Evaluates `eval` at θ_j (1 ± ε) and differences it.
+    /// Evaluates `eval` at θ_j (1 ± ε) and differences it into `diff`; a parameter that
+    /// enters only the initial state has no partial here (`false`, nothing evaluated).
     fn central<R>(
         &self,
         j: usize,
         u: &Inputs,
         mut eval: impl FnMut(&Model, &Inputs) -> R,
         mut diff: impl FnMut(R, R),
-    ) {
-        let p = self.params[j];
+    ) -> bool {
         let mut m = self.model.borrow_mut();
-        match p.factor() {
-            Some(f) => {
+        match self.params[j].enters() {
+            Enters::Model(f) => {
                 m.set_factor(f, 1.0 + EPS);
                 let a = eval(&m, u);
                 m.set_factor(f, 1.0 - EPS);
@@ -63,20 +63,18 @@ impl Forcing {
                 m.set_factor(f, 1.0);
                 diff(a, b);
             }
-            None => {
-                let up = Inputs {
-                    r_out_k_per_w: u.r_out_k_per_w * (1.0 + EPS),
+            Enters::ChamberROut => {
+                let side = |s: f64| Inputs {
+                    r_out_k_per_w: u.r_out_k_per_w * (1.0 + s * EPS),
                     ..*u
                 };
-                let um = Inputs {
-                    r_out_k_per_w: u.r_out_k_per_w * (1.0 - EPS),
-                    ..*u
-                };
-                let a = eval(&m, &up);
-                let b = eval(&m, &um);
+                let a = eval(&m, &side(1.0));
+                let b = eval(&m, &side(-1.0));
                 diff(a, b);
             }
+            Enters::InitialWindow(_) => return false,
         }
+        true
     }
 
     /// ∂U/∂ ln θ_j at (x, u) with the state held.
@@ -102,31 +100,23 @@ impl ParameterForcing for Forcing {
         let ramp = Ramp::default();
         for j in 0..m {
             let (mut plus, mut minus) = (self.plus.borrow_mut(), self.minus.borrow_mut());
-            // evaluate the two sides into the two buffers (set_factor in between)
-            let p = self.params[j];
-            let mut model = self.model.borrow_mut();
-            let mut side = |s: f64, buf: &mut Vec<f64>| match p.factor() {
-                Some(f) => {
-                    model.set_factor(f, 1.0 + s * EPS);
+            let evaluated = self.central(
+                j,
+                u,
+                |model, u| {
                     let pt = model.point(x, u);
-                    model.rhs(x, u, &ramp, &pt, buf);
-                }
-                None => {
-                    let uu = Inputs {
-                        r_out_k_per_w: u.r_out_k_per_w * (1.0 + s * EPS),
-                        ..*u
-                    };
-                    let pt = model.point(x, &uu);
-                    model.rhs(x, &uu, &ramp, &pt, buf);
-                }
-            };
-            side(1.0, &mut plus);
-            side(-1.0, &mut minus);
-            if let Some(f) = p.factor() {
-                model.set_factor(f, 1.0);
-            }
+                    model.rhs(x, u, &ramp, &pt, &mut plus);
+                    std::mem::swap(&mut *plus, &mut *minus);
+                },
+                |_, _| {},
+            );
             for i in 0..x.len() {
-                out[i * m + j] = (plus[i] - minus[i]) / (2.0 * EPS);
+                // after the two swaps `plus` holds the +ε side again
+                out[i * m + j] = if evaluated {
+                    (plus[i] - minus[i]) / (2.0 * EPS)
+                } else {
+                    0.0
+                };
             }
         }
     }
@@ -205,6 +195,19 @@ fn run_rows(
         .initial_state(0.0, charge.surface_temperature_k[0])
         .map_err(ModelError::InvalidInput)?;
     let mut s = vec![0.0; n * m];
+    // a window shift moves the start: ∂x₀/∂ ln θ = 0.01 × ∂x₀/∂Δθ
+    for (j, p) in params.unwrap_or(&[]).iter().enumerate() {
+        if let Enters::InitialWindow(e) = p.enters() {
+            for (r, d) in st
+                .model
+                .initial_state_window_tangent(e)
+                .into_iter()
+                .enumerate()
+            {
+                s[r * m + j] = WINDOW_PER_LN * d;
+            }
+        }
+    }
     let rows = t.len();
     *out = Simulated {
         voltage_v: Vec::with_capacity(rows),

@@ -729,6 +729,17 @@ impl Model {
         Ok(x)
     }
 
+    /// ∂x₀/∂Δθ of [`Model::initial_state`] for a shift Δθ of electrode `e`'s stoichiometry
+    /// window (both ends; 0 negative, 1 positive): its particle starts uniform at
+    /// c_max (θ₀ + Δθ + (θ₁₀₀ − θ₀) SOC), so every node moves by c_max, whatever the SOC.
+    pub fn initial_state_window_tangent(&self, e: usize) -> Vec<f64> {
+        let mut d = vec![0.0; self.layout.n];
+        d[self.block(e)]
+            .iter_mut()
+            .for_each(|v| *v = self.d.cmax[e]);
+        d
+    }
+
     /// Evaluates the intermediates at (x, u).
     pub fn point(&self, x: &[f64], u: &Inputs) -> Point {
         let d = &self.d;
