@@ -505,6 +505,19 @@ def test_sweep_on_a_local_ray_instance_gives_the_same_summary():
         ray.shutdown()
 
 
+def test_sweep_on_a_local_dask_cluster_gives_the_same_summary():
+    pytest.importorskip("dask.distributed")
+    spec = _small_sweep_spec()
+    local = fastcharge.sweep(spec)
+    for tasks in (None, 5):
+        # no address and no client: a local cluster of 2 worker processes, closed afterwards
+        r = fastcharge.sweep(spec, engine="dask", tasks=tasks)
+        assert r.summary_csv == local.summary_csv
+        assert r.summary_md == local.summary_md
+    with pytest.raises(ValueError, match="tasks"):
+        fastcharge.sweep(spec, engine="dask", tasks=0)
+
+
 def test_sweep_settings_are_named():
     with pytest.raises(ValueError, match="bogus"):
         fastcharge.montecarlo_spec(bogus=1)

@@ -78,7 +78,8 @@ fn bench(c: &mut Criterion) {
 
 /// One estimator update 300 s into a 10 A charge at 20 °C with noisy sensors (σ_U = 2 mV,
 /// σ_T = 0.2 K, a 20 mA current offset): the EKF on the converged grid and on a coarse one,
-/// and the open-loop virtual sensor.
+/// each also considering R_in, C_c and C_s (`+thermal`, as the Monte Carlo's), and the
+/// open-loop virtual sensor.
 fn estimators(c: &mut Criterion) {
     use fastcharge::estimate::{Ekf, EkfSettings, Estimator, InitialGuess, Measurement, OpenLoop};
     use fastcharge::sensors::{SensorSpec, Sensors};
@@ -86,9 +87,29 @@ fn estimators(c: &mut Criterion) {
         seed: 3,
         ..SensorSpec::noisy_bms()
     };
-    for (name, grid) in [
-        ("converged", GridSpec::converged()),
-        ("10,5,3,5", GridSpec::finite_volume(10, 5, 3, 5)),
+    // the Monte Carlo's filter also considers R_in, C_c and C_s (σ of a ±20 % spread)
+    let thermal = EkfSettings {
+        parameter_std: fastcharge::estimate::ParameterStd {
+            r_in: 0.2 / 3f64.sqrt(),
+            core_heat_capacity: 0.2 / 3f64.sqrt(),
+            surface_heat_capacity: 0.2 / 3f64.sqrt(),
+            ..Default::default()
+        },
+        ..EkfSettings::default()
+    };
+    for (name, grid, settings) in [
+        ("converged", GridSpec::converged(), EkfSettings::default()),
+        ("converged+thermal", GridSpec::converged(), thermal),
+        (
+            "10,5,3,5",
+            GridSpec::finite_volume(10, 5, 3, 5),
+            EkfSettings::default(),
+        ),
+        (
+            "10,5,3,5+thermal",
+            GridSpec::finite_volume(10, 5, 3, 5),
+            thermal,
+        ),
     ] {
         let mut plant =
             Stepper::new(Model::new(CellParameters::vtc5a(), grid, ThermalMode::TwoNode).unwrap());
@@ -97,7 +118,7 @@ fn estimators(c: &mut Criterion) {
             soc: 0.2,
             temperature_k: 296.15,
         };
-        let mut ekf = Ekf::new(EkfSettings::default(), plant.clone(), guess, &sensors).unwrap();
+        let mut ekf = Ekf::new(settings, plant.clone(), guess, &sensors).unwrap();
         let mut open = OpenLoop::new(plant.clone(), s.clone());
         let mut sn = Sensors::new(sensors).unwrap();
         let a = Action {
@@ -129,6 +150,9 @@ fn estimators(c: &mut Criterion) {
                 criterion::BatchSize::SmallInput,
             )
         });
+        if name.contains('+') {
+            continue;
+        }
         c.bench_function(&format!("open_loop_update/{name}"), |b| {
             b.iter_batched(
                 || open.clone(),

@@ -14,7 +14,7 @@
 //! Jacobian by finite differences.
 
 use crate::linalg::{BandedLowRank, ShiftedFactor};
-use crate::model::{Inputs, Model, ModelError, Outputs, Point, Ramp};
+use crate::model::{Factor, Inputs, Model, ModelError, Outputs, Point, Ramp};
 
 /// A model state plus the adaptive integrator's step-size memory (not physics). The memory
 /// lives here, not in the integrator, so that stepping on from a saved state repeats itself.
@@ -458,6 +458,69 @@ pub trait ParameterForcing {
     fn rhs_partials(&self, model: &Model, x: &[f64], u: &Inputs, out: &mut [f64]);
 }
 
+/// ∂f/∂θ of factors on the model's parameters ([`Model::set_factor`]) at their current
+/// values θ, by central differences on a copy of the model (relative ε = 1e-5: O(ε²)): the
+/// forcing of the sensitivities to the factors a filter carries.
+#[derive(Clone, Debug)]
+pub struct FactorForcing {
+    model: std::cell::RefCell<Model>,
+    factors: Vec<(Factor, f64)>,
+    plus: std::cell::RefCell<Vec<f64>>,
+    minus: std::cell::RefCell<Vec<f64>>,
+}
+
+/// Relative step of [`FactorForcing`]'s differences.
+const FACTOR_EPS: f64 = 1e-5;
+
+impl FactorForcing {
+    /// The forcing of `factors` (with their values) on a copy of `model`.
+    pub fn new(model: &Model, factors: Vec<(Factor, f64)>) -> Self {
+        let n = model.n_states();
+        let mut m = model.clone();
+        for &(f, v) in &factors {
+            m.set_factor(f, v);
+        }
+        Self {
+            model: std::cell::RefCell::new(m),
+            factors,
+            plus: std::cell::RefCell::new(vec![0.0; n]),
+            minus: std::cell::RefCell::new(vec![0.0; n]),
+        }
+    }
+
+    /// Moves factor `j` to `value` (an estimate that was corrected).
+    pub fn set_value(&mut self, j: usize, value: f64) {
+        let f = self.factors[j].0;
+        self.factors[j].1 = value;
+        self.model.get_mut().set_factor(f, value);
+    }
+}
+
+impl ParameterForcing for FactorForcing {
+    fn count(&self) -> usize {
+        self.factors.len()
+    }
+
+    fn rhs_partials(&self, _model: &Model, x: &[f64], u: &Inputs, out: &mut [f64]) {
+        let m = self.factors.len();
+        let mut model = self.model.borrow_mut();
+        let (mut plus, mut minus) = (self.plus.borrow_mut(), self.minus.borrow_mut());
+        let ramp = Ramp::default();
+        for (j, &(f, v)) in self.factors.iter().enumerate() {
+            let d = FACTOR_EPS * v;
+            for (side, buf) in [(v + d, &mut *plus), (v - d, &mut *minus)] {
+                model.set_factor(f, side);
+                let pt = model.point(x, u);
+                model.rhs(x, u, &ramp, &pt, buf);
+            }
+            model.set_factor(f, v);
+            for i in 0..x.len() {
+                out[i * m + j] = (plus[i] - minus[i]) / (2.0 * d);
+            }
+        }
+    }
+}
+
 /// Halvings of a substep whose Newton iteration failed (1 s → 1/64 s).
 const MAX_SPLITS: u32 = 6;
 
@@ -555,25 +618,46 @@ impl TrBdf2 {
         u: &Inputs,
         dt_s: f64,
     ) -> Result<StepJacobians, ModelError> {
+        self.step_with_jacobians_in(model, x, u, dt_s, None)
+            .map(|(j, _)| j)
+    }
+
+    /// [`Self::step_with_jacobians`] that also returns ∂x⁺/∂θ (row-major n × m) for the m
+    /// parameters whose ∂f/∂θ `forcing` supplies, from the same tangent pass: exact for the
+    /// map as the state's columns are, at the cost of m more columns and the forcing's
+    /// evaluations (instead of one more map step per parameter for a difference).
+    pub fn step_with_jacobians_in(
+        &mut self,
+        model: &Model,
+        x: &mut [f64],
+        u: &Inputs,
+        dt_s: f64,
+        forcing: Option<&dyn ParameterForcing>,
+    ) -> Result<(StepJacobians, Vec<f64>), ModelError> {
         let n = model.n_states();
-        // seeds S = [I | 0 0]: columns 0..n for x, n and n+1 for (I, R_out)
-        let cols = n + 2;
+        let m = forcing.map_or(0, |f| f.count());
+        // seeds S = [I | 0 0 | 0]: columns 0..n for x, n and n+1 for (I, R_out), then θ
+        let cols = n + 2 + m;
         let mut s = vec![0.0; n * cols];
         for i in 0..n {
             s[i * cols + i] = 1.0;
         }
-        self.step_tangents(model, x, u, dt_s, &mut s, cols, Some([n, n + 1]))?;
+        let params = forcing.map(|f| (f, n + 2));
+        self.tangent_steps(model, x, u, dt_s, &mut s, cols, Some([n, n + 1]), params)?;
         let mut dx_dx = vec![0.0; n * n];
+        let mut dx_dp = vec![0.0; n * m];
         for r in 0..n {
             dx_dx[r * n..(r + 1) * n].copy_from_slice(&s[r * cols..r * cols + n]);
+            dx_dp[r * m..(r + 1) * m].copy_from_slice(&s[r * cols + n + 2..(r + 1) * cols]);
         }
-        Ok(StepJacobians {
+        let j = StepJacobians {
             dx_dx,
             dx_du: [
                 (0..n).map(|r| s[r * cols + n]).collect(),
                 (0..n).map(|r| s[r * cols + n + 1]).collect(),
             ],
-        })
+        };
+        Ok((j, dx_dp))
     }
 
     /// x ← h(x, u) over dt_s while carrying tangents: S (row-major n × m, the derivative of x
@@ -591,23 +675,7 @@ impl TrBdf2 {
         cols: usize,
         input_cols: Option<[usize; 2]>,
     ) -> Result<(), ModelError> {
-        let n = model.n_states();
-        debug_assert_eq!(s.len(), n * cols);
-        self.newton_iterations = 0;
-        let m = self.substeps(dt_s);
-        let h = dt_s / m as f64;
-        self.js.resize(n * cols, 0.0);
-        self.sg.resize(n * cols, 0.0);
-        let mut t = Some(Tangents {
-            s,
-            cols,
-            input_cols,
-            params: None,
-        });
-        for _ in 0..m {
-            self.substep_or_split(model, x, u, h, &mut t, 0)?;
-        }
-        Ok(())
+        self.tangent_steps(model, x, u, dt_s, s, cols, input_cols, None)
     }
 
     /// x ← h(x, u; θ) over dt_s while carrying parameter sensitivities: S (row-major
@@ -623,8 +691,25 @@ impl TrBdf2 {
         s: &mut [f64],
         forcing: &dyn ParameterForcing,
     ) -> Result<(), ModelError> {
-        let n = model.n_states();
         let cols = forcing.count();
+        self.tangent_steps(model, x, u, dt_s, s, cols, None, Some((forcing, 0)))
+    }
+
+    /// The substeps of a step carrying S (row-major n × cols): the inputs' columns
+    /// `input_cols`, the parameters' from column `params.1` on.
+    #[allow(clippy::too_many_arguments)]
+    fn tangent_steps(
+        &mut self,
+        model: &Model,
+        x: &mut [f64],
+        u: &Inputs,
+        dt_s: f64,
+        s: &mut [f64],
+        cols: usize,
+        input_cols: Option<[usize; 2]>,
+        params: Option<(&dyn ParameterForcing, usize)>,
+    ) -> Result<(), ModelError> {
+        let n = model.n_states();
         debug_assert_eq!(s.len(), n * cols);
         self.newton_iterations = 0;
         let m = self.substeps(dt_s);
@@ -634,8 +719,8 @@ impl TrBdf2 {
         let mut t = Some(Tangents {
             s,
             cols,
-            input_cols: None,
-            params: Some((forcing, 0)),
+            input_cols,
+            params,
         });
         for _ in 0..m {
             self.substep_or_split(model, x, u, h, &mut t, 0)?;

@@ -519,3 +519,72 @@ fn a_cell_that_loses_its_lithium_ends_with_a_named_reason() {
         s.capacity_loss_sei_ah
     );
 }
+
+/// The factor columns of the map's Jacobian (a filter's carried parameters: R_in, C_c, C_s,
+/// D_s, k, R_f at values off 1) from the one tangent pass match central differences of the
+/// map in the factor, and the state's columns are those of the plain Jacobian.
+#[test]
+fn factor_columns_of_the_map_match_finite_differences() {
+    use fastcharge::integrate::FactorForcing;
+    use fastcharge::model::Factor;
+    let mut st = stepper(GridSpec::paper());
+    let mut s = st.initial_state(0.3, 298.15).unwrap();
+    let u = Inputs {
+        current_a: 9.0,
+        r_out_k_per_w: 7.0,
+        ambient_k: 293.15,
+    };
+    charge(&mut st, &mut s, &u, 30);
+    let factors = vec![
+        (Factor::RIn, 1.1),
+        (Factor::CoreHeatCapacity, 0.9),
+        (Factor::SurfaceHeatCapacity, 1.2),
+        (Factor::SolidDiffusivity, 0.85),
+        (Factor::RateConstant, 1.15),
+        (Factor::FilmResistance, 0.8),
+    ];
+    let mut model = st.model.clone();
+    for &(f, v) in &factors {
+        model.set_factor(f, v);
+    }
+    let forcing = FactorForcing::new(&st.model, factors.clone());
+    for dt in [1.0, 15.0] {
+        let mut map = fastcharge::integrate::TrBdf2::new(&model);
+        let mut x = s.x.clone();
+        let (jac, dp) = map
+            .step_with_jacobians_in(&model, &mut x, &u, dt, Some(&forcing))
+            .unwrap();
+        let mut x2 = s.x.clone();
+        let plain = map.step_with_jacobians(&model, &mut x2, &u, dt).unwrap();
+        assert_eq!(x, x2);
+        assert_eq!(jac.dx_dx, plain.dx_dx);
+        let n = x.len();
+        let m = factors.len();
+        let scale = model.state_scale();
+        for (j, &(f, v)) in factors.iter().enumerate() {
+            let h = 1e-5 * v;
+            let side = |fv: f64| {
+                let mut mm = model.clone();
+                mm.set_factor(f, fv);
+                let mut xs = s.x.clone();
+                fastcharge::integrate::TrBdf2::new(&mm)
+                    .step(&mm, &mut xs, &u, dt)
+                    .unwrap();
+                xs
+            };
+            let (fp, fm) = (side(v + h), side(v - h));
+            let mut moved = 0.0f64;
+            for i in 0..n {
+                let fd = (fp[i] - fm[i]) / (2.0 * h);
+                let a = dp[i * m + j];
+                moved = moved.max(a.abs() / scale[i]);
+                assert!(
+                    (fd - a).abs() <= 1e-4 * (fd.abs() + a.abs()) + 1e-8 * scale[i],
+                    "{} dt {dt}: dx[{i}]/dθ {a:e}, fd {fd:e}",
+                    f.name()
+                );
+            }
+            assert!(moved > 1e-9, "{}: no column", f.name());
+        }
+    }
+}

@@ -436,8 +436,12 @@ def sweep(
     ``engine="local"``: this process, every core (the compiled core's threads, no GIL).
     ``engine="ray"``: the samples split into ``tasks`` Ray tasks (default 4 per CPU of the
     cluster), one thread each, on the Ray cluster at ``address`` (``None``: the one
-    ``ray.init()`` finds or starts; ``"auto"`` or ``"ray://host:10001"`` for a cluster). Every
-    sample draws from its own seeded stream, so any split gives the same summary bit for bit.
+    ``ray.init()`` finds or starts; ``"auto"`` or ``"ray://host:10001"`` for a cluster).
+    ``engine="dask"``: the same split into ``tasks`` Dask tasks (default 4 per worker thread)
+    on the Dask distributed scheduler at ``address`` (``None``: the current client's, else a
+    local cluster of one single-threaded worker process per core, closed afterwards;
+    ``"tcp://host:8786"`` for a cluster). Every sample draws from its own seeded stream, so
+    any split on any engine gives the same summary bit for bit.
     ``parameters``: the cell (default the built-in VTC5A)."""
     import json
 
@@ -452,10 +456,55 @@ def sweep(
         parts = [_montecarlo_run(text, list(range(n)), parameters)]
     elif engine == "ray":
         parts = _ray_run(text, n, tasks, address, parameters)
+    elif engine == "dask":
+        parts = _dask_run(text, n, tasks, address, parameters)
     else:
-        raise ValueError(f'engine: value {engine!r} (allowed: "local", "ray")')
+        raise ValueError(f'engine: value {engine!r} (allowed: "local", "ray", "dask")')
     summary_csv, summary_md, samples_csv = _montecarlo_summary(text, parts, parameters)
     return Sweep(spec, summary_csv, summary_md, samples_csv)
+
+
+def _check_tasks(tasks: Any, n: int) -> None:
+    if not (isinstance(tasks, int) and 1 <= tasks <= n):
+        raise ValueError(f"tasks: value {tasks!r} (allowed: a whole number in 1..={n})")
+
+
+def _shard(text: str, indices: list, cell: Optional[str]) -> str:
+    """One engine task: the samples ``indices`` on one thread (the engine owns the cores)."""
+    import fastcharge as fc
+
+    p = fc.Parameters.from_toml_str(cell) if cell is not None else None
+    return fc._core._montecarlo_run(text, indices, p, 1)
+
+
+def _dask_run(text: str, n: int, tasks: Optional[int], address: Optional[str], parameters) -> list:
+    try:
+        from dask.distributed import Client, LocalCluster
+    except ImportError as e:
+        raise ImportError('engine="dask" needs Dask distributed: pip install "dask[distributed]"') from e
+    cluster = None
+    if address is not None:
+        client = Client(address)
+    else:
+        try:
+            client = Client.current()
+        except ValueError:
+            cluster = LocalCluster(threads_per_worker=1, processes=True, dashboard_address=None)
+            client = Client(cluster)
+    try:
+        if tasks is None:
+            tasks = max(1, min(n, 4 * sum(client.nthreads().values())))
+        _check_tasks(tasks, n)
+        cell = parameters.to_toml() if parameters is not None else None
+        futures = [
+            client.submit(_shard, text, list(range(i, n, tasks)), cell, pure=False)
+            for i in range(tasks)
+        ]
+        return client.gather(futures)
+    finally:
+        if cluster is not None:
+            client.close()
+            cluster.close()
 
 
 def _ray_run(text: str, n: int, tasks: Optional[int], address: Optional[str], parameters) -> list:
@@ -467,17 +516,9 @@ def _ray_run(text: str, n: int, tasks: Optional[int], address: Optional[str], pa
         ray.init(address=address, include_dashboard=False, log_to_driver=False)
     if tasks is None:
         tasks = max(1, min(n, 4 * int(ray.cluster_resources().get("CPU", 1))))
-    if not (isinstance(tasks, int) and 1 <= tasks <= n):
-        raise ValueError(f"tasks: value {tasks!r} (allowed: a whole number in 1..={n})")
+    _check_tasks(tasks, n)
     cell = parameters.to_toml() if parameters is not None else None
-
-    @ray.remote(num_cpus=1)
-    def shard(text: str, indices: list, cell: Optional[str]) -> str:
-        import fastcharge as fc
-
-        p = fc.Parameters.from_toml_str(cell) if cell is not None else None
-        return fc._core._montecarlo_run(text, indices, p, 1)
-
+    shard = ray.remote(num_cpus=1)(_shard)
     refs = [shard.remote(text, list(range(i, n, tasks)), cell) for i in range(tasks)]
     return ray.get(refs)
 

@@ -25,8 +25,8 @@
 //!
 //! **Uncertain parameters.** The filter may carry parameters of the cell as factor states θ_k
 //! on the model's values ([`Factor`]: R_in, the heat capacities, D_s, k, R_f), with prior 1σ
-//! from the expected cell-to-model spread; their columns of F are forward differences of
-//! one more map step each. A parameter is either *considered* (Schmidt–Kalman: its gain row
+//! from the expected cell-to-model spread; their columns of F are exact tangents of the map
+//! forced by ∂f/∂θ (central differences of the right-hand side). A parameter is either *considered* (Schmidt–Kalman: its gain row
 //! is zero, so it is never corrected, but its uncertainty widens the covariance of every
 //! output it moves — the core temperature, which no sensor reads, above all — and so the
 //! MPC's back-off), or *identified* (corrected like a state; the estimate passes it to the
@@ -42,10 +42,10 @@
 
 use super::{Estimate, Estimator, InitialGuess, Measurement, OutputStd};
 use crate::error::{in_range, Invalid};
-use crate::integrate::Stepper;
+use crate::integrate::{FactorForcing, ParameterForcing, Stepper};
 use crate::model::{Factor, Inputs, ModelError};
 use crate::sensors::{Channel, SensorSpec};
-use nalgebra::{DMatrix, DVector};
+use nalgebra::{DMatrix, DMatrixView, DVector};
 use serde::{Deserialize, Serialize};
 
 /// EKF tuning: what the filter assumes about its errors (SI units).
@@ -198,7 +198,12 @@ pub struct Ekf {
     /// ∂SOC/∂x (SOC is linear in the negative particle's concentrations).
     soc_weights: DVector<f64>,
     scale: Vec<f64>,
+    /// F P of the prediction (na × na).
     tmp: DMatrix<f64>,
+    /// F = ∂[x⁺, θ]/∂[x, θ], row-major na × na (the map's rows, then the parameters' identity).
+    f_rows: Vec<f64>,
+    /// ∂f/∂θ of the carried parameters, for their columns of F.
+    forcing: FactorForcing,
     last_sample_s: Option<f64>,
     estimate: Option<Estimate>,
     corrections: usize,
@@ -287,6 +292,10 @@ impl Ekf {
                 settings.temperature_model_std_k,
             ),
         ];
+        let forcing = FactorForcing::new(
+            &stepper.model,
+            params.iter().map(|c| (c.factor, c.value)).collect(),
+        );
         Ok(Self {
             settings,
             stepper,
@@ -297,6 +306,8 @@ impl Ekf {
             soc_weights,
             scale,
             tmp: DMatrix::zeros(na, na),
+            f_rows: vec![0.0; na * na],
+            forcing,
             last_sample_s: None,
             estimate: None,
             corrections: 0,
@@ -316,42 +327,40 @@ impl Ekf {
     }
 
     /// x̂⁻ = h(x̂, u), P⁻ = F P Fᵀ + Q over `dt_s`, F with a column ∂h/∂θ_k per carried
-    /// parameter (a forward difference of one more map step each).
+    /// parameter (from the same tangent pass, [`FactorForcing`]). The filter moves only when
+    /// the step succeeded.
     fn predict(&mut self, u: &Inputs, dt_s: f64) -> Result<(), ModelError> {
         crate::integrate::check_inputs(&self.stepper.model, u)?;
         let n = self.x.len();
         let na = self.p.nrows();
-        let x0 = self.x.clone();
         self.apply_parameters();
-        let j = self
-            .stepper
-            .map
-            .step_with_jacobians(&self.stepper.model, &mut self.x, u, dt_s)?;
-        // F from its row-major form (nalgebra stores column-major)
-        let mut f = DMatrix::identity(na, na);
-        f.view_mut((0, 0), (n, n))
-            .copy_from(&DMatrix::from_row_slice(n, n, &j.dx_dx));
-        // the differences' baseline from the same solver path as the perturbed steps
-        let mut base = x0.clone();
-        if !self.params.is_empty() {
-            self.stepper
-                .map
-                .step(&self.stepper.model, &mut base, u, dt_s)?;
+        for (k, c) in self.params.iter().enumerate() {
+            self.forcing.set_value(k, c.value);
         }
-        for k in 0..self.params.len() {
-            let c = self.params[k];
-            let d = 1e-4 * c.value;
-            let mut xe = x0.clone();
-            self.stepper.model.set_factor(c.factor, c.value + d);
-            let r = self.stepper.map.step(&self.stepper.model, &mut xe, u, dt_s);
-            self.stepper.model.set_factor(c.factor, c.value);
-            r?;
-            for i in 0..n {
-                f[(i, n + k)] = (xe[i] - base[i]) / d;
-            }
+        let mut x1 = self.x.clone();
+        let forcing = (!self.params.is_empty()).then_some(&self.forcing as &dyn ParameterForcing);
+        let (j, dx_dp) = self.stepper.map.step_with_jacobians_in(
+            &self.stepper.model,
+            &mut x1,
+            u,
+            dt_s,
+            forcing,
+        )?;
+        let m = self.params.len();
+        let f = &mut self.f_rows;
+        for r in 0..n {
+            f[r * na..r * na + n].copy_from_slice(&j.dx_dx[r * n..(r + 1) * n]);
+            f[r * na + n..(r + 1) * na].copy_from_slice(&dx_dp[r * m..(r + 1) * m]);
         }
-        self.tmp.gemm(1.0, &f, &self.p, 0.0);
-        self.p.gemm(1.0, &self.tmp, &f.transpose(), 0.0);
+        for k in 0..m {
+            f[(n + k) * na + n + k] = 1.0;
+        }
+        // F P Fᵀ from the row-major F as two strided views, no copy or transpose: F is the
+        // buffer read with row stride na, Fᵀ the same buffer read column-major
+        let fv = DMatrixView::from_slice_with_strides(f, na, na, na, 1);
+        let ftv = DMatrixView::from_slice(f, na, na);
+        self.tmp.gemm(1.0, &fv, &self.p, 0.0);
+        self.p.gemm(1.0, &self.tmp, &ftv, 0.0);
         let mut b = DVector::zeros(na);
         b.rows_mut(0, n).copy_from_slice(&j.dx_du[0]);
         self.p.ger(self.settings.current_std_a.powi(2), &b, &b, 1.0);
@@ -359,6 +368,7 @@ impl Ekf {
         for (i, s) in self.scale.iter().enumerate() {
             self.p[(i, i)] += q * s * s;
         }
+        self.x = x1;
         Ok(())
     }
 
@@ -386,67 +396,99 @@ impl Ekf {
     fn correct(&mut self, m: &Measurement, u: &Inputs) -> Result<(), ModelError> {
         let model = &self.stepper.model;
         let (ic, is) = (model.core_index(), model.surface_index());
-        let e_ts = self.padded(&{
-            let mut v = vec![0.0; self.x.len()];
-            v[is] = 1.0;
-            v
-        });
         let ts = self.x[is];
+        // h = e_Ts: c = P h is P's column, s = P_ss + r
+        let c = self.p.column(is).clone_owned();
+        let s = self.p[(is, is)] + self.r[1];
         // likewise the surface temperature corrects only the temperatures
         let chemistry: Vec<usize> = (0..self.x.len()).filter(|&i| i != ic && i != is).collect();
-        self.scalar_update(&e_ts, m.surface_temperature_k - ts, self.r[1], &chemistry)?;
+        self.gain_update(c, s, m.surface_temperature_k - ts, &chemistry)?;
+        self.apply_parameters();
         let model = &self.stepper.model;
         let pt = model.point(&self.x, u);
         model.check(&pt)?;
         let y = model.outputs(&self.x, &pt);
         let g = model.output_gradients(&self.x, &pt);
-        let h_u = self.padded(&g.voltage);
-        // nor the thermal parameters (an identified R_in would take a SOC residual in)
+        let mut h_u = self.padded(&g.voltage);
         let n = self.x.len();
+        for (k, d) in self.output_parameter_partials(u).into_iter().enumerate() {
+            h_u[n + k] = d[0];
+        }
+        // nor the thermal parameters (an identified R_in would take a SOC residual in)
         let mut frozen = vec![ic, is];
         frozen.extend(
             (0..self.params.len())
-                .filter(|&k| {
-                    matches!(
-                        self.params[k].factor,
-                        Factor::RIn | Factor::CoreHeatCapacity | Factor::SurfaceHeatCapacity
-                    )
-                })
+                .filter(|&k| is_thermal(self.params[k].factor))
                 .map(|k| n + k),
         );
-        self.scalar_update(&h_u, m.voltage_v - y.voltage_v, self.r[0], &frozen)?;
+        let c = &self.p * &h_u;
+        let s = h_u.dot(&c) + self.r[0];
+        self.gain_update(c, s, m.voltage_v - y.voltage_v, &frozen)?;
         self.stepper.model.clamp_state(&mut self.x);
         Ok(())
     }
 
-    /// One scalar measurement (gradient `h`, innovation `nu`, variance `r`), its gain held at
-    /// zero on the states `frozen` and on the considered parameters:
-    /// x += k ν, P ← P − k cᵀ − c kᵀ + s k kᵀ (c = P h, s = hᵀ c + r; exact for any gain,
-    /// P − c cᵀ/s for the optimal one).
-    fn scalar_update(
+    /// ∂[U, φ⁻, φ⁻ at the separator]/∂θ_k at the estimate with the state held, per carried
+    /// parameter: D_s, k and R_f move the outputs directly (through the surface
+    /// concentrations, the overpotentials and the film drop), not only through the state;
+    /// the thermal ones do not (central differences; zero for those without evaluating).
+    fn output_parameter_partials(&mut self, u: &Inputs) -> Vec<[f64; 3]> {
+        let x = &self.x;
+        let model = &mut self.stepper.model;
+        self.params
+            .iter()
+            .map(|c| {
+                if is_thermal(c.factor) {
+                    return [0.0; 3];
+                }
+                let d = 1e-5 * c.value;
+                let mut side = |v: f64| {
+                    model.set_factor(c.factor, v);
+                    let pt = model.point(x, u);
+                    let y = model.outputs(x, &pt);
+                    [
+                        y.voltage_v,
+                        y.anode_potential_v,
+                        y.anode_potential_separator_v,
+                    ]
+                };
+                let (a, b) = (side(c.value + d), side(c.value - d));
+                model.set_factor(c.factor, c.value);
+                std::array::from_fn(|i| (a[i] - b[i]) / (2.0 * d))
+            })
+            .collect()
+    }
+
+    /// One scalar measurement with c = P h and innovation variance s = hᵀ c + r, its gain
+    /// k = c/s held at zero on the states `frozen` and on the considered parameters (the set
+    /// Z): x += k ν and P ← P − k cᵀ − c kᵀ + s k kᵀ, exact for any gain, which for this
+    /// one is P − (c cᵀ − c_Z c_Zᵀ)/s: one rank-1 update and the Z × Z block put back.
+    fn gain_update(
         &mut self,
-        h: &DVector<f64>,
+        c: DVector<f64>,
+        s: f64,
         nu: f64,
-        r: f64,
         frozen: &[usize],
     ) -> Result<(), ModelError> {
-        let c = &self.p * h;
-        let s = h.dot(&c) + r;
         if !(s.is_finite() && s > 0.0) {
             return Err(ModelError::Solver(format!(
                 "EKF innovation variance is not positive ({s:e})"
             )));
         }
-        let mut k = &c / s;
         let n = self.x.len();
-        for &i in frozen {
+        let mut zero: Vec<usize> = frozen.to_vec();
+        // considered (Schmidt) parameters are never corrected
+        zero.extend(
+            (0..self.params.len())
+                .filter(|&j| !self.params[j].identified)
+                .map(|j| n + j),
+        );
+        // once each: the block is put back once
+        zero.sort_unstable();
+        zero.dedup();
+        let mut k = &c / s;
+        for &i in &zero {
             k[i] = 0.0;
-        }
-        for (j, p) in self.params.iter().enumerate() {
-            if !p.identified {
-                // considered (Schmidt): never corrected
-                k[n + j] = 0.0;
-            }
         }
         for (i, x) in self.x.iter_mut().enumerate() {
             *x += k[i] * nu;
@@ -455,9 +497,7 @@ impl Ekf {
             // a factor outside [1/4, 4] is a diverging filter, not a cell
             p.value = (p.value + k[n + j] * nu).clamp(0.25, 4.0);
         }
-        self.p.ger(-1.0, &k, &c, 1.0);
-        self.p.ger(-1.0, &c, &k, 1.0);
-        self.p.ger(s, &k, &k, 1.0);
+        held_gain_covariance(&mut self.p, &c, s, &zero);
         Ok(())
     }
 
@@ -477,23 +517,52 @@ impl Ekf {
             .collect()
     }
 
-    /// 1σ of the outputs at the current estimate (gᵀ P g for each).
-    fn output_std(&self, u: &Inputs) -> OutputStd {
+    /// 1σ of the outputs at the current estimate (gᵀ P g for each, g over [x, θ]).
+    fn output_std(&mut self, u: &Inputs) -> OutputStd {
+        let d = self.output_parameter_partials(u);
         let model = &self.stepper.model;
         let pt = model.point(&self.x, u);
         let g = model.output_gradients(&self.x, &pt);
         let (gs, _) = model.separator_potential_gradient(&self.x, &pt);
+        let n = self.x.len();
         let quad = |w: &DVector<f64>| w.dot(&(&self.p * w)).max(0.0).sqrt();
-        let v = |w: &[f64]| self.padded(w);
+        let v = |w: &[f64], which: usize| {
+            let mut p = self.padded(w);
+            for (k, dk) in d.iter().enumerate() {
+                p[n + k] = dk[which];
+            }
+            p
+        };
         let ic = model.core_index();
         OutputStd {
-            voltage_v: quad(&v(&g.voltage)),
-            anode_potential_v: quad(&v(&g.anode_potential)),
-            anode_potential_separator_v: quad(&v(&gs)),
+            voltage_v: quad(&v(&g.voltage, 0)),
+            anode_potential_v: quad(&v(&g.anode_potential, 1)),
+            anode_potential_separator_v: quad(&v(&gs, 2)),
             core_temperature_k: self.p[(ic, ic)].max(0.0).sqrt(),
             soc: quad(&self.soc_weights),
         }
     }
+}
+
+/// P ← P − (c cᵀ − c_Z c_Zᵀ)/s: the covariance after a scalar update whose gain c/s is held
+/// at zero on the indices `zero` (distinct), equal to the general P − k cᵀ − c kᵀ + s k kᵀ
+/// for that gain at a third of its cost.
+fn held_gain_covariance(p: &mut DMatrix<f64>, c: &DVector<f64>, s: f64, zero: &[usize]) {
+    p.ger(-1.0 / s, c, c, 1.0);
+    for &a in zero {
+        for &b in zero {
+            p[(a, b)] += c[a] * c[b] / s;
+        }
+    }
+}
+
+/// R_in, C_c, C_s: what the voltage does not correct and what does not move the outputs at a
+/// given state.
+fn is_thermal(f: Factor) -> bool {
+    matches!(
+        f,
+        Factor::RIn | Factor::CoreHeatCapacity | Factor::SurfaceHeatCapacity
+    )
 }
 
 impl Estimator for Ekf {
@@ -530,5 +599,40 @@ impl Estimator for Ekf {
     fn covariance(&self) -> Option<&[f64]> {
         // symmetric: column-major storage is its row-major form
         Some(self.p.as_slice())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The one-rank form equals the general update for the held gain on a random SPD P.
+    #[test]
+    fn held_gain_covariance_is_the_general_update() {
+        let n = 7;
+        let a = DMatrix::from_fn(n, n, |i, j| ((i * 7 + j * 3) % 11) as f64 / 11.0 - 0.4);
+        let p0 = &a * a.transpose() + DMatrix::identity(n, n);
+        let h = DVector::from_fn(n, |i, _| (i as f64 - 2.5) / 3.0);
+        let c = &p0 * &h;
+        let s = h.dot(&c) + 0.3;
+        let zero = [1, 4, 6];
+        let mut k = &c / s;
+        for &i in &zero {
+            k[i] = 0.0;
+        }
+        let general = &p0 - &k * c.transpose() - &c * k.transpose() + &k * k.transpose() * s;
+        let mut p = p0.clone();
+        held_gain_covariance(&mut p, &c, s, &zero);
+        assert!(
+            (&p - &general).abs().max() < 1e-12,
+            "{}",
+            (&p - &general).abs().max()
+        );
+        // and the held block is the prior's
+        for &i in &zero {
+            for &j in &zero {
+                assert!((p[(i, j)] - p0[(i, j)]).abs() < 1e-12);
+            }
+        }
     }
 }
