@@ -5,7 +5,7 @@
 use fastcharge::fit::data::MeasuredCharge;
 use fastcharge::fit::parameters::{apply, Bounded, FitParameter};
 use fastcharge::fit::simulate::{charge_model, simulate};
-use fastcharge::fit::{case_errors, fit, FitSpec};
+use fastcharge::fit::{case_errors, fit, CaseFit, FitSpec};
 use fastcharge::{CellParameters, GridSpec};
 
 fn grid() -> GridSpec {
@@ -465,4 +465,44 @@ fn a_fit_recovers_the_electrodes_balancing() {
     for e in &r.train_after {
         assert!(e.voltage_rmse_mv < 0.2, "{e:?}");
     }
+}
+
+/// `from_s` counts from each charge's first row: a file whose clock starts at 1000 s is fitted
+/// and scored over the same rows as the same charge starting at 0 s.
+#[test]
+fn from_s_counts_from_the_first_row() {
+    let cell = CellParameters::vtc5a();
+    let c0 = synthetic("a", 5.0, 120, 25.0, &cell, 14.0);
+    // measured 50 mV off in the first 60 s, 10 mV after
+    let off: Vec<f64> = (c0.voltage_v.iter().zip(&c0.profile.time_s))
+        .map(|(v, t)| v + if *t < 60.0 { 0.05 } else { 0.01 })
+        .collect();
+    let shifted = MeasuredCharge::from_columns(
+        "b",
+        c0.profile.time_s.iter().map(|t| t + 1000.0).collect(),
+        c0.profile.current_a.clone(),
+        off.clone(),
+        c0.surface_temperature_k.clone(),
+        None,
+    )
+    .unwrap();
+    let moved = MeasuredCharge::from_columns(
+        "c",
+        c0.profile.time_s.clone(),
+        c0.profile.current_a.clone(),
+        off.clone(),
+        c0.surface_temperature_k.clone(),
+        None,
+    )
+    .unwrap();
+    // the first 60 s left out of both: 10 mV
+    let e = case_errors(&cell, &[shifted, moved], 14.0, grid(), 60.0);
+    assert!((e[0].voltage_rmse_mv - 10.0).abs() < 1e-6, "{:?}", e[0]);
+    assert_eq!(
+        e[0],
+        CaseFit {
+            case: "b".into(),
+            ..e[1].clone()
+        }
+    );
 }

@@ -126,6 +126,11 @@ impl MeasuredCharge {
         })
     }
 
+    /// Time of row `k` since the first row, s (a file's clock may start anywhere).
+    pub fn elapsed_s(&self, k: usize) -> f64 {
+        self.profile.time_s[k] - self.profile.time_s[0]
+    }
+
     /// The charge's first `rows` rows (at least 2).
     pub fn truncated(&self, rows: usize) -> Result<Self, DataError> {
         let n = rows.clamp(2, self.profile.time_s.len());

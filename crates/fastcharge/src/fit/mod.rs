@@ -41,7 +41,8 @@ pub struct FitSpec {
     pub voltage_weight_per_mv: f64,
     /// Residual weight per K of surface-temperature error (0: not fitted).
     pub temperature_weight_per_k: f64,
-    /// Residuals from this time on, s (the first seconds' contact transient is left out).
+    /// Residuals from this long after each charge's first row on, s (the first seconds'
+    /// contact transient is left out; a file's clock may start anywhere).
     pub from_s: f64,
     /// Most residual evaluations (LM's patience × (n + 1)).
     pub max_evaluations: usize,
@@ -262,7 +263,9 @@ fn split(
 
 /// Rows of a charge that enter the residuals.
 fn fitted_rows(c: &MeasuredCharge, from_s: f64) -> usize {
-    c.profile.time_s.iter().filter(|t| **t >= from_s).count()
+    (0..c.profile.time_s.len())
+        .filter(|&k| c.elapsed_s(k) >= from_s)
+        .count()
 }
 
 /// Penalty residual of a row the model did not reach (finite: LM rejects the step).
@@ -333,8 +336,8 @@ fn case_residuals(
     let mut r = Vec::with_capacity(rows * channels);
     let mut jr = Vec::new();
     let (wv, wt) = (spec.voltage_weight_per_mv, spec.temperature_weight_per_k);
-    for (k, &t) in c.profile.time_s.iter().enumerate() {
-        if t < spec.from_s {
+    for k in 0..c.profile.time_s.len() {
+        if c.elapsed_s(k) < spec.from_s {
             continue;
         }
         if wv > 0.0 {
@@ -423,7 +426,7 @@ pub fn case_errors_in(
             };
             let (mut sv, mut st, mut nk) = (0.0, 0.0, 0usize);
             for k in 0..sim.voltage_v.len() {
-                if c.profile.time_s[k] >= from_s {
+                if c.elapsed_s(k) >= from_s {
                     sv += (1e3 * (sim.voltage_v[k] - c.voltage_v[k])).powi(2);
                     st += (sim.surface_temperature_k[k] - c.surface_temperature_k[k]).powi(2);
                     nk += 1;
@@ -482,7 +485,7 @@ pub fn fit(
                 let reached = s.voltage_v.len();
                 let t_end = c.profile.time_s[reached.saturating_sub(1)] - 30.0;
                 let rows = c.profile.time_s.iter().take_while(|&&t| t <= t_end).count();
-                if rows < 10 || c.profile.time_s[rows - 1] < spec.from_s + 60.0 {
+                if rows < 10 || c.elapsed_s(rows - 1) < spec.from_s + 60.0 {
                     return Err(FitError::Start {
                         case: c.name.clone(),
                         message: e.to_string(),
