@@ -172,7 +172,7 @@ fn candidate_rank(spec: &MonteCarloSpec, c: &str) -> usize {
 /// Compute per control step (wall time: varies run to run, so apart from the summary).
 fn timing_md(spec: &MonteCarloSpec, rows: &[SampleResult], wall: f64, threads: usize) -> String {
     let mut s = format!(
-        "# Compute per control step\n\nWall {wall:.1} s on {threads} threads for {} closed loops. Per step: median over the samples of each run's median, and the largest step of any run, ms.\n\n| candidate | controller median | controller max | estimator median | estimator max | controller + estimator median |\n|---|---|---|---|---|---|\n",
+        "# Compute per control step\n\nWall {wall:.1} s on {threads} threads for {} closed loops. Per step: median over the samples of each run's median, and the largest step of any run, ms. A step is the estimator's update and the controller's call after it; its CPU time is the thread's own (without what the OS ran in between: the other worker, other processes), its wall time all of it.\n\n| candidate | controller median | controller max | estimator median | estimator max | controller + estimator median | step max, wall | step max, CPU | runs with a step > 10 ms, wall / CPU |\n|---|---|---|---|---|---|---|---|---|\n",
         rows.len()
     );
     for c in &spec.candidates {
@@ -184,13 +184,19 @@ fn timing_md(spec: &MonteCarloSpec, rows: &[SampleResult], wall: f64, threads: u
             StepTimes::of(&mine.iter().map(|r| f(r)).collect::<Vec<_>>()).median
         };
         let max = |f: fn(&SampleResult) -> f64| mine.iter().map(|r| f(r)).fold(0.0, f64::max);
+        let over = |f: fn(&SampleResult) -> f64| mine.iter().filter(|r| f(r) > 10.0).count();
         s += &format!(
-            "| {c} | {:.3} | {:.2} | {:.4} | {:.3} | {:.3} |\n",
+            "| {c} | {:.3} | {:.2} | {:.4} | {:.3} | {:.3} | {:.2} | {:.2} | {} / {} of {} |\n",
             med(|r| r.controller_ms_median),
             max(|r| r.controller_ms_max),
             med(|r| r.estimator_ms_median),
             max(|r| r.estimator_ms_max),
             med(|r| r.controller_ms_median + r.estimator_ms_median),
+            max(|r| r.step_ms_max),
+            max(|r| r.step_cpu_ms_max),
+            over(|r| r.step_ms_max),
+            over(|r| r.step_cpu_ms_max),
+            mine.len(),
         );
     }
     s

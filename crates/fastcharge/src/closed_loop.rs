@@ -4,6 +4,7 @@
 //! controller calls are timed and everything is recorded. Stops at the target SOC or with a
 //! reason.
 
+use crate::clock::StepClock;
 use crate::control::{Action, ControlInfo, Controller};
 use crate::error::{in_range, num, Error, Invalid};
 use crate::estimate::{Estimator, Measurement, OpenLoop};
@@ -14,7 +15,6 @@ use crate::run::{
 };
 use crate::sensors::{SensorSpec, Sensors};
 use serde::Serialize;
-use std::time::Instant;
 
 /// A step of the ambient temperature that starts when the SOC first reaches `from_soc`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, serde::Deserialize)]
@@ -206,10 +206,10 @@ pub fn run_with(
     };
     let mut m = read(sensors, t, &y, &last, ambient_k);
     let mut records: Vec<Record> = Vec::new();
-    let (mut info, mut ctl_ms) = (ControlInfo::default(), 0.0);
+    let (mut info, mut ctl_ms) = (ControlInfo::default(), (0.0, 0.0));
     let mut idle_since: Option<f64> = None;
     let end = loop {
-        let t0 = Instant::now();
+        let clock = StepClock::start();
         let e = match estimator.update(&m) {
             Ok(e) => e,
             Err(err) => {
@@ -218,7 +218,8 @@ pub fn run_with(
                 // estimate the estimator gave
                 if let Some(prev) = records.last().map(|r| r.estimate) {
                     records.push(Record {
-                        controller_ms: ctl_ms,
+                        controller_ms: ctl_ms.0,
+                        controller_cpu_ms: ctl_ms.1,
                         estimate: prev,
                         ..Record::at(t, last.current_a, last.r_out_k_per_w, y)
                     });
@@ -231,9 +232,10 @@ pub fn run_with(
                 };
             }
         };
-        let est_ms = t0.elapsed().as_secs_f64() * 1e3;
+        let est_ms = clock.ms();
         let rec = Record {
-            controller_ms: ctl_ms,
+            controller_ms: ctl_ms.0,
+            controller_cpu_ms: ctl_ms.1,
             softened: info.softened,
             qp_solves: info.qp_solves as u32,
             fallback: info.fallback,
@@ -265,9 +267,9 @@ pub fn run_with(
                 default_horizon: false,
             };
         }
-        let t0 = Instant::now();
+        let clock = StepClock::start();
         let r = controller.control(e, spec.dt_s);
-        ctl_ms = t0.elapsed().as_secs_f64() * 1e3;
+        ctl_ms = clock.ms();
         // the controller's own prediction failing: a physical end of the cell's range ends
         // the run with the reason; a prediction outside the model's range is an error
         let action;

@@ -10,6 +10,7 @@
 //! - [`reference`]: readers for measured and published reference data, and validation.
 
 pub mod bdf;
+pub mod clock;
 pub mod columns;
 pub mod error;
 pub mod fuzzing;

@@ -298,6 +298,11 @@ pub struct SampleResult {
     pub controller_ms_max: f64,
     pub estimator_ms_median: f64,
     pub estimator_ms_max: f64,
+    /// The slowest control step of the run (estimator update + the controller call after
+    /// it), wall and thread CPU time, ms ([`crate::clock`]: the CPU time leaves out what the
+    /// OS ran in between).
+    pub step_ms_max: f64,
+    pub step_cpu_ms_max: f64,
 }
 
 /// Time from which the estimation errors are judged, s (the EKF's convergence allowance).
@@ -324,6 +329,8 @@ impl SampleResult {
             controller_ms_max: 0.0,
             estimator_ms_median: 0.0,
             estimator_ms_max: 0.0,
+            step_ms_max: 0.0,
+            step_cpu_ms_max: 0.0,
         }
     }
 
@@ -336,6 +343,15 @@ impl SampleResult {
         };
         let ctl = times(|r| r.controller_ms);
         let est = times(|r| r.estimate.estimator_ms);
+        // a step: the update at record k, then the controller call recorded at k + 1
+        let step = |e: fn(&crate::run::Record) -> f64, c: fn(&crate::run::Record) -> f64| {
+            r.records
+                .windows(2)
+                .map(|w| e(&w[0]) + c(&w[1]))
+                .fold(0.0, f64::max)
+        };
+        let step_ms_max = step(|r| r.estimate.estimator_ms, |r| r.controller_ms);
+        let step_cpu_ms_max = step(|r| r.estimate.estimator_cpu_ms, |r| r.controller_cpu_ms);
         let last = r.records.last().expect("a run has a first record");
         Self {
             draw,
@@ -359,6 +375,8 @@ impl SampleResult {
             controller_ms_max: ctl.max,
             estimator_ms_median: est.median,
             estimator_ms_max: est.max,
+            step_ms_max,
+            step_cpu_ms_max,
         }
     }
 
@@ -680,6 +698,8 @@ pub const SAMPLE_COLUMNS: &[&str] = &[
     "controller_ms_max",
     "estimator_ms_median",
     "estimator_ms_max",
+    "step_ms_max",
+    "step_cpu_ms_max",
 ];
 
 /// Writes the rows as `samples.csv` text (floats in their shortest exact form: reading them
@@ -717,6 +737,8 @@ pub fn samples_csv(spec: &MonteCarloSpec, rows: &[SampleResult]) -> String {
             r.controller_ms_max,
             r.estimator_ms_median,
             r.estimator_ms_max,
+            r.step_ms_max,
+            r.step_cpu_ms_max,
         ] {
             v.push(f.to_string());
         }
@@ -800,6 +822,8 @@ pub fn parse_samples_csv(text: &str, origin: &str) -> Result<Vec<SampleResult>, 
             controller_ms_max: f(27)?,
             estimator_ms_median: f(28)?,
             estimator_ms_max: f(29)?,
+            step_ms_max: f(30)?,
+            step_cpu_ms_max: f(31)?,
         });
     }
     Ok(rows)

@@ -27,6 +27,8 @@ pub struct Record {
     pub outputs: Outputs,
     /// Wall time of the controller call that chose this interval's inputs, ms (0 open loop).
     pub controller_ms: f64,
+    /// The same call's thread CPU time, ms ([`crate::clock`]: without preemption).
+    pub controller_cpu_ms: f64,
     /// The controller softened an output constraint for this interval.
     pub softened: bool,
     /// QPs the controller solved for this interval (MPC SQP iterations; 0 otherwise).
@@ -56,6 +58,8 @@ pub struct EstimateRecord {
     pub anode_potential_std_v: f64,
     /// Wall time of the estimator's update, ms.
     pub estimator_ms: f64,
+    /// Its thread CPU time, ms.
+    pub estimator_cpu_ms: f64,
 }
 
 impl EstimateRecord {
@@ -70,11 +74,13 @@ impl EstimateRecord {
             core_temperature_k: y.core_temperature_k,
             anode_potential_std_v: 0.0,
             estimator_ms: 0.0,
+            estimator_cpu_ms: 0.0,
         }
     }
 
     /// An estimator's estimate and the measurement it used.
-    pub fn of(e: &crate::estimate::Estimate, estimator_ms: f64) -> Self {
+    /// The estimate with the update's (wall, CPU) time in ms.
+    pub fn of(e: &crate::estimate::Estimate, (estimator_ms, estimator_cpu_ms): (f64, f64)) -> Self {
         let m = &e.measurement;
         Self {
             measured_voltage_v: m.voltage_v,
@@ -85,6 +91,7 @@ impl EstimateRecord {
             core_temperature_k: e.outputs.core_temperature_k,
             anode_potential_std_v: e.std.anode_potential_v,
             estimator_ms,
+            estimator_cpu_ms,
         }
     }
 }
@@ -98,6 +105,7 @@ impl Record {
             r_out_k_per_w,
             outputs,
             controller_ms: 0.0,
+            controller_cpu_ms: 0.0,
             softened: false,
             qp_solves: 0,
             fallback: false,

@@ -43,6 +43,13 @@ fn shards_merge_into_the_same_summary_bit_for_bit() {
     let a = summary_csv(&summarise(&spec, 500.0, &all));
     let b = summary_csv(&summarise(&spec, 500.0, &merged));
     assert_eq!(a, b);
+    // a step's CPU time is its own, within its wall time (and the EKF's steps take some)
+    for r in &all {
+        assert!(r.step_cpu_ms_max <= r.step_ms_max + 0.5, "{r:?}");
+        if r.candidate == "pid+ekf" {
+            assert!(r.step_cpu_ms_max > 0.0, "{r:?}");
+        }
+    }
     // the numbers survive the CSV exactly (the wall times too)
     let back = parse_samples_csv(&samples_csv(&spec, &all), "all").unwrap();
     assert_eq!(back, all);
