@@ -530,6 +530,8 @@ pub fn run_validate(
         "two_node_rise_measured_K",
         "two_node_rise_model_K",
         "two_node_voltage_rmse_mV",
+        "tum_scheme_stopped_at_s",
+        "default_grid_stopped_at_s",
     ])?;
     let mut md = format!(
         "# Validation against the {} measured CC charges of the VTC5A\n\nMeasured",
@@ -568,6 +570,12 @@ pub fn run_validate(
             format!("{:.2}", th.measured_rise_k),
             format!("{:.2}", th.simulated_rise_k),
             format!("{:.2}", th.voltage_rmse_mv),
+            a.stopped_at_s
+                .map(|t| format!("{t:.1}"))
+                .unwrap_or_default(),
+            b.stopped_at_s
+                .map(|t| format!("{t:.1}"))
+                .unwrap_or_default(),
         ])?;
         md.push_str(&format!(
             "| {} | {}C | {} | {} | {} | {:.1} | {} | {} | {:.1} | {} |\n",
@@ -595,7 +603,7 @@ pub fn run_validate(
         .iter()
         .any(|(a, b)| a.stopped_at_s.is_some() || b.stopped_at_s.is_some())
     {
-        md.push_str("\n*stopped at t*: a particle ran out of its stoichiometry range before the model reached 4.2 V; the RMSE is over what ran, and the case does not count as within target.\n");
+        md.push_str("\n*stopped at t*: a particle ran out of its stoichiometry range before the model reached 4.2 V; the RMSE is over what ran (0.00 when that is nothing). A case whose default-grid run stopped does not count as within target; the TUM scheme's column is for comparison only.\n");
     }
     md.push_str(&thermal_md(&thermal, r_out));
     if !tum.is_empty() {
@@ -674,21 +682,29 @@ fn end_time(c: &CaseResult) -> String {
 }
 
 fn thermal_md(thermal: &[fastcharge::fit::CaseFit], r_out: f64) -> String {
-    let mean = thermal
+    // over the runs that reached their end (a stopped run's errors cover part of it only)
+    let ran: Vec<f64> = thermal
         .iter()
+        .filter(|c| c.failed.is_none())
         .map(|c| c.surface_temperature_rmse_k)
-        .sum::<f64>()
-        / thermal.len().max(1) as f64;
-    let worst = thermal
-        .iter()
-        .map(|c| c.surface_temperature_rmse_k)
-        .fold(0.0, f64::max);
+        .collect();
+    let stats = if ran.is_empty() {
+        "no run reached its end".to_string()
+    } else {
+        format!(
+            "mean {:.2} K, worst {:.2} K over the {} of {} runs that reached their end",
+            ran.iter().sum::<f64>() / ran.len() as f64,
+            ran.iter().cloned().fold(0.0, f64::max),
+            ran.len(),
+            thermal.len()
+        )
+    };
     let mut s = format!(
-        "\n## Thermal: the two-node model against the measured surface temperature\n\nThe two-node model driven by the measured current only, the chamber at the first measured surface temperature and R_out = {r_out:.2} K/W (`--chamber-r-out`); nothing measured enters it but the current. Surface-temperature RMSE mean {mean:.2} K, worst {worst:.2} K. Only the surface is measured: the core temperature, R_in and the core/surface split of the heat capacity show in it only through the surface's lag and, weakly, through the voltage (`fastcharge fit` reports what the data fix).\n\n| case | T_s RMSE [K] | rise measured [K] | rise model [K] | U RMSE (two-node) [mV] |\n|---|---|---|---|---|\n"
+        "\n## Thermal: the two-node model against the measured surface temperature\n\nThe two-node model driven by the measured current only, the chamber at the first measured surface temperature and R_out = {r_out:.2} K/W (`--chamber-r-out`); nothing measured enters it but the current. Surface-temperature RMSE {stats}. Only the surface is measured: the core temperature, R_in and the core/surface split of the heat capacity show in it only through the surface's lag and, weakly, through the voltage (`fastcharge fit` reports what the data fix).\n\n| case | T_s RMSE [K] | rise measured [K] | rise model [K] | U RMSE (two-node) [mV] | stopped |\n|---|---|---|---|---|---|\n"
     );
     for c in thermal {
         s.push_str(&format!(
-            "| {} | {:.2} | {:.1} | {:.1} | {:.1} |{}\n",
+            "| {} | {:.2} | {:.1} | {:.1} | {:.1} |{} |\n",
             c.case,
             c.surface_temperature_rmse_k,
             c.measured_rise_k,

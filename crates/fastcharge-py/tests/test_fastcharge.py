@@ -516,6 +516,13 @@ def test_sweep_on_a_local_dask_cluster_gives_the_same_summary():
         assert r.summary_md == local.summary_md
     with pytest.raises(ValueError, match="tasks"):
         fastcharge.sweep(spec, engine="dask", tasks=0)
+    with pytest.raises(ValueError, match="tasks"):
+        fastcharge.sweep(spec, engine="dask", tasks=True)
+    # the sweep closes what it opened: no client is left behind as the default
+    from dask.distributed import Client
+
+    with pytest.raises(ValueError):
+        Client.current()
 
 
 def test_sweep_settings_are_named():
@@ -533,6 +540,8 @@ def test_sweep_settings_are_named():
         fastcharge.sweep(fastcharge.montecarlo_spec(samples=0))
     with pytest.raises(ValueError, match="engine"):
         fastcharge.sweep(_small_sweep_spec(), engine="spark")
+    with pytest.raises(ValueError, match="plant_grid"):
+        fastcharge.montecarlo_spec(plant_grid="8,4,2,4")
     with pytest.raises(ValueError, match="controller"):
         fastcharge.sweep(fastcharge.montecarlo_spec(candidates=["lqr+ekf"]))
 

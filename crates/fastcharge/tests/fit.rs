@@ -506,3 +506,31 @@ fn from_s_counts_from_the_first_row() {
         }
     );
 }
+
+/// A parameter the data cannot see (a film resistance of 0, multiplied) is reported as not
+/// identified, with an unbounded interval, and leaves the others' intervals finite.
+#[test]
+fn an_inert_parameter_does_not_void_the_report() {
+    let mut base = CellParameters::vtc5a();
+    base.negative.film_resistance_ohm_m2 = 0.0;
+    base.positive.film_resistance_ohm_m2 = 0.0;
+    let truth = apply(&base, &[(FitParameter::OcvOffset, 0.012f64.exp())]).unwrap();
+    let data = vec![synthetic("a", 5.0, 300, 25.0, &truth, 14.0)];
+    let mut spec = FitSpec::new(
+        &base,
+        &[FitParameter::FilmResistance, FitParameter::OcvOffset],
+    );
+    spec.grid = grid();
+    spec.temperature_weight_per_k = 0.0;
+    let r = fit(&base, &data, &[], &spec).unwrap();
+    let (rf, off) = (&r.parameters[0], &r.parameters[1]);
+    assert!(!rf.identified && rf.ci95.1.is_infinite(), "{rf:?}");
+    assert!((off.value - 0.012).abs() < 2e-4, "{off:?}");
+    assert!(off.ci95.0.is_finite() && off.ci95.1.is_finite(), "{off:?}");
+    assert!(
+        off.ci95.0 <= off.value && off.value <= off.ci95.1,
+        "{off:?}"
+    );
+    assert!(off.identified, "{off:?}");
+    assert!(r.correlations.iter().flatten().all(|c| c.is_finite()));
+}

@@ -374,10 +374,19 @@ def montecarlo_spec(**overrides: Any) -> Dict[str, Any]:
     ``"pid+open-loop"``), ``samples``, ``seed``, ``ambient_c``, ``soc_start``, ``soc_target``,
     ``sensors`` (σ, bias, quantum per channel in V, K, A; ``sample_period_s``), ``mismatch``
     (half-widths of the uniform draws), ``initial_soc_error``, ``initial_temperature_error_k``,
-    ``plant_grid``, ``model_grid``, ``backoff``, ``ekf``, ``judge``."""
+    ``plant_grid``, ``model_grid`` (dicts as the default's: ``{"scheme": "FiniteVolume",
+    "radial_intervals": 10, "negative_intervals": 5, "separator_intervals": 3,
+    "positive_intervals": 5, "radial_growth": 1.0}`` is the CLI's ``10,5,3,5``), ``backoff``,
+    ``ekf``, ``judge``."""
     import json
 
     spec = _merge(json.loads(_montecarlo_default_spec()), overrides, "")
+    for k in ("plant_grid", "model_grid"):
+        if not isinstance(spec[k], dict):
+            raise ValueError(
+                f"{k}: value {spec[k]!r} (allowed: a dict of the grid's fields, as the default's "
+                f"{json.loads(_montecarlo_default_spec())[k]!r})"
+            )
     if "mismatch" in overrides and "parameter_std" not in overrides.get("ekf", {}):
         w = spec["mismatch"]
         std = spec["ekf"]["parameter_std"]
@@ -465,7 +474,7 @@ def sweep(
 
 
 def _check_tasks(tasks: Any, n: int) -> None:
-    if not (isinstance(tasks, int) and 1 <= tasks <= n):
+    if not (isinstance(tasks, int) and not isinstance(tasks, bool) and 1 <= tasks <= n):
         raise ValueError(f"tasks: value {tasks!r} (allowed: a whole number in 1..={n})")
 
 
@@ -482,15 +491,17 @@ def _dask_run(text: str, n: int, tasks: Optional[int], address: Optional[str], p
         from dask.distributed import Client, LocalCluster
     except ImportError as e:
         raise ImportError('engine="dask" needs Dask distributed: pip install "dask[distributed]"') from e
-    cluster = None
+    if tasks is not None:
+        _check_tasks(tasks, n)  # before any cluster starts
+    cluster, own = None, True
     if address is not None:
-        client = Client(address)
+        client = Client(address, set_as_default=False)
     else:
         try:
-            client = Client.current()
+            client, own = Client.current(), False
         except ValueError:
             cluster = LocalCluster(threads_per_worker=1, processes=True, dashboard_address=None)
-            client = Client(cluster)
+            client = Client(cluster, set_as_default=False)
     try:
         if tasks is None:
             tasks = max(1, min(n, 4 * sum(client.nthreads().values())))
@@ -502,8 +513,10 @@ def _dask_run(text: str, n: int, tasks: Optional[int], address: Optional[str], p
         ]
         return client.gather(futures)
     finally:
-        if cluster is not None:
+        # what this call opened it closes (a cluster at `address` keeps running)
+        if own:
             client.close()
+        if cluster is not None:
             cluster.close()
 
 

@@ -453,6 +453,56 @@ pub fn case_errors_in(
         .collect()
 }
 
+/// (JᵀJ)⁻¹ where the data fix the parameters, and an infinite variance (no correlation) for
+/// those they do not: a parameter that moves nothing (a film resistance of 0 multiplied) or
+/// that moves only along a direction the others also take (d_s beside d_s_neg and d_s_pos).
+/// On the correlation scale S = D^{-1/2} JᵀJ D^{-1/2} = V Λ Vᵀ, directions with
+/// λ ≤ 1e-10 λ_max are null; a parameter with more than 1 % of its weight on them is not
+/// fixed, and the rest of the inverse is the pseudo-inverse over the other directions (one
+/// such parameter no longer voids every interval of the report).
+fn unscaled_covariance(jtj: &DMatrix<f64>) -> DMatrix<f64> {
+    let n = jtj.nrows();
+    let d: Vec<f64> = (0..n).map(|k| jtj[(k, k)]).collect();
+    let top = d.iter().cloned().fold(0.0, f64::max);
+    let live: Vec<usize> = (0..n)
+        .filter(|&k| d[k].is_finite() && d[k] > 1e-14 * top)
+        .collect();
+    let mut cov = DMatrix::zeros(n, n);
+    for k in 0..n {
+        cov[(k, k)] = f64::INFINITY;
+    }
+    if live.is_empty() || !top.is_finite() {
+        return cov;
+    }
+    let m = live.len();
+    let sc = DMatrix::from_fn(m, m, |a, b| {
+        jtj[(live[a], live[b])] / (d[live[a]] * d[live[b]]).sqrt()
+    });
+    let eig = nalgebra::SymmetricEigen::new(sc);
+    let lmax = eig.eigenvalues.iter().cloned().fold(0.0, f64::max);
+    let null: Vec<bool> = eig.eigenvalues.iter().map(|&l| l <= 1e-10 * lmax).collect();
+    let v = &eig.eigenvectors;
+    let fixed: Vec<bool> = (0..m)
+        .map(|a| {
+            let w: f64 = (0..m).filter(|&i| null[i]).map(|i| v[(a, i)].powi(2)).sum();
+            w <= 0.01
+        })
+        .collect();
+    for a in 0..m {
+        for b in 0..m {
+            if !(fixed[a] && fixed[b]) {
+                continue;
+            }
+            let c: f64 = (0..m)
+                .filter(|&i| !null[i])
+                .map(|i| v[(a, i)] * v[(b, i)] / eig.eigenvalues[i])
+                .sum();
+            cov[(live[a], live[b])] = c / (d[live[a]] * d[live[b]]).sqrt();
+        }
+    }
+    cov
+}
+
 /// Fits `spec`'s parameters of `base` to the `train` charges, and reports the errors on
 /// `test` charges (held out) before and after.
 pub fn fit(
@@ -533,11 +583,7 @@ pub fn fit(
     let j = j.unwrap_or_else(|| DMatrix::zeros(m, n));
     let ssr = r.norm_squared();
     let dof = (m.saturating_sub(n)).max(1) as f64;
-    let jtj = j.transpose() * &j;
-    let cov_unscaled = jtj
-        .clone()
-        .try_inverse()
-        .unwrap_or_else(|| DMatrix::from_element(n, n, f64::INFINITY));
+    let cov_unscaled = unscaled_covariance(&(j.transpose() * &j));
     let s2 = ssr / dof;
     let mut params = Vec::with_capacity(n);
     for (k, b) in spec.parameters.iter().enumerate() {

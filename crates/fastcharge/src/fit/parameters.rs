@@ -263,7 +263,14 @@ impl FitParameter {
                 "thermal" => out.extend(Self::THERMAL),
                 "electrochemical" => out.extend(Self::ELECTROCHEMICAL),
                 "balancing" => out.extend(Self::BALANCING),
-                "all" => out.extend(Self::ALL),
+                // d_s and k move both electrodes at once: beside d_s_neg, d_s_pos, k_neg and
+                // k_pos they would only add directions the data cannot tell apart
+                "all" => out.extend(Self::ALL.into_iter().filter(|p| {
+                    !matches!(
+                        p,
+                        FitParameter::SolidDiffusivity | FitParameter::RateConstant
+                    )
+                })),
                 _ => out.push(
                     Self::ALL
                         .into_iter()
