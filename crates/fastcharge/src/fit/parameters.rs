@@ -55,8 +55,12 @@ pub enum FitParameter {
 /// Stoichiometry per unit of ln θ for the window shifts (a fit's ln θ in units of 0.01).
 pub const WINDOW_PER_LN: f64 = 0.01;
 
-/// Largest window shift a fit tries by default, either way.
+/// Largest window shift a fit tries by default, either way (stoichiometry).
 const WINDOW_SHIFT_MAX: f64 = 0.05;
+
+/// How close to empty or full a shifted window may come (stoichiometry): an OCP has no
+/// value at θ = 0 or 1, and the model's check stops a particle there.
+const WINDOW_EDGE: f64 = 0.001;
 
 /// How a fitted quantity enters a simulated charge.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -231,8 +235,8 @@ impl FitParameter {
                 };
                 let lo = e.stoichiometry_at_soc0.min(e.stoichiometry_at_soc100);
                 let hi = e.stoichiometry_at_soc0.max(e.stoichiometry_at_soc100);
-                let down = (lo - 0.001).clamp(0.0, WINDOW_SHIFT_MAX);
-                let up = (0.999 - hi).clamp(0.0, WINDOW_SHIFT_MAX);
+                let down = (lo - WINDOW_EDGE).clamp(0.0, WINDOW_SHIFT_MAX);
+                let up = (1.0 - WINDOW_EDGE - hi).clamp(0.0, WINDOW_SHIFT_MAX);
                 ((-down / WINDOW_PER_LN).exp(), (up / WINDOW_PER_LN).exp())
             }
             FitParameter::SolidDiffusivity
