@@ -289,11 +289,11 @@ struct MontecarloArgs {
     initial_temperature_error_k: f64,
     /// MPC back-off: multiples of the estimate's σ, fixed margins (V below 4.2 V, V above
     /// φ⁻_lim, K below T_c,lim) and the fraction of T_c − T_s taken off T_c,lim.
-    #[arg(long, default_value_t = 2.0, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 2.5, allow_negative_numbers = true)]
     backoff_sigmas: f64,
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     voltage_margin_v: f64,
-    #[arg(long, default_value_t = 0.004, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 0.005, allow_negative_numbers = true)]
     anode_potential_margin_v: f64,
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     core_temperature_margin_k: f64,
@@ -303,6 +303,15 @@ struct MontecarloArgs {
     /// thermal (R_in, C_c, C_s: the core is not measured), all, or none.
     #[arg(long, default_value = "thermal", value_name = "thermal|all|none")]
     consider: String,
+    /// Carried thermal parameters the EKF identifies from the surface temperature (corrected as
+    /// states; the MPC predicts with them) instead of only considering: none, r_in, thermal
+    /// (R_in, C_c and C_s jointly; needs --consider thermal or all).
+    #[arg(long, default_value = "thermal", value_name = "none|r_in|thermal")]
+    identify: String,
+    /// 1σ of the relative error of the EKF model's heat, carried (considered, or identified
+    /// with --identify thermal) beside the thermal parameters; 0: not carried.
+    #[arg(long, default_value_t = 0.03, allow_negative_numbers = true)]
+    heat_std: f64,
     /// Grid of the controller's and estimator's model (the plant runs --grid).
     #[arg(long, default_value = "converged")]
     model_grid: String,
@@ -917,6 +926,9 @@ fn run_montecarlo(a: MontecarloArgs) -> Result<()> {
         "none" => Default::default(),
         v => bail!("--consider: value {v:?} (allowed: thermal, all, none)"),
     };
+    spec.ekf.parameter_std.heat = a.heat_std;
+    spec.ekf.identify = fastcharge::estimate::Identify::parse(&a.identify)
+        .map_err(|e| anyhow!("--identify: value {} (allowed: {})", e.value, e.allowed))?;
     spec.plant_grid = parse_grid(&a.cell.grid)?;
     spec.model_grid = parse_grid(&a.model_grid)
         .map_err(|e| anyhow!("{}", e.to_string().replace("--grid", "--model-grid")))?;
@@ -936,6 +948,8 @@ fn montecarlo_flag(e: fastcharge::Invalid) -> anyhow::Error {
         ("sensors.current.bias", "current-offset-a"),
         ("sensors.sample_period_s", "sample-period-s"),
         ("mpc.backoff.sigmas", "backoff-sigmas"),
+        ("ekf.identify", "identify"),
+        ("ekf.parameter_std.heat", "heat-std"),
     ];
     let flag = if let Some((_, n)) = named.iter().find(|(k, _)| *k == f) {
         n.to_string()

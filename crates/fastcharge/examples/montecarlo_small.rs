@@ -1,5 +1,10 @@
 //! A small Monte Carlo sweep (issue 10's study on N plants, default 20) printed as Markdown,
 //! with the wall time. `cargo run --release --example montecarlo_small [N] [model-grid]`
+//!
+//! Tuning runs change the study's settings from the environment: MC_SIGMAS, MC_PHI_MARGIN_V,
+//! MC_TC_MARGIN_K, MC_U_MARGIN_V, MC_TC_REL (the back-off), MC_CONSIDER (1: every drawn
+//! parameter's spread, 2: the thermal ones), MC_IDENTIFY (none, r_in, thermal), MC_HEAT_STD
+//! (σ of the EKF model's heat), MC_CANDIDATES (a comma list).
 use fastcharge::montecarlo::{
     nominal_mpc_time_s, run_sample, summarise, summary_md, MonteCarloSpec,
 };
@@ -15,23 +20,27 @@ fn main() {
     }
     // back-off margins and candidates from the environment (tuning runs)
     let env = |k: &str, d: f64| std::env::var(k).ok().map_or(d, |v| v.parse().unwrap());
+    let b = spec.backoff;
     let backoff = fastcharge::control::mpc::Backoff {
-        sigmas: env("MC_SIGMAS", 2.0),
-        anode_potential_margin_v: env("MC_PHI_MARGIN_V", 0.0),
-        core_temperature_margin_k: env("MC_TC_MARGIN_K", 0.0),
-        voltage_margin_v: env("MC_U_MARGIN_V", 0.0),
-        core_temperature_relative: env("MC_TC_REL", 0.0),
+        sigmas: env("MC_SIGMAS", b.sigmas),
+        anode_potential_margin_v: env("MC_PHI_MARGIN_V", b.anode_potential_margin_v),
+        core_temperature_margin_k: env("MC_TC_MARGIN_K", b.core_temperature_margin_k),
+        voltage_margin_v: env("MC_U_MARGIN_V", b.voltage_margin_v),
+        core_temperature_relative: env("MC_TC_REL", b.core_temperature_relative),
     };
     spec.backoff = backoff;
     if env("MC_CONSIDER", 0.0) > 0.0 {
         spec.ekf.parameter_std = fastcharge::estimate::ParameterStd::of_uniform(&spec.mismatch);
-        spec.ekf.identify_r_in = env("MC_IDENTIFY_RIN", 0.0) > 0.0;
         if env("MC_CONSIDER", 0.0) > 1.5 {
             // thermal parameters only
             let p = &mut spec.ekf.parameter_std;
             (p.solid_diffusivity, p.rate_constant, p.film_resistance) = (0.0, 0.0, 0.0);
         }
     }
+    if let Ok(i) = std::env::var("MC_IDENTIFY") {
+        spec.ekf.identify = fastcharge::estimate::Identify::parse(&i).unwrap();
+    }
+    spec.ekf.parameter_std.heat = env("MC_HEAT_STD", spec.ekf.parameter_std.heat);
     if let Ok(c) = std::env::var("MC_CANDIDATES") {
         spec.candidates = c.split(',').map(str::to_string).collect();
     }

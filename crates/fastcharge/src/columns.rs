@@ -280,6 +280,14 @@ pub const COLUMNS: &[Column] = &[
         get: |r| r.estimate.core_temperature_k,
     },
     Column {
+        name: "estimated_core_temperature_std_k",
+        unit: "K",
+        doc: "one standard deviation of the estimated core temperature (0 for the open-loop estimator)",
+        group: Group::Estimator,
+        decimals: Some(4),
+        get: |r| r.estimate.core_temperature_std_k,
+    },
+    Column {
         name: "estimator_ms",
         unit: "ms",
         doc: "wall time of the estimator's update at this instant",

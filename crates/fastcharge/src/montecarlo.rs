@@ -116,14 +116,16 @@ impl MonteCarloSpec {
     /// Issue 10's study: MPC + EKF with back-off beside the MPC on the open-loop virtual sensor
     /// and the paper's PID, 1000 plants at 20 °C from 10 to 80 % SOC; σ_U = 2 mV, σ_T = 0.2 K,
     /// a 20 mA current offset (σ 10 mA), the default mismatch ranges, ±10 % SOC and ±3 K
-    /// initial errors. The EKF considers the thermal parameters' spread (R_in, C_c, C_s: the
-    /// core is not measured), the MPC backs off 2σ and 4 mV on φ⁻.
+    /// initial errors. The EKF carries the thermal parameters' spread (R_in, C_c, C_s: the
+    /// core is not measured) and a 3 % error of its model's heat, and identifies the four from
+    /// the surface temperature; the MPC predicts with them and backs off 2.5σ and 5 mV on φ⁻.
     pub fn issue10() -> Self {
-        // 2σ of the estimate (which carries the thermal parameters' spread) and 4 mV on φ⁻
-        // for the electrochemical ones (measured in the README's Monte Carlo)
+        // 2.5σ of the estimate (which carries the thermal parameters) and 5 mV on φ⁻ for the
+        // electrochemical ones: ≥ 99 % of the plants within the limits on both the converged and
+        // the reduced model (the README's Monte Carlo; 2σ and 4 mV gave 98.8 %)
         let backoff = Backoff {
-            sigmas: 2.0,
-            anode_potential_margin_v: 0.004,
+            sigmas: 2.5,
+            anode_potential_margin_v: 0.005,
             ..Default::default()
         };
         let mismatch = MismatchRanges::default();
@@ -135,7 +137,11 @@ impl MonteCarloSpec {
             ],
             backoff,
             ekf: EkfSettings {
-                parameter_std: ParameterStd::of_uniform(&mismatch).thermal(),
+                parameter_std: ParameterStd {
+                    heat: 0.03,
+                    ..ParameterStd::of_uniform(&mismatch).thermal()
+                },
+                identify: crate::estimate::Identify::Thermal,
                 ..EkfSettings::default()
             },
             samples: 1000,

@@ -54,6 +54,8 @@ pub struct EstimateRecord {
     pub soc: f64,
     pub anode_potential_v: f64,
     pub core_temperature_k: f64,
+    /// 1σ of the estimated core temperature, K (0 without a covariance).
+    pub core_temperature_std_k: f64,
     /// 1σ of the estimated anode potential, V (0 without a covariance).
     pub anode_potential_std_v: f64,
     /// Wall time of the estimator's update, ms.
@@ -72,6 +74,7 @@ impl EstimateRecord {
             soc: y.soc,
             anode_potential_v: y.anode_potential_v,
             core_temperature_k: y.core_temperature_k,
+            core_temperature_std_k: 0.0,
             anode_potential_std_v: 0.0,
             estimator_ms: 0.0,
             estimator_cpu_ms: 0.0,
@@ -89,6 +92,7 @@ impl EstimateRecord {
             soc: e.outputs.soc,
             anode_potential_v: e.outputs.anode_potential_v,
             core_temperature_k: e.outputs.core_temperature_k,
+            core_temperature_std_k: e.std.core_temperature_k,
             anode_potential_std_v: e.std.anode_potential_v,
             estimator_ms,
             estimator_cpu_ms,

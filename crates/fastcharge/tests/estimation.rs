@@ -260,7 +260,7 @@ fn considered_thermal_parameters_cover_the_unmeasured_core() {
             ..Mismatch::NONE
         },
         EkfSettings {
-            identify_r_in: true,
+            identify: fastcharge::estimate::Identify::RIn,
             ..considering
         },
     );
@@ -305,11 +305,26 @@ fn bad_estimator_settings_are_named() {
         ),
         (
             EkfSettings {
-                identify_r_in: true,
+                identify: fastcharge::estimate::Identify::RIn,
                 ..Default::default()
             },
             guess,
-            "ekf.identify_r_in",
+            "ekf.identify",
+        ),
+        (
+            // the heat's factor is optional, the three thermal parameters are not
+            EkfSettings {
+                identify: fastcharge::estimate::Identify::Thermal,
+                parameter_std: fastcharge::estimate::ParameterStd {
+                    r_in: 0.1,
+                    core_heat_capacity: 0.1,
+                    heat: 0.03,
+                    ..Default::default()
+                },
+                ..Default::default()
+            },
+            guess,
+            "ekf.identify",
         ),
     ];
     for (s, g, field) in cases {
@@ -317,6 +332,152 @@ fn bad_estimator_settings_are_named() {
         assert_eq!(e.field, field, "{e}");
         assert!(e.to_string().contains("value"), "{e}");
     }
+    let e = fastcharge::estimate::Identify::parse("core").unwrap_err();
+    assert!(e.to_string().contains("none, r_in or thermal"), "{e}");
     let e = EstimatorSpec::parse("kalman").unwrap_err();
     assert!(e.to_string().contains("open-loop or ekf"), "{e}");
+}
+
+/// The MPC + EKF charge of a plant `m` (converged model and plant, the Monte Carlo's back-off)
+/// from a 3 % SOC and 2.5 K wrong start: the run and the filter's identified factors.
+fn mpc_ekf_charge(
+    m: fastcharge::mismatch::Mismatch,
+    ekf: EkfSettings,
+) -> (SimulationResult, Vec<(fastcharge::model::Factor, f64)>) {
+    use fastcharge::control::mpc::Backoff;
+    let p = CellParameters::vtc5a();
+    let plant_model = Model::new(
+        m.apply(&p).unwrap(),
+        GridSpec::converged(),
+        ThermalMode::TwoNode,
+    );
+    let mut plant = Stepper::new(plant_model.unwrap());
+    let model = stepper(GridSpec::converged());
+    let mut state = plant.initial_state(0.1, AMB).unwrap();
+    let guess = InitialGuess {
+        soc: 0.07,
+        temperature_k: AMB + 2.5,
+    };
+    let mut est = Ekf::new(ekf, model.clone(), guess, &noisy(3)).unwrap();
+    let settings = MpcSettings {
+        backoff: Backoff {
+            sigmas: 2.0,
+            anode_potential_margin_v: 0.004,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let mut mpc = Mpc::new(settings, model).unwrap();
+    let mut s = Sensors::new(noisy(3)).unwrap();
+    let bms = Bms {
+        sensors: &mut s,
+        estimator: &mut est,
+        controller: &mut mpc,
+    };
+    let r = run_with(&mut plant, &mut state, bms, &spec(1500.0), &mut |_| None).unwrap();
+    let found = est.identified();
+    (r, found)
+}
+
+/// Identifying R_in, C_c and C_s jointly (`Identify::Thermal`) under the MPC, which switches
+/// R_out (the change that separates the heat capacities from R_in: with R_out fixed, T_s's
+/// response to the heat fixes only two combinations of the three): on a cell with R_in 20 %
+/// above and C_c 15 % below the model, one charge takes both more than half-way from the
+/// model's 1.0 (within 0.1 and 0.075; measured: 1.19 and 0.85 on the Monte Carlo's sample 27
+/// with this cell, 1.27 and 0.80 here), where considering them keeps 1.0. (With the electrochemical factors drawn too they can be biased: on sample
+/// 27, D_s ×0.91, k ×0.90, R_f ×1.06, R_in came out 0.90 for a true 1.05 and the core 1.5 K
+/// hotter than estimated, beyond 3σ: `examples/thermal_identification.rs`.)
+#[test]
+fn joint_thermal_identification_finds_r_in_and_the_core_heat_capacity() {
+    use fastcharge::estimate::{Identify, ParameterStd};
+    use fastcharge::mismatch::Mismatch;
+    use fastcharge::model::Factor;
+    let cell = Mismatch {
+        r_in: 1.2,
+        core_heat_capacity: 0.85,
+        ..Mismatch::NONE
+    };
+    let settings = EkfSettings {
+        parameter_std: ParameterStd {
+            r_in: 0.115,
+            core_heat_capacity: 0.115,
+            surface_heat_capacity: 0.115,
+            ..Default::default()
+        },
+        identify: Identify::Thermal,
+        ..Default::default()
+    };
+    let (r, found) = mpc_ekf_charge(cell, settings);
+    let of = |f: Factor| found.iter().find(|(g, _)| *g == f).unwrap().1;
+    let (r_in, c_core) = (of(Factor::RIn), of(Factor::CoreHeatCapacity));
+    println!(
+        "found R_in ×{r_in:.3}, C_c ×{c_core:.3}, C_s ×{:.3}",
+        of(Factor::SurfaceHeatCapacity)
+    );
+    assert!((r_in - 1.2).abs() < 0.1, "R_in factor found {r_in}");
+    assert!((c_core - 0.85).abs() < 0.075, "C_c factor found {c_core}");
+    // the R_out actuator did move (the excitation this relies on)
+    let r_out =
+        |f: fn(f64, f64) -> f64, init: f64| r.records.iter().map(|x| x.r_out_k_per_w).fold(init, f);
+    assert!(r_out(f64::max, 0.0) - r_out(f64::min, f64::MAX) > 3.0);
+}
+
+/// The heat the model misses biases the thermal identification, and carrying the heat's
+/// factor (identified with the others) removes that: on a cell with R_f 50 % above the
+/// model's (it heats 2–5 % more than the model says) and R_in ×1.2, C_c ×0.85, identifying
+/// R_in, C_c, C_s alone takes the extra heat for a lower R_in (measured 1.11) and leaves the
+/// core up to 0.9 K above the estimate + 2σ (what the MPC backs off by); with the heat carried
+/// (σ 3 %) R_in comes within 0.08 (1.24) and the core within 2σ + 0.2 K of the estimate from
+/// 300 s on (measured: 0.19 K inside it).
+#[test]
+fn carrying_the_heat_keeps_the_thermal_identification_honest() {
+    use fastcharge::estimate::{Identify, ParameterStd};
+    use fastcharge::mismatch::Mismatch;
+    use fastcharge::model::Factor;
+    let cell = Mismatch {
+        film_resistance: 1.5,
+        r_in: 1.2,
+        core_heat_capacity: 0.85,
+        ..Mismatch::NONE
+    };
+    let run = |heat: f64| {
+        let settings = EkfSettings {
+            parameter_std: ParameterStd {
+                r_in: 0.115,
+                core_heat_capacity: 0.115,
+                surface_heat_capacity: 0.115,
+                heat,
+                ..Default::default()
+            },
+            identify: Identify::Thermal,
+            ..Default::default()
+        };
+        let (r, found) = mpc_ekf_charge(cell, settings);
+        let r_in = found.iter().find(|(f, _)| *f == Factor::RIn).unwrap().1;
+        // the core's worst excess over its estimate plus 2σ from 300 s on (what the MPC's
+        // back-off does not cover)
+        assert!(r.records.last().unwrap().time_s > 500.0);
+        let excess = r
+            .records
+            .iter()
+            .filter(|x| x.time_s >= 300.0)
+            .map(|x| {
+                x.outputs.core_temperature_k
+                    - x.estimate.core_temperature_k
+                    - 2.0 * x.estimate.core_temperature_std_k
+            })
+            .fold(f64::MIN, f64::max);
+        (r_in, excess, found)
+    };
+    let (r_in_alone, excess_alone, _) = run(0.0);
+    let (r_in, excess, found) = run(0.03);
+    println!("alone: R_in ×{r_in_alone:.3}, core above its estimate + 2σ by up to {excess_alone:.2} K; with the heat: {found:?}, {excess:.2} K");
+    assert!(excess_alone > 0.5, "{excess_alone}");
+    // alone, R_in is read low (the extra heat taken for a faster core-to-surface flow)
+    assert!(r_in_alone < 1.15, "{r_in_alone}");
+    assert!((r_in - 1.2).abs() < 0.08, "{r_in}");
+    // the extra heat is found (the plant heats 2–5 % more than the model)
+    let heat = found.iter().find(|(f, _)| *f == Factor::Heat).unwrap().1;
+    assert!(heat > 1.005 && heat < 1.1, "{heat}");
+    assert!(excess < 0.2, "{excess}");
 }

@@ -521,7 +521,7 @@ fn a_cell_that_loses_its_lithium_ends_with_a_named_reason() {
 }
 
 /// The factor columns of the map's Jacobian (a filter's carried parameters: R_in, C_c, C_s,
-/// D_s, k, R_f at values off 1) from the one tangent pass match central differences of the
+/// D_s, k, R_f and the heat at values off 1) from the one tangent pass match central differences of the
 /// map in the factor, and the state's columns are those of the plain Jacobian.
 #[test]
 fn factor_columns_of_the_map_match_finite_differences() {
@@ -542,6 +542,7 @@ fn factor_columns_of_the_map_match_finite_differences() {
         (Factor::SolidDiffusivity, 0.85),
         (Factor::RateConstant, 1.15),
         (Factor::FilmResistance, 0.8),
+        (Factor::Heat, 1.05),
     ];
     let mut model = st.model.clone();
     for &(f, v) in &factors {

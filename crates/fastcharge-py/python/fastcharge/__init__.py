@@ -366,9 +366,10 @@ def _merge(base: Dict[str, Any], over: Dict[str, Any], path: str) -> Dict[str, A
 def montecarlo_spec(**overrides: Any) -> Dict[str, Any]:
     """Issue 10's Monte Carlo sweep as a dict (the JSON of the Rust ``MonteCarloSpec``) with
     ``overrides`` merged in at any depth (``sensors={"current": {"sigma": 0.02}}`` keeps the
-    current offset). Unknown names are refused. As on the command line, the EKF considers the
+    current offset). Unknown names are refused. As on the command line, the EKF carries the
     thermal parameters' spread of ``mismatch`` (σ = half-width/√3) unless
-    ``ekf={"parameter_std": ...}`` is given.
+    ``ekf={"parameter_std": ...}`` is given, and a 3 % error of its model's heat, and
+    identifies the four (``ekf={"identify": "none"}`` considers them only).
 
     Fields: ``candidates`` (``"mpc+ekf"``, ``"mpc+open-loop"``, ``"pid+ekf"``,
     ``"pid+open-loop"``), ``samples``, ``seed``, ``ambient_c``, ``soc_start``, ``soc_target``,

@@ -101,6 +101,7 @@ COLUMNS: Tuple[Tuple[str, str, str, str], ...]
 #   estimated_anode_potential_v [V] (estimator): anode potential (x-average) the estimator believes
 #   estimated_anode_potential_std_v [V] (estimator): one standard deviation of the estimated anode potential (0 for the open-loop estimator)
 #   estimated_core_temperature_k [K] (estimator): core temperature the estimator believes
+#   estimated_core_temperature_std_k [K] (estimator): one standard deviation of the estimated core temperature (0 for the open-loop estimator)
 #   estimator_ms [ms] (estimator): wall time of the estimator's update at this instant
 # END COLUMNS
 

@@ -32,7 +32,13 @@
 //! MPC's back-off), or *identified* (corrected like a state; the estimate passes it to the
 //! controller). With T_s the only thermal reading, R_in and C_c trade against each other:
 //! identifying R_in alone mistakes a lighter core for a higher resistance (measured in the
-//! Monte Carlo, docs/architecture.md), so the default considers them.
+//! Monte Carlo, docs/architecture.md). Identifying the three jointly ([`Identify::Thermal`])
+//! works where R_out moves (with R_out fixed, T_s's response to the heat fixes only
+//! C_c + C_s + C_c R_in/R_out and C_c C_s R_in) and the electrochemistry is the model's
+//! (`tests/estimation.rs`); with the electrochemical factors off too the heat the model has
+//! wrong biases them unless the heat's factor ([`Factor::Heat`]) is identified with them, and
+//! while R_out is pinned the filter can be overconfident (the README's Monte Carlo, which
+//! identifies the four; [`EkfSettings`]'s default considers).
 //!
 //! The initial covariance is built along the directions an initial error actually takes: a
 //! SOC error moves both particles' uniform concentrations together (∂x₀/∂SOC), a temperature
@@ -67,9 +73,58 @@ pub struct EkfSettings {
     pub temperature_model_std_k: f64,
     /// 1σ of each parameter's relative error (0: not carried), fraction.
     pub parameter_std: ParameterStd,
-    /// Correct the carried R_in factor as a state (identify it) instead of only considering
-    /// its uncertainty (needs `parameter_std.r_in` > 0).
-    pub identify_r_in: bool,
+    /// Carried parameters the surface temperature corrects as states (identified) instead of
+    /// only considering their uncertainty (each needs its `parameter_std` > 0).
+    pub identify: Identify,
+}
+
+/// Which carried thermal parameters the filter identifies.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Identify {
+    /// None: every carried parameter is considered.
+    #[default]
+    None,
+    /// R_in alone (reads a lighter core as a higher resistance when C_c is off too).
+    RIn,
+    /// R_in, C_c and C_s jointly, and the heat's factor where it is carried: with R_out
+    /// known, T_s's response to the heat fixes its gain (the heat), C_c + C_s + C_c R_in/R_out
+    /// and C_c C_s R_in; a change of R_out separates the second (`model/thermal.rs`).
+    Thermal,
+}
+
+impl Identify {
+    /// Parses `none`, `r_in`, `thermal`.
+    pub fn parse(s: &str) -> Result<Self, Invalid> {
+        match s.trim() {
+            "none" => Ok(Self::None),
+            "r_in" | "r-in" => Ok(Self::RIn),
+            "thermal" => Ok(Self::Thermal),
+            v => Err(Invalid::new(
+                "ekf.identify",
+                format!("{v:?}"),
+                "none, r_in or thermal",
+            )),
+        }
+    }
+
+    /// Its name in settings and errors.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::None => "none",
+            Self::RIn => "r_in",
+            Self::Thermal => "thermal",
+        }
+    }
+
+    /// Whether `f` is identified.
+    pub fn includes(self, f: Factor) -> bool {
+        match self {
+            Self::None => false,
+            Self::RIn => f == Factor::RIn,
+            Self::Thermal => is_thermal(f),
+        }
+    }
 }
 
 impl Default for EkfSettings {
@@ -82,7 +137,7 @@ impl Default for EkfSettings {
             voltage_model_std_v: 1e-3,
             temperature_model_std_k: 0.05,
             parameter_std: ParameterStd::default(),
-            identify_r_in: false,
+            identify: Identify::None,
         }
     }
 }
@@ -114,12 +169,22 @@ impl EkfSettings {
         for (f, v) in self.parameter_std.carried() {
             chk(&format!("parameter_std.{}", f.name()), v, 0.0, 2.0)?;
         }
-        if self.identify_r_in && self.parameter_std.r_in <= 0.0 {
-            return Err(Invalid::new(
-                "ekf.identify_r_in",
-                "true with parameter_std.r_in = 0",
-                "parameter_std.r_in > 0 (the prior of the R_in it identifies)",
-            ));
+        for (f, sd) in self.parameter_std.carried() {
+            // the heat's factor is identified where it is carried, not required
+            if self.identify.includes(f) && f != Factor::Heat && sd <= 0.0 {
+                return Err(Invalid::new(
+                    "ekf.identify",
+                    format!(
+                        "{} with parameter_std.{} = 0",
+                        self.identify.name(),
+                        f.name()
+                    ),
+                    format!(
+                        "parameter_std.{} > 0 (the prior of the value it identifies)",
+                        f.name()
+                    ),
+                ));
+            }
         }
         Ok(())
     }
@@ -135,11 +200,13 @@ pub struct ParameterStd {
     pub solid_diffusivity: f64,
     pub rate_constant: f64,
     pub film_resistance: f64,
+    /// The model's heat (its error: not a parameter of the cell, [`Factor::Heat`]).
+    pub heat: f64,
 }
 
 impl ParameterStd {
     /// Every parameter the filter can carry with its σ (carried or not).
-    pub fn carried(&self) -> [(Factor, f64); 6] {
+    pub fn carried(&self) -> [(Factor, f64); 7] {
         [
             (Factor::RIn, self.r_in),
             (Factor::CoreHeatCapacity, self.core_heat_capacity),
@@ -147,10 +214,11 @@ impl ParameterStd {
             (Factor::SolidDiffusivity, self.solid_diffusivity),
             (Factor::RateConstant, self.rate_constant),
             (Factor::FilmResistance, self.film_resistance),
+            (Factor::Heat, self.heat),
         ]
     }
 
-    /// Only the thermal parameters (R_in, C_c, C_s) of these.
+    /// Only the thermal parameters (R_in, C_c, C_s, the heat) of these.
     pub fn thermal(self) -> Self {
         Self {
             solid_diffusivity: 0.0,
@@ -161,7 +229,7 @@ impl ParameterStd {
     }
 
     /// The σ of a uniform spread of ± these half-widths (w/√3), for the parameters the
-    /// mismatch draws.
+    /// mismatch draws (the heat's is not drawn: 0).
     pub fn of_uniform(r: &crate::mismatch::MismatchRanges) -> Self {
         let s = |w: f64| w / 3f64.sqrt();
         Self {
@@ -171,6 +239,7 @@ impl ParameterStd {
             solid_diffusivity: s(r.solid_diffusivity),
             rate_constant: s(r.rate_constant),
             film_resistance: s(r.film_resistance),
+            heat: 0.0,
         }
     }
 }
@@ -249,7 +318,7 @@ impl Ekf {
             .map(|(factor, _)| Carried {
                 factor,
                 value: 1.0,
-                identified: settings.identify_r_in && factor == Factor::RIn,
+                identified: settings.identify.includes(factor),
             })
             .collect();
         let na = n + params.len();
@@ -556,12 +625,12 @@ fn held_gain_covariance(p: &mut DMatrix<f64>, c: &DVector<f64>, s: f64, zero: &[
     }
 }
 
-/// R_in, C_c, C_s: what the voltage does not correct and what does not move the outputs at a
-/// given state.
+/// R_in, C_c, C_s and the heat: what the voltage does not correct and what does not move the
+/// outputs at a given state.
 fn is_thermal(f: Factor) -> bool {
     matches!(
         f,
-        Factor::RIn | Factor::CoreHeatCapacity | Factor::SurfaceHeatCapacity
+        Factor::RIn | Factor::CoreHeatCapacity | Factor::SurfaceHeatCapacity | Factor::Heat
     )
 }
 

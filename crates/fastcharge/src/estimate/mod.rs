@@ -15,7 +15,7 @@
 pub mod ekf;
 pub mod open_loop;
 
-pub use ekf::{Ekf, EkfSettings, ParameterStd};
+pub use ekf::{Ekf, EkfSettings, Identify, ParameterStd};
 pub use open_loop::OpenLoop;
 
 use crate::control::Action;

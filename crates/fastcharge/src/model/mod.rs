@@ -197,6 +197,9 @@ struct Derived {
     r_in: f64,
     c_core: f64,
     c_surface: f64,
+    /// Factor on the heat that reaches the core node (1: the model's own heat; an estimator
+    /// carries it for the heat its model misses, [`Factor::Heat`]).
+    heat_factor: f64,
     /// Negative electrode: surface area a⁻ in 1/m and volume L⁻ A in m³.
     a_neg: f64,
     volume_neg: f64,
@@ -225,8 +228,9 @@ pub struct Model {
     nominal: Nominal,
 }
 
-/// A parameter an estimator may carry as a factor on the model's own value (the same
-/// parameters a [`crate::mismatch::Mismatch`] scales).
+/// A parameter an estimator or a fit may carry as a factor on the model's own value (those a
+/// [`crate::mismatch::Mismatch`] scales, the fit's, and the heat an estimator's model may
+/// have wrong).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Factor {
@@ -251,6 +255,10 @@ pub enum Factor {
     /// The electrolyte's salt diffusivity D_e and conductivity κ.
     ElectrolyteDiffusivity,
     ElectrolyteConductivity,
+    /// The heat, I (U − U_H): not a cell parameter but the model's error in it (an
+    /// overpotential or an entropic coefficient the model has wrong heats the cell
+    /// differently), for an estimator to carry (the Monte Carlo does not draw it).
+    Heat,
     /// An OCV offset, additive: a factor f shifts the positive OCP by ln f volts from the set's
     /// (so that a fit's ln θ is the offset in V, and f = 1 is the set itself).
     PositiveOcpShift,
@@ -279,6 +287,7 @@ impl Factor {
             Factor::ElectrolyteConductivity => "electrolyte_conductivity",
             Factor::PositiveOcpShift => "positive_ocp_shift",
             Factor::ContactResistance => "contact_resistance",
+            Factor::Heat => "heat",
         }
     }
 
@@ -466,6 +475,7 @@ impl Model {
             r_in,
             c_core,
             c_surface,
+            heat_factor: 1.0,
             a_neg: a_n,
             volume_neg: ln * area,
             solid_geom_neg: neg.conductivity_s_per_m.map_or(0.0, |s| ln / (area * s)),
@@ -586,6 +596,7 @@ impl Model {
                 self.d.r_contact = n.r_contact + CONTACT_OHM_PER_LN * factor.ln();
                 self.params.contact_resistance_ohm = self.d.r_contact;
             }
+            Factor::Heat => self.d.heat_factor = factor,
         }
     }
 

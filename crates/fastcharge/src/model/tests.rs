@@ -56,6 +56,27 @@ fn jacobian_matches_finite_differences() {
     }
 }
 
+/// The heat's factor (an estimator's, [`Factor::Heat`]) scales the heat that reaches the core
+/// row and nothing else, and keeps the Jacobian, ∂f/∂I included, exact.
+#[test]
+fn heat_factor_scales_the_core_heat_only() {
+    let (mut model, x, u) = charged_state(GridSpec::converged(), ThermalMode::TwoNode);
+    let f0 = rhs_of(&model, &x, &u);
+    let heat = model.outputs(&x, &model.point(&x, &u)).heat_w;
+    assert!(heat > 0.5, "{heat} W");
+    model.set_factor(Factor::Heat, 1.3);
+    let f1 = rhs_of(&model, &x, &u);
+    let ic = model.core_index();
+    let c_core = model.params.thermal.core_heat_capacity_j_per_k;
+    assert!((f1[ic] - f0[ic] - 0.3 * heat / c_core).abs() < 1e-12);
+    for i in (0..f0.len()).filter(|&i| i != ic) {
+        assert_eq!(f1[i], f0[i], "row {i}");
+    }
+    // the heat output stays the model's own
+    assert_eq!(model.outputs(&x, &model.point(&x, &u)).heat_w, heat);
+    check_jacobian(&model, &x, &u, "heat factor 1.3");
+}
+
 /// An entropic change (OCP varying with T, reversible heat) keeps the Jacobian exact, in both
 /// voltage forms.
 #[test]
