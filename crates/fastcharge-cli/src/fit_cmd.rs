@@ -86,9 +86,9 @@ pub fn run(
     let pool = job_pool(o.jobs)?;
     let dir = ResultDir::create(out)?;
     say!(
-        "fitting {} on {} charges ({} held out) …",
+        "fitting {} on {} ({} held out) …",
         o.params,
-        train.len(),
+        charges(train.len()),
         test.len()
     );
     let rep = pool.install(|| fit(cell, &train, &test, &spec))?;
@@ -138,13 +138,22 @@ fn short(v: f64) -> String {
     }
 }
 
+/// "1 charge", "n charges".
+fn charges(n: usize) -> String {
+    if n == 1 {
+        "1 charge".into()
+    } else {
+        format!("{n} charges")
+    }
+}
+
 /// report.md: the parameters with their intervals and identifiability, correlations, and the
 /// errors on the training and held-out charges before and after.
 pub fn report_md(r: &FitReport, train: &[MeasuredCharge], test: &[MeasuredCharge]) -> String {
     let mut s = format!(
-        "# Fit of {} on {} charges ({} held out)\n\nLevenberg–Marquardt (MINPACK) with exact forward sensitivities: {} residual evaluations, {} Jacobians, {} residuals, {:.1} s wall; termination {}.\nWeights: {} per mV of voltage, {} per K of surface temperature, from t = {} s. Chamber: the first measured surface temperature, R_out {:.2} K/W.\n\n",
+        "# Fit of {} on {} ({} held out)\n\nLevenberg–Marquardt (MINPACK) with exact forward sensitivities: {} residual evaluations, {} Jacobians, {} residuals, {:.1} s wall; termination {}.\nWeights: {} per mV of voltage, {} per K of surface temperature, from t = {} s. Chamber: the first measured surface temperature, R_out {:.2} K/W.\n\n",
         r.parameters.iter().map(|p| p.name.as_str()).collect::<Vec<_>>().join(", "),
-        train.len(),
+        charges(train.len()),
         test.len(),
         r.evaluations,
         r.jacobians,

@@ -305,7 +305,8 @@ struct MontecarloArgs {
     consider: String,
     /// Carried thermal parameters the EKF identifies from the surface temperature (corrected as
     /// states; the MPC predicts with them) instead of only considering: none, r_in, thermal
-    /// (R_in, C_c and C_s jointly; needs --consider thermal or all).
+    /// (R_in, C_c, C_s and, with --heat-std > 0, the model's heat jointly). r_in and thermal
+    /// need what they identify carried: --consider thermal or all, with a nonzero --mismatch.
     #[arg(long, default_value = "thermal", value_name = "none|r_in|thermal")]
     identify: String,
     /// 1σ of the relative error of the EKF model's heat, carried (considered, or identified
@@ -948,9 +949,15 @@ fn montecarlo_flag(e: fastcharge::Invalid) -> anyhow::Error {
         ("sensors.current.bias", "current-offset-a"),
         ("sensors.sample_period_s", "sample-period-s"),
         ("mpc.backoff.sigmas", "backoff-sigmas"),
-        ("ekf.identify", "identify"),
         ("ekf.parameter_std.heat", "heat-std"),
     ];
+    if f == "ekf.identify" {
+        // what is missing is a flag's doing, not the library's parameter_std
+        return anyhow!(
+            "--identify: value {} (allowed: none, or the parameters it identifies carried: --consider thermal or all, with a nonzero --mismatch r_in, core_heat_capacity and surface_heat_capacity)",
+            e.value.split(' ').next().unwrap_or_default()
+        );
+    }
     let flag = if let Some((_, n)) = named.iter().find(|(k, _)| *k == f) {
         n.to_string()
     } else if let Some(rest) = f.strip_prefix("mpc.backoff.") {

@@ -532,6 +532,9 @@ pub fn run_validate(
         "two_node_voltage_rmse_mV",
         "tum_scheme_stopped_at_s",
         "default_grid_stopped_at_s",
+        "tum_scheme_stop_reason",
+        "default_grid_stop_reason",
+        "two_node_stop_reason",
     ])?;
     let mut md = format!(
         "# Validation against the {} measured CC charges of the VTC5A\n\nMeasured",
@@ -559,32 +562,36 @@ pub fn run_validate(
             a.c_rate.to_string(),
             a.ambient_c.to_string(),
             format!("{:.4}", a.capacity_ah),
-            format!("{:.2}", a.rmse_v * 1e3),
-            format!("{:.2}", b.rmse_v * 1e3),
-            format!("{:.1}", b.max_error_v * 1e3),
+            ran(a, format!("{:.2}", a.rmse_v * 1e3)),
+            ran(b, format!("{:.2}", b.rmse_v * 1e3)),
+            ran(b, format!("{:.1}", b.max_error_v * 1e3)),
             end_time(b),
             pr.clone(),
             format!("{target:.1}"),
             ok.to_string(),
-            format!("{:.3}", th.surface_temperature_rmse_k),
+            // a run that compared no row has no error to give (empty, not 0)
+            compared(th, format!("{:.3}", th.surface_temperature_rmse_k)),
             format!("{:.2}", th.measured_rise_k),
-            format!("{:.2}", th.simulated_rise_k),
-            format!("{:.2}", th.voltage_rmse_mv),
+            compared(th, format!("{:.2}", th.simulated_rise_k)),
+            compared(th, format!("{:.2}", th.voltage_rmse_mv)),
             a.stopped_at_s
                 .map(|t| format!("{t:.1}"))
                 .unwrap_or_default(),
             b.stopped_at_s
                 .map(|t| format!("{t:.1}"))
                 .unwrap_or_default(),
+            a.stop_reason.clone().unwrap_or_default(),
+            b.stop_reason.clone().unwrap_or_default(),
+            th.failed.clone().unwrap_or_default(),
         ])?;
         md.push_str(&format!(
-            "| {} | {}C | {} | {} | {} | {:.1} | {} | {} | {:.1} | {} |\n",
+            "| {} | {}C | {} | {} | {} | {} | {} | {} | {:.1} | {} |\n",
             a.case,
             a.c_rate,
             a.ambient_c,
             rmse_md(a),
             rmse_md(b),
-            b.max_error_v * 1e3,
+            ran(b, format!("{:.1}", b.max_error_v * 1e3)),
             if b.stopped_at_s.is_some() {
                 "unknown".to_string()
             } else {
@@ -603,7 +610,14 @@ pub fn run_validate(
         .iter()
         .any(|(a, b)| a.stopped_at_s.is_some() || b.stopped_at_s.is_some())
     {
-        md.push_str("\n*stopped at t*: a particle ran out of its stoichiometry range before the model reached 4.2 V; the RMSE is over what ran (0.00 when that is nothing). A case whose default-grid run stopped does not count as within target; the TUM scheme's column is for comparison only.\n");
+        md.push_str("\n*stopped at t*: the model left its range before it reached 4.2 V; the RMSE is over what ran (— when nothing ran past 5 s). A case whose default-grid run stopped does not count as within target; the TUM scheme's column is for comparison only. Why each stopped:\n\n");
+        for (a, b) in &results {
+            for (scheme, c) in [("TUM scheme", a), ("default grid", b)] {
+                if let (Some(t), Some(why)) = (c.stopped_at_s, &c.stop_reason) {
+                    md.push_str(&format!("- {} ({scheme}) at {t:.1} s: {why}\n", c.case));
+                }
+            }
+        }
     }
     md.push_str(&thermal_md(&thermal, r_out));
     if !tum.is_empty() {
@@ -667,9 +681,20 @@ pub fn run_validate(
 /// The thermal section of validation.md.
 /// A case's voltage RMSE in mV for validation.md, with where it stopped if it did.
 fn rmse_md(c: &CaseResult) -> String {
+    let rmse = ran(c, format!("{:.2}", c.rmse_v * 1e3));
     match c.stopped_at_s {
-        Some(t) => format!("{:.2} (*stopped at {t:.0} s*)", c.rmse_v * 1e3),
-        None => format!("{:.2}", c.rmse_v * 1e3),
+        Some(t) if rmse.is_empty() => format!("— (*stopped at {t:.0} s*)"),
+        Some(t) => format!("{rmse} (*stopped at {t:.0} s*)"),
+        None => rmse,
+    }
+}
+
+/// `value` where the run compared some row (the errors are over t ≥ 5 s), else empty.
+fn ran(c: &CaseResult, value: String) -> String {
+    if c.stopped_at_s.is_none_or(|t| t >= 5.0) {
+        value
+    } else {
+        String::new()
     }
 }
 
@@ -678,6 +703,15 @@ fn end_time(c: &CaseResult) -> String {
     match c.stopped_at_s {
         Some(_) => String::new(),
         None => format!("{:.0}", c.end_time_error_s),
+    }
+}
+
+/// `value` where the two-node run compared some row, else empty.
+fn compared(c: &fastcharge::fit::CaseFit, value: String) -> String {
+    if c.compared_rows > 0 {
+        value
+    } else {
+        String::new()
     }
 }
 
@@ -700,16 +734,16 @@ fn thermal_md(thermal: &[fastcharge::fit::CaseFit], r_out: f64) -> String {
         )
     };
     let mut s = format!(
-        "\n## Thermal: the two-node model against the measured surface temperature\n\nThe two-node model driven by the measured current only, the chamber at the first measured surface temperature and R_out = {r_out:.2} K/W (`--chamber-r-out`); nothing measured enters it but the current. Surface-temperature RMSE {stats}. Only the surface is measured: the core temperature, R_in and the core/surface split of the heat capacity show in it only through the surface's lag and, weakly, through the voltage (`fastcharge fit` reports what the data fix).\n\n| case | T_s RMSE [K] | rise measured [K] | rise model [K] | U RMSE (two-node) [mV] | stopped |\n|---|---|---|---|---|---|\n"
+        "\n## Thermal: the two-node model against the measured surface temperature\n\nThe two-node model driven by the measured current only, the chamber at the first measured surface temperature and R_out = {r_out:.2} K/W (`--chamber-r-out`); nothing measured enters it but the current. Surface-temperature RMSE: {stats}. Only the surface is measured: the core temperature, R_in and the core/surface split of the heat capacity show in it only through the surface's lag and, weakly, through the voltage (`fastcharge fit` reports what the data fix).\n\n| case | T_s RMSE [K] | rise measured [K] | rise model [K] | U RMSE (two-node) [mV] | stopped |\n|---|---|---|---|---|---|\n"
     );
     for c in thermal {
         s.push_str(&format!(
-            "| {} | {:.2} | {:.1} | {:.1} | {:.1} |{} |\n",
+            "| {} | {} | {:.1} | {} | {} |{} |\n",
             c.case,
-            c.surface_temperature_rmse_k,
+            compared(c, format!("{:.2}", c.surface_temperature_rmse_k)),
             c.measured_rise_k,
-            c.simulated_rise_k,
-            c.voltage_rmse_mv,
+            compared(c, format!("{:.1}", c.simulated_rise_k)),
+            compared(c, format!("{:.1}", c.voltage_rmse_mv)),
             c.failed
                 .as_deref()
                 .map(|f| format!(" {f}"))

@@ -713,6 +713,10 @@ fn montecarlo_shards_merge_and_bad_settings_are_named() {
             vec!["--core-temperature-relative", "2"],
             "--core-temperature-relative",
         ),
+        (vec!["--identify", "core"], "--identify"),
+        (vec!["--heat-std", "-0.1"], "--heat-std"),
+        // identifying needs the parameters carried: the flags that carry them are named
+        (vec!["--consider", "none"], "--consider thermal or all"),
     ] {
         let mut e = extra.clone();
         e.extend(["--out", "bad"]);
@@ -1112,4 +1116,81 @@ fn cells_round_trip_through_bpx_files() {
         "{err}"
     );
     assert!(!d.join("e").exists());
+}
+
+/// Found by a hostile probe: a cell the model cannot follow through a charge (here its core
+/// passes 450 K within seconds: R_in ×100, heat capacities ÷50) makes `validate` write stopped
+/// cases with their reasons, not abort, and the two-node run that compared nothing leaves its
+/// errors empty instead of a perfect-looking 0.
+#[test]
+fn validate_reports_a_cell_the_model_cannot_follow() {
+    let refdir = fastcharge::reference::reference_dir(std::path::Path::new(&format!(
+        "{}/../../../shared/reference",
+        env!("CARGO_MANIFEST_DIR")
+    )))
+    .join("vtc5a-measured");
+    let case = "US18650VTC5A_6C_0deg.csv";
+    if !refdir.join(case).is_file() {
+        eprintln!("NOTICE: {} not found: test skipped", refdir.display());
+        return;
+    }
+    let d = tmp("validate-stops");
+    std::fs::create_dir_all(d.join("ref/vtc5a-measured")).unwrap();
+    std::fs::copy(refdir.join(case), d.join("ref/vtc5a-measured").join(case)).unwrap();
+    let (ok, _, err) = run(&["export-cell", "--out", "cell.toml"], &d);
+    assert!(ok, "{err}");
+    let text = std::fs::read_to_string(d.join("cell.toml")).unwrap();
+    let scaled = |line: &str, by: f64| {
+        let (k, v) = line.split_once(" = ").unwrap();
+        format!("{k} = {}", v.trim().parse::<f64>().unwrap() * by)
+    };
+    let bad: Vec<String> = text
+        .lines()
+        .map(|l| match l.split(' ').next() {
+            Some("r_in_k_per_w") => scaled(l, 100.0),
+            Some(
+                "core_heat_capacity_j_per_k"
+                | "surface_heat_capacity_j_per_k"
+                | "whole_cell_heat_capacity_j_per_k",
+            ) => scaled(l, 0.02),
+            _ => l.to_string(),
+        })
+        .collect();
+    std::fs::write(d.join("bad.toml"), bad.join("\n")).unwrap();
+    let (ok, _, err) = run(
+        &[
+            "validate",
+            "--reference",
+            "ref",
+            "--cell",
+            "bad.toml",
+            "--out",
+            "v",
+        ],
+        &d,
+    );
+    assert!(ok, "{err}");
+    let md = std::fs::read_to_string(d.join("v/validation.md")).unwrap();
+    assert!(
+        md.contains("stopped at") && md.contains("Why each stopped"),
+        "{md}"
+    );
+    assert!(md.contains("outside the model's range"), "{md}");
+    let csv = std::fs::read_to_string(d.join("v/validation.csv")).unwrap();
+    let mut rows = csv.lines();
+    let header: Vec<&str> = rows.next().unwrap().split(',').collect();
+    let row = rows.next().unwrap();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    // the quoted reasons hold no comma: split on the commas before them
+    let fields: Vec<&str> = row.splitn(header.len(), ',').collect();
+    assert!(
+        !fields[col("default_grid_stopped_at_s")].is_empty(),
+        "{row}"
+    );
+    assert!(
+        fields[col("two_node_surface_temperature_rmse_K")].is_empty(),
+        "{row}"
+    );
+    assert!(row.contains("temperature"), "{row}");
+    assert!(!csv.contains("NaN"), "{csv}");
 }

@@ -55,9 +55,12 @@ pub struct CaseResult {
     /// Model end time (4.2 V reached) minus measured end time, s.
     pub end_time_error_s: f64,
     pub measured_end_s: f64,
-    /// The model's particles ran out of range before it reached 4.2 V, at this time (s): the
-    /// errors are over what ran and say nothing of the rest; the end-time error is unknown.
+    /// The model left its range (a particle's stoichiometry, the electrolyte, the voltage or
+    /// temperature window) before it reached 4.2 V, at this time (s): the errors are over what
+    /// ran and say nothing of the rest; the end-time error is unknown.
     pub stopped_at_s: Option<f64>,
+    /// Why it stopped (the model's error), where it did.
+    pub stop_reason: Option<String>,
     /// Time series for plots: (t, measured V, model V).
     #[serde(skip)]
     pub trace: Vec<(f64, f64, f64)>,
@@ -123,16 +126,14 @@ fn validate_measured_file(
     let mut state = st.initial_state(0.0, ts[0]).map_err(|e| e.to_string())?;
     // the whole measured charge is compared (the model may pass 4.2 V before the cell does)
     // R_out and ambient do not enter the measured-surface mode (T_s is the input)
+    // a run the model cannot follow to its end is a result (where and why it stopped), not a
+    // failure of the whole validation
     let (samples, err) = run_profile(&mut st, &mut state, &prof, 14.0, ts[0], |_| false);
-    if let Some(e) = &err {
-        if !matches!(e, ModelError::StoichiometryOutOfRange { .. }) {
-            return Err(e.to_string());
-        }
-    }
     let measured_end = *prof.time_s.last().unwrap_or(&0.0);
     let crossing = samples.iter().find(|s| s.outputs.voltage_v >= vmax);
     let stopped_at_s =
         (err.is_some() && crossing.is_none()).then(|| samples.last().map_or(0.0, |s| s.time_s));
+    let stop_reason = stopped_at_s.and(err.as_ref().map(ModelError::to_string));
     let mut model_end = crossing.map(|s| s.time_s).unwrap_or(measured_end);
     if crossing.is_none() && err.is_none() {
         // hold the last current and surface temperature until 4.2 V (at most 20 min)
@@ -170,6 +171,7 @@ fn validate_measured_file(
         end_time_error_s: model_end - measured_end,
         measured_end_s: measured_end,
         stopped_at_s,
+        stop_reason,
         trace,
     })
 }

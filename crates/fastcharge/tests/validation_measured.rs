@@ -104,3 +104,34 @@ fn a_run_that_stops_is_flagged() {
     let t = r.stopped_at_s.expect("the run stops");
     assert!(t < 1.0, "stopped at {t} s");
 }
+
+/// A run that leaves the model's range otherwise (here the core of a cell whose core-to-surface
+/// resistance is a hundred times the VTC5A's and its heat capacity a fiftieth passes 450 K at
+/// 6C within seconds) is a stopped case with its reason, not an error that voids the whole
+/// validation.
+#[test]
+fn a_run_that_leaves_the_model_is_a_stopped_case_with_its_reason() {
+    let root =
+        reference_dir(&PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/reference"));
+    let f = root.join("vtc5a-measured/US18650VTC5A_6C_0deg.csv");
+    if !f.is_file() {
+        eprintln!("NOTICE: {} not found: test skipped", f.display());
+        return;
+    }
+    let mut cell = fastcharge::CellParameters::vtc5a();
+    cell.thermal.r_in_k_per_w *= 100.0;
+    let t = &mut cell.thermal;
+    t.whole_cell_heat_capacity_j_per_k /= 50.0;
+    t.core_heat_capacity_j_per_k /= 50.0;
+    t.surface_heat_capacity_j_per_k /= 50.0;
+    let r = fastcharge::reference::validate_measured_with(&f, GridSpec::tum(), &cell).unwrap();
+    let t = r.stopped_at_s.expect("the run stops");
+    let why = r.stop_reason.expect("with its reason");
+    println!("stopped at {t} s: {why}");
+    assert!(t < r.measured_end_s, "{t}");
+    assert!(why.contains("temperature"), "{why}");
+    assert!(r.rmse_v.is_finite());
+    // the built-in cell runs the same charge to its end
+    let ok = fastcharge::reference::validate_measured(&f, GridSpec::tum()).unwrap();
+    assert!(ok.stopped_at_s.is_none() && ok.stop_reason.is_none());
+}

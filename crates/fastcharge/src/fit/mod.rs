@@ -165,6 +165,9 @@ pub struct CaseFit {
     pub simulated_rise_k: f64,
     /// The model stopped before the file's end (the reason); the errors are over what ran.
     pub failed: Option<String>,
+    /// Measured rows the errors are over (t ≥ from_s, where the model ran): 0 means the
+    /// errors say nothing.
+    pub compared_rows: usize,
 }
 
 /// One fitted parameter.
@@ -448,6 +451,7 @@ pub fn case_errors_in(
                 failed: failed.or_else(|| {
                     (last < c.profile.time_s.len()).then(|| "stopped early".to_string())
                 }),
+                compared_rows: nk,
             }
         })
         .collect()
