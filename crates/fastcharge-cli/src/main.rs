@@ -255,8 +255,16 @@ struct MontecarloArgs {
     /// Run every n-th sample from the i-th (0 ≤ i < n); merge the shards with --merge.
     #[arg(long, value_name = "i/n")]
     shard: Option<String>,
-    /// Shard directories to merge (comma-separated) instead of running.
-    #[arg(long, value_delimiter = ',', value_name = "DIR,...")]
+    /// Shard directories to merge (comma-separated) instead of running. A merge takes the
+    /// shards' own settings (their spec.json): a run setting given beside it is refused.
+    #[arg(long, value_delimiter = ',', value_name = "DIR,...", conflicts_with_all = [
+        "controller", "samples", "seed", "shard", "ambient_c", "soc_start", "soc_target",
+        "mismatch", "sigma_voltage_v", "sigma_temperature_k", "sigma_current_a",
+        "current_offset_a", "sample_period_s", "initial_soc_error", "initial_temperature_error_k",
+        "backoff_sigmas", "voltage_margin_v", "anode_potential_margin_v",
+        "core_temperature_margin_k", "core_temperature_relative", "consider", "identify",
+        "heat_std", "model_grid",
+    ])]
     merge: Vec<PathBuf>,
     /// Ambient (coolant) temperature in °C.
     #[arg(long, default_value_t = 20.0, allow_negative_numbers = true)]
@@ -877,9 +885,7 @@ fn run_montecarlo(a: MontecarloArgs) -> Result<()> {
     use fastcharge::montecarlo::{MonteCarloSpec, Shard};
     let params = load_cell(&a.cell)?;
     if !a.merge.is_empty() {
-        if a.shard.is_some() {
-            bail!("--merge and --shard: a merge runs no samples (give one of them)");
-        }
+        // clap refuses a run setting beside --merge (conflicts_with_all)
         return montecarlo_cmd::merge(&a.merge, &params, &a.cell.cell, &a.out);
     }
     let shard = match &a.shard {

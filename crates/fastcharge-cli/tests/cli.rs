@@ -702,6 +702,30 @@ fn montecarlo_shards_merge_and_bad_settings_are_named() {
     // one shard alone is not the sweep
     let (ok, _, err) = run(&["montecarlo", "--merge", "s0", "--out", "half"], &d);
     assert!(!ok && err.contains("missing"), "{err}");
+    // a merge takes the shards' settings: a run setting beside it is refused by name
+    for flag in [
+        ["--identify", "foo"],
+        ["--heat-std", "-5"],
+        ["--shard", "0/2"],
+    ] {
+        let (ok, _, err) = run(
+            &[
+                "montecarlo",
+                "--merge",
+                "s1,s0",
+                flag[0],
+                flag[1],
+                "--out",
+                "m2",
+            ],
+            &d,
+        );
+        assert!(
+            !ok && err.contains(flag[0]) && err.contains("--merge"),
+            "{err}"
+        );
+        assert!(!d.join("m2").exists());
+    }
     for (extra, name) in [
         (vec!["--shard", "2/2"], "--shard"),
         (vec!["--samples", "0"], "--samples"),

@@ -139,9 +139,9 @@ pub enum ModelError {
     StoichiometryOutOfRange { electrode: &'static str, value: f64 },
     #[error("electrolyte concentration {value:.3e} mol/m³ is not positive (electrolyte depleted)")]
     ElectrolyteDepleted { value: f64 },
-    #[error("temperature {value:.2} K outside the model's range [200, 450] K")]
+    #[error("temperature {value:.3} K outside the model's range [200, 450] K")]
     TemperatureOutOfRange { value: f64 },
-    #[error("terminal voltage {value:.4} V outside the model's physical range [{low:.2}, {high:.2}] V (the cell's voltage window ± {margin} V): the inputs or parameters are beyond what the model describes", margin = VOLTAGE_MARGIN_V)]
+    #[error("terminal voltage {value:.5} V outside the model's physical range [{low:.2}, {high:.2}] V (the cell's voltage window ± {margin} V): the inputs or parameters are beyond what the model describes", margin = VOLTAGE_MARGIN_V)]
     VoltageOutOfRange { value: f64, low: f64, high: f64 },
     /// An input outside its range (the caller's value, not the model's state).
     #[error("input {0}")]
