@@ -5,16 +5,15 @@
 //! `cargo run --release --example thermal_identification [sample] [identify] [model-grid] [every]`
 //! (identify: none, r_in, thermal; default sample 27, thermal, 10,5,3,5, 30 s). The study's
 //! EKF and back-off; the environment may change the draw and the filter: HEAT_STD (σ of the
-//! heat's factor the EKF carries), R_IN, C_CORE, C_SURFACE, R_F, K, D_S (factors), SOC_ERR
+//! heat's factor the EKF carries; the study's 0.03 by default), R_IN, C_CORE, C_SURFACE, R_F, K, D_S (factors), SOC_ERR
 //! (the estimator's initial SOC error), KEEP (a comma list of d_s, k, r_f, capacity: the
 //! electrochemical factors kept as drawn, the others set to 1).
-use fastcharge::closed_loop::{run_with, Bms, ClosedLoopSpec, Environment};
-use fastcharge::control::{Action, Limits};
-use fastcharge::estimate::{Ekf, Estimate, Estimator, Identify, InitialGuess, Measurement};
+use fastcharge::closed_loop::{run_with, Bms};
+use fastcharge::estimate::{Ekf, Estimate, Estimator, Identify, Measurement};
 use fastcharge::model::Factor;
 use fastcharge::montecarlo::MonteCarloSpec;
 use fastcharge::paper::{controller, ControllerSpec};
-use fastcharge::sensors::{SensorSpec, Sensors};
+use fastcharge::sensors::Sensors;
 use fastcharge::{CellParameters, GridSpec, Model, ModelError, Stepper, ThermalMode};
 
 /// What the EKF identified at each estimate, and its model's heat (W) there.
@@ -46,7 +45,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     spec.ekf.parameter_std.heat = std::env::var("HEAT_STD")
         .ok()
         .and_then(|s| s.parse().ok())
-        .unwrap_or(0.0);
+        .unwrap_or(spec.ekf.parameter_std.heat);
     let params = CellParameters::vtc5a();
     let mut draw = spec.draw(sample);
     if let Ok(keep) = std::env::var("KEEP") {
@@ -89,22 +88,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     );
     let mut plant = Stepper::new(Model::new(
         m.apply(&params)?,
-        GridSpec::converged(),
+        spec.plant_grid,
         ThermalMode::TwoNode,
     )?);
     let model = Stepper::new(Model::new(params, grid, ThermalMode::TwoNode)?);
-    let amb = spec.ambient_c + 273.15;
-    let mut state = plant.initial_state(spec.soc_start, amb)?;
-    let guess = InitialGuess {
-        soc: (spec.soc_start + draw.soc_error).clamp(0.0, 1.0),
-        temperature_k: amb + draw.temperature_error_k,
-    };
-    let sensors = SensorSpec {
-        seed: draw.sensor_seed,
-        ..spec.sensors
-    };
+    let mut state = plant.initial_state(spec.soc_start, spec.ambient_c + 273.15)?;
+    let sensors = spec.sensors_of(&draw);
     let mut ekf = Traced {
-        ekf: Ekf::new(spec.ekf, model.clone(), guess, &sensors)?,
+        ekf: Ekf::new(spec.ekf, model.clone(), spec.initial_guess(&draw), &sensors)?,
         identified: Vec::new(),
     };
     let mpc = fastcharge::control::mpc::MpcSettings {
@@ -113,16 +104,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     let mut ctl = controller(&ControllerSpec::Mpc(mpc), &model)?;
     let mut sensor = Sensors::new(sensors)?;
-    let cl = ClosedLoopSpec {
-        environment: Environment::constant(amb),
-        soc_target: spec.soc_target,
-        dt_s: 1.0,
-        max_duration_s: 4.0 * 3600.0,
-        initial_action: Action {
-            current_a: 0.0,
-            r_out_k_per_w: Limits::default().max_r_out_k_per_w,
-        },
-    };
+    let cl = spec.closed_loop();
     let bms = Bms {
         sensors: &mut sensor,
         estimator: &mut ekf,

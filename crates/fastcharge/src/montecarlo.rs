@@ -138,6 +138,9 @@ impl MonteCarloSpec {
             backoff,
             ekf: EkfSettings {
                 parameter_std: ParameterStd {
+                    // the drawn kinetics and film make a plant heat 2–5 % more or less than
+                    // the model (measured: examples/thermal_identification.rs, sample 27;
+                    // R_f ×1.5 in tests/estimation.rs)
                     heat: 0.03,
                     ..ParameterStd::of_uniform(&mismatch).thermal()
                 },
@@ -433,17 +436,10 @@ fn run_candidate(
 ) -> Result<SimulationResult, Error> {
     let mut plant = model(draw.mismatch.apply(params)?, spec.plant_grid)?;
     let ctl_model = model(params.clone(), spec.model_grid)?;
-    let amb = spec.ambient_c + 273.15;
-    let mut state = plant.initial_state(spec.soc_start, amb)?;
-    let guess = InitialGuess {
-        soc: (spec.soc_start + draw.soc_error).clamp(0.0, 1.0),
-        temperature_k: amb + draw.temperature_error_k,
-    };
-    let sensor_spec = SensorSpec {
-        seed: draw.sensor_seed,
-        ..spec.sensors
-    };
+    let mut state = plant.initial_state(spec.soc_start, spec.ambient_c + 273.15)?;
+    let sensor_spec = spec.sensors_of(draw);
     let mut sensors = Sensors::new(sensor_spec)?;
+    let guess = spec.initial_guess(draw);
     let mut estimator = build(&c.estimator, ctl_model.clone(), guess, &sensor_spec)?;
     let mut ctl = controller(&c.controller, &ctl_model)?;
     let bms = Bms {
@@ -451,21 +447,46 @@ fn run_candidate(
         estimator: estimator.as_mut(),
         controller: ctl.as_mut(),
     };
-    let cl = loop_spec(spec);
-    let r = run_with(&mut plant, &mut state, bms, &cl, &mut |_| None)?;
+    let r = run_with(
+        &mut plant,
+        &mut state,
+        bms,
+        &spec.closed_loop(),
+        &mut |_| None,
+    )?;
     r.checked()
 }
 
-fn loop_spec(spec: &MonteCarloSpec) -> ClosedLoopSpec {
-    ClosedLoopSpec {
-        environment: Environment::constant(spec.ambient_c + 273.15),
-        soc_target: spec.soc_target,
-        dt_s: 1.0,
-        max_duration_s: 4.0 * 3600.0,
-        initial_action: Action {
-            current_a: 0.0,
-            r_out_k_per_w: Limits::default().max_r_out_k_per_w,
-        },
+impl MonteCarloSpec {
+    /// The closed loop every sample runs: the ambient, the SOC target, 1 s steps, at most 4 h,
+    /// starting at rest with R_out at its maximum.
+    pub fn closed_loop(&self) -> ClosedLoopSpec {
+        ClosedLoopSpec {
+            environment: Environment::constant(self.ambient_c + 273.15),
+            soc_target: self.soc_target,
+            dt_s: 1.0,
+            max_duration_s: 4.0 * 3600.0,
+            initial_action: Action {
+                current_a: 0.0,
+                r_out_k_per_w: Limits::default().max_r_out_k_per_w,
+            },
+        }
+    }
+
+    /// The estimator's initial guess of sample `draw` (its SOC and temperature errors added).
+    pub fn initial_guess(&self, draw: &Draw) -> InitialGuess {
+        InitialGuess {
+            soc: (self.soc_start + draw.soc_error).clamp(0.0, 1.0),
+            temperature_k: self.ambient_c + 273.15 + draw.temperature_error_k,
+        }
+    }
+
+    /// The sensors of sample `draw` (the study's, seeded by the draw).
+    pub fn sensors_of(&self, draw: &Draw) -> SensorSpec {
+        SensorSpec {
+            seed: draw.sensor_seed,
+            ..self.sensors
+        }
     }
 }
 
@@ -476,7 +497,7 @@ pub fn nominal_mpc_time_s(spec: &MonteCarloSpec, params: &CellParameters) -> Res
     let state = plant.initial_state(spec.soc_start, spec.ambient_c + 273.15)?;
     let mut ctl = controller(&ControllerSpec::Mpc(MpcSettings::default()), &plant)?;
     let r =
-        crate::closed_loop::run(&mut plant, state, ctl.as_mut(), &loop_spec(spec))?.checked()?;
+        crate::closed_loop::run(&mut plant, state, ctl.as_mut(), &spec.closed_loop())?.checked()?;
     Ok(r.summary().charge_time_s)
 }
 

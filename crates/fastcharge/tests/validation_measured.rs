@@ -84,18 +84,26 @@ fn measured_charges_within_target() {
     }
 }
 
+/// The reference folder's measured charge `name`, or None with a notice where it is absent.
+fn measured_charge(name: &str) -> Option<PathBuf> {
+    let root =
+        reference_dir(&PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/reference"));
+    let f = root.join("vtc5a-measured").join(name);
+    if !f.is_file() {
+        eprintln!("NOTICE: {} not found: test skipped", f.display());
+        return None;
+    }
+    Some(f)
+}
+
 /// A run the model cannot take to its end says so: a negative electrode that starts at
 /// θ = 0.001 is emptied by the 0.22 s discharge pulse before the 1C charge at −10 °C, and the
 /// case reports where it stopped instead of an RMSE of nothing (which read as 0.00 mV).
 #[test]
 fn a_run_that_stops_is_flagged() {
-    let root =
-        reference_dir(&PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/reference"));
-    let f = root.join("vtc5a-measured/US18650VTC5A_1C_m10deg.csv");
-    if !f.is_file() {
-        eprintln!("NOTICE: {} not found: test skipped", f.display());
+    let Some(f) = measured_charge("US18650VTC5A_1C_m10deg.csv") else {
         return;
-    }
+    };
     let mut cell = fastcharge::CellParameters::vtc5a();
     let shift = 0.001 - cell.negative.stoichiometry_at_soc0;
     cell.negative.stoichiometry_at_soc0 += shift;
@@ -111,13 +119,9 @@ fn a_run_that_stops_is_flagged() {
 /// validation.
 #[test]
 fn a_run_that_leaves_the_model_is_a_stopped_case_with_its_reason() {
-    let root =
-        reference_dir(&PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/reference"));
-    let f = root.join("vtc5a-measured/US18650VTC5A_6C_0deg.csv");
-    if !f.is_file() {
-        eprintln!("NOTICE: {} not found: test skipped", f.display());
+    let Some(f) = measured_charge("US18650VTC5A_6C_0deg.csv") else {
         return;
-    }
+    };
     let mut cell = fastcharge::CellParameters::vtc5a();
     cell.thermal.r_in_k_per_w *= 100.0;
     let t = &mut cell.thermal;

@@ -166,10 +166,8 @@ impl EkfSettings {
             0.0,
             50.0,
         )?;
-        for (f, v) in self.parameter_std.carried() {
-            chk(&format!("parameter_std.{}", f.name()), v, 0.0, 2.0)?;
-        }
         for (f, sd) in self.parameter_std.carried() {
+            chk(&format!("parameter_std.{}", f.name()), sd, 0.0, 2.0)?;
             // the heat's factor is identified where it is carried, not required
             if self.identify.includes(f) && f != Factor::Heat && sd <= 0.0 {
                 return Err(Invalid::new(
