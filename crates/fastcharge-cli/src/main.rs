@@ -243,7 +243,8 @@ struct CycleArgs {
 struct MontecarloArgs {
     #[command(flatten)]
     cell: CellArgs,
-    /// Closed loops, comma-separated: mpc+ekf, mpc+open-loop, pid+ekf, pid+open-loop.
+    /// Closed loops, comma-separated: mpc+ekf, mpc+open-loop, pid+ekf, pid+open-loop, and
+    /// mpc+oracle / pid+oracle (knows the plant: its parameters and true state; the floor).
     #[arg(long, default_value = "mpc+ekf,mpc+open-loop,pid+open-loop")]
     controller: String,
     /// Plants to draw, 1..=10000000.
@@ -444,7 +445,9 @@ struct FitArgs {
     /// name here but d_s and k, which the per-electrode ones cover), or
     /// names, comma-separated (also d_s and k: both electrodes at once; r_contact, a contact
     /// resistance in Ω within [0, 50 mΩ], which the voltage cannot tell from r_film), balancing
-    /// (window_neg, window_pos: shifts of each electrode's stoichiometry window, within ±0.05).
+    /// (window_neg, window_pos: shifts of each electrode's stoichiometry window, within ±0.05),
+    /// arrhenius (ea_k_neg, ea_k_pos, ea_d_s_neg, ea_d_s_pos, ea_electrolyte: multipliers on
+    /// the activation energies, within [0.1, 4]: the temperature dependence).
     #[arg(long, default_value = "thermal")]
     params: String,
     /// Train on one charge in this many (spread over C-rate and temperature), test on the

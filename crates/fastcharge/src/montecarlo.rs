@@ -33,18 +33,26 @@ pub struct Candidate {
     pub label: String,
     pub controller: ControllerSpec,
     pub estimator: EstimatorSpec,
+    /// `<controller>+oracle`: the controller knows the plant — it predicts with the plant's
+    /// own parameters and reads its true state through ideal sensors, without back-off. No BMS
+    /// can do this; it is the floor of what the plants themselves cost (a plant with a higher
+    /// R_in takes longer to charge however well it is known), against which the estimator's
+    /// price is measured.
+    pub oracle: bool,
 }
 
 impl Candidate {
-    /// Parses `mpc+ekf`, `mpc+open-loop`, `pid+ekf`, `pid+open-loop`; the MPC gets `backoff`.
+    /// Parses `mpc+ekf`, `mpc+open-loop`, `mpc+oracle`, `pid+ekf`, `pid+open-loop`,
+    /// `pid+oracle`; the MPC gets `backoff` (but for the oracle, which needs none).
     pub fn parse(s: &str, backoff: Backoff, ekf: EkfSettings) -> Result<Self, Invalid> {
-        let allowed = "mpc+ekf, mpc+open-loop, pid+ekf or pid+open-loop";
+        let allowed = "mpc or pid, then +ekf, +open-loop or +oracle";
         let (c, e) = s
             .split_once('+')
             .ok_or_else(|| Invalid::new("controller", format!("{s:?}"), allowed))?;
+        let oracle = e == "oracle";
         let controller = match c {
             "mpc" => ControllerSpec::Mpc(MpcSettings {
-                backoff,
+                backoff: if oracle { Backoff::default() } else { backoff },
                 ..Default::default()
             }),
             "pid" => ControllerSpec::Pid(PidSettings::default()),
@@ -52,13 +60,14 @@ impl Candidate {
         };
         let estimator = match e {
             "ekf" => EstimatorSpec::Ekf(ekf),
-            "open-loop" => EstimatorSpec::OpenLoop,
+            "open-loop" | "oracle" => EstimatorSpec::OpenLoop,
             _ => return Err(Invalid::new("controller", format!("{s:?}"), allowed)),
         };
         Ok(Self {
             label: s.to_string(),
             controller,
             estimator,
+            oracle,
         })
     }
 }
@@ -434,9 +443,15 @@ fn run_candidate(
     draw: &Draw,
     c: &Candidate,
 ) -> Result<SimulationResult, Error> {
-    let mut plant = model(draw.mismatch.apply(params)?, spec.plant_grid)?;
-    let ctl_model = model(params.clone(), spec.model_grid)?;
+    let plant_params = draw.mismatch.apply(params)?;
+    let mut plant = model(plant_params.clone(), spec.plant_grid)?;
     let mut state = plant.initial_state(spec.soc_start, spec.ambient_c + 273.15)?;
+    if c.oracle {
+        let mut ctl = controller(&c.controller, &model(plant_params, spec.model_grid)?)?;
+        return crate::closed_loop::run(&mut plant, state, ctl.as_mut(), &spec.closed_loop())?
+            .checked();
+    }
+    let ctl_model = model(params.clone(), spec.model_grid)?;
     let sensor_spec = spec.sensors_of(draw);
     let mut sensors = Sensors::new(sensor_spec)?;
     let guess = spec.initial_guess(draw);

@@ -534,3 +534,56 @@ fn an_inert_parameter_does_not_void_the_report() {
     assert!(off.identified, "{off:?}");
     assert!(r.correlations.iter().flatten().all(|c| c.is_finite()));
 }
+
+/// The temperature dependence: activation energies drawn off the set's are recovered from
+/// charges at two chamber temperatures (with the rate constant they trade against at one), and
+/// the fitted set carries them in J/mol.
+#[test]
+fn a_fit_recovers_activation_energies() {
+    let base = CellParameters::vtc5a();
+    let truth = apply(
+        &base,
+        &[
+            (FitParameter::PositiveRateActivation, 1.4),
+            (FitParameter::ElectrolyteActivation, 0.7),
+            (FitParameter::PositiveRateConstant, 0.8),
+        ],
+    )
+    .unwrap();
+    let ea = |p: &CellParameters| p.positive.rate_constant.activation_energy_j_per_mol;
+    assert!((ea(&truth) / ea(&base) - 1.4).abs() < 1e-12);
+    let data = vec![
+        synthetic("cold", 10.0, 400, 0.0, &truth, 14.0),
+        synthetic("warm", 10.0, 400, 40.0, &truth, 14.0),
+    ];
+    let params = [
+        FitParameter::PositiveRateActivation,
+        FitParameter::ElectrolyteActivation,
+        FitParameter::PositiveRateConstant,
+    ];
+    let mut spec = FitSpec::new(&base, &params);
+    spec.grid = grid();
+    let r = fit(&base, &data, &[], &spec).unwrap();
+    assert!(r.success, "{}", r.termination);
+    for (name, want) in [("ea_k_pos", 1.4), ("ea_electrolyte", 0.7), ("k_pos", 0.8)] {
+        let p = r.parameters.iter().find(|p| p.name == name).unwrap();
+        assert!((p.value / want - 1.0).abs() < 0.01, "{name}: {}", p.value);
+        assert!(p.ci95.0 <= p.value && p.value <= p.ci95.1, "{p:?}");
+    }
+    assert!((ea(&r.fitted) / ea(&truth) - 1.0).abs() < 0.01);
+    let de = |p: &CellParameters| p.electrolyte.conductivity.activation_energy_j_per_mol;
+    assert!((de(&r.fitted) / de(&truth) - 1.0).abs() < 0.01);
+    // the rate constant alone, at the set's activation energies, cannot fit both
+    // temperatures: what the activation energies add is the temperature dependence
+    let worst = |r: &fastcharge::fit::FitReport| {
+        r.train_after
+            .iter()
+            .map(|e| e.voltage_rmse_mv)
+            .fold(0.0, f64::max)
+    };
+    let mut k_only = FitSpec::new(&base, &params[2..]);
+    k_only.grid = grid();
+    let k = fit(&base, &data, &[], &k_only).unwrap();
+    assert!(worst(&r) < 0.1, "{}", worst(&r));
+    assert!(worst(&k) > 1.0, "{}", worst(&k));
+}

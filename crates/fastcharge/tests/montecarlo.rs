@@ -176,3 +176,40 @@ fn bad_montecarlo_settings_are_named() {
         assert_eq!(e.field, field, "{e}");
     }
 }
+
+/// `mpc+oracle` is the MPC that knows the plant: on the model's own cell it is the nominal
+/// MPC to the last bit; on a plant with a higher R_in it keeps the core at its limit where the
+/// MPC predicting with the nominal cell (open loop, no back-off) overheats it, and pays for it
+/// in charge time.
+#[test]
+fn the_oracle_knows_the_plant() {
+    let mut spec = small();
+    spec.candidates = vec!["mpc+oracle".into(), "mpc+open-loop".into()];
+    spec.soc_target = 0.8;
+    spec.ekf = Default::default();
+    spec.validate().unwrap();
+    let p = CellParameters::vtc5a();
+    let nominal = fastcharge::montecarlo::nominal_mpc_time_s(&spec, &p).unwrap();
+    let mut draw = spec.draw(0);
+    draw.mismatch = Default::default();
+    draw.soc_error = 0.0;
+    let exact = run_sample(&spec, &p, draw).unwrap();
+    assert_eq!(exact[0].charge_time_s, nominal);
+    draw.mismatch.r_in = 1.3;
+    let hot = run_sample(&spec, &p, draw).unwrap();
+    let (oracle, blind) = (&hot[0], &hot[1]);
+    assert!(oracle.failure.is_empty() && blind.failure.is_empty());
+    let limit_k = 45.0 + 273.15;
+    assert!(
+        oracle.max_core_temperature_k <= limit_k + 0.05,
+        "{oracle:?}"
+    );
+    assert!(blind.max_core_temperature_k > limit_k + 0.5, "{blind:?}");
+    assert!(
+        oracle.charge_time_s > nominal + 10.0,
+        "{} vs {nominal}",
+        oracle.charge_time_s
+    );
+    // the oracle reads the true state: no estimation error
+    assert_eq!(oracle.soc_error_max, 0.0);
+}

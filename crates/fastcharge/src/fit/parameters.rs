@@ -50,6 +50,16 @@ pub enum FitParameter {
     NegativeWindowShift,
     /// The same for the positive electrode's window.
     PositiveWindowShift,
+    /// Multipliers on the activation energies E_a of each electrode's rate constant and solid
+    /// diffusivity and of the electrolyte's D_e and κ (together): how the kinetics and the
+    /// transport follow the temperature, each one's value at its reference temperature kept.
+    /// The other multipliers scale a coefficient at every temperature alike; charges from
+    /// −10 to 50 °C speak to these.
+    NegativeRateActivation,
+    PositiveRateActivation,
+    NegativeDiffusivityActivation,
+    PositiveDiffusivityActivation,
+    ElectrolyteActivation,
 }
 
 /// Stoichiometry per unit of ln θ for the window shifts (a fit's ln θ in units of 0.01).
@@ -74,7 +84,7 @@ pub enum Enters {
 }
 
 impl FitParameter {
-    pub const ALL: [FitParameter; 17] = [
+    pub const ALL: [FitParameter; 22] = [
         FitParameter::RIn,
         FitParameter::CoreHeatCapacity,
         FitParameter::SurfaceHeatCapacity,
@@ -92,6 +102,20 @@ impl FitParameter {
         FitParameter::ContactResistance,
         FitParameter::NegativeWindowShift,
         FitParameter::PositiveWindowShift,
+        FitParameter::NegativeRateActivation,
+        FitParameter::PositiveRateActivation,
+        FitParameter::NegativeDiffusivityActivation,
+        FitParameter::PositiveDiffusivityActivation,
+        FitParameter::ElectrolyteActivation,
+    ];
+
+    /// The temperature dependence: the activation energies' multipliers.
+    pub const ARRHENIUS: [FitParameter; 5] = [
+        FitParameter::NegativeRateActivation,
+        FitParameter::PositiveRateActivation,
+        FitParameter::NegativeDiffusivityActivation,
+        FitParameter::PositiveDiffusivityActivation,
+        FitParameter::ElectrolyteActivation,
     ];
 
     /// The electrodes' balancing: both windows' shifts.
@@ -139,6 +163,11 @@ impl FitParameter {
             FitParameter::ContactResistance => "r_contact",
             FitParameter::NegativeWindowShift => "window_neg",
             FitParameter::PositiveWindowShift => "window_pos",
+            FitParameter::NegativeRateActivation => "ea_k_neg",
+            FitParameter::PositiveRateActivation => "ea_k_pos",
+            FitParameter::NegativeDiffusivityActivation => "ea_d_s_neg",
+            FitParameter::PositiveDiffusivityActivation => "ea_d_s_pos",
+            FitParameter::ElectrolyteActivation => "ea_electrolyte",
         }
     }
 
@@ -214,11 +243,17 @@ impl FitParameter {
             FitParameter::ElectrolyteConductivity => Factor::ElectrolyteConductivity,
             FitParameter::OcvOffset => Factor::PositiveOcpShift,
             FitParameter::ContactResistance => Factor::ContactResistance,
+            FitParameter::NegativeRateActivation => Factor::NegativeRateActivation,
+            FitParameter::PositiveRateActivation => Factor::PositiveRateActivation,
+            FitParameter::NegativeDiffusivityActivation => Factor::NegativeDiffusivityActivation,
+            FitParameter::PositiveDiffusivityActivation => Factor::PositiveDiffusivityActivation,
+            FitParameter::ElectrolyteActivation => Factor::ElectrolyteActivation,
         };
         Enters::Model(f)
     }
 
-    /// Default bounds: multipliers within [1/4, 4] (k, D_s within [1/10, 10]); the chamber's
+    /// Default bounds: multipliers within [1/4, 4] (k, D_s within [1/10, 10], activation
+    /// energies within [1/10, 4]: 0 would be no temperature dependence at all); the chamber's
     /// R_out within [1, 50] K/W (forced air to still air around an 18650); the OCV offset
     /// within ±50 mV (as θ = e^offset); a window shift within ±0.05 and as far as keeps the
     /// window inside [0.001, 0.999] (as θ = e^{Δθ/0.01}).
@@ -245,6 +280,11 @@ impl FitParameter {
             | FitParameter::PositiveSolidDiffusivity
             | FitParameter::NegativeRateConstant
             | FitParameter::PositiveRateConstant => (0.1, 10.0),
+            FitParameter::NegativeRateActivation
+            | FitParameter::PositiveRateActivation
+            | FitParameter::NegativeDiffusivityActivation
+            | FitParameter::PositiveDiffusivityActivation
+            | FitParameter::ElectrolyteActivation => (0.1, 4.0),
             _ => (0.25, 4.0),
         }
     }
@@ -259,7 +299,8 @@ impl FitParameter {
         }
     }
 
-    /// Parses `thermal`, `electrochemical`, `balancing`, `all` or a comma list of names.
+    /// Parses `thermal`, `electrochemical`, `balancing`, `arrhenius`, `all` or a comma list of
+    /// names.
     pub fn parse_list(s: &str) -> Result<Vec<FitParameter>, Invalid> {
         let mut out = Vec::new();
         for w in s.split(',').map(str::trim).filter(|w| !w.is_empty()) {
@@ -267,6 +308,7 @@ impl FitParameter {
                 "thermal" => out.extend(Self::THERMAL),
                 "electrochemical" => out.extend(Self::ELECTROCHEMICAL),
                 "balancing" => out.extend(Self::BALANCING),
+                "arrhenius" => out.extend(Self::ARRHENIUS),
                 // d_s and k move both electrodes at once: beside d_s_neg, d_s_pos, k_neg and
                 // k_pos they would only add directions the data cannot tell apart
                 "all" => out.extend(Self::ALL.into_iter().filter(|p| {
@@ -284,7 +326,7 @@ impl FitParameter {
                                 "fit.params",
                                 w,
                                 format!(
-                                    "thermal, electrochemical, balancing, all or names among {}",
+                                    "thermal, electrochemical, balancing, arrhenius, all or names among {}",
                                     Self::ALL.map(|p| p.name()).join(", ")
                                 ),
                             )
@@ -398,6 +440,22 @@ pub fn apply(
                 };
                 e.stoichiometry_at_soc0 += WINDOW_PER_LN * v.ln();
                 e.stoichiometry_at_soc100 += WINDOW_PER_LN * v.ln();
+            }
+            FitParameter::NegativeRateActivation => {
+                p.negative.rate_constant.activation_energy_j_per_mol *= v
+            }
+            FitParameter::PositiveRateActivation => {
+                p.positive.rate_constant.activation_energy_j_per_mol *= v
+            }
+            FitParameter::NegativeDiffusivityActivation => {
+                p.negative.diffusivity.activation_energy_j_per_mol *= v
+            }
+            FitParameter::PositiveDiffusivityActivation => {
+                p.positive.diffusivity.activation_energy_j_per_mol *= v
+            }
+            FitParameter::ElectrolyteActivation => {
+                p.electrolyte.diffusivity.activation_energy_j_per_mol *= v;
+                p.electrolyte.conductivity.activation_energy_j_per_mol *= v;
             }
         }
     }

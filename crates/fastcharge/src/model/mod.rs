@@ -264,6 +264,15 @@ pub enum Factor {
     PositiveOcpShift,
     /// The contact resistance, additive: a factor f adds [`CONTACT_OHM_PER_LN`] × ln f Ω.
     ContactResistance,
+    /// Factors on the activation energies E_a of the Arrhenius laws (the temperature
+    /// dependence: a factor f makes a coefficient k_ref · exp(f E_a/R (1/T_ref − 1/T)), its
+    /// value at T_ref kept): each electrode's rate constant and solid diffusivity, and the
+    /// electrolyte's D_e and κ together.
+    NegativeRateActivation,
+    PositiveRateActivation,
+    NegativeDiffusivityActivation,
+    PositiveDiffusivityActivation,
+    ElectrolyteActivation,
 }
 
 /// Ω per unit of ln f for [`Factor::ContactResistance`] (a fit's ln θ in units of 10 mΩ).
@@ -288,6 +297,11 @@ impl Factor {
             Factor::PositiveOcpShift => "positive_ocp_shift",
             Factor::ContactResistance => "contact_resistance",
             Factor::Heat => "heat",
+            Factor::NegativeRateActivation => "negative_rate_activation",
+            Factor::PositiveRateActivation => "positive_rate_activation",
+            Factor::NegativeDiffusivityActivation => "negative_diffusivity_activation",
+            Factor::PositiveDiffusivityActivation => "positive_diffusivity_activation",
+            Factor::ElectrolyteActivation => "electrolyte_activation",
         }
     }
 
@@ -322,6 +336,11 @@ struct Nominal {
     positive_ocp_shift_v: f64,
     /// The contact resistance, Ω.
     r_contact: f64,
+    /// Activation energies, J/mol: rate constants, solid diffusivities (negative, positive),
+    /// the electrolyte's D_e and κ.
+    ea_k: [f64; 2],
+    ea_ds: [f64; 2],
+    ea_electrolyte: [f64; 2],
 }
 
 /// Intermediate quantities at one (x, u), shared by the right-hand side, the Jacobian and the
@@ -530,6 +549,18 @@ impl Model {
                 params.electrolyte.diffusivity.multiplier,
                 params.electrolyte.conductivity.multiplier,
             ],
+            ea_k: [
+                params.negative.rate_constant.activation_energy_j_per_mol,
+                params.positive.rate_constant.activation_energy_j_per_mol,
+            ],
+            ea_ds: [
+                params.negative.diffusivity.activation_energy_j_per_mol,
+                params.positive.diffusivity.activation_energy_j_per_mol,
+            ],
+            ea_electrolyte: [
+                params.electrolyte.diffusivity.activation_energy_j_per_mol,
+                params.electrolyte.conductivity.activation_energy_j_per_mol,
+            ],
         };
         Ok(Self {
             params,
@@ -597,6 +628,29 @@ impl Model {
                 self.params.contact_resistance_ohm = self.d.r_contact;
             }
             Factor::Heat => self.d.heat_factor = factor,
+            Factor::NegativeRateActivation => {
+                self.params
+                    .negative
+                    .rate_constant
+                    .activation_energy_j_per_mol = n.ea_k[0] * factor;
+            }
+            Factor::PositiveRateActivation => {
+                self.params
+                    .positive
+                    .rate_constant
+                    .activation_energy_j_per_mol = n.ea_k[1] * factor;
+            }
+            Factor::NegativeDiffusivityActivation => {
+                self.params.negative.diffusivity.activation_energy_j_per_mol = n.ea_ds[0] * factor;
+            }
+            Factor::PositiveDiffusivityActivation => {
+                self.params.positive.diffusivity.activation_energy_j_per_mol = n.ea_ds[1] * factor;
+            }
+            Factor::ElectrolyteActivation => {
+                let e = &mut self.params.electrolyte;
+                e.diffusivity.activation_energy_j_per_mol = n.ea_electrolyte[0] * factor;
+                e.conductivity.activation_energy_j_per_mol = n.ea_electrolyte[1] * factor;
+            }
         }
     }
 
