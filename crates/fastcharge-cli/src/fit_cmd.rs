@@ -7,7 +7,7 @@ use anyhow::{anyhow, bail, Result};
 use fastcharge::fit::data::{split_train_test, MeasuredCharge};
 use fastcharge::fit::parameters::FitParameter;
 use fastcharge::fit::simulate::{charge_model, simulate};
-use fastcharge::fit::{fit, CaseFit, FitReport, FitSpec};
+use fastcharge::fit::{chamber_by_temperature, fit, CaseFit, FitReport, FitSpec};
 use fastcharge::CellParameters;
 use std::path::{Path, PathBuf};
 
@@ -21,6 +21,8 @@ pub struct FitOptions {
     pub jobs: Option<usize>,
     /// The measured surface temperature as the model's input (then the voltage alone is fitted).
     pub measured_surface: bool,
+    /// Calibrate the chamber's R_out per chamber temperature after the fit.
+    pub chamber_by_temperature: bool,
 }
 
 /// Parses `--weights v=W,t=W` (per mV, per K).
@@ -81,6 +83,9 @@ pub fn run(
         10_000,
     )
     .map_err(|e| anyhow!("--{e}"))?;
+    if o.chamber_by_temperature && (spec.measured_surface || spec.temperature_weight_per_k == 0.0) {
+        bail!("--chamber-by-temperature: needs the modelled surface temperature with a positive temperature weight (the chamber enters only there; given --surface measured or --weights t=0)");
+    }
     let all = MeasuredCharge::load_all(data)?;
     let (train, test) = split_train_test(all, o.train_every);
     let pool = job_pool(o.jobs)?;
@@ -91,7 +96,12 @@ pub fn run(
         charges(train.len()),
         test.len()
     );
-    let rep = pool.install(|| fit(cell, &train, &test, &spec))?;
+    let mut rep = pool.install(|| fit(cell, &train, &test, &spec))?;
+    if o.chamber_by_temperature {
+        say!("calibrating the chamber by its temperature …");
+        rep.chamber_by_temperature =
+            Some(pool.install(|| chamber_by_temperature(&rep, &train, &test))?);
+    }
     let toml = format!(
         "# fitted by `fastcharge fit --params {}` on {} measured charges ({}): see report.md\n{}",
         o.params,
@@ -243,7 +253,40 @@ pub fn report_md(r: &FitReport, train: &[MeasuredCharge], test: &[MeasuredCharge
     };
     table(&mut s, "Training charges", &r.train_before, &r.train_after);
     table(&mut s, "Held-out charges", &r.test_before, &r.test_after);
+    if let Some(groups) = &r.chamber_by_temperature {
+        chamber_md(&mut s, r, groups);
+    }
     s
+}
+
+/// The chamber by its temperature: each set point's R_out and its held-out charges' errors.
+fn chamber_md(s: &mut String, r: &FitReport, groups: &[fastcharge::fit::ChamberGroup]) {
+    let all: Vec<CaseFit> = groups.iter().flat_map(|g| g.test_after.clone()).collect();
+    s.push_str(&format!(
+        "
+## The chamber by its temperature: held-out surface temperature RMSE mean {:.2} K (worst {:.2} K) with one R_out per set point (one for all: {:.2} K, worst {:.2} K)
+
+The fitted cell held; each chamber temperature's R_out fitted on its own training charges alone (the single fit's {:.2} K/W where it has none) and its held-out charges scored with it. The rig's cooling (a climate chamber's airflow, the fixture) is not the cell's, and need not be one number across set points.
+
+| chamber [°C] | trained on | R_out [K/W] | held out | T_s RMSE mean [K] | worst [K] | U RMSE mean [mV] |\n|---|---|---|---|---|---|---|\n",
+        mean(&all, |c| c.surface_temperature_rmse_k),
+        worst(&all, |c| c.surface_temperature_rmse_k),
+        mean(&r.test_after, |c| c.surface_temperature_rmse_k),
+        worst(&r.test_after, |c| c.surface_temperature_rmse_k),
+        r.chamber_r_out_k_per_w,
+    ));
+    for g in groups {
+        s.push_str(&format!(
+            "| {:.1} | {} | {:.2} | {} | {:.2} | {:.2} | {:.1} |\n",
+            g.chamber_c,
+            g.train_charges,
+            g.r_out_k_per_w,
+            g.test_after.len(),
+            mean(&g.test_after, |c| c.surface_temperature_rmse_k),
+            worst(&g.test_after, |c| c.surface_temperature_rmse_k),
+            mean(&g.test_after, |c| c.voltage_rmse_mv),
+        ));
+    }
 }
 
 /// The surface temperature of up to six held-out charges (else training ones): measured,

@@ -469,6 +469,11 @@ struct FitArgs {
     /// of the electrochemistry, weights v=1,t=0).
     #[arg(long, value_parser = ["modelled", "measured"], default_value = "modelled")]
     surface: String,
+    /// After the fit, calibrate the test chamber by its temperature: the fitted cell held, one
+    /// chamber R_out per chamber temperature fitted on that temperature's training charges,
+    /// and its held-out charges scored with it (report.md's last table; `modelled` surface).
+    #[arg(long)]
+    chamber_by_temperature: bool,
     /// Threads, 1..=256 (default: one per core).
     #[arg(long, value_parser = parse_jobs)]
     jobs: Option<usize>,
@@ -511,6 +516,7 @@ fn run_fit(a: FitArgs) -> Result<()> {
         max_evaluations: a.max_evaluations,
         jobs: a.jobs,
         measured_surface: a.surface == "measured",
+        chamber_by_temperature: a.chamber_by_temperature,
     };
     fit_cmd::run(&cell, grid, &data, &o, &a.out)
 }

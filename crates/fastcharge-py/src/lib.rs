@@ -1079,10 +1079,11 @@ fn _montecarlo_summary(
 }
 
 /// `_fit(data, params, parameters=None, train_every=4, voltage_weight_per_mv=0.1,
-/// temperature_weight_per_k=1.0, from_s=5.0, max_evaluations=60, grid="converged")`: the fit
-/// of `fastcharge fit` (issue 11) without the GIL; returns (report JSON, fitted Parameters).
+/// temperature_weight_per_k=1.0, from_s=5.0, max_evaluations=60, grid="converged",
+/// measured_surface=False, chamber_by_temperature=False)`: the fit of `fastcharge fit`
+/// (issue 11) without the GIL; returns (report JSON, fitted Parameters).
 #[pyfunction]
-#[pyo3(signature = (data, params, parameters=None, train_every=4, voltage_weight_per_mv=0.1, temperature_weight_per_k=1.0, from_s=5.0, max_evaluations=60, grid="converged", measured_surface=false))]
+#[pyo3(signature = (data, params, parameters=None, train_every=4, voltage_weight_per_mv=0.1, temperature_weight_per_k=1.0, from_s=5.0, max_evaluations=60, grid="converged", measured_surface=false, chamber_by_temperature=false))]
 #[allow(clippy::too_many_arguments)]
 fn _fit(
     py: Python<'_>,
@@ -1096,6 +1097,7 @@ fn _fit(
     max_evaluations: usize,
     grid: &str,
     measured_surface: bool,
+    chamber_by_temperature: bool,
 ) -> PyResult<(String, PyParameters)> {
     use fastcharge::fit::{data as fd, parameters::FitParameter, FitSpec};
     let cell = params_or_default(parameters);
@@ -1113,7 +1115,15 @@ fn _fit(
     let all = fd::MeasuredCharge::load_all(&paths).map_err(value_error)?;
     let (train, test) = fd::split_train_test(all, train_every);
     let rep = py
-        .detach(|| fastcharge::fit::fit(&cell, &train, &test, &spec))
+        .detach(|| {
+            let mut rep = fastcharge::fit::fit(&cell, &train, &test, &spec)?;
+            if chamber_by_temperature {
+                rep.chamber_by_temperature = Some(fastcharge::fit::chamber_by_temperature(
+                    &rep, &train, &test,
+                )?);
+            }
+            Ok::<_, fastcharge::fit::FitError>(rep)
+        })
         .map_err(value_error)?;
     let json = serde_json::to_string(&rep).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
     Ok((json, PyParameters { inner: rep.fitted }))

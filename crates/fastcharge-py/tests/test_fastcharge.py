@@ -568,6 +568,18 @@ def test_fit_refuses_bad_options_and_data_by_name(tmp_path):
 
 
 @pytest.mark.skipif(not _MEASURED.is_dir(), reason="measured VTC5A charges absent")
+def test_fit_calibrates_the_chamber_by_its_temperature():
+    files = sorted(_MEASURED.glob("US18650VTC5A_[12]C_*deg.csv"))
+    f = fastcharge.fit(files, "r_in", train_every=2, grid="paper", chamber_by_temperature=True)
+    groups = f.report["chamber_by_temperature"]
+    assert len(groups) == 8
+    assert [g["chamber_c"] for g in groups] == sorted(g["chamber_c"] for g in groups)
+    for g in groups:
+        assert 1.0 <= g["r_out_k_per_w"] <= 50.0
+        assert g["train_charges"] + len(g["test_after"]) == 2
+
+
+@pytest.mark.skipif(not _MEASURED.is_dir(), reason="measured VTC5A charges absent")
 def test_fit_thermal_returns_report_and_parameters():
     f = fastcharge.fit(_MEASURED, "thermal", train_every=8, grid="paper")
     names = [p["name"] for p in f.report["parameters"]]
@@ -582,6 +594,7 @@ def test_fit_thermal_returns_report_and_parameters():
     assert c1 == pytest.approx(c0 * f.values()["c_core"], rel=1e-9)
     r = fastcharge.simulate(current_a=6.0, parameters=f.parameters, until_soc=0.3, grid="paper")
     assert np.all(np.isfinite(r.voltage_v))
+    assert "chamber_by_temperature" not in f.report
 
 
 def test_experiment_strings_run_with_their_meaning():

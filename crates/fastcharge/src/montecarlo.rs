@@ -34,7 +34,8 @@ pub struct Candidate {
     pub controller: ControllerSpec,
     pub estimator: EstimatorSpec,
     /// `<controller>+oracle`: the controller knows the plant — it predicts with the plant's
-    /// own parameters and reads its true state through ideal sensors, without back-off. No BMS
+    /// own parameters on the plant's grid and reads its true state through ideal sensors,
+    /// without back-off. No BMS
     /// can do this; it is the floor of what the plants themselves cost (a plant with a higher
     /// R_in takes longer to charge however well it is known), against which the estimator's
     /// price is measured.
@@ -447,7 +448,8 @@ fn run_candidate(
     let mut plant = model(plant_params.clone(), spec.plant_grid)?;
     let mut state = plant.initial_state(spec.soc_start, spec.ambient_c + 273.15)?;
     if c.oracle {
-        let mut ctl = controller(&c.controller, &model(plant_params, spec.model_grid)?)?;
+        // the plant itself, on its own grid: the oracle reads the plant's state
+        let mut ctl = controller(&c.controller, &model(plant_params, spec.plant_grid)?)?;
         return crate::closed_loop::run(&mut plant, state, ctl.as_mut(), &spec.closed_loop())?
             .checked();
     }

@@ -587,3 +587,42 @@ fn a_fit_recovers_activation_energies() {
     assert!(worst(&r) < 0.1, "{}", worst(&r));
     assert!(worst(&k) > 1.0, "{}", worst(&k));
 }
+
+/// The chamber by its temperature: charges from a rig that cools differently at its two set
+/// points are fitted badly by one chamber R_out; one per set point, fitted on each set point's
+/// training charge, recovers both and predicts the held-out charges.
+#[test]
+fn the_chamber_is_calibrated_by_its_temperature() {
+    let cell = CellParameters::vtc5a();
+    let train = vec![
+        synthetic("cold-a", 10.0, 300, 0.0, &cell, 10.0),
+        synthetic("warm-a", 10.0, 300, 40.0, &cell, 20.0),
+    ];
+    let test = vec![
+        synthetic("cold-b", 6.0, 400, 0.5, &cell, 10.0),
+        synthetic("warm-b", 6.0, 400, 39.6, &cell, 20.0),
+    ];
+    let mut spec = FitSpec::new(&cell, &[FitParameter::ChamberROut]);
+    spec.grid = grid();
+    let mut r = fit(&cell, &train, &test, &spec).unwrap();
+    let one = r.chamber_r_out_k_per_w;
+    assert!(one > 10.5 && one < 19.5, "{one}");
+    let groups = fastcharge::fit::chamber_by_temperature(&r, &train, &test).unwrap();
+    assert_eq!(groups.len(), 2);
+    for (g, want_c, want_r) in [(&groups[0], 0.25, 10.0), (&groups[1], 39.8, 20.0)] {
+        assert!((g.chamber_c - want_c).abs() < 1e-9, "{g:?}");
+        assert_eq!((g.train_charges, g.test_after.len()), (1, 1));
+        assert!((g.r_out_k_per_w / want_r - 1.0).abs() < 0.01, "{g:?}");
+        assert!(g.test_after[0].surface_temperature_rmse_k < 0.05, "{g:?}");
+    }
+    let single = r
+        .test_after
+        .iter()
+        .map(|c| c.surface_temperature_rmse_k)
+        .fold(0.0, f64::max);
+    assert!(single > 0.3, "{single}");
+    // the chamber does not enter a run on the measured surface temperature: refused by name
+    r.spec.measured_surface = true;
+    let e = fastcharge::fit::chamber_by_temperature(&r, &train, &test).unwrap_err();
+    assert!(e.to_string().contains("chamber_by_temperature"), "{e}");
+}

@@ -187,6 +187,8 @@ fn the_oracle_knows_the_plant() {
     spec.candidates = vec!["mpc+oracle".into(), "mpc+open-loop".into()];
     spec.soc_target = 0.8;
     spec.ekf = Default::default();
+    // the others' model coarser than the plant: the oracle still predicts with the plant's own
+    spec.model_grid = GridSpec::finite_volume(6, 3, 2, 3);
     spec.validate().unwrap();
     let p = CellParameters::vtc5a();
     let nominal = fastcharge::montecarlo::nominal_mpc_time_s(&spec, &p).unwrap();

@@ -568,6 +568,7 @@ def fit(
     max_evaluations: int = 60,
     grid: str = "converged",
     surface: str = "modelled",
+    chamber_by_temperature: bool = False,
 ) -> Fit:
     """Fits ``params`` ("thermal": r_in, c_core, c_surface, r_out_chamber; "electrochemical":
     d_s_neg, d_s_pos, k_neg, k_pos, r_film, d_e, kappa, ocv_offset; "balancing": window_neg,
@@ -578,7 +579,10 @@ def fit(
     one charge in ``train_every`` is trained on, the rest held out; ``weights`` per mV of
     voltage and per K of surface temperature, ``{"v": 0.1, "t": 1.0}`` by default;
     ``surface="measured"`` takes the measured surface temperature as the model's input (TUM's
-    protocol: the voltage alone is fitted, weights ``{"v": 1.0, "t": 0.0}``)."""
+    protocol: the voltage alone is fitted, weights ``{"v": 1.0, "t": 0.0}``);
+    ``chamber_by_temperature=True`` then calibrates the test chamber's R_out per chamber
+    temperature on the training charges, the fitted cell held (``report["chamber_by_temperature"]``:
+    each set point's R_out and its held-out charges' errors)."""
     import json
 
     paths = [str(data)] if isinstance(data, (str, os.PathLike)) else [str(d) for d in data]
@@ -591,6 +595,16 @@ def fit(
             raise ValueError(f"weights: key {k!r} (allowed: 'v' per mV, 't' per K)")
         w[k] = float(v)
     text, fitted = _fit(
-        paths, params, parameters, train_every, w["v"], w["t"], from_s, max_evaluations, grid, measured
+        paths,
+        params,
+        parameters,
+        train_every,
+        w["v"],
+        w["t"],
+        from_s,
+        max_evaluations,
+        grid,
+        measured,
+        chamber_by_temperature,
     )
     return Fit(json.loads(text), fitted)

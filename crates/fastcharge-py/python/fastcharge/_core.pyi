@@ -130,6 +130,7 @@ def _fit(
     max_evaluations: int = ...,
     grid: str = ...,
     measured_surface: bool = ...,
+    chamber_by_temperature: bool = ...,
 ) -> Tuple[str, Parameters]: ...
 def _experiment_check(steps: List[str]) -> int: ...
 def _bdf_columns(

@@ -210,8 +210,103 @@ pub struct FitReport {
     pub spec: FitSpec,
     /// The fitted chamber R_out, K/W (the start's where it was not fitted).
     pub chamber_r_out_k_per_w: f64,
+    /// The chamber calibrated by its temperature ([`chamber_by_temperature`]), when asked.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub chamber_by_temperature: Option<Vec<ChamberGroup>>,
     #[serde(skip)]
     pub fitted: CellParameters,
+}
+
+/// One chamber temperature's calibration ([`chamber_by_temperature`]).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ChamberGroup {
+    /// The group's mean chamber temperature, °C.
+    pub chamber_c: f64,
+    /// Training charges at this temperature its R_out was fitted on (0: none, and the
+    /// single fit's R_out is kept).
+    pub train_charges: usize,
+    /// The chamber's R_out at this temperature, K/W.
+    pub r_out_k_per_w: f64,
+    /// The training charges' errors with it (the fit's own residuals).
+    pub train_after: Vec<CaseFit>,
+    /// The held-out charges at this temperature, scored with it.
+    pub test_after: Vec<CaseFit>,
+}
+
+/// Chamber temperatures within this of the next lower one share a group, K (a set point
+/// read from the first surface reading scatters by a few tenths).
+const CHAMBER_GROUP_GAP_K: f64 = 2.0;
+
+/// The test chamber calibrated by its temperature: the fitted cell held, one chamber R_out
+/// fitted per chamber temperature on that temperature's training charges alone, and the
+/// held-out charges at that temperature scored with it. A climate chamber's airflow and a
+/// fixture's contact set the rig's cooling, which need not be one number across its set
+/// points; a cell parameter should not absorb it. Only where the surface is modelled (the
+/// chamber does not enter a run with the measured surface temperature as input).
+pub fn chamber_by_temperature(
+    report: &FitReport,
+    train: &[MeasuredCharge],
+    test: &[MeasuredCharge],
+) -> Result<Vec<ChamberGroup>, FitError> {
+    if report.spec.measured_surface || report.spec.temperature_weight_per_k == 0.0 {
+        return Err(Invalid::new(
+            "fit.chamber_by_temperature",
+            "the measured surface temperature as input, or a temperature weight of 0",
+            "a fit of the modelled surface temperature (the chamber enters only there)",
+        )
+        .into());
+    }
+    let mut temps: Vec<f64> = train.iter().chain(test).map(|c| c.chamber_k).collect();
+    temps.sort_by(f64::total_cmp);
+    let mut groups: Vec<Vec<f64>> = vec![];
+    for t in temps {
+        match groups.last_mut() {
+            Some(g) if t - g[g.len() - 1] <= CHAMBER_GROUP_GAP_K => g.push(t),
+            _ => groups.push(vec![t]),
+        }
+    }
+    let fitted = &report.fitted;
+    groups
+        .iter()
+        .map(|g| {
+            let (lo, hi) = (g[0], g[g.len() - 1]);
+            let of = |d: &[MeasuredCharge]| -> Vec<MeasuredCharge> {
+                d.iter()
+                    .filter(|c| (lo..=hi).contains(&c.chamber_k))
+                    .cloned()
+                    .collect()
+            };
+            let (tr, te) = (of(train), of(test));
+            let chamber_c = g.iter().sum::<f64>() / g.len() as f64 - 273.15;
+            if tr.is_empty() {
+                let r_out = report.chamber_r_out_k_per_w;
+                let s = &report.spec;
+                return Ok(ChamberGroup {
+                    chamber_c,
+                    train_charges: 0,
+                    r_out_k_per_w: r_out,
+                    train_after: vec![],
+                    test_after: case_errors(fitted, &te, r_out, s.grid, s.from_s),
+                });
+            }
+            let mut spec = FitSpec {
+                parameters: vec![Bounded::new(FitParameter::ChamberROut, fitted)],
+                ..report.spec.clone()
+            };
+            let b = &mut spec.parameters[0];
+            b.start = report
+                .chamber_r_out_k_per_w
+                .clamp(b.lower * 1.01, b.upper / 1.01);
+            let r = fit(fitted, &tr, &te, &spec)?;
+            Ok(ChamberGroup {
+                chamber_c,
+                train_charges: tr.len(),
+                r_out_k_per_w: r.chamber_r_out_k_per_w,
+                train_after: r.train_after,
+                test_after: r.test_after,
+            })
+        })
+        .collect()
 }
 
 /// The solver's variable is q = p + this: MINPACK sizes its first trust region by ‖D q₀‖, and
@@ -654,6 +749,7 @@ pub fn fit(
         wall_s: clock.elapsed().as_secs_f64(),
         spec: spec.clone(),
         chamber_r_out_k_per_w: r_out,
+        chamber_by_temperature: None,
         fitted,
     })
 }
