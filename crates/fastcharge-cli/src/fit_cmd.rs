@@ -84,7 +84,12 @@ pub fn run(
     )
     .map_err(|e| anyhow!("--{e}"))?;
     if o.chamber_by_temperature && (spec.measured_surface || spec.temperature_weight_per_k == 0.0) {
-        bail!("--chamber-by-temperature: needs the modelled surface temperature with a positive temperature weight (the chamber enters only there; given --surface measured or --weights t=0)");
+        let given = if spec.measured_surface {
+            "--surface measured"
+        } else {
+            "a temperature weight of 0 (--weights t=0)"
+        };
+        bail!("--chamber-by-temperature: needs the modelled surface temperature with a positive temperature weight (the chamber enters only there); given {given}");
     }
     let all = MeasuredCharge::load_all(data)?;
     let (train, test) = split_train_test(all, o.train_every);
@@ -116,7 +121,7 @@ pub fn run(
     )?;
     let md = report_md(&rep, &train, &test);
     dir.write("report.md", md.as_bytes())?;
-    plot_cases(&dir, cell, &rep, &test, &spec)?;
+    plot_cases(&dir, cell, &rep, (&train, &test), &spec)?;
     dir.commit()?;
     say!("{}", md.trim_end());
     say!(
@@ -161,7 +166,7 @@ fn charges(n: usize) -> String {
 /// errors on the training and held-out charges before and after.
 pub fn report_md(r: &FitReport, train: &[MeasuredCharge], test: &[MeasuredCharge]) -> String {
     let mut s = format!(
-        "# Fit of {} on {} ({} held out)\n\nLevenberg–Marquardt (MINPACK) with exact forward sensitivities: {} residual evaluations, {} Jacobians, {} residuals, {:.1} s wall; termination {}.\nWeights: {} per mV of voltage, {} per K of surface temperature, from t = {} s. Chamber: the first measured surface temperature, R_out {:.2} K/W.\n\n",
+        "# Fit of {} on {} ({} held out)\n\nLevenberg–Marquardt (MINPACK) with exact forward sensitivities: {} residual evaluations, {} Jacobians, {} residuals, {:.1} s wall; termination {}.\nWeights: {} per mV of voltage, {} per K of surface temperature, from t = {} s. Chamber: the first measured surface temperature{}, R_out {:.2} K/W.\n\n",
         r.parameters.iter().map(|p| p.name.as_str()).collect::<Vec<_>>().join(", "),
         charges(train.len()),
         test.len(),
@@ -173,6 +178,11 @@ pub fn report_md(r: &FitReport, train: &[MeasuredCharge], test: &[MeasuredCharge
         r.spec.voltage_weight_per_mv,
         r.spec.temperature_weight_per_k,
         r.spec.from_s,
+        if r.chamber_offset_k != 0.0 {
+            format!(" {:+.2} K", r.chamber_offset_k)
+        } else {
+            String::new()
+        },
         r.chamber_r_out_k_per_w,
     );
     s.push_str("| parameter | start | fitted | 95 % interval | bounds | move tried | RMSE +% at that move | identified |\n|---|---|---|---|---|---|---|---|\n");
@@ -191,6 +201,9 @@ pub fn report_md(r: &FitReport, train: &[MeasuredCharge], test: &[MeasuredCharge
             100.0 * p.rmse_increase_at_10_percent,
             if p.identified {
                 "yes".to_string()
+            } else if p.no_effect {
+                "no (the charges do not depend on it: e.g. an activation energy of 0 in the cell)"
+                    .to_string()
             } else if p.at_bound {
                 "no (at a bound)".to_string()
             } else if p.rmse_increase_at_10_percent >= 0.001 {
@@ -224,30 +237,52 @@ pub fn report_md(r: &FitReport, train: &[MeasuredCharge], test: &[MeasuredCharge
         if before.is_empty() {
             return;
         }
+        // before and after over the same charges: those the model ran to their end in both
+        let both = |v: &[CaseFit]| -> Vec<CaseFit> {
+            v.iter()
+                .zip(before.iter().zip(after))
+                .filter(|(_, (b, a))| b.failed.is_none() && a.failed.is_none())
+                .map(|(c, _)| c.clone())
+                .collect()
+        };
+        let (b2, a2) = (both(before), both(after));
         s.push_str(&format!(
-            "\n## {title}: surface temperature RMSE mean {:.2} → {:.2} K (worst {:.2} → {:.2} K), voltage RMSE mean {:.1} → {:.1} mV (over the charges the model ran to their end)\n\n| case | T_s RMSE before [K] | after [K] | rise measured [K] | rise before [K] | after [K] | U RMSE before [mV] | after [mV] |\n|---|---|---|---|---|---|---|---|\n",
-            mean(before, |c| c.surface_temperature_rmse_k),
-            mean(after, |c| c.surface_temperature_rmse_k),
-            worst(before, |c| c.surface_temperature_rmse_k),
-            worst(after, |c| c.surface_temperature_rmse_k),
-            mean(before, |c| c.voltage_rmse_mv),
-            mean(after, |c| c.voltage_rmse_mv),
+            "\n## {title}: surface temperature RMSE mean {:.2} → {:.2} K (worst {:.2} → {:.2} K), voltage RMSE mean {:.1} → {:.1} mV (over the {} of {} charges the model ran to their end before and after)\n\n| case | T_s RMSE before [K] | after [K] | rise measured [K] | rise before [K] | after [K] | U RMSE before [mV] | after [mV] |\n|---|---|---|---|---|---|---|---|\n",
+            mean(&b2, |c| c.surface_temperature_rmse_k),
+            mean(&a2, |c| c.surface_temperature_rmse_k),
+            worst(&b2, |c| c.surface_temperature_rmse_k),
+            worst(&a2, |c| c.surface_temperature_rmse_k),
+            mean(&b2, |c| c.voltage_rmse_mv),
+            mean(&a2, |c| c.voltage_rmse_mv),
+            b2.len(),
+            before.len(),
         ));
+        let cell = |c: &CaseFit, v: f64, digits: usize| {
+            if c.failed.is_some() && c.compared_rows == 0 {
+                "—".to_string()
+            } else {
+                format!("{v:.digits$}")
+            }
+        };
         for (b, a) in before.iter().zip(after) {
-            s.push_str(&format!(
-                "| {} | {:.2} | {:.2} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |{}\n",
-                b.case,
-                b.surface_temperature_rmse_k,
-                a.surface_temperature_rmse_k,
-                b.measured_rise_k,
-                b.simulated_rise_k,
-                a.simulated_rise_k,
-                b.voltage_rmse_mv,
-                a.voltage_rmse_mv,
-                a.failed
+            let why = |c: &CaseFit, when: &str| {
+                c.failed
                     .as_deref()
-                    .map(|f| format!(" {f}"))
+                    .map(|f| format!(" {when} stopped: {f}"))
                     .unwrap_or_default()
+            };
+            s.push_str(&format!(
+                "| {} | {} | {} | {:.1} | {} | {} | {} | {} |{}{}\n",
+                b.case,
+                cell(b, b.surface_temperature_rmse_k, 2),
+                cell(a, a.surface_temperature_rmse_k, 2),
+                b.measured_rise_k,
+                cell(b, b.simulated_rise_k, 1),
+                cell(a, a.simulated_rise_k, 1),
+                cell(b, b.voltage_rmse_mv, 1),
+                cell(a, a.voltage_rmse_mv, 1),
+                why(b, "before"),
+                why(a, "after"),
             ));
         }
     };
@@ -262,29 +297,62 @@ pub fn report_md(r: &FitReport, train: &[MeasuredCharge], test: &[MeasuredCharge
 /// The chamber by its temperature: each set point's R_out and its held-out charges' errors.
 fn chamber_md(s: &mut String, r: &FitReport, groups: &[fastcharge::fit::ChamberGroup]) {
     let all: Vec<CaseFit> = groups.iter().flat_map(|g| g.test_after.clone()).collect();
+    let own = groups
+        .iter()
+        .any(|g| g.train_charges > 0 && !g.test_after.is_empty());
+    let headline = if all.is_empty() {
+        "no held-out charges to score".to_string()
+    } else if !own {
+        "no held-out charge has a set point with a training charge of its own (every one keeps the single fit's chamber)".to_string()
+    } else {
+        format!(
+            "held-out surface temperature RMSE mean {:.2} K (worst {:.2} K) with one R_out per set point (one for all: {:.2} K, worst {:.2} K)",
+            mean(&all, |c| c.surface_temperature_rmse_k),
+            worst(&all, |c| c.surface_temperature_rmse_k),
+            mean(&r.test_after, |c| c.surface_temperature_rmse_k),
+            worst(&r.test_after, |c| c.surface_temperature_rmse_k),
+        )
+    };
     s.push_str(&format!(
-        "
-## The chamber by its temperature: held-out surface temperature RMSE mean {:.2} K (worst {:.2} K) with one R_out per set point (one for all: {:.2} K, worst {:.2} K)
-
-The fitted cell held; each chamber temperature's R_out fitted on its own training charges alone (the single fit's {:.2} K/W where it has none) and its held-out charges scored with it. The rig's cooling (a climate chamber's airflow, the fixture) is not the cell's, and need not be one number across set points.
-
-| chamber [°C] | trained on | R_out [K/W] | held out | T_s RMSE mean [K] | worst [K] | U RMSE mean [mV] |\n|---|---|---|---|---|---|---|\n",
-        mean(&all, |c| c.surface_temperature_rmse_k),
-        worst(&all, |c| c.surface_temperature_rmse_k),
-        mean(&r.test_after, |c| c.surface_temperature_rmse_k),
-        worst(&r.test_after, |c| c.surface_temperature_rmse_k),
+        "\n## The chamber by its temperature: {headline}\n\nThe fitted cell held; each chamber temperature's R_out (and offset, where the fit had one) fitted on its own training charges alone (the single fit's {:.2} K/W where it has none: *single*) and its held-out charges scored with it. A set point groups the first surface readings within 2 K of its coldest. The rig's cooling (a climate chamber's airflow, the fixture) is not the cell's, and need not be one number across set points.\n\n| chamber [°C] | range [°C] | trained on | R_out [K/W] | offset [K] | T_s RMSE trained [K] | held out | T_s RMSE mean [K] | worst [K] | U RMSE mean [mV] |\n|---|---|---|---|---|---|---|---|---|---|\n",
         r.chamber_r_out_k_per_w,
     ));
+    let (lo, hi) = FitParameter::ChamberROut.default_bounds(&r.fitted);
     for g in groups {
+        let none = g.test_after.is_empty();
+        let or_dash = |v: f64, d: usize| {
+            if none {
+                "—".to_string()
+            } else {
+                format!("{v:.d$}")
+            }
+        };
+        let r_out = if g.train_charges == 0 {
+            format!("{:.2} *single*", g.r_out_k_per_w)
+        } else if g.r_out_k_per_w <= lo * 1.001 || g.r_out_k_per_w >= hi * 0.999 {
+            format!("{:.2} (at a bound)", g.r_out_k_per_w)
+        } else {
+            format!("{:.2}", g.r_out_k_per_w)
+        };
+        let trained = if g.train_after.is_empty() {
+            "—".to_string()
+        } else {
+            format!(
+                "{:.2}",
+                mean(&g.train_after, |c| c.surface_temperature_rmse_k)
+            )
+        };
         s.push_str(&format!(
-            "| {:.1} | {} | {:.2} | {} | {:.2} | {:.2} | {:.1} |\n",
+            "| {:.1} | {:.1} to {:.1} | {} | {r_out} | {:+.2} | {trained} | {} | {} | {} | {} |\n",
             g.chamber_c,
+            g.chamber_range_c.0,
+            g.chamber_range_c.1,
             g.train_charges,
-            g.r_out_k_per_w,
+            g.offset_k,
             g.test_after.len(),
-            mean(&g.test_after, |c| c.surface_temperature_rmse_k),
-            worst(&g.test_after, |c| c.surface_temperature_rmse_k),
-            mean(&g.test_after, |c| c.voltage_rmse_mv),
+            or_dash(mean(&g.test_after, |c| c.surface_temperature_rmse_k), 2),
+            or_dash(worst(&g.test_after, |c| c.surface_temperature_rmse_k), 2),
+            or_dash(mean(&g.test_after, |c| c.voltage_rmse_mv), 1),
         ));
     }
 }
@@ -295,12 +363,13 @@ fn plot_cases(
     dir: &ResultDir,
     cell: &CellParameters,
     r: &FitReport,
-    test: &[MeasuredCharge],
+    (train, test): (&[MeasuredCharge], &[MeasuredCharge]),
     spec: &FitSpec,
 ) -> Result<()> {
+    let from = if test.is_empty() { train } else { test };
     let pick: Vec<&MeasuredCharge> = {
-        let step = (test.len() / 6).max(1);
-        test.iter().step_by(step).take(6).collect()
+        let step = (from.len() / 6).max(1);
+        from.iter().step_by(step).take(6).collect()
     };
     if pick.is_empty() {
         return Ok(());
@@ -312,15 +381,15 @@ fn plot_cases(
         .map_or(cell.thermal.r_out_max_k_per_w, |b| b.start);
     let mut panel = Panel::new("surface temperature [°C]");
     for (k, c) in pick.iter().enumerate() {
-        let run = |p: &CellParameters, ro: f64| {
+        let run = |p: &CellParameters, ro: f64, off: f64| {
             charge_model(p, c, spec.grid)
                 .ok()
-                .and_then(|m| simulate(m, c, ro, None).ok())
+                .and_then(|m| simulate(m, &c.chamber_shifted(off), ro, None).ok())
                 .map(|s| s.surface_temperature_k)
                 .unwrap_or_default()
         };
-        let before = run(cell, r0);
-        let after = run(&r.fitted, r.chamber_r_out_k_per_w);
+        let before = run(cell, r0, 0.0);
+        let after = run(&r.fitted, r.chamber_r_out_k_per_w, r.chamber_offset_k);
         let t = &c.profile.time_s;
         let pts = |v: &[f64]| {
             t.iter()
@@ -351,9 +420,16 @@ fn plot_cases(
             });
         }
     }
+    let which = if test.is_empty() {
+        "Training charges (none held out)"
+    } else {
+        "Held-out charges"
+    };
     figure(
         &dir.path("fig_fit_surface_temperature"),
-        "Held-out charges: measured surface temperature, the fitted model (dashed) and the start (grey)",
+        &format!(
+            "{which}: measured surface temperature, the fitted model (dashed) and the start (grey)"
+        ),
         "time [s]",
         &[panel],
         true,

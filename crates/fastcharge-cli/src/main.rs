@@ -244,7 +244,8 @@ struct MontecarloArgs {
     #[command(flatten)]
     cell: CellArgs,
     /// Closed loops, comma-separated: mpc+ekf, mpc+open-loop, pid+ekf, pid+open-loop, and
-    /// mpc+oracle / pid+oracle (knows the plant: its parameters and true state; the floor).
+    /// mpc+oracle / pid+oracle (knows the plant: its parameters and true state; what the drawn
+    /// plants themselves cost that controller, without an estimator's price).
     #[arg(long, default_value = "mpc+ekf,mpc+open-loop,pid+open-loop")]
     controller: String,
     /// Plants to draw, 1..=10000000.

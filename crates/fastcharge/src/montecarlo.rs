@@ -36,9 +36,10 @@ pub struct Candidate {
     /// `<controller>+oracle`: the controller knows the plant — it predicts with the plant's
     /// own parameters on the plant's grid and reads its true state through ideal sensors,
     /// without back-off. No BMS
-    /// can do this; it is the floor of what the plants themselves cost (a plant with a higher
-    /// R_in takes longer to charge however well it is known), against which the estimator's
-    /// price is measured.
+    /// can do this; it is what the plants themselves cost this controller (a plant with a
+    /// higher R_in takes longer to charge however well it is known), against which the
+    /// estimator's price is measured. It is not the fastest charge there is: the PID, for one,
+    /// charges some plants faster than the MPC's own oracle and overshoots its limits to do so.
     pub oracle: bool,
 }
 
@@ -195,9 +196,15 @@ impl MonteCarloSpec {
         if self.candidates.is_empty() {
             return Err(Invalid::new("controller", "none", "at least one"));
         }
-        self.parsed_candidates()?;
+        let candidates = self.parsed_candidates()?;
         self.backoff.validate()?;
-        self.ekf.validate()?;
+        // the filter's settings matter only to a candidate that runs it
+        if candidates
+            .iter()
+            .any(|c| matches!(c.estimator, EstimatorSpec::Ekf(_)))
+        {
+            self.ekf.validate()?;
+        }
         count_in_range(
             "samples",
             i64::try_from(self.samples).unwrap_or(i64::MAX),

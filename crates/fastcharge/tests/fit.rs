@@ -71,6 +71,12 @@ fn parameter_sensitivities_match_finite_differences() {
             } else {
                 14.0
             };
+            let off = if *p == FitParameter::ChamberOffset {
+                f.ln()
+            } else {
+                0.0
+            };
+            let c = c.chamber_shifted(off);
             simulate(charge_model(&cp, &c, grid()).unwrap(), &c, r, None).unwrap()
         };
         let (a, b) = (run(1.0 + h), run(1.0 - h));
@@ -621,8 +627,87 @@ fn the_chamber_is_calibrated_by_its_temperature() {
         .map(|c| c.surface_temperature_rmse_k)
         .fold(0.0, f64::max);
     assert!(single > 0.3, "{single}");
+    // set points group readings within 2 K of their coldest: steps of 1.9 K do not chain
+    let g = fastcharge::fit::set_points(&[300.0, 303.8, 301.9, 300.3]);
+    assert_eq!(g, vec![vec![300.0, 300.3, 301.9], vec![303.8]]);
     // the chamber does not enter a run on the measured surface temperature: refused by name
     r.spec.measured_surface = true;
     let e = fastcharge::fit::chamber_by_temperature(&r, &train, &test).unwrap_err();
     assert!(e.to_string().contains("chamber_by_temperature"), "{e}");
+}
+
+/// The chamber's offset: a cell that starts 1.2 K warmer than the chamber it then relaxes to
+/// is recovered in kelvin, beside the chamber's R_out; with the measured surface as input it
+/// is refused (it does not enter then).
+#[test]
+fn a_fit_recovers_the_chamber_offset() {
+    let cell = CellParameters::vtc5a();
+    let make = |name: &str, current: f64, secs: usize, t_c: f64| {
+        let mut blank = synthetic(name, current, secs, t_c, &cell, 17.0);
+        blank.chamber_k -= 1.2;
+        let sim = simulate(
+            charge_model(&cell, &blank, grid()).unwrap(),
+            &blank,
+            17.0,
+            None,
+        )
+        .unwrap();
+        MeasuredCharge::from_columns(
+            name,
+            blank.profile.time_s.clone(),
+            blank.profile.current_a.clone(),
+            sim.voltage_v,
+            sim.surface_temperature_k,
+            None,
+        )
+        .unwrap()
+    };
+    let data = vec![make("a", 5.0, 900, 15.0), make("b", 10.0, 400, 30.0)];
+    // the charge's own chamber is its first reading, 1.2 K above the true one
+    assert!((data[0].chamber_k - (15.0 + 273.15)).abs() < 1e-12);
+    let params = [FitParameter::ChamberOffset, FitParameter::ChamberROut];
+    let mut spec = FitSpec::new(&cell, &params);
+    spec.grid = grid();
+    let r = fit(&cell, &data, &[], &spec).unwrap();
+    assert!(r.success, "{}", r.termination);
+    assert!(
+        (r.chamber_offset_k + 1.2).abs() < 0.01,
+        "{}",
+        r.chamber_offset_k
+    );
+    assert!((r.chamber_r_out_k_per_w / 17.0 - 1.0).abs() < 0.01);
+    let off = r
+        .parameters
+        .iter()
+        .find(|p| p.name == "chamber_offset")
+        .unwrap();
+    assert_eq!(off.unit, "K");
+    assert!((off.value - r.chamber_offset_k).abs() < 1e-9);
+    for e in &r.train_after {
+        assert!(e.surface_temperature_rmse_k < 0.01, "{e:?}");
+    }
+    // without the offset the same data leave a surface-temperature error the R_out cannot take
+    let mut r_only = FitSpec::new(&cell, &params[1..]);
+    r_only.grid = grid();
+    let r1 = fit(&cell, &data, &[], &r_only).unwrap();
+    let worst1 = r1
+        .train_after
+        .iter()
+        .map(|e| e.surface_temperature_rmse_k)
+        .fold(0.0, f64::max);
+    let worst = r
+        .train_after
+        .iter()
+        .map(|e| e.surface_temperature_rmse_k)
+        .fold(0.0, f64::max);
+    assert!(worst1 > 0.1 && worst1 > 10.0 * worst, "{worst1} vs {worst}");
+    let mut measured = spec.clone();
+    measured.parameters.truncate(1);
+    measured.measured_surface = true;
+    measured.temperature_weight_per_k = 0.0;
+    assert!(measured
+        .validate()
+        .unwrap_err()
+        .to_string()
+        .contains("chamber_offset"));
 }

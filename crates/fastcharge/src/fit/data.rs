@@ -126,6 +126,18 @@ impl MeasuredCharge {
         })
     }
 
+    /// This charge with the chamber `offset_k` K from its own (a fit's chamber offset; the
+    /// cell still starts at its first surface reading). Borrowed when the offset is 0.
+    pub fn chamber_shifted(&self, offset_k: f64) -> std::borrow::Cow<'_, Self> {
+        if offset_k == 0.0 {
+            return std::borrow::Cow::Borrowed(self);
+        }
+        std::borrow::Cow::Owned(Self {
+            chamber_k: self.chamber_k + offset_k,
+            ..self.clone()
+        })
+    }
+
     /// Time of row `k` since the first row, s (a file's clock may start anywhere).
     pub fn elapsed_s(&self, k: usize) -> f64 {
         self.profile.time_s[k] - self.profile.time_s[0]

@@ -101,7 +101,9 @@ impl FitSpec {
             if let Some(b) = self.parameters.iter().find(|b| {
                 matches!(
                     b.parameter,
-                    FitParameter::ChamberROut | FitParameter::SurfaceHeatCapacity
+                    FitParameter::ChamberROut
+                        | FitParameter::ChamberOffset
+                        | FitParameter::SurfaceHeatCapacity
                 )
             }) {
                 return Err(Invalid::new(
@@ -187,6 +189,9 @@ pub struct FittedParameter {
     /// The move tried: "10 %", "10 mV", "1 mΩ", "0.01" (a stoichiometry).
     pub verdict_move: String,
     pub at_bound: bool,
+    /// The simulated charges do not depend on it at all (its column of the Jacobian is 0: an
+    /// activation energy of 0 in the cell, a parameter the mode does not use).
+    pub no_effect: bool,
     /// At a bound, or a 10 % move costs < 1 % of the RMSE: the data do not fix it.
     pub identified: bool,
 }
@@ -210,6 +215,8 @@ pub struct FitReport {
     pub spec: FitSpec,
     /// The fitted chamber R_out, K/W (the start's where it was not fitted).
     pub chamber_r_out_k_per_w: f64,
+    /// The fitted chamber offset from the first surface reading, K (0 where not fitted).
+    pub chamber_offset_k: f64,
     /// The chamber calibrated by its temperature ([`chamber_by_temperature`]), when asked.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub chamber_by_temperature: Option<Vec<ChamberGroup>>,
@@ -220,25 +227,45 @@ pub struct FitReport {
 /// One chamber temperature's calibration ([`chamber_by_temperature`]).
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct ChamberGroup {
-    /// The group's mean chamber temperature, °C.
+    /// The group's mean chamber temperature, °C, and its coldest and warmest.
     pub chamber_c: f64,
+    pub chamber_range_c: (f64, f64),
     /// Training charges at this temperature its R_out was fitted on (0: none, and the
     /// single fit's R_out is kept).
     pub train_charges: usize,
     /// The chamber's R_out at this temperature, K/W.
     pub r_out_k_per_w: f64,
+    /// The chamber's offset from the first surface reading at this temperature, K (fitted
+    /// per set point where the fit had one, else 0).
+    pub offset_k: f64,
     /// The training charges' errors with it (the fit's own residuals).
     pub train_after: Vec<CaseFit>,
     /// The held-out charges at this temperature, scored with it.
     pub test_after: Vec<CaseFit>,
 }
 
-/// Chamber temperatures within this of the next lower one share a group, K (a set point
-/// read from the first surface reading scatters by a few tenths).
+/// Chamber temperatures within this of a group's coldest share the group, K (a set point
+/// read from the first surface reading scatters by a few tenths; a group spans at most this).
 const CHAMBER_GROUP_GAP_K: f64 = 2.0;
 
+/// The chamber temperatures `chamber_k` grouped into set points, coldest first: each group
+/// holds the temperatures within [`CHAMBER_GROUP_GAP_K`] of its coldest (sorted).
+pub fn set_points(chamber_k: &[f64]) -> Vec<Vec<f64>> {
+    let mut temps = chamber_k.to_vec();
+    temps.sort_by(f64::total_cmp);
+    let mut groups: Vec<Vec<f64>> = vec![];
+    for t in temps {
+        match groups.last_mut() {
+            Some(g) if t - g[0] <= CHAMBER_GROUP_GAP_K => g.push(t),
+            _ => groups.push(vec![t]),
+        }
+    }
+    groups
+}
+
 /// The test chamber calibrated by its temperature: the fitted cell held, one chamber R_out
-/// fitted per chamber temperature on that temperature's training charges alone, and the
+/// (and offset, where the fit had one) fitted per chamber temperature on that temperature's
+/// training charges alone, and the
 /// held-out charges at that temperature scored with it. A climate chamber's airflow and a
 /// fixture's contact set the rig's cooling, which need not be one number across its set
 /// points; a cell parameter should not absorb it. Only where the surface is modelled (the
@@ -256,16 +283,14 @@ pub fn chamber_by_temperature(
         )
         .into());
     }
-    let mut temps: Vec<f64> = train.iter().chain(test).map(|c| c.chamber_k).collect();
-    temps.sort_by(f64::total_cmp);
-    let mut groups: Vec<Vec<f64>> = vec![];
-    for t in temps {
-        match groups.last_mut() {
-            Some(g) if t - g[g.len() - 1] <= CHAMBER_GROUP_GAP_K => g.push(t),
-            _ => groups.push(vec![t]),
-        }
-    }
+    let temps: Vec<f64> = train.iter().chain(test).map(|c| c.chamber_k).collect();
+    let groups = set_points(&temps);
     let fitted = &report.fitted;
+    let with_offset = report
+        .spec
+        .parameters
+        .iter()
+        .any(|b| b.parameter == FitParameter::ChamberOffset);
     groups
         .iter()
         .map(|g| {
@@ -279,29 +304,45 @@ pub fn chamber_by_temperature(
             let (tr, te) = (of(train), of(test));
             let chamber_c = g.iter().sum::<f64>() / g.len() as f64 - 273.15;
             if tr.is_empty() {
-                let r_out = report.chamber_r_out_k_per_w;
+                let (r_out, off) = (report.chamber_r_out_k_per_w, report.chamber_offset_k);
                 let s = &report.spec;
+                let te: Vec<MeasuredCharge> = te
+                    .iter()
+                    .map(|c| c.chamber_shifted(off).into_owned())
+                    .collect();
                 return Ok(ChamberGroup {
                     chamber_c,
+                    chamber_range_c: (lo - 273.15, hi - 273.15),
                     train_charges: 0,
                     r_out_k_per_w: r_out,
+                    offset_k: off,
                     train_after: vec![],
                     test_after: case_errors(fitted, &te, r_out, s.grid, s.from_s),
                 });
             }
+            let mut chamber = vec![FitParameter::ChamberROut];
+            if with_offset {
+                chamber.push(FitParameter::ChamberOffset);
+            }
             let mut spec = FitSpec {
-                parameters: vec![Bounded::new(FitParameter::ChamberROut, fitted)],
+                parameters: chamber.iter().map(|&p| Bounded::new(p, fitted)).collect(),
                 ..report.spec.clone()
             };
             let b = &mut spec.parameters[0];
             b.start = report
                 .chamber_r_out_k_per_w
                 .clamp(b.lower * 1.01, b.upper / 1.01);
+            if let Some(b) = spec.parameters.get_mut(1) {
+                let start = (report.chamber_offset_k / parameters::CHAMBER_K_PER_LN).exp();
+                b.start = start.clamp(b.lower * 1.01, b.upper / 1.01);
+            }
             let r = fit(fitted, &tr, &te, &spec)?;
             Ok(ChamberGroup {
                 chamber_c,
+                chamber_range_c: (lo - 273.15, hi - 273.15),
                 train_charges: tr.len(),
                 r_out_k_per_w: r.chamber_r_out_k_per_w,
+                offset_k: r.chamber_offset_k,
                 train_after: r.train_after,
                 test_after: r.test_after,
             })
@@ -340,23 +381,23 @@ struct Problem<'a> {
     m: usize,
 }
 
-/// Cell values and chamber R_out for the parameter values `theta`.
+/// Cell values, chamber R_out (K/W) and chamber offset (K) for the parameter values `theta`.
 fn split(
     spec: &FitSpec,
     base: &CellParameters,
     theta: &[f64],
-) -> Result<(CellParameters, f64), Invalid> {
+) -> Result<(CellParameters, f64, f64), Invalid> {
     let vals: Vec<(FitParameter, f64)> = spec
         .names()
         .into_iter()
         .zip(theta.iter().copied())
         .collect();
     let cell = parameters::apply(base, &vals)?;
-    let r_out = vals
-        .iter()
-        .find(|(p, _)| *p == FitParameter::ChamberROut)
-        .map_or(base.thermal.r_out_max_k_per_w, |v| v.1);
-    Ok((cell, r_out))
+    let find = |q: FitParameter| vals.iter().find(|(p, _)| *p == q).map(|v| v.1);
+    let r_out = find(FitParameter::ChamberROut).unwrap_or(base.thermal.r_out_max_k_per_w);
+    let offset =
+        find(FitParameter::ChamberOffset).map_or(0.0, |v| FitParameter::ChamberOffset.reported(v));
+    Ok((cell, r_out, offset))
 }
 
 /// Rows of a charge that enter the residuals.
@@ -422,9 +463,10 @@ fn case_residuals(
             },
         )
     };
-    let Ok((cell, r_out)) = split(spec, base, theta) else {
+    let Ok((cell, r_out, offset)) = split(spec, base, theta) else {
         return failed();
     };
+    let c = &*c.chamber_shifted(offset);
     let Ok(model) = simulate::charge_model_in(&cell, c, spec.grid, spec.mode()) else {
         return failed();
     };
@@ -616,7 +658,7 @@ pub fn fit(
     }
     let clock = std::time::Instant::now();
     let start: Vec<f64> = spec.parameters.iter().map(|b| b.start).collect();
-    let (cell0, r_out0) = split(spec, base, &start)?;
+    let (cell0, r_out0, offset0) = split(spec, base, &start)?;
     // the start must run: a charge the model cannot follow to its end (a particle full or
     // empty in the last seconds of a charge to 4.2 V) is fitted up to 30 s before where it
     // stopped; one it cannot start is named
@@ -628,7 +670,7 @@ pub fn fit(
                 message: e.to_string(),
             }
         })?;
-        match simulate::simulate_partial(m, c, r_out0, None) {
+        match simulate::simulate_partial(m, &c.chamber_shifted(offset0), r_out0, None) {
             (_, None) => kept.push(c.clone()),
             (s, Some(e)) => {
                 let reached = s.voltage_v.len();
@@ -690,6 +732,7 @@ pub fn fit(
         let var = (cov_unscaled[(k, k)] * s2).max(0.0);
         let sd = var.sqrt();
         let at_bound = (v / b.lower).ln().abs() < 1e-3 || (b.upper / v).ln().abs() < 1e-3;
+        let no_effect = j.column(k).iter().all(|&x| x == 0.0);
         // linearised: moving ln θ_k by δ with the others re-fitted raises SSR by δ²/C_kk
         let d = b.parameter.verdict_step();
         let inc = if cov_unscaled[(k, k)].is_finite() && cov_unscaled[(k, k)] > 0.0 {
@@ -714,7 +757,8 @@ pub fn fit(
             rmse_increase_at_10_percent: inc,
             verdict_move: b.parameter.verdict_move().into(),
             at_bound,
-            identified: !at_bound && inc >= 0.01,
+            no_effect,
+            identified: !no_effect && !at_bound && inc >= 0.01,
         });
     }
     let mut corr = vec![vec![0.0; n]; n];
@@ -728,19 +772,23 @@ pub fn fit(
             };
         }
     }
-    let (fitted, r_out) = split(spec, base, &theta)?;
-    let errs = |cell: &CellParameters, r: f64, d: &[MeasuredCharge]| {
-        case_errors_in(cell, d, r, spec.grid, spec.from_s, spec.mode())
+    let (fitted, r_out, offset) = split(spec, base, &theta)?;
+    let errs = |cell: &CellParameters, r: f64, off: f64, d: &[MeasuredCharge]| {
+        let shifted: Vec<MeasuredCharge> = d
+            .iter()
+            .map(|c| c.chamber_shifted(off).into_owned())
+            .collect();
+        case_errors_in(cell, &shifted, r, spec.grid, spec.from_s, spec.mode())
     };
     Ok(FitReport {
         parameters: params,
         correlations: corr,
         // "before" is the cell as given (a start off the cell's own value, as r_contact's
         // 5 mΩ, is the solver's business, not the user's baseline)
-        train_before: errs(base, r_out0, train),
-        train_after: errs(&fitted, r_out, train),
-        test_before: errs(base, r_out0, test),
-        test_after: errs(&fitted, r_out, test),
+        train_before: errs(base, r_out0, offset0, train),
+        train_after: errs(&fitted, r_out, offset, train),
+        test_before: errs(base, r_out0, offset0, test),
+        test_after: errs(&fitted, r_out, offset, test),
         evaluations: report.number_of_evaluations,
         jacobians,
         termination: format!("{:?}", report.termination),
@@ -749,6 +797,7 @@ pub fn fit(
         wall_s: clock.elapsed().as_secs_f64(),
         spec: spec.clone(),
         chamber_r_out_k_per_w: r_out,
+        chamber_offset_k: offset,
         chamber_by_temperature: None,
         fitted,
     })

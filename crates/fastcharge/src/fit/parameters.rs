@@ -60,7 +60,15 @@ pub enum FitParameter {
     NegativeDiffusivityActivation,
     PositiveDiffusivityActivation,
     ElectrolyteActivation,
+    /// The chamber's temperature relative to the first surface reading, K (θ = e^{ΔT/1 K},
+    /// within ±5 K; the test's, not the cell's). The cell starts at its first reading; a cell
+    /// that has not settled to the chamber since the discharge before it (or a chamber off
+    /// its set point) starts away from the ambient it then relaxes to.
+    ChamberOffset,
 }
+
+/// K per unit of ln θ for the chamber offset (a fit's ln θ in kelvin).
+pub const CHAMBER_K_PER_LN: f64 = 1.0;
 
 /// Stoichiometry per unit of ln θ for the window shifts (a fit's ln θ in units of 0.01).
 pub const WINDOW_PER_LN: f64 = 0.01;
@@ -79,12 +87,14 @@ pub enum Enters {
     Model(Factor),
     /// Through the inputs: the chamber's R_out.
     ChamberROut,
+    /// Through the inputs: the chamber's temperature ([`CHAMBER_K_PER_LN`] K per ln θ).
+    ChamberOffset,
     /// Through the initial state only: electrode 0 (negative) or 1's stoichiometry window.
     InitialWindow(usize),
 }
 
 impl FitParameter {
-    pub const ALL: [FitParameter; 22] = [
+    pub const ALL: [FitParameter; 23] = [
         FitParameter::RIn,
         FitParameter::CoreHeatCapacity,
         FitParameter::SurfaceHeatCapacity,
@@ -107,6 +117,7 @@ impl FitParameter {
         FitParameter::NegativeDiffusivityActivation,
         FitParameter::PositiveDiffusivityActivation,
         FitParameter::ElectrolyteActivation,
+        FitParameter::ChamberOffset,
     ];
 
     /// The temperature dependence: the activation energies' multipliers.
@@ -168,6 +179,7 @@ impl FitParameter {
             FitParameter::NegativeDiffusivityActivation => "ea_d_s_neg",
             FitParameter::PositiveDiffusivityActivation => "ea_d_s_pos",
             FitParameter::ElectrolyteActivation => "ea_electrolyte",
+            FitParameter::ChamberOffset => "chamber_offset",
         }
     }
 
@@ -176,6 +188,7 @@ impl FitParameter {
     pub fn unit(self) -> &'static str {
         match self {
             FitParameter::ChamberROut => "K/W",
+            FitParameter::ChamberOffset => "K",
             FitParameter::OcvOffset => "V",
             FitParameter::ContactResistance => "Ω",
             FitParameter::NegativeWindowShift | FitParameter::PositiveWindowShift => {
@@ -196,14 +209,17 @@ impl FitParameter {
             FitParameter::NegativeWindowShift | FitParameter::PositiveWindowShift => {
                 (WINDOW_PER_LN * theta.ln() * 1e12).round() / 1e12
             }
+            FitParameter::ChamberOffset => (CHAMBER_K_PER_LN * theta.ln() * 1e12).round() / 1e12,
             _ => theta,
         }
     }
 
     /// The move of ln θ the identifiability verdict tries: 10 % for a multiplier, 10 mV for
-    /// the offset, 1 mΩ for the contact resistance, 0.01 for a window shift.
+    /// the offset, 1 mΩ for the contact resistance, 0.01 for a window shift, 0.5 K for the
+    /// chamber's offset.
     pub fn verdict_step(self) -> f64 {
         match self {
+            FitParameter::ChamberOffset => 0.5 / CHAMBER_K_PER_LN,
             FitParameter::OcvOffset => 0.01,
             FitParameter::ContactResistance => 1e-3 / CONTACT_OHM_PER_LN,
             FitParameter::NegativeWindowShift | FitParameter::PositiveWindowShift => {
@@ -219,6 +235,7 @@ impl FitParameter {
             FitParameter::OcvOffset => "10 mV",
             FitParameter::ContactResistance => "1 mΩ",
             FitParameter::NegativeWindowShift | FitParameter::PositiveWindowShift => "0.01",
+            FitParameter::ChamberOffset => "0.5 K",
             _ => "10 %",
         }
     }
@@ -227,6 +244,7 @@ impl FitParameter {
     pub fn enters(self) -> Enters {
         let f = match self {
             FitParameter::ChamberROut => return Enters::ChamberROut,
+            FitParameter::ChamberOffset => return Enters::ChamberOffset,
             FitParameter::NegativeWindowShift => return Enters::InitialWindow(0),
             FitParameter::PositiveWindowShift => return Enters::InitialWindow(1),
             FitParameter::RIn => Factor::RIn,
@@ -260,6 +278,7 @@ impl FitParameter {
     pub fn default_bounds(self, cell: &CellParameters) -> (f64, f64) {
         match self {
             FitParameter::ChamberROut => (1.0, 50.0),
+            FitParameter::ChamberOffset => ((-5.0f64).exp(), 5.0f64.exp()),
             FitParameter::OcvOffset => ((-0.05f64).exp(), 0.05f64.exp()),
             FitParameter::ContactResistance => (1.0, (0.05 / CONTACT_OHM_PER_LN).exp()),
             FitParameter::NegativeWindowShift | FitParameter::PositiveWindowShift => {
@@ -409,7 +428,7 @@ pub fn apply(
                 t.whole_cell_heat_capacity_j_per_k *=
                     (t.core_heat_capacity_j_per_k + t.surface_heat_capacity_j_per_k) / before;
             }
-            FitParameter::ChamberROut => {}
+            FitParameter::ChamberROut | FitParameter::ChamberOffset => {}
             FitParameter::SolidDiffusivity => {
                 p.negative.diffusivity.multiplier *= v;
                 p.positive.diffusivity.multiplier *= v;

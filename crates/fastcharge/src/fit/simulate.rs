@@ -3,7 +3,7 @@
 //! the exact forward sensitivities of U and T_s to the fitted parameters.
 
 use super::data::MeasuredCharge;
-use super::parameters::{Enters, FitParameter, WINDOW_PER_LN};
+use super::parameters::{Enters, FitParameter, CHAMBER_K_PER_LN, WINDOW_PER_LN};
 use crate::integrate::{ParameterForcing, Stepper};
 use crate::model::{grid::GridSpec, Inputs, Model, ModelError, Ramp, ThermalMode};
 use crate::params::CellParameters;
@@ -66,6 +66,15 @@ impl Forcing {
             Enters::ChamberROut => {
                 let side = |s: f64| Inputs {
                     r_out_k_per_w: u.r_out_k_per_w * (1.0 + s * EPS),
+                    ..*u
+                };
+                let a = eval(&m, &side(1.0));
+                let b = eval(&m, &side(-1.0));
+                diff(a, b);
+            }
+            Enters::ChamberOffset => {
+                let side = |s: f64| Inputs {
+                    ambient_k: u.ambient_k + s * EPS * CHAMBER_K_PER_LN,
                     ..*u
                 };
                 let a = eval(&m, &side(1.0));
