@@ -310,14 +310,24 @@ struct MontecarloArgs {
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     core_temperature_relative: f64,
     /// Parameter spreads the EKF carries as considered states (their σ from --mismatch):
-    /// thermal (R_in, C_c, C_s: the core is not measured), all, or none.
-    #[arg(long, default_value = "thermal", value_name = "thermal|all|none")]
+    /// thermal (R_in, C_c, C_s: the core is not measured), thermal+film (and R_f), all, or
+    /// none.
+    #[arg(
+        long,
+        default_value = "thermal",
+        value_name = "thermal|thermal+film|all|none"
+    )]
     consider: String,
     /// Carried thermal parameters the EKF identifies from the surface temperature (corrected as
     /// states; the MPC predicts with them) instead of only considering: none, r_in, thermal
-    /// (R_in, C_c, C_s and, with --heat-std > 0, the model's heat jointly). r_in and thermal
-    /// need what they identify carried: --consider thermal or all, with a nonzero --mismatch.
-    #[arg(long, default_value = "thermal", value_name = "none|r_in|thermal")]
+    /// (R_in, C_c, C_s and, with --heat-std > 0, the model's heat jointly), thermal+film (and
+    /// R_f from the voltage). Each needs what it identifies carried: --consider thermal,
+    /// thermal+film or all, with a nonzero --mismatch.
+    #[arg(
+        long,
+        default_value = "thermal",
+        value_name = "none|r_in|thermal|thermal+film"
+    )]
     identify: String,
     /// 1σ of the relative error of the EKF model's heat, carried (considered, or identified
     /// with --identify thermal) beside the thermal parameters; 0: not carried.
@@ -939,9 +949,13 @@ fn run_montecarlo(a: MontecarloArgs) -> Result<()> {
     let spread = fastcharge::estimate::ParameterStd::of_uniform(&spec.mismatch);
     spec.ekf.parameter_std = match a.consider.as_str() {
         "thermal" => spread.thermal(),
+        "thermal+film" => fastcharge::estimate::ParameterStd {
+            film_resistance: spread.film_resistance,
+            ..spread.thermal()
+        },
         "all" => spread,
         "none" => Default::default(),
-        v => bail!("--consider: value {v:?} (allowed: thermal, all, none)"),
+        v => bail!("--consider: value {v:?} (allowed: thermal, thermal+film, all, none)"),
     };
     spec.ekf.parameter_std.heat = a.heat_std;
     spec.ekf.identify = fastcharge::estimate::Identify::parse(&a.identify)
@@ -970,7 +984,7 @@ fn montecarlo_flag(e: fastcharge::Invalid) -> anyhow::Error {
     if f == "ekf.identify" {
         // what is missing is a flag's doing, not the library's parameter_std
         return anyhow!(
-            "--identify: value {} (allowed: none, or the parameters it identifies carried: --consider thermal or all, with a nonzero --mismatch r_in, core_heat_capacity and surface_heat_capacity)",
+            "--identify: value {} (allowed: none, or the parameters it identifies carried: --consider thermal, thermal+film or all, with a nonzero --mismatch r_in, core_heat_capacity, surface_heat_capacity and, for the film, film_resistance)",
             e.value.split(' ').next().unwrap_or_default()
         );
     }

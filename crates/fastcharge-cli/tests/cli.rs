@@ -740,7 +740,7 @@ fn montecarlo_shards_merge_and_bad_settings_are_named() {
         (vec!["--identify", "core"], "--identify"),
         (vec!["--heat-std", "-0.1"], "--heat-std"),
         // identifying needs the parameters carried: the flags that carry them are named
-        (vec!["--consider", "none"], "--consider thermal or all"),
+        (vec!["--consider", "none"], "--consider thermal, thermal+film or all"),
     ] {
         let mut e = extra.clone();
         e.extend(["--out", "bad"]);

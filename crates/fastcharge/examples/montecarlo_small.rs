@@ -3,8 +3,9 @@
 //!
 //! Tuning runs change the study's settings from the environment: MC_SIGMAS, MC_PHI_MARGIN_V,
 //! MC_TC_MARGIN_K, MC_U_MARGIN_V, MC_TC_REL (the back-off), MC_CONSIDER (1: every drawn
-//! parameter's spread, 2: the thermal ones), MC_IDENTIFY (none, r_in, thermal), MC_HEAT_STD
-//! (σ of the EKF model's heat), MC_CANDIDATES (a comma list).
+//! parameter's spread, 2: the thermal ones), MC_IDENTIFY (none, r_in, thermal, thermal+film), MC_HEAT_STD
+//! (σ of the EKF model's heat), MC_FILM_STD (σ of R_f, carried), MC_CANDIDATES (a comma
+//! list).
 use fastcharge::montecarlo::{
     nominal_mpc_time_s, run_sample, summarise, summary_md, MonteCarloSpec,
 };
@@ -41,6 +42,8 @@ fn main() {
         spec.ekf.identify = fastcharge::estimate::Identify::parse(&i).unwrap();
     }
     spec.ekf.parameter_std.heat = env("MC_HEAT_STD", spec.ekf.parameter_std.heat);
+    spec.ekf.parameter_std.film_resistance =
+        env("MC_FILM_STD", spec.ekf.parameter_std.film_resistance);
     if let Ok(c) = std::env::var("MC_CANDIDATES") {
         spec.candidates = c.split(',').map(str::to_string).collect();
     }

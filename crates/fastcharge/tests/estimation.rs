@@ -333,7 +333,11 @@ fn bad_estimator_settings_are_named() {
         assert!(e.to_string().contains("value"), "{e}");
     }
     let e = fastcharge::estimate::Identify::parse("core").unwrap_err();
-    assert!(e.to_string().contains("none, r_in or thermal"), "{e}");
+    assert!(
+        e.to_string()
+            .contains("none, r_in, thermal or thermal+film"),
+        "{e}"
+    );
     let e = EstimatorSpec::parse("kalman").unwrap_err();
     assert!(e.to_string().contains("open-loop or ekf"), "{e}");
 }
@@ -480,4 +484,55 @@ fn carrying_the_heat_keeps_the_thermal_identification_honest() {
     let heat = found.iter().find(|(f, _)| *f == Factor::Heat).unwrap().1;
     assert!(heat > 1.005 && heat < 1.1, "{heat}");
     assert!(excess < 0.2, "{excess}");
+}
+
+/// The film resistance from the voltage (`Identify::ThermalFilm`): on a cell whose R_f is 20 %
+/// above the model's, the charge's current steps move U by I ΔR where the SOC cannot move,
+/// so the filter finds the film (within 0.06 of 1.2) and its φ⁻ follows the plant's: the
+/// worst φ⁻ error after 120 s is less than half of what it is when the film is only
+/// considered (whose σ covers the error but whose estimate keeps the model's film).
+#[test]
+fn the_voltage_identifies_the_film_resistance() {
+    use fastcharge::estimate::{Identify, ParameterStd};
+    use fastcharge::mismatch::Mismatch;
+    use fastcharge::model::Factor;
+    let cell = Mismatch {
+        film_resistance: 1.2,
+        ..Mismatch::NONE
+    };
+    let run = |identify: Identify| {
+        let settings = EkfSettings {
+            parameter_std: ParameterStd {
+                r_in: 0.115,
+                core_heat_capacity: 0.115,
+                surface_heat_capacity: 0.115,
+                film_resistance: 0.115,
+                ..Default::default()
+            },
+            identify,
+            ..Default::default()
+        };
+        let (r, found) = mpc_ekf_charge(cell, settings);
+        let phi_error = r
+            .records
+            .iter()
+            .filter(|x| x.time_s >= 120.0)
+            .map(|x| (x.estimate.anode_potential_v - x.outputs.anode_potential_v).abs())
+            .fold(0.0, f64::max);
+        let film = found
+            .iter()
+            .find(|(f, _)| *f == Factor::FilmResistance)
+            .map(|f| f.1);
+        (phi_error, film)
+    };
+    let (identified, film) = run(Identify::ThermalFilm);
+    let (considered, none) = run(Identify::Thermal);
+    println!("φ⁻ error after 120 s: {identified:.5} V identified (R_f ×{film:?}), {considered:.5} V considered");
+    assert_eq!(none, None);
+    let film = film.unwrap();
+    assert!((film - 1.2).abs() < 0.06, "R_f factor found {film}");
+    assert!(
+        identified < 0.5 * considered,
+        "{identified} vs {considered}"
+    );
 }

@@ -91,6 +91,11 @@ pub enum Identify {
     /// known, T_s's response to the heat fixes its gain (the heat), C_c + C_s + C_c R_in/R_out
     /// and C_c C_s R_in; a change of R_out separates the second (`model/thermal.rs`).
     Thermal,
+    /// The thermal set, and the film resistance R_f from the voltage: a step of the current
+    /// moves U by I ΔR at once, where the SOC cannot move, so the voltage tells a resistance
+    /// error from a SOC error at the charge's steps. The anode's film drop is all of R_f in
+    /// the cell's (the positive has none in the VTC5A set), so φ⁻ follows what is identified.
+    ThermalFilm,
 }
 
 impl Identify {
@@ -100,10 +105,11 @@ impl Identify {
             "none" => Ok(Self::None),
             "r_in" | "r-in" => Ok(Self::RIn),
             "thermal" => Ok(Self::Thermal),
+            "thermal+film" | "thermal,film" => Ok(Self::ThermalFilm),
             v => Err(Invalid::new(
                 "ekf.identify",
                 format!("{v:?}"),
-                "none, r_in or thermal",
+                "none, r_in, thermal or thermal+film",
             )),
         }
     }
@@ -114,6 +120,7 @@ impl Identify {
             Self::None => "none",
             Self::RIn => "r_in",
             Self::Thermal => "thermal",
+            Self::ThermalFilm => "thermal+film",
         }
     }
 
@@ -123,6 +130,7 @@ impl Identify {
             Self::None => false,
             Self::RIn => f == Factor::RIn,
             Self::Thermal => is_thermal(f),
+            Self::ThermalFilm => is_thermal(f) || f == Factor::FilmResistance,
         }
     }
 }
@@ -467,8 +475,15 @@ impl Ekf {
         // h = e_Ts: c = P h is P's column, s = P_ss + r
         let c = self.p.column(is).clone_owned();
         let s = self.p[(is, is)] + self.r[1];
-        // likewise the surface temperature corrects only the temperatures
-        let chemistry: Vec<usize> = (0..self.x.len()).filter(|&i| i != ic && i != is).collect();
+        // likewise the surface temperature corrects only the temperatures and the thermal
+        // parameters (an identified film is the voltage's)
+        let n = self.x.len();
+        let mut chemistry: Vec<usize> = (0..n).filter(|&i| i != ic && i != is).collect();
+        chemistry.extend(
+            (0..self.params.len())
+                .filter(|&k| !is_thermal(self.params[k].factor))
+                .map(|k| n + k),
+        );
         self.gain_update(c, s, m.surface_temperature_k - ts, &chemistry)?;
         self.apply_parameters();
         let model = &self.stepper.model;
@@ -477,7 +492,6 @@ impl Ekf {
         let y = model.outputs(&self.x, &pt);
         let g = model.output_gradients(&self.x, &pt);
         let mut h_u = self.padded(&g.voltage);
-        let n = self.x.len();
         for (k, d) in self.output_parameter_partials(u).into_iter().enumerate() {
             h_u[n + k] = d[0];
         }
