@@ -162,11 +162,28 @@ fn charges(n: usize) -> String {
     }
 }
 
+/// The report's line on the chamber: its temperature and R_out, or that the measured surface
+/// temperature was the input (then neither enters, and the T_s errors only echo the input).
+fn chamber_line(r: &FitReport) -> String {
+    if r.spec.measured_surface {
+        return "Surface: the measured surface temperature is the model's input (the chamber does not enter; the surface-temperature errors below only echo that input).".into();
+    }
+    let off = if r.chamber_offset_k != 0.0 {
+        format!(" {:+.2} K", r.chamber_offset_k)
+    } else {
+        String::new()
+    };
+    format!(
+        "Chamber: the first measured surface temperature{off}, R_out {:.2} K/W.",
+        r.chamber_r_out_k_per_w
+    )
+}
+
 /// report.md: the parameters with their intervals and identifiability, correlations, and the
 /// errors on the training and held-out charges before and after.
 pub fn report_md(r: &FitReport, train: &[MeasuredCharge], test: &[MeasuredCharge]) -> String {
     let mut s = format!(
-        "# Fit of {} on {} ({} held out)\n\nLevenberg–Marquardt (MINPACK) with exact forward sensitivities: {} residual evaluations, {} Jacobians, {} residuals, {:.1} s wall; termination {}.\nWeights: {} per mV of voltage, {} per K of surface temperature, from t = {} s. Chamber: the first measured surface temperature{}, R_out {:.2} K/W.\n\n",
+        "# Fit of {} on {} ({} held out)\n\nLevenberg–Marquardt (MINPACK) with exact forward sensitivities: {} residual evaluations, {} Jacobians, {} residuals, {:.1} s wall; termination {}.\nWeights: {} per mV of voltage, {} per K of surface temperature, from t = {} s. {}\n\n",
         r.parameters.iter().map(|p| p.name.as_str()).collect::<Vec<_>>().join(", "),
         charges(train.len()),
         test.len(),
@@ -178,12 +195,7 @@ pub fn report_md(r: &FitReport, train: &[MeasuredCharge], test: &[MeasuredCharge
         r.spec.voltage_weight_per_mv,
         r.spec.temperature_weight_per_k,
         r.spec.from_s,
-        if r.chamber_offset_k != 0.0 {
-            format!(" {:+.2} K", r.chamber_offset_k)
-        } else {
-            String::new()
-        },
-        r.chamber_r_out_k_per_w,
+        chamber_line(r),
     );
     s.push_str("| parameter | start | fitted | 95 % interval | bounds | move tried | RMSE +% at that move | identified |\n|---|---|---|---|---|---|---|---|\n");
     for p in &r.parameters {

@@ -740,7 +740,10 @@ fn montecarlo_shards_merge_and_bad_settings_are_named() {
         (vec!["--identify", "core"], "--identify"),
         (vec!["--heat-std", "-0.1"], "--heat-std"),
         // identifying needs the parameters carried: the flags that carry them are named
-        (vec!["--consider", "none"], "--consider thermal, thermal+film or all"),
+        (
+            vec!["--consider", "none"],
+            "--consider thermal, thermal+film or all",
+        ),
     ] {
         let mut e = extra.clone();
         e.extend(["--out", "bad"]);
@@ -784,6 +787,31 @@ fn fit_names_bad_input_and_writes_a_usable_set() {
         ),
         (vec!["fit", "--data", "bad.csv"], "T_surf_C"),
         (vec!["fit", "--data", "nowhere"], "nowhere"),
+        // the chamber enters only a modelled surface: the refusal names what was given
+        (
+            vec![
+                "fit",
+                "--params",
+                "k_pos",
+                "--surface",
+                "measured",
+                "--chamber-by-temperature",
+                "--data",
+                "bad.csv",
+            ],
+            "--chamber-by-temperature: needs the modelled surface temperature with a positive temperature weight (the chamber enters only there); given --surface measured",
+        ),
+        (
+            vec![
+                "fit",
+                "--weights",
+                "t=0",
+                "--chamber-by-temperature",
+                "--data",
+                "bad.csv",
+            ],
+            "given a temperature weight of 0",
+        ),
     ] {
         let mut a = args.clone();
         a.extend(["--out", "o"]);
