@@ -439,9 +439,7 @@ fn plot_cases(
     };
     figure(
         &dir.path("fig_fit_surface_temperature"),
-        &format!(
-            "{which}: measured surface temperature, the fitted model (dashed) and the start (grey)"
-        ),
+        &format!("{which}: measured T_s, fitted (dashed), start (grey)"),
         "time [s]",
         &[panel],
         true,

@@ -761,7 +761,7 @@ fn surface_figures(
     r_out: f64,
     grid: GridSpec,
 ) -> Result<()> {
-    use fastcharge::fit::simulate::{charge_model, simulate};
+    use fastcharge::fit::simulate::{charge_model, simulate_partial};
     let mut temps: Vec<i32> = charges
         .iter()
         .filter_map(|c| parse_case_name(&c.name).map(|x| x.1))
@@ -789,12 +789,19 @@ fn surface_figures(
                 color: COLORS[k % 8],
                 dashed: true,
             });
-            if let Ok(sim) = charge_model(cell, c, grid)
-                .map_err(|e| e.to_string())
-                .and_then(|m| simulate(m, c, r_out, None).map_err(|e| e.to_string()))
-            {
+            // a run the model cannot follow to its end is drawn as far as it got, and says so
+            if let Ok(m) = charge_model(cell, c, grid) {
+                let (sim, stopped) = simulate_partial(m, c, r_out, None);
+                let label = match (stopped, sim.surface_temperature_k.last()) {
+                    (None, _) => format!("{c_rate}C model"),
+                    (Some(_), Some(_)) => format!(
+                        "{c_rate}C model (stopped at {:.0} s)",
+                        c.profile.time_s[sim.surface_temperature_k.len() - 1]
+                    ),
+                    (Some(_), None) => format!("{c_rate}C model (did not start)"),
+                };
                 series.push(Series {
-                    label: format!("{c_rate}C model"),
+                    label,
                     points: pts(&sim.surface_temperature_k),
                     color: COLORS[k % 8],
                     dashed: false,

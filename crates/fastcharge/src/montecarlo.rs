@@ -32,15 +32,14 @@ pub struct Candidate {
     /// `<controller>+<estimator>`, e.g. `mpc+ekf`.
     pub label: String,
     pub controller: ControllerSpec,
-    pub estimator: EstimatorSpec,
-    /// `<controller>+oracle`: the controller knows the plant — it predicts with the plant's
-    /// own parameters on the plant's grid and reads its true state through ideal sensors,
-    /// without back-off. No BMS
-    /// can do this; it is what the plants themselves cost this controller (a plant with a
-    /// higher R_in takes longer to charge however well it is known), against which the
-    /// estimator's price is measured. It is not the fastest charge there is: the PID, for one,
-    /// charges some plants faster than the MPC's own oracle and overshoots its limits to do so.
-    pub oracle: bool,
+    /// The estimator the controller reads, or none for `<controller>+oracle`: the controller
+    /// knows the plant — it predicts with the plant's own parameters on the plant's grid and
+    /// reads its true state through ideal sensors, without back-off. No BMS can do this; it is
+    /// what the plants themselves cost this controller (a plant with a higher R_in takes
+    /// longer to charge however well it is known), against which the estimator's price is
+    /// measured. It is not the fastest charge there is: the PID, for one, charges some plants
+    /// faster than the MPC's own oracle and overshoots its limits to do so.
+    pub estimator: Option<EstimatorSpec>,
 }
 
 impl Candidate {
@@ -61,15 +60,15 @@ impl Candidate {
             _ => return Err(Invalid::new("controller", format!("{s:?}"), allowed)),
         };
         let estimator = match e {
-            "ekf" => EstimatorSpec::Ekf(ekf),
-            "open-loop" | "oracle" => EstimatorSpec::OpenLoop,
+            "ekf" => Some(EstimatorSpec::Ekf(ekf)),
+            "open-loop" => Some(EstimatorSpec::OpenLoop),
+            "oracle" => None,
             _ => return Err(Invalid::new("controller", format!("{s:?}"), allowed)),
         };
         Ok(Self {
             label: s.to_string(),
             controller,
             estimator,
-            oracle,
         })
     }
 }
@@ -201,7 +200,7 @@ impl MonteCarloSpec {
         // the filter's settings matter only to a candidate that runs it
         if candidates
             .iter()
-            .any(|c| matches!(c.estimator, EstimatorSpec::Ekf(_)))
+            .any(|c| matches!(c.estimator, Some(EstimatorSpec::Ekf(_))))
         {
             self.ekf.validate()?;
         }
@@ -454,17 +453,17 @@ fn run_candidate(
     let plant_params = draw.mismatch.apply(params)?;
     let mut plant = model(plant_params.clone(), spec.plant_grid)?;
     let mut state = plant.initial_state(spec.soc_start, spec.ambient_c + 273.15)?;
-    if c.oracle {
-        // the plant itself, on its own grid: the oracle reads the plant's state
+    let Some(estimator_spec) = &c.estimator else {
+        // the oracle: the plant itself, on its own grid, reading the plant's state
         let mut ctl = controller(&c.controller, &model(plant_params, spec.plant_grid)?)?;
         return crate::closed_loop::run(&mut plant, state, ctl.as_mut(), &spec.closed_loop())?
             .checked();
-    }
+    };
     let ctl_model = model(params.clone(), spec.model_grid)?;
     let sensor_spec = spec.sensors_of(draw);
     let mut sensors = Sensors::new(sensor_spec)?;
     let guess = spec.initial_guess(draw);
-    let mut estimator = build(&c.estimator, ctl_model.clone(), guess, &sensor_spec)?;
+    let mut estimator = build(estimator_spec, ctl_model.clone(), guess, &sensor_spec)?;
     let mut ctl = controller(&c.controller, &ctl_model)?;
     let bms = Bms {
         sensors: &mut sensors,

@@ -191,7 +191,6 @@ fn a_controller_on_another_model_is_refused() {
 /// temperature alone carries it).
 #[test]
 fn considered_thermal_parameters_cover_the_unmeasured_core() {
-    use fastcharge::estimate::ParameterStd;
     use fastcharge::mismatch::Mismatch;
     let run = |m: Mismatch, settings: EkfSettings| {
         let p = CellParameters::vtc5a();
@@ -235,12 +234,7 @@ fn considered_thermal_parameters_cover_the_unmeasured_core() {
         ..Mismatch::NONE
     };
     let (plain, plain_sigma, _) = run(light_core, EkfSettings::default());
-    let thermal = ParameterStd {
-        r_in: 0.115,
-        core_heat_capacity: 0.115,
-        surface_heat_capacity: 0.115,
-        ..Default::default()
-    };
+    let thermal = thermal_spread();
     let considering = EkfSettings {
         parameter_std: thermal,
         ..Default::default()
@@ -344,6 +338,19 @@ fn bad_estimator_settings_are_named() {
 
 /// The MPC + EKF charge of a plant `m` (converged model and plant, the Monte Carlo's back-off)
 /// from a 3 % SOC and 2.5 K wrong start: the run and the filter's identified factors.
+/// 1σ of a uniform ±20 % spread, 0.2/√3 rounded (the Monte Carlo's R_in, C_c, C_s and R_f).
+const SPREAD_20_PERCENT: f64 = 0.115;
+
+/// The thermal parameters' spread, carried: R_in, C_c and C_s at ±20 % uniform.
+fn thermal_spread() -> fastcharge::estimate::ParameterStd {
+    fastcharge::estimate::ParameterStd {
+        r_in: SPREAD_20_PERCENT,
+        core_heat_capacity: SPREAD_20_PERCENT,
+        surface_heat_capacity: SPREAD_20_PERCENT,
+        ..Default::default()
+    }
+}
+
 fn mpc_ekf_charge(
     m: fastcharge::mismatch::Mismatch,
     ekf: EkfSettings,
@@ -393,7 +400,7 @@ fn mpc_ekf_charge(
 /// hotter than estimated, beyond 3σ: `examples/thermal_identification.rs`.)
 #[test]
 fn joint_thermal_identification_finds_r_in_and_the_core_heat_capacity() {
-    use fastcharge::estimate::{Identify, ParameterStd};
+    use fastcharge::estimate::Identify;
     use fastcharge::mismatch::Mismatch;
     use fastcharge::model::Factor;
     let cell = Mismatch {
@@ -402,12 +409,7 @@ fn joint_thermal_identification_finds_r_in_and_the_core_heat_capacity() {
         ..Mismatch::NONE
     };
     let settings = EkfSettings {
-        parameter_std: ParameterStd {
-            r_in: 0.115,
-            core_heat_capacity: 0.115,
-            surface_heat_capacity: 0.115,
-            ..Default::default()
-        },
+        parameter_std: thermal_spread(),
         identify: Identify::Thermal,
         ..Default::default()
     };
@@ -447,11 +449,8 @@ fn carrying_the_heat_keeps_the_thermal_identification_honest() {
     let run = |heat: f64| {
         let settings = EkfSettings {
             parameter_std: ParameterStd {
-                r_in: 0.115,
-                core_heat_capacity: 0.115,
-                surface_heat_capacity: 0.115,
                 heat,
-                ..Default::default()
+                ..thermal_spread()
             },
             identify: Identify::Thermal,
             ..Default::default()
@@ -503,11 +502,8 @@ fn the_voltage_identifies_the_film_resistance() {
     let run = |identify: Identify| {
         let settings = EkfSettings {
             parameter_std: ParameterStd {
-                r_in: 0.115,
-                core_heat_capacity: 0.115,
-                surface_heat_capacity: 0.115,
-                film_resistance: 0.115,
-                ..Default::default()
+                film_resistance: SPREAD_20_PERCENT,
+                ..thermal_spread()
             },
             identify,
             ..Default::default()

@@ -138,6 +138,17 @@ impl MeasuredCharge {
         })
     }
 
+    /// [`Self::chamber_shifted`] for a set of charges: borrowed (no copy) when the offset is 0.
+    pub fn all_chamber_shifted(charges: &[Self], offset_k: f64) -> std::borrow::Cow<'_, [Self]> {
+        if offset_k == 0.0 {
+            return std::borrow::Cow::Borrowed(charges);
+        }
+        charges
+            .iter()
+            .map(|c| c.chamber_shifted(offset_k).into_owned())
+            .collect()
+    }
+
     /// Time of row `k` since the first row, s (a file's clock may start anywhere).
     pub fn elapsed_s(&self, k: usize) -> f64 {
         self.profile.time_s[k] - self.profile.time_s[0]

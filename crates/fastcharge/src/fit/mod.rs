@@ -306,10 +306,7 @@ pub fn chamber_by_temperature(
             if tr.is_empty() {
                 let (r_out, off) = (report.chamber_r_out_k_per_w, report.chamber_offset_k);
                 let s = &report.spec;
-                let te: Vec<MeasuredCharge> = te
-                    .iter()
-                    .map(|c| c.chamber_shifted(off).into_owned())
-                    .collect();
+                let te = MeasuredCharge::all_chamber_shifted(&te, off);
                 return Ok(ChamberGroup {
                     chamber_c,
                     chamber_range_c: (lo - 273.15, hi - 273.15),
@@ -774,11 +771,8 @@ pub fn fit(
     }
     let (fitted, r_out, offset) = split(spec, base, &theta)?;
     let errs = |cell: &CellParameters, r: f64, off: f64, d: &[MeasuredCharge]| {
-        let shifted: Vec<MeasuredCharge> = d
-            .iter()
-            .map(|c| c.chamber_shifted(off).into_owned())
-            .collect();
-        case_errors_in(cell, &shifted, r, spec.grid, spec.from_s, spec.mode())
+        let d = MeasuredCharge::all_chamber_shifted(d, off);
+        case_errors_in(cell, &d, r, spec.grid, spec.from_s, spec.mode())
     };
     Ok(FitReport {
         parameters: params,

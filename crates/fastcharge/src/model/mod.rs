@@ -530,36 +530,25 @@ impl Model {
             &layout,
         );
         let profile = side_reactions::Profile::new(&electrolyte);
+        // a value of each electrode, negative then positive
+        let electrodes =
+            |f: fn(&crate::params::Electrode) -> f64| [f(&params.negative), f(&params.positive)];
+        let el = &params.electrolyte;
         let nominal = Nominal {
             r_in: d.r_in,
             c_core: d.c_core,
             c_surface: d.c_surface,
-            ds_multiplier: [
-                params.negative.diffusivity.multiplier,
-                params.positive.diffusivity.multiplier,
-            ],
-            k_multiplier: [
-                params.negative.rate_constant.multiplier,
-                params.positive.rate_constant.multiplier,
-            ],
+            ds_multiplier: electrodes(|e| e.diffusivity.multiplier),
+            k_multiplier: electrodes(|e| e.rate_constant.multiplier),
             r_film: d.r_film,
             positive_ocp_shift_v: params.positive.ocp_shift_v,
             r_contact: d.r_contact,
-            electrolyte_multiplier: [
-                params.electrolyte.diffusivity.multiplier,
-                params.electrolyte.conductivity.multiplier,
-            ],
-            ea_k: [
-                params.negative.rate_constant.activation_energy_j_per_mol,
-                params.positive.rate_constant.activation_energy_j_per_mol,
-            ],
-            ea_ds: [
-                params.negative.diffusivity.activation_energy_j_per_mol,
-                params.positive.diffusivity.activation_energy_j_per_mol,
-            ],
+            electrolyte_multiplier: [el.diffusivity.multiplier, el.conductivity.multiplier],
+            ea_k: electrodes(|e| e.rate_constant.activation_energy_j_per_mol),
+            ea_ds: electrodes(|e| e.diffusivity.activation_energy_j_per_mol),
             ea_electrolyte: [
-                params.electrolyte.diffusivity.activation_energy_j_per_mol,
-                params.electrolyte.conductivity.activation_energy_j_per_mol,
+                el.diffusivity.activation_energy_j_per_mol,
+                el.conductivity.activation_energy_j_per_mol,
             ],
         };
         Ok(Self {
