@@ -309,6 +309,14 @@ struct MontecarloArgs {
     core_temperature_margin_k: f64,
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     core_temperature_relative: f64,
+    /// Per-limit multiples of σ in place of --backoff-sigmas for U, φ⁻ and T_c (default: 2 for
+    /// T_c, --backoff-sigmas for the others; the study's measured choice, see the README).
+    #[arg(long, allow_negative_numbers = true)]
+    voltage_sigmas: Option<f64>,
+    #[arg(long, allow_negative_numbers = true)]
+    anode_potential_sigmas: Option<f64>,
+    #[arg(long, allow_negative_numbers = true)]
+    core_temperature_sigmas: Option<f64>,
     /// Parameter spreads the EKF carries as considered states (their σ from --mismatch):
     /// thermal (R_in, C_c, C_s: the core is not measured), thermal+film (and R_f), all, or
     /// none.
@@ -461,8 +469,10 @@ struct FitArgs {
     /// the activation energies, within [0.1, 4]: the temperature dependence).
     #[arg(long, default_value = "thermal")]
     params: String,
-    /// Train on one charge in this many (spread over C-rate and temperature), test on the
-    /// rest; 1 trains on all.
+    /// Train on one charge in this many (spread over C-rate and temperature: the charges
+    /// whose C-rate and temperature ranks sum to a multiple of it), test on the rest; 1
+    /// trains on all, and one above the largest rank sum (12 on the VTC5A's 6 × 8 grid)
+    /// trains on the lowest C-rate at the coldest temperature alone.
     #[arg(long, default_value_t = 4)]
     train_every: usize,
     /// Residual weights `v=W,t=W`: per mV of voltage and per K of surface temperature
@@ -472,7 +482,8 @@ struct FitArgs {
     /// Residuals from this time on, s.
     #[arg(long, default_value_t = 5.0, allow_negative_numbers = true)]
     from_s: f64,
-    /// Most residual evaluations of the solver.
+    /// Residual evaluations of the solver, rounded up to a multiple of the parameter count
+    /// plus one (MINPACK's patience: 60 for 17 parameters allows 72).
     #[arg(long, default_value_t = 60)]
     max_evaluations: usize,
     /// The surface temperature: `modelled` (the two-node model on the measured current and
@@ -917,8 +928,14 @@ fn run_montecarlo(a: MontecarloArgs) -> Result<()> {
         .controller
         .split(',')
         .map(|c| c.trim().to_string())
-        .filter(|c| !c.is_empty())
         .collect();
+    if spec.candidates.iter().any(String::is_empty) {
+        return Err(montecarlo_flag(fastcharge::Invalid::new(
+            "controller",
+            format!("{:?} (an empty entry)", a.controller),
+            "candidates separated by single commas, e.g. mpc+ekf,pid+open-loop",
+        )));
+    }
     spec.samples = a.samples;
     spec.seed = a.seed;
     spec.ambient_c = a.ambient_c;
@@ -945,6 +962,9 @@ fn run_montecarlo(a: MontecarloArgs) -> Result<()> {
         anode_potential_margin_v: a.anode_potential_margin_v,
         core_temperature_margin_k: a.core_temperature_margin_k,
         core_temperature_relative: a.core_temperature_relative,
+        voltage_sigmas: a.voltage_sigmas,
+        anode_potential_sigmas: a.anode_potential_sigmas,
+        core_temperature_sigmas: a.core_temperature_sigmas,
     };
     let spread = fastcharge::estimate::ParameterStd::of_uniform(&spec.mismatch);
     spec.ekf.parameter_std = match a.consider.as_str() {

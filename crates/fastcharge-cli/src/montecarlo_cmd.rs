@@ -221,13 +221,14 @@ fn figures(dir: &ResultDir, spec: &MonteCarloSpec, rows: &[SampleResult]) -> Res
                 n[(((f(r) - lo) / w) as usize).min(bins - 1)] += 1;
             }
             top = top.max(*n.iter().max().unwrap_or(&0) as f64);
-            // a step outline per candidate
-            let mut pts = vec![(lo, 0.0)];
+            // a step outline per candidate, one empty bin either side: the extreme bars
+            // stand clear of the frame
+            let mut pts = vec![(lo - w, 0.0), (lo, 0.0)];
             for (b, &m) in n.iter().enumerate() {
                 let x = lo + b as f64 * w;
                 pts.extend([(x, m as f64), (x + w, m as f64)]);
             }
-            pts.push((hi, 0.0));
+            pts.extend([(hi, 0.0), (hi + w, 0.0)]);
             p.series.push(Series {
                 label: c.clone(),
                 points: pts,
@@ -237,7 +238,8 @@ fn figures(dir: &ResultDir, spec: &MonteCarloSpec, rows: &[SampleResult]) -> Res
         }
         p.series.push(Series {
             label: format!("judged limit {limit} {unit}"),
-            points: vec![(limit, 0.0), (limit, top)],
+            // above the tallest bar by a third: room for the legend over the bars
+            points: vec![(limit, 0.0), (limit, 1.35 * top)],
             color: RGBColor(90, 90, 90),
             dashed: true,
         });

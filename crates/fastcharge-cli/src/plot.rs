@@ -3,6 +3,7 @@
 //! system library is needed.
 
 use anyhow::{anyhow, Context, Result};
+use plotters::element::DashedPathElement;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 use std::path::Path;
@@ -228,7 +229,9 @@ where
                 ))
                 .map_err(|e| anyhow!("{e:?}"))?
                 .label(name.clone())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c));
+                .legend(move |(x, y)| {
+                    DashedPathElement::new(vec![(x, y), (x + 18, y)], 4, 3, c.stroke_width(1))
+                });
         }
         for s in &p.series {
             let c = s.color;
@@ -255,9 +258,17 @@ where
                     .map_err(|e| anyhow!("{e:?}"))?
             };
             if !s.label.is_empty() {
-                anno.label(s.label.clone()).legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
-                });
+                // the swatch drawn as the line is: dashed for a dashed series
+                let a = anno.label(s.label.clone());
+                if s.dashed {
+                    a.legend(move |(x, y)| {
+                        DashedPathElement::new(vec![(x, y), (x + 18, y)], 5, 3, c.stroke_width(2))
+                    });
+                } else {
+                    a.legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
+                    });
+                }
             }
         }
         if p.series.iter().any(|s| !s.label.is_empty()) || !p.limits.is_empty() {

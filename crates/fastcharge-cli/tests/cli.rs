@@ -120,11 +120,40 @@ fn bad_input_is_named_and_writes_nothing() {
     std::fs::remove_file(&json).ok();
 }
 
-fn tmp(name: &str) -> std::path::PathBuf {
+/// A test's scratch directory, removed when the test ends, passed or failed (Drop runs on
+/// the unwind of a failed assert), so runs leave nothing in the temp directory.
+struct Scratch(std::path::PathBuf);
+
+impl std::ops::Deref for Scratch {
+    type Target = std::path::Path;
+    fn deref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+impl AsRef<std::ffi::OsStr> for Scratch {
+    fn as_ref(&self) -> &std::ffi::OsStr {
+        self.0.as_os_str()
+    }
+}
+
+impl AsRef<std::path::Path> for Scratch {
+    fn as_ref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        std::fs::remove_dir_all(&self.0).ok();
+    }
+}
+
+fn tmp(name: &str) -> Scratch {
     let d = std::env::temp_dir().join(format!("fc-cli-{name}-{}", std::process::id()));
     std::fs::remove_dir_all(&d).ok();
     std::fs::create_dir_all(&d).unwrap();
-    d
+    Scratch(d)
 }
 
 /// A run's summary.json under `d`.
@@ -731,8 +760,13 @@ fn montecarlo_shards_merge_and_bad_settings_are_named() {
         (vec!["--samples", "0"], "--samples"),
         (vec!["--sigma-voltage-v", "-1"], "--sigma-voltage-v"),
         (vec!["--controller", "lqr+ekf"], "--controller"),
+        (vec!["--controller", "mpc+ekf,"], "--controller"),
         (vec!["--mismatch", "r_in=-0.1"], "--mismatch"),
         (vec!["--backoff-sigmas", "-2"], "--backoff-sigmas"),
+        (
+            vec!["--core-temperature-sigmas", "-1"],
+            "--core-temperature-sigmas",
+        ),
         (
             vec!["--core-temperature-relative", "2"],
             "--core-temperature-relative",

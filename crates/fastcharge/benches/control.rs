@@ -110,6 +110,13 @@ fn estimators(c: &mut Criterion) {
             GridSpec::finite_volume(10, 5, 3, 5),
             thermal,
         ),
+        // the reduced-state filter that meets the convergence targets on the converged plant
+        // (examples/ekf_convergence.rs converged 8,4,3,4)
+        (
+            "8,4,3,4",
+            GridSpec::finite_volume(8, 4, 3, 4),
+            EkfSettings::default(),
+        ),
     ] {
         let mut plant =
             Stepper::new(Model::new(CellParameters::vtc5a(), grid, ThermalMode::TwoNode).unwrap());

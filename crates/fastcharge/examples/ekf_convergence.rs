@@ -2,7 +2,9 @@
 //! noisy sensors (σ_U = 2 mV, σ_T = 0.2 K, 20 mA current offset), a 10 A charge at 20 °C.
 //! Prints the estimation errors over time and the update's wall time.
 //!
-//! `cargo run --release --example ekf_convergence [grid]`
+//! `cargo run --release --example ekf_convergence [grid] [ekf-grid]`: the plant on `grid`
+//! (default converged), the filter on `ekf-grid` (default the plant's; a coarser one is a
+//! reduced-state filter, its errors then including its model's discretisation).
 use fastcharge::closed_loop::{run_with, Bms, ClosedLoopSpec, Environment};
 use fastcharge::control::cccv::Cccv;
 use fastcharge::control::Action;
@@ -15,6 +17,10 @@ fn main() {
         .nth(1)
         .map(|g| GridSpec::parse(&g).unwrap())
         .unwrap_or(GridSpec::converged());
+    let ekf_grid = std::env::args()
+        .nth(2)
+        .map(|g| GridSpec::parse(&g).unwrap())
+        .unwrap_or(grid);
     let amb = 293.15;
     let sensors = SensorSpec {
         seed: 7,
@@ -28,9 +34,12 @@ fn main() {
             soc: guess_soc,
             temperature_k: amb + dt_k,
         };
-        let mut ekf = Ekf::new(EkfSettings::default(), plant.clone(), guess, &sensors).unwrap();
+        let filter = Stepper::new(
+            Model::new(CellParameters::vtc5a(), ekf_grid, ThermalMode::TwoNode).unwrap(),
+        );
+        let mut ekf = Ekf::new(EkfSettings::default(), filter.clone(), guess, &sensors).unwrap();
         let mut s = Sensors::new(sensors).unwrap();
-        let mut ctl = Cccv::new(10.0, 4.2, 14.0, plant.clone()).unwrap();
+        let mut ctl = Cccv::new(10.0, 4.2, 14.0, filter).unwrap();
         let spec = ClosedLoopSpec {
             environment: Environment::constant(amb),
             soc_target: 0.8,

@@ -2,7 +2,7 @@
 //! with the wall time. `cargo run --release --example montecarlo_small [N] [model-grid]`
 //!
 //! Tuning runs change the study's settings from the environment: MC_SIGMAS, MC_PHI_MARGIN_V,
-//! MC_TC_MARGIN_K, MC_U_MARGIN_V, MC_TC_REL (the back-off), MC_CONSIDER (1: every drawn
+//! MC_TC_MARGIN_K, MC_U_MARGIN_V, MC_TC_REL, MC_U_SIGMAS, MC_PHI_SIGMAS, MC_TC_SIGMAS (the back-off), MC_CONSIDER (1: every drawn
 //! parameter's spread, 2: the thermal ones), MC_IDENTIFY (none, r_in, thermal, thermal+film), MC_HEAT_STD
 //! (σ of the EKF model's heat), MC_FILM_STD (σ of R_f, carried), MC_CANDIDATES (a comma
 //! list).
@@ -21,6 +21,7 @@ fn main() {
     }
     // back-off margins and candidates from the environment (tuning runs)
     let env = |k: &str, d: f64| std::env::var(k).ok().map_or(d, |v| v.parse().unwrap());
+    let opt = |k: &str| std::env::var(k).ok().map(|v| v.parse::<f64>().unwrap());
     let b = spec.backoff;
     let backoff = fastcharge::control::mpc::Backoff {
         sigmas: env("MC_SIGMAS", b.sigmas),
@@ -28,6 +29,9 @@ fn main() {
         core_temperature_margin_k: env("MC_TC_MARGIN_K", b.core_temperature_margin_k),
         voltage_margin_v: env("MC_U_MARGIN_V", b.voltage_margin_v),
         core_temperature_relative: env("MC_TC_REL", b.core_temperature_relative),
+        voltage_sigmas: opt("MC_U_SIGMAS").or(b.voltage_sigmas),
+        anode_potential_sigmas: opt("MC_PHI_SIGMAS").or(b.anode_potential_sigmas),
+        core_temperature_sigmas: opt("MC_TC_SIGMAS").or(b.core_temperature_sigmas),
     };
     spec.backoff = backoff;
     if env("MC_CONSIDER", 0.0) > 0.0 {

@@ -456,8 +456,15 @@ fn run_candidate(
     let Some(estimator_spec) = &c.estimator else {
         // the oracle: the plant itself, on its own grid, reading the plant's state
         let mut ctl = controller(&c.controller, &model(plant_params, spec.plant_grid)?)?;
-        return crate::closed_loop::run(&mut plant, state, ctl.as_mut(), &spec.closed_loop())?
-            .checked();
+        let mut r = crate::closed_loop::run(&mut plant, state, ctl.as_mut(), &spec.closed_loop())?
+            .checked()?;
+        // no BMS estimator runs: the loop's virtual sensor is the plant itself, and its model
+        // step is not an estimation cost (samples.csv's estimator columns read 0)
+        for rec in &mut r.records {
+            rec.estimate.estimator_ms = 0.0;
+            rec.estimate.estimator_cpu_ms = 0.0;
+        }
+        return Ok(r);
     };
     let ctl_model = model(params.clone(), spec.model_grid)?;
     let sensor_spec = spec.sensors_of(draw);
@@ -976,7 +983,7 @@ pub fn summary_md(spec: &MonteCarloSpec, s: &Summary) -> String {
     out += "| candidate | violation probability (95 % CI) | φ⁻ / U / T_c broken | failed | incomplete | charge time, s (vs nominal) | worst φ⁻, mV (1 % quantile) | worst U, V | worst T_c, °C | SOC error after 120 s, worst |\n|---|---|---|---|---|---|---|---|---|---|\n";
     for c in &s.candidates {
         out += &format!(
-            "| {} | {:.2} % ({:.2}–{:.2} %) | {} / {} / {} | {} | {} | {:.0} ± {:.0} ({:+.1} %) | {:.1} ({:.1}) | {:.4} | {:.2} | {:.2} % |\n",
+            "| {} | {:.2} % ({:.2}–{:.2} %) | {} / {} / {} | {} | {} | {:.0} ± {} ({:+.1} %) | {:.1} ({:.1}) | {:.4} | {:.2} | {:.2} % |\n",
             c.candidate,
             c.violation_probability * 100.0,
             c.violation_ci_low * 100.0,
@@ -987,7 +994,12 @@ pub fn summary_md(spec: &MonteCarloSpec, s: &Summary) -> String {
             c.failed,
             c.incomplete,
             c.charge_time_mean_s,
-            c.charge_time_std_s,
+            // one charge has no spread to show (the CSV's 0 is the estimator of it)
+            if c.samples.saturating_sub(c.failed + c.incomplete) > 1 {
+                format!("{:.0}", c.charge_time_std_s)
+            } else {
+                "—".into()
+            },
             (c.charge_time_ratio_to_nominal - 1.0) * 100.0,
             c.min_anode_potential_worst_v * 1e3,
             c.min_anode_potential_p01_v * 1e3,

@@ -352,6 +352,26 @@ fn mpc_backoff_tightens_the_limits_it_holds() {
     assert!((bound(Bounded::Voltage) - (4.2 - 0.003 - 0.002)).abs() < 1e-12);
     // 1 K margin, 2 × 0.25 K, 0.2 × the 5 K core-to-surface gap
     assert!((bound(Bounded::CoreTemperature) - (318.15 - 1.0 - 0.5 - 1.0)).abs() < 1e-9);
+    // a limit's own multiple replaces `sigmas` for it alone
+    let own = Mpc::new(
+        MpcSettings {
+            backoff: Backoff {
+                sigmas: 2.0,
+                core_temperature_relative: 0.2,
+                core_temperature_sigmas: Some(1.0),
+                anode_potential_sigmas: Some(3.0),
+                ..backoff
+            },
+            ..Default::default()
+        },
+        plant(),
+    )
+    .unwrap();
+    let t = own.constraint_table(&e, 0.003);
+    let bound = |o: Bounded| t.iter().find(|c| c.output == o).unwrap().bound;
+    assert!((bound(Bounded::AnodePotential) - (0.045 + 0.005 + 0.006)).abs() < 1e-12);
+    assert!((bound(Bounded::Voltage) - (4.2 - 0.003 - 0.002)).abs() < 1e-12);
+    assert!((bound(Bounded::CoreTemperature) - (318.15 - 1.0 - 0.25 - 1.0)).abs() < 1e-9);
 }
 
 #[test]
@@ -406,6 +426,16 @@ fn bad_controller_settings_are_named() {
                 ..Default::default()
             },
             "mpc.backoff.sigmas",
+        ),
+        (
+            MpcSettings {
+                backoff: fastcharge::control::mpc::Backoff {
+                    core_temperature_sigmas: Some(f64::NAN),
+                    ..Default::default()
+                },
+                ..Default::default()
+            },
+            "mpc.backoff.core_temperature_sigmas",
         ),
     ];
     for (settings, field) in cases {

@@ -209,8 +209,8 @@ impl Constraint {
 }
 
 /// Tightened output limits: robustness to the estimate's error and to a cell that differs from
-/// the model. Each limit moves inwards by its margin plus `sigmas` × the estimate's 1σ of that
-/// output (0 for the open-loop estimator, which has no covariance).
+/// the model. Each limit moves inwards by its margin plus its multiple of the estimate's 1σ of
+/// that output (0 for the open-loop estimator, which has no covariance).
 #[derive(Clone, Copy, Debug, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Backoff {
@@ -224,11 +224,37 @@ pub struct Backoff {
     /// the core is not measured, and its estimate's error scales with that difference times
     /// the relative error of R_in and of the heat (0.2 for a ±20 % R_in).
     pub core_temperature_relative: f64,
+    /// Per-limit multiples of σ in place of `sigmas` (None: `sigmas`). The limits' errors
+    /// differ in kind — the core temperature's from a core no sensor reads and the model's
+    /// heat, φ⁻'s from kinetics the voltage cannot place on an electrode — and so does the
+    /// multiple each needs for the same share of plants within it.
+    pub voltage_sigmas: Option<f64>,
+    pub anode_potential_sigmas: Option<f64>,
+    pub core_temperature_sigmas: Option<f64>,
 }
 
 impl Backoff {
+    /// The multiple of σ taken off the limit on `output`.
+    pub fn sigmas_of(&self, output: Bounded) -> f64 {
+        match output {
+            Bounded::Voltage => self.voltage_sigmas,
+            Bounded::AnodePotential => self.anode_potential_sigmas,
+            Bounded::CoreTemperature => self.core_temperature_sigmas,
+        }
+        .unwrap_or(self.sigmas)
+    }
+
     pub fn validate(&self) -> Result<(), Invalid> {
         in_range("mpc.backoff.sigmas", self.sigmas, 0.0, 10.0)?;
+        for (name, v) in [
+            ("voltage_sigmas", self.voltage_sigmas),
+            ("anode_potential_sigmas", self.anode_potential_sigmas),
+            ("core_temperature_sigmas", self.core_temperature_sigmas),
+        ] {
+            if let Some(v) = v {
+                in_range(&format!("mpc.backoff.{name}"), v, 0.0, 10.0)?;
+            }
+        }
         in_range(
             "mpc.backoff.voltage_margin_v",
             self.voltage_margin_v,
@@ -417,7 +443,7 @@ impl Mpc {
                 upper: true,
                 bound: l.max_core_temperature_k
                     - b.core_temperature_margin_k
-                    - b.sigmas * std.core_temperature_k
+                    - b.sigmas_of(Bounded::CoreTemperature) * std.core_temperature_k
                     - b.core_temperature_relative * gap,
                 unit: 1.0,
                 span: Span::All,
@@ -425,14 +451,19 @@ impl Mpc {
             Constraint {
                 output: Bounded::Voltage,
                 upper: true,
-                bound: l.max_voltage_v - bias - b.voltage_margin_v - b.sigmas * std.voltage_v,
+                bound: l.max_voltage_v
+                    - bias
+                    - b.voltage_margin_v
+                    - b.sigmas_of(Bounded::Voltage) * std.voltage_v,
                 unit: 0.01,
                 span: Span::Fine,
             },
             Constraint {
                 output: Bounded::AnodePotential,
                 upper: false,
-                bound: l.min_anode_potential_v + b.anode_potential_margin_v + b.sigmas * phi_std,
+                bound: l.min_anode_potential_v
+                    + b.anode_potential_margin_v
+                    + b.sigmas_of(Bounded::AnodePotential) * phi_std,
                 unit: 0.01,
                 span: Span::Fine,
             },

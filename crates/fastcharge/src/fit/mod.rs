@@ -44,7 +44,9 @@ pub struct FitSpec {
     /// Residuals from this long after each charge's first row on, s (the first seconds'
     /// contact transient is left out; a file's clock may start anywhere).
     pub from_s: f64,
-    /// Most residual evaluations (LM's patience × (n + 1)).
+    /// Residual evaluations the solver may make, rounded up to a multiple of n + 1 for n
+    /// parameters (MINPACK's budget is its patience × (n + 1): 60 for 17 parameters allows
+    /// 72; the Jacobians, from the exact sensitivities, are counted apart).
     pub max_evaluations: usize,
     pub grid: GridSpec,
     /// Take the measured surface temperature as an input (the TUM protocol: a voltage fit
