@@ -303,14 +303,14 @@ struct MontecarloArgs {
     backoff_sigmas: f64,
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     voltage_margin_v: f64,
-    #[arg(long, default_value_t = 0.005, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 0.004, allow_negative_numbers = true)]
     anode_potential_margin_v: f64,
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     core_temperature_margin_k: f64,
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     core_temperature_relative: f64,
-    /// Per-limit multiples of σ in place of --backoff-sigmas for U, φ⁻ and T_c (default: 2 for
-    /// T_c, --backoff-sigmas for the others; the study's measured choice, see the README).
+    /// Per-limit multiples of σ in place of --backoff-sigmas for U, φ⁻ and T_c (default: 2.25
+    /// for T_c, --backoff-sigmas for the others: the study's measured choice, see the README).
     #[arg(long, allow_negative_numbers = true)]
     voltage_sigmas: Option<f64>,
     #[arg(long, allow_negative_numbers = true)]
@@ -461,12 +461,15 @@ struct FitArgs {
     data: Vec<PathBuf>,
     /// What to fit: thermal (r_in, c_core, c_surface, r_out_chamber), electrochemical (d_s_neg,
     /// d_s_pos, k_neg, k_pos, r_film, d_e, kappa and ocv_offset, in V, within ±50 mV), all (every
-    /// name here but d_s and k, which the per-electrode ones cover), or
+    /// name here but d_s and k, which the per-electrode ones cover, and the entropic pair), or
     /// names, comma-separated (also d_s and k: both electrodes at once; r_contact, a contact
     /// resistance in Ω within [0, 50 mΩ], which the voltage cannot tell from r_film), balancing
     /// (window_neg, window_pos: shifts of each electrode's stoichiometry window, within ±0.05),
     /// arrhenius (ea_k_neg, ea_k_pos, ea_d_s_neg, ea_d_s_pos, ea_electrolyte: multipliers on
-    /// the activation energies, within [0.1, 4]: the temperature dependence).
+    /// the activation energies, within [0.1, 4]: the temperature dependence), entropic
+    /// (entropic_low, entropic_high: the OCV's ∂U/∂T in V/K at 0 and 100 % SOC, within
+    /// ±1 mV/K, linear in the positive stoichiometry: the reversible heat; for a cell without
+    /// an entropic change of its own).
     #[arg(long, default_value = "thermal")]
     params: String,
     /// Train on one charge in this many (spread over C-rate and temperature: the charges
@@ -913,7 +916,7 @@ fn run_cycle(a: CycleArgs) -> Result<()> {
 }
 
 fn run_montecarlo(a: MontecarloArgs) -> Result<()> {
-    use fastcharge::montecarlo::{MonteCarloSpec, Shard};
+    use fastcharge::montecarlo::Shard;
     let params = load_cell(&a.cell)?;
     if !a.merge.is_empty() {
         // clap refuses a run setting beside --merge (conflicts_with_all)
@@ -923,7 +926,15 @@ fn run_montecarlo(a: MontecarloArgs) -> Result<()> {
         Some(s) => Shard::parse(s).map_err(montecarlo_flag)?,
         None => Shard::ALL,
     };
-    let mut spec = MonteCarloSpec::issue10();
+    let spec = montecarlo_spec(&a)?;
+    montecarlo_cmd::run(&spec, shard, &params, &a.cell.cell, &a.out, a.jobs)
+}
+
+/// The study the flags describe: issue 10's ([`MonteCarloSpec::issue10`]) with each flag's
+/// value in place (a flag left out is the study's default: `montecarlo_flags_default_to_the_study`).
+fn montecarlo_spec(a: &MontecarloArgs) -> Result<fastcharge::montecarlo::MonteCarloSpec> {
+    let mut spec = fastcharge::montecarlo::MonteCarloSpec::issue10();
+    let study = spec.backoff;
     spec.candidates = a
         .controller
         .split(',')
@@ -962,9 +973,9 @@ fn run_montecarlo(a: MontecarloArgs) -> Result<()> {
         anode_potential_margin_v: a.anode_potential_margin_v,
         core_temperature_margin_k: a.core_temperature_margin_k,
         core_temperature_relative: a.core_temperature_relative,
-        voltage_sigmas: a.voltage_sigmas,
-        anode_potential_sigmas: a.anode_potential_sigmas,
-        core_temperature_sigmas: a.core_temperature_sigmas,
+        voltage_sigmas: a.voltage_sigmas.or(study.voltage_sigmas),
+        anode_potential_sigmas: a.anode_potential_sigmas.or(study.anode_potential_sigmas),
+        core_temperature_sigmas: a.core_temperature_sigmas.or(study.core_temperature_sigmas),
     };
     let spread = fastcharge::estimate::ParameterStd::of_uniform(&spec.mismatch);
     spec.ekf.parameter_std = match a.consider.as_str() {
@@ -984,7 +995,7 @@ fn run_montecarlo(a: MontecarloArgs) -> Result<()> {
     spec.model_grid = parse_grid(&a.model_grid)
         .map_err(|e| anyhow!("{}", e.to_string().replace("--grid", "--model-grid")))?;
     spec.validate().map_err(montecarlo_flag)?;
-    montecarlo_cmd::run(&spec, shard, &params, &a.cell.cell, &a.out, a.jobs)
+    Ok(spec)
 }
 
 /// A Monte Carlo setting's refusal under the flag that sets it (the value and what is allowed
@@ -1043,4 +1054,23 @@ fn export_cell(spec: &str, format: Option<&str>, out: &Path) -> Result<()> {
     output::write_atomic(out, text.as_bytes())?;
     say!("wrote {}", out.display());
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `fastcharge montecarlo` with no flag runs issue 10's study as the library defines it:
+    /// the flags' defaults and `MonteCarloSpec::issue10` cannot drift apart.
+    #[test]
+    fn montecarlo_flags_default_to_the_study() {
+        let cli = Cli::try_parse_from(["fastcharge", "montecarlo"]).unwrap();
+        let Command::Montecarlo(a) = cli.command else {
+            panic!("not the montecarlo command")
+        };
+        let from_flags = serde_json::to_value(montecarlo_spec(&a).unwrap()).unwrap();
+        let study =
+            serde_json::to_value(fastcharge::montecarlo::MonteCarloSpec::issue10()).unwrap();
+        assert_eq!(from_flags, study);
+    }
 }

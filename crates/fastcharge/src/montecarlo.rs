@@ -128,14 +128,17 @@ impl MonteCarloSpec {
     /// a 20 mA current offset (σ 10 mA), the default mismatch ranges, ±10 % SOC and ±3 K
     /// initial errors. The EKF carries the thermal parameters' spread (R_in, C_c, C_s: the
     /// core is not measured) and a 3 % error of its model's heat, and identifies the four from
-    /// the surface temperature; the MPC predicts with them and backs off 2.5σ and 5 mV on φ⁻.
+    /// the surface temperature; the MPC predicts with them and backs off 2.5σ and 4 mV on φ⁻, 2.25σ
+    /// on T_c.
     pub fn issue10() -> Self {
-        // 2.5σ of the estimate (which carries the thermal parameters) and 5 mV on φ⁻ for the
-        // electrochemical ones: ≥ 99 % of the plants within the limits on both the converged and
-        // the reduced model (the README's Monte Carlo; 2σ and 4 mV gave 98.8 %)
+        // 2.5σ of the estimate (which carries the thermal parameters) and 4 mV on φ⁻ for the
+        // electrochemical ones, 2.25σ on the core: 99.4 % of 1000 plants within the limits at
+        // +7.8 % charge time (the README's Monte Carlo; 2.5σ on all and 5 mV: 99.7 % at +9.1 %,
+        // 1.75σ on T_c and 3 mV: 97.8 % at +6.2 %)
         let backoff = Backoff {
             sigmas: 2.5,
-            anode_potential_margin_v: 0.005,
+            anode_potential_margin_v: 0.004,
+            core_temperature_sigmas: Some(2.25),
             ..Default::default()
         };
         let mismatch = MismatchRanges::default();

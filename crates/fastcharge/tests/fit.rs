@@ -594,6 +594,64 @@ fn a_fit_recovers_activation_energies() {
     assert!(worst(&k) > 1.0, "{}", worst(&k));
 }
 
+/// The reversible heat: a cell whose OCV has an entropic coefficient (−0.2 mV/K at 0 % SOC,
+/// +0.15 mV/K at 100 %, linear in θ⁺) heats differently from the set without one, at a rate
+/// proportional to I where the overpotential's heat goes as I². Two charges at two currents,
+/// from the surface temperature and the voltage, give both ends back, with the chamber's R_out;
+/// the fitted cell carries it as its positive OCP's entropic change, and a cell that already
+/// has one is refused by name.
+#[test]
+fn a_fit_recovers_the_entropic_coefficient() {
+    let base = CellParameters::vtc5a();
+    let (lo, hi) = (-2e-4, 1.5e-4);
+    let per_ln = fastcharge::model::ENTROPIC_V_PER_K_PER_LN;
+    let truth = apply(
+        &base,
+        &[
+            (FitParameter::EntropicLow, (lo / per_ln).exp()),
+            (FitParameter::EntropicHigh, (hi / per_ln).exp()),
+        ],
+    )
+    .unwrap();
+    let data = vec![
+        synthetic("slow", 5.0, 1400, 10.0, &truth, 14.0),
+        synthetic("fast", 12.0, 500, 10.0, &truth, 14.0),
+    ];
+    // what the reversible heat is worth here: the set without it misses by > 0.1 K
+    let none = &case_errors(&base, &data[..1], 14.0, grid(), 5.0)[0];
+    assert!(none.surface_temperature_rmse_k > 0.1, "{none:?}");
+    let params = [
+        FitParameter::EntropicLow,
+        FitParameter::EntropicHigh,
+        FitParameter::ChamberROut,
+    ];
+    let mut spec = FitSpec::new(&base, &params);
+    spec.grid = grid();
+    let r = fit(&base, &data, &[], &spec).unwrap();
+    assert!(r.success, "{}", r.termination);
+    let v = |name: &str| r.parameters.iter().find(|p| p.name == name).unwrap().value;
+    // reported in mV/K
+    assert!(
+        (v("entropic_low") - lo * 1e3).abs() < 5e-3,
+        "{}",
+        v("entropic_low")
+    );
+    assert!(
+        (v("entropic_high") - hi * 1e3).abs() < 5e-3,
+        "{}",
+        v("entropic_high")
+    );
+    assert!((v("r_out_chamber") / 14.0 - 1.0).abs() < 0.01);
+    for e in &r.train_after {
+        assert!(e.surface_temperature_rmse_k < 0.01, "{e:?}");
+    }
+    // written as data: the fitted cell's own entropic change runs as the model did
+    let again = &case_errors(&r.fitted, &data[1..], 14.0, grid(), 5.0)[0];
+    assert!(again.surface_temperature_rmse_k < 0.01, "{again:?}");
+    let e = fit(&truth, &data, &[], &spec).unwrap_err();
+    assert!(e.to_string().contains("entropic_change"), "{e}");
+}
+
 /// The chamber by its temperature: charges from a rig that cools differently at its two set
 /// points are fitted badly by one chamber R_out; one per set point, fitted on each set point's
 /// training charge, recovers both and predicts the held-out charges.

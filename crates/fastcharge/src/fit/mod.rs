@@ -655,6 +655,13 @@ pub fn fit(
     if train.is_empty() {
         return Err(Invalid::new("fit.train", "no file", "at least one measured charge").into());
     }
+    if spec
+        .parameters
+        .iter()
+        .any(|b| FitParameter::ENTROPIC.contains(&b.parameter))
+    {
+        parameters::check_no_entropic(base)?;
+    }
     let clock = std::time::Instant::now();
     let start: Vec<f64> = spec.parameters.iter().map(|b| b.start).collect();
     let (cell0, r_out0, offset0) = split(spec, base, &start)?;

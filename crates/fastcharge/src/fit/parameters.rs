@@ -2,7 +2,9 @@
 //! thermal resistance, each with bounds.
 
 use crate::error::{in_range, Invalid};
-use crate::model::{Factor, CONTACT_OHM_PER_LN};
+use crate::model::{
+    Factor, ADDED_ENTROPIC_REFERENCE_K, CONTACT_OHM_PER_LN, ENTROPIC_V_PER_K_PER_LN,
+};
 use crate::params::CellParameters;
 use serde::{Deserialize, Serialize};
 
@@ -65,6 +67,14 @@ pub enum FitParameter {
     /// that has not settled to the chamber since the discharge before it (or a chamber off
     /// its set point) starts away from the ambient it then relaxes to.
     ChamberOffset,
+    /// An entropic coefficient ∂U/∂T of the cell's OCV (reported in mV/K) at 0 % SOC (`Low`) and at 100 %
+    /// (`High`), linear in the positive stoichiometry between (put on the positive OCP, so
+    /// φ⁻ does not move; θ = e^{∂U/∂T / 0.1 mV/K}, within ±1 mV/K). It is the reversible
+    /// heat I T ∂U/∂T, which the voltage hardly sees (the OCV moves by (T − T_ref) ∂U/∂T,
+    /// T_ref = 20 °C) and the temperatures do: a charge at 1C heats as much by it as by its
+    /// overpotential. For a cell whose positive OCP has no entropic change of its own.
+    EntropicLow,
+    EntropicHigh,
 }
 
 /// K per unit of ln θ for the chamber offset (a fit's ln θ in kelvin).
@@ -94,7 +104,7 @@ pub enum Enters {
 }
 
 impl FitParameter {
-    pub const ALL: [FitParameter; 23] = [
+    pub const ALL: [FitParameter; 25] = [
         FitParameter::RIn,
         FitParameter::CoreHeatCapacity,
         FitParameter::SurfaceHeatCapacity,
@@ -118,7 +128,12 @@ impl FitParameter {
         FitParameter::PositiveDiffusivityActivation,
         FitParameter::ElectrolyteActivation,
         FitParameter::ChamberOffset,
+        FitParameter::EntropicLow,
+        FitParameter::EntropicHigh,
     ];
+
+    /// The reversible heat: the OCV's entropic coefficient at both ends of the window.
+    pub const ENTROPIC: [FitParameter; 2] = [FitParameter::EntropicLow, FitParameter::EntropicHigh];
 
     /// The temperature dependence: the activation energies' multipliers.
     pub const ARRHENIUS: [FitParameter; 5] = [
@@ -180,17 +195,21 @@ impl FitParameter {
             FitParameter::PositiveDiffusivityActivation => "ea_d_s_pos",
             FitParameter::ElectrolyteActivation => "ea_electrolyte",
             FitParameter::ChamberOffset => "chamber_offset",
+            FitParameter::EntropicLow => "entropic_low",
+            FitParameter::EntropicHigh => "entropic_high",
         }
     }
 
     /// What the fitted value is: a multiplier, K/W for the chamber, V for the OCV offset, Ω
-    /// for the contact resistance, a stoichiometry for a window shift.
+    /// for the contact resistance, a stoichiometry for a window shift, mV/K for an entropic
+    /// coefficient.
     pub fn unit(self) -> &'static str {
         match self {
             FitParameter::ChamberROut => "K/W",
             FitParameter::ChamberOffset => "K",
             FitParameter::OcvOffset => "V",
             FitParameter::ContactResistance => "Ω",
+            FitParameter::EntropicLow | FitParameter::EntropicHigh => "mV/K",
             FitParameter::NegativeWindowShift | FitParameter::PositiveWindowShift => {
                 "stoichiometry"
             }
@@ -210,6 +229,10 @@ impl FitParameter {
                 (WINDOW_PER_LN * theta.ln() * 1e12).round() / 1e12
             }
             FitParameter::ChamberOffset => (CHAMBER_K_PER_LN * theta.ln() * 1e12).round() / 1e12,
+            // in mV/K, the size of measured coefficients (written to the cell in V/K)
+            FitParameter::EntropicLow | FitParameter::EntropicHigh => {
+                (1e3 * ENTROPIC_V_PER_K_PER_LN * theta.ln() * 1e12).round() / 1e12
+            }
             _ => theta,
         }
     }
@@ -220,6 +243,9 @@ impl FitParameter {
     pub fn verdict_step(self) -> f64 {
         match self {
             FitParameter::ChamberOffset => 0.5 / CHAMBER_K_PER_LN,
+            FitParameter::EntropicLow | FitParameter::EntropicHigh => {
+                0.1e-3 / ENTROPIC_V_PER_K_PER_LN
+            }
             FitParameter::OcvOffset => 0.01,
             FitParameter::ContactResistance => 1e-3 / CONTACT_OHM_PER_LN,
             FitParameter::NegativeWindowShift | FitParameter::PositiveWindowShift => {
@@ -236,6 +262,7 @@ impl FitParameter {
             FitParameter::ContactResistance => "1 mΩ",
             FitParameter::NegativeWindowShift | FitParameter::PositiveWindowShift => "0.01",
             FitParameter::ChamberOffset => "0.5 K",
+            FitParameter::EntropicLow | FitParameter::EntropicHigh => "0.1 mV/K",
             _ => "10 %",
         }
     }
@@ -266,6 +293,8 @@ impl FitParameter {
             FitParameter::NegativeDiffusivityActivation => Factor::NegativeDiffusivityActivation,
             FitParameter::PositiveDiffusivityActivation => Factor::PositiveDiffusivityActivation,
             FitParameter::ElectrolyteActivation => Factor::ElectrolyteActivation,
+            FitParameter::EntropicLow => Factor::PositiveEntropicLow,
+            FitParameter::EntropicHigh => Factor::PositiveEntropicHigh,
         };
         Enters::Model(f)
     }
@@ -279,6 +308,10 @@ impl FitParameter {
         match self {
             FitParameter::ChamberROut => (1.0, 50.0),
             FitParameter::ChamberOffset => ((-5.0f64).exp(), 5.0f64.exp()),
+            FitParameter::EntropicLow | FitParameter::EntropicHigh => {
+                let w = 1e-3 / ENTROPIC_V_PER_K_PER_LN;
+                ((-w).exp(), w.exp())
+            }
             FitParameter::OcvOffset => ((-0.05f64).exp(), 0.05f64.exp()),
             FitParameter::ContactResistance => (1.0, (0.05 / CONTACT_OHM_PER_LN).exp()),
             FitParameter::NegativeWindowShift | FitParameter::PositiveWindowShift => {
@@ -327,13 +360,18 @@ impl FitParameter {
                 "thermal" => out.extend(Self::THERMAL),
                 "electrochemical" => out.extend(Self::ELECTROCHEMICAL),
                 "balancing" => out.extend(Self::BALANCING),
+                "entropic" => out.extend(Self::ENTROPIC),
                 "arrhenius" => out.extend(Self::ARRHENIUS),
                 // d_s and k move both electrodes at once: beside d_s_neg, d_s_pos, k_neg and
-                // k_pos they would only add directions the data cannot tell apart
+                // k_pos they would only add directions the data cannot tell apart; the
+                // entropic pair is asked for by name (a cell with its own is refused)
                 "all" => out.extend(Self::ALL.into_iter().filter(|p| {
                     !matches!(
                         p,
-                        FitParameter::SolidDiffusivity | FitParameter::RateConstant
+                        FitParameter::SolidDiffusivity
+                            | FitParameter::RateConstant
+                            | FitParameter::EntropicLow
+                            | FitParameter::EntropicHigh
                     )
                 })),
                 _ => out.push(
@@ -345,7 +383,7 @@ impl FitParameter {
                                 "fit.params",
                                 w,
                                 format!(
-                                    "thermal, electrochemical, balancing, arrhenius, all or names among {}",
+                                    "thermal, electrochemical, balancing, arrhenius, entropic, all or names among {}",
                                     Self::ALL.map(|p| p.name()).join(", ")
                                 ),
                             )
@@ -364,6 +402,39 @@ impl FitParameter {
         }
         Ok(out)
     }
+}
+
+/// The positive OCP's entropic change that is `v` = [∂U/∂T at 0 % SOC, at 100 %] (V/K),
+/// linear in θ⁺ (the model's [`Factor::PositiveEntropicLow`] written as data), for a cell
+/// without one of its own.
+pub fn added_entropic(
+    cell: &CellParameters,
+    v: [f64; 2],
+) -> Result<crate::params::EntropicChange, Invalid> {
+    check_no_entropic(cell)?;
+    let e = &cell.positive;
+    let (t0, t1) = (e.stoichiometry_at_soc0, e.stoichiometry_at_soc100);
+    let slope = (v[1] - v[0]) / (t1 - t0);
+    Ok(crate::params::EntropicChange {
+        reference_temperature_k: ADDED_ENTROPIC_REFERENCE_K,
+        dudt_v_per_k: crate::params::functions::StoichFunction::Polynomial {
+            variable: crate::params::functions::StoichVariable::Stoichiometry,
+            coefficients: vec![slope, v[0] - slope * t0],
+        },
+    })
+}
+
+/// The entropic parameters fit the cell's coefficient from zero: refused where its positive
+/// OCP has one (the added line would sit on an unknown shape).
+pub fn check_no_entropic(cell: &CellParameters) -> Result<(), Invalid> {
+    if cell.positive.entropic_change.is_some() {
+        return Err(Invalid::new(
+            "fit.params",
+            "entropic_low/entropic_high",
+            "a cell whose positive OCP has no entropic_change of its own (the fit adds one from zero)",
+        ));
+    }
+    Ok(())
 }
 
 /// A parameter with its bounds, in its own unit.
@@ -413,6 +484,7 @@ pub fn apply(
     values: &[(FitParameter, f64)],
 ) -> Result<CellParameters, Invalid> {
     let mut p = cell.clone();
+    let mut entropic = [0.0; 2];
     for &(q, v) in values {
         in_range(&format!("fit.{}", q.name()), v, 1e-6, 1e6)?;
         let t = &mut p.thermal;
@@ -476,7 +548,15 @@ pub fn apply(
                 p.electrolyte.diffusivity.activation_energy_j_per_mol *= v;
                 p.electrolyte.conductivity.activation_energy_j_per_mol *= v;
             }
+            FitParameter::EntropicLow => entropic[0] = ENTROPIC_V_PER_K_PER_LN * v.ln(),
+            FitParameter::EntropicHigh => entropic[1] = ENTROPIC_V_PER_K_PER_LN * v.ln(),
         }
+    }
+    if values
+        .iter()
+        .any(|(q, _)| FitParameter::ENTROPIC.contains(q))
+    {
+        p.positive.entropic_change = Some(added_entropic(cell, entropic)?);
     }
     p.validate()
         .map_err(|e| Invalid::new("fit", e, "a valid parameter set"))?;

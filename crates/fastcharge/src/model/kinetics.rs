@@ -59,7 +59,7 @@ impl Model {
         let th = theta.clamp(0.0, 1.0);
         let (u, du) = el.ocp.eval(th);
         let u = u + el.ocp_shift_v;
-        match &el.entropic_change {
+        let mut parts = match &el.entropic_change {
             None => OcpParts {
                 u,
                 du,
@@ -75,7 +75,26 @@ impl Model {
                     t_ref: en.reference_temperature_k,
                 }
             }
+        };
+        if e == 1 && self.d.added_entropic_v_per_k != [0.0; 2] {
+            let (add, slope) = self.added_entropic(th);
+            parts.dudt += add;
+            parts.ddudt += slope;
+            if el.entropic_change.is_none() {
+                parts.t_ref = super::ADDED_ENTROPIC_REFERENCE_K;
+            }
         }
+        parts
+    }
+
+    /// The added positive entropic coefficient at θ⁺ and its θ-slope, V/K: linear between
+    /// its values at the window's SOC-0 and SOC-100 stoichiometries.
+    pub(crate) fn added_entropic(&self, theta: f64) -> (f64, f64) {
+        let el = &self.params.positive;
+        let (t0, t1) = (el.stoichiometry_at_soc0, el.stoichiometry_at_soc100);
+        let [lo, hi] = self.d.added_entropic_v_per_k;
+        let slope = (hi - lo) / (t1 - t0);
+        (lo + slope * (theta - t0), slope)
     }
 
     /// Voltage and anode potential with partials (research §1.4 / §2.1; current > 0 charges).

@@ -200,6 +200,9 @@ struct Derived {
     /// Factor on the heat that reaches the core node (1: the model's own heat; an estimator
     /// carries it for the heat its model misses, [`Factor::Heat`]).
     heat_factor: f64,
+    /// Entropic coefficient added to the positive OCP's at its window's SOC-0 and SOC-100
+    /// stoichiometries, V/K (linear in θ⁺ between; [`Factor::PositiveEntropicLow`]).
+    added_entropic_v_per_k: [f64; 2],
     /// Negative electrode: surface area a⁻ in 1/m and volume L⁻ A in m³.
     a_neg: f64,
     volume_neg: f64,
@@ -273,10 +276,26 @@ pub enum Factor {
     NegativeDiffusivityActivation,
     PositiveDiffusivityActivation,
     ElectrolyteActivation,
+    /// An entropic coefficient ∂U⁺/∂T added to the positive OCP's, additive: a factor f adds
+    /// [`ENTROPIC_V_PER_K_PER_LN`] × ln f V/K at the positive window's SOC-0 end (`Low`) or its
+    /// SOC-100 end (`High`), linear in θ⁺ between (the reversible heat I T ∂U/∂T, and the OCV's
+    /// own temperature dependence; φ⁻ does not move). A cell's data set rarely has one (the
+    /// VTC5A's sources set it to 0, research §6): a fit can find it from the temperatures.
+    PositiveEntropicLow,
+    PositiveEntropicHigh,
 }
 
 /// Ω per unit of ln f for [`Factor::ContactResistance`] (a fit's ln θ in units of 10 mΩ).
 pub const CONTACT_OHM_PER_LN: f64 = 0.01;
+
+/// V/K per unit of ln f for [`Factor::PositiveEntropicLow`] and `High` (a fit's ln θ in units
+/// of 0.1 mV/K, the size of measured full-cell coefficients).
+pub const ENTROPIC_V_PER_K_PER_LN: f64 = 1e-4;
+
+/// Reference temperature of an added entropic coefficient where the positive OCP has none of
+/// its own, K: the VTC5A's OCPs are GITT fits at 20 °C (research §2.5), so there the OCV
+/// stays the data's.
+pub const ADDED_ENTROPIC_REFERENCE_K: f64 = 293.15;
 
 impl Factor {
     /// Its name in settings and errors.
@@ -302,6 +321,8 @@ impl Factor {
             Factor::NegativeDiffusivityActivation => "negative_diffusivity_activation",
             Factor::PositiveDiffusivityActivation => "positive_diffusivity_activation",
             Factor::ElectrolyteActivation => "electrolyte_activation",
+            Factor::PositiveEntropicLow => "positive_entropic_low",
+            Factor::PositiveEntropicHigh => "positive_entropic_high",
         }
     }
 
@@ -495,6 +516,7 @@ impl Model {
             c_core,
             c_surface,
             heat_factor: 1.0,
+            added_entropic_v_per_k: [0.0; 2],
             a_neg: a_n,
             volume_neg: ln * area,
             solid_geom_neg: neg.conductivity_s_per_m.map_or(0.0, |s| ln / (area * s)),
@@ -617,6 +639,13 @@ impl Model {
                 self.params.contact_resistance_ohm = self.d.r_contact;
             }
             Factor::Heat => self.d.heat_factor = factor,
+            // the set's own is in its OCP: the added one starts at 0 in every model
+            Factor::PositiveEntropicLow => {
+                self.d.added_entropic_v_per_k[0] = ENTROPIC_V_PER_K_PER_LN * factor.ln();
+            }
+            Factor::PositiveEntropicHigh => {
+                self.d.added_entropic_v_per_k[1] = ENTROPIC_V_PER_K_PER_LN * factor.ln();
+            }
             Factor::NegativeRateActivation => {
                 self.params
                     .negative
