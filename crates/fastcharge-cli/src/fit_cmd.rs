@@ -54,6 +54,16 @@ pub fn run(
 ) -> Result<()> {
     let params = FitParameter::parse_list(&o.params)
         .map_err(|e| anyhow!("--{}", e.to_string().trim_start_matches("fit.")))?;
+    if params.iter().any(|p| FitParameter::ENTROPIC.contains(p)) {
+        // before the data load: the cell alone decides it
+        fastcharge::fit::parameters::check_no_entropic(cell).map_err(|e| {
+            anyhow!(
+                "--params: value {} (allowed: {}; the cell given has one)",
+                e.value,
+                e.allowed
+            )
+        })?;
+    }
     let mut spec = FitSpec::new(cell, &params);
     spec.grid = grid;
     spec.from_s = o.from_s;

@@ -264,7 +264,8 @@ struct MontecarloArgs {
         "mismatch", "sigma_voltage_v", "sigma_temperature_k", "sigma_current_a",
         "current_offset_a", "sample_period_s", "initial_soc_error", "initial_temperature_error_k",
         "backoff_sigmas", "voltage_margin_v", "anode_potential_margin_v",
-        "core_temperature_margin_k", "core_temperature_relative", "consider", "identify",
+        "core_temperature_margin_k", "core_temperature_relative", "voltage_sigmas",
+        "anode_potential_sigmas", "core_temperature_sigmas", "consider", "identify",
         "heat_std", "model_grid",
     ])]
     merge: Vec<PathBuf>,
@@ -309,12 +310,14 @@ struct MontecarloArgs {
     core_temperature_margin_k: f64,
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     core_temperature_relative: f64,
-    /// Per-limit multiples of σ in place of --backoff-sigmas for U, φ⁻ and T_c (default: 2.25
-    /// for T_c, --backoff-sigmas for the others: the study's measured choice, see the README).
+    /// Multiple of the voltage's σ taken off U_lim, within [0, 10] (default --backoff-sigmas).
     #[arg(long, allow_negative_numbers = true)]
     voltage_sigmas: Option<f64>,
+    /// Multiple of φ⁻'s σ added to φ⁻_lim, within [0, 10] (default --backoff-sigmas).
     #[arg(long, allow_negative_numbers = true)]
     anode_potential_sigmas: Option<f64>,
+    /// Multiple of the core temperature's σ taken off T_c,lim, within [0, 10] (default 2.25:
+    /// the study's measured choice with --backoff-sigmas 2.5 and a 4 mV φ⁻ margin, README).
     #[arg(long, allow_negative_numbers = true)]
     core_temperature_sigmas: Option<f64>,
     /// Parameter spreads the EKF carries as considered states (their σ from --mismatch):
@@ -467,9 +470,10 @@ struct FitArgs {
     /// (window_neg, window_pos: shifts of each electrode's stoichiometry window, within ±0.05),
     /// arrhenius (ea_k_neg, ea_k_pos, ea_d_s_neg, ea_d_s_pos, ea_electrolyte: multipliers on
     /// the activation energies, within [0.1, 4]: the temperature dependence), entropic
-    /// (entropic_low, entropic_high: the OCV's ∂U/∂T in V/K at 0 and 100 % SOC, within
-    /// ±1 mV/K, linear in the positive stoichiometry: the reversible heat; for a cell without
-    /// an entropic change of its own).
+    /// (entropic_low, entropic_high: the OCV's ∂U/∂T in mV/K at 0 and 100 % SOC, within
+    /// ±1 mV/K, linear in the positive stoichiometry, in V/K in fitted.toml: the reversible
+    /// heat and the OCV's move with temperature; for a cell without an entropic change of its
+    /// own, with the modelled surface).
     #[arg(long, default_value = "thermal")]
     params: String,
     /// Train on one charge in this many (spread over C-rate and temperature: the charges

@@ -736,6 +736,7 @@ fn montecarlo_shards_merge_and_bad_settings_are_named() {
         ["--identify", "foo"],
         ["--heat-std", "-5"],
         ["--shard", "0/2"],
+        ["--core-temperature-sigmas", "1"],
     ] {
         let (ok, _, err) = run(
             &[
@@ -853,6 +854,49 @@ fn fit_names_bad_input_and_writes_a_usable_set() {
         assert!(!ok && err.contains(want), "{args:?}: {err}");
         assert!(!d.join("o").exists(), "{args:?} wrote a result");
     }
+    // the reversible heat: not with the measured surface as input, nor on a cell with an
+    // entropic change of its own (named before any data is read)
+    let (ok, _, err) = run(
+        &[
+            "fit",
+            "--params",
+            "entropic",
+            "--surface",
+            "measured",
+            "--data",
+            "bad.csv",
+            "--out",
+            "o",
+        ],
+        &d,
+    );
+    assert!(!ok && err.contains("reversible heat"), "{err}");
+    let (ok, _, err) = run(&["export-cell", "--out", "own.toml"], &d);
+    assert!(ok, "{err}");
+    let mut own = std::fs::read_to_string(d.join("own.toml")).unwrap();
+    own.push_str("\n[positive.entropic_change]\nreference_temperature_k = 298.15\n\n[positive.entropic_change.dudt_v_per_k]\nkind = \"polynomial\"\nvariable = \"stoichiometry\"\ncoefficients = [1e-4]\n");
+    std::fs::write(d.join("own.toml"), own).unwrap();
+    let (ok, _, err) = run(
+        &[
+            "fit",
+            "--cell",
+            "own.toml",
+            "--params",
+            "r_in,entropic_high",
+            "--data",
+            "nowhere",
+            "--out",
+            "o",
+        ],
+        &d,
+    );
+    assert!(
+        !ok && err.contains("--params")
+            && err.contains("entropic_change")
+            && !err.contains("nowhere"),
+        "{err}"
+    );
+    assert!(!d.join("o").exists());
     let refdir = fastcharge::reference::reference_dir(std::path::Path::new(&format!(
         "{}/../../../shared/reference",
         env!("CARGO_MANIFEST_DIR")

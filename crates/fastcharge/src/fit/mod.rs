@@ -106,12 +106,14 @@ impl FitSpec {
                     FitParameter::ChamberROut
                         | FitParameter::ChamberOffset
                         | FitParameter::SurfaceHeatCapacity
+                        | FitParameter::EntropicLow
+                        | FitParameter::EntropicHigh
                 )
             }) {
                 return Err(Invalid::new(
                     "fit.params",
                     b.parameter.name(),
-                    "no surface-node parameter with the measured surface temperature as input (it does not enter the model then)",
+                    "no surface-node parameter or reversible heat with the measured surface temperature as input (the surface does not follow the heat then)",
                 ));
             }
         }

@@ -67,12 +67,13 @@ pub enum FitParameter {
     /// that has not settled to the chamber since the discharge before it (or a chamber off
     /// its set point) starts away from the ambient it then relaxes to.
     ChamberOffset,
-    /// An entropic coefficient ∂U/∂T of the cell's OCV (reported in mV/K) at 0 % SOC (`Low`) and at 100 %
-    /// (`High`), linear in the positive stoichiometry between (put on the positive OCP, so
-    /// φ⁻ does not move; θ = e^{∂U/∂T / 0.1 mV/K}, within ±1 mV/K). It is the reversible
-    /// heat I T ∂U/∂T, which the voltage hardly sees (the OCV moves by (T − T_ref) ∂U/∂T,
-    /// T_ref = 20 °C) and the temperatures do: a charge at 1C heats as much by it as by its
-    /// overpotential. For a cell whose positive OCP has no entropic change of its own.
+    /// An entropic coefficient ∂U/∂T of the cell's OCV (reported in mV/K) at 0 % SOC (`Low`)
+    /// and at 100 % (`High`), linear in the positive stoichiometry between (put on the
+    /// positive OCP, so φ⁻ does not move; θ = e^{∂U/∂T / 0.1 mV/K}, within ±1 mV/K). It is the
+    /// reversible heat I T ∂U/∂T, which the temperatures see (it grows as I where the
+    /// overpotential's heat grows as I², and at 1C the two can be alike), and the OCV's move
+    /// with temperature, (T − T_ref) ∂U/∂T with T_ref = 20 °C, which the voltage sees. For a
+    /// cell whose positive OCP has no entropic change of its own, with the modelled surface.
     EntropicLow,
     EntropicHigh,
 }
