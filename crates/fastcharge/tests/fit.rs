@@ -12,6 +12,13 @@ fn grid() -> GridSpec {
     GridSpec::paper()
 }
 
+/// A fit of `params` from `base` on the tests' grid.
+fn spec_on_grid(base: &CellParameters, params: &[FitParameter]) -> FitSpec {
+    let mut spec = FitSpec::new(base, params);
+    spec.grid = grid();
+    spec
+}
+
 /// A constant-current charge of `secs` s at `current` A from 0 % SOC at `t_c` °C, rows at 1 s,
 /// with the measured columns from the model under `truth` (chamber R_out `r_out`).
 fn synthetic(
@@ -112,8 +119,7 @@ fn a_fit_recovers_known_thermal_parameters() {
         synthetic("a", 7.5, 600, 20.0, &truth, r_out),
         synthetic("b", 15.0, 300, 0.0, &truth, r_out),
     ];
-    let mut spec = FitSpec::new(&base, &FitParameter::THERMAL);
-    spec.grid = grid();
+    let spec = spec_on_grid(&base, &FitParameter::THERMAL);
     let r = fit(&base, &data, &[], &spec).unwrap();
     assert!(r.success, "{}", r.termination);
     for e in &r.train_after {
@@ -247,8 +253,7 @@ fn thermal_validation_on_the_measured_charges() {
     // a fit of the thermal set on one charge in four lowers the held-out charges' error
     let (train, test) = fastcharge::fit::data::split_train_test(data.clone(), 4);
     assert_eq!((train.len(), test.len()), (12, 36));
-    let mut spec = FitSpec::new(&cell, &FitParameter::THERMAL);
-    spec.grid = grid();
+    let spec = spec_on_grid(&cell, &FitParameter::THERMAL);
     let r = fit(&cell, &train, &test, &spec).unwrap();
     let m = |v: &[fastcharge::fit::CaseFit]| {
         v.iter().map(|c| c.surface_temperature_rmse_k).sum::<f64>() / v.len() as f64
@@ -327,11 +332,10 @@ fn a_fit_recovers_an_ocv_offset() {
         synthetic("a", 5.0, 900, 25.0, &truth, 14.0),
         synthetic("b", 12.0, 400, 10.0, &truth, 14.0),
     ];
-    let mut spec = FitSpec::new(
+    let mut spec = spec_on_grid(
         &base,
         &[FitParameter::OcvOffset, FitParameter::FilmResistance],
     );
-    spec.grid = grid();
     spec.temperature_weight_per_k = 0.0;
     let r = fit(&base, &data, &[], &spec).unwrap();
     assert!(r.success, "{}", r.termination);
@@ -401,8 +405,7 @@ fn a_contact_resistance_is_in_series_and_recovered() {
         synthetic("a", 5.0, 600, 25.0, &with, 14.0),
         synthetic("b", 12.0, 300, 10.0, &with, 14.0),
     ];
-    let mut spec = FitSpec::new(&base, &[FitParameter::ContactResistance]);
-    spec.grid = grid();
+    let mut spec = spec_on_grid(&base, &[FitParameter::ContactResistance]);
     spec.temperature_weight_per_k = 0.0;
     let r = fit(&base, &data, &[], &spec).unwrap();
     let p = &r.parameters[0];
@@ -437,8 +440,7 @@ fn a_fit_recovers_the_electrodes_balancing() {
         synthetic("a", 5.0, 900, 25.0, &truth, 14.0),
         synthetic("b", 12.0, 300, 10.0, &truth, 14.0),
     ];
-    let mut spec = FitSpec::new(&base, &FitParameter::BALANCING);
-    spec.grid = grid();
+    let mut spec = spec_on_grid(&base, &FitParameter::BALANCING);
     spec.temperature_weight_per_k = 0.0;
     let r = fit(&base, &data, &[], &spec).unwrap();
     assert!(r.success, "{}", r.termination);
@@ -522,11 +524,10 @@ fn an_inert_parameter_does_not_void_the_report() {
     base.positive.film_resistance_ohm_m2 = 0.0;
     let truth = apply(&base, &[(FitParameter::OcvOffset, 0.012f64.exp())]).unwrap();
     let data = vec![synthetic("a", 5.0, 300, 25.0, &truth, 14.0)];
-    let mut spec = FitSpec::new(
+    let mut spec = spec_on_grid(
         &base,
         &[FitParameter::FilmResistance, FitParameter::OcvOffset],
     );
-    spec.grid = grid();
     spec.temperature_weight_per_k = 0.0;
     let r = fit(&base, &data, &[], &spec).unwrap();
     let (rf, off) = (&r.parameters[0], &r.parameters[1]);
@@ -567,8 +568,7 @@ fn a_fit_recovers_activation_energies() {
         FitParameter::ElectrolyteActivation,
         FitParameter::PositiveRateConstant,
     ];
-    let mut spec = FitSpec::new(&base, &params);
-    spec.grid = grid();
+    let spec = spec_on_grid(&base, &params);
     let r = fit(&base, &data, &[], &spec).unwrap();
     assert!(r.success, "{}", r.termination);
     for (name, want) in [("ea_k_pos", 1.4), ("ea_electrolyte", 0.7), ("k_pos", 0.8)] {
@@ -587,8 +587,7 @@ fn a_fit_recovers_activation_energies() {
             .map(|e| e.voltage_rmse_mv)
             .fold(0.0, f64::max)
     };
-    let mut k_only = FitSpec::new(&base, &params[2..]);
-    k_only.grid = grid();
+    let k_only = spec_on_grid(&base, &params[2..]);
     let k = fit(&base, &data, &[], &k_only).unwrap();
     assert!(worst(&r) < 0.1, "{}", worst(&r));
     assert!(worst(&k) > 1.0, "{}", worst(&k));
@@ -625,8 +624,7 @@ fn a_fit_recovers_the_entropic_coefficient() {
         FitParameter::EntropicHigh,
         FitParameter::ChamberROut,
     ];
-    let mut spec = FitSpec::new(&base, &params);
-    spec.grid = grid();
+    let spec = spec_on_grid(&base, &params);
     let r = fit(&base, &data, &[], &spec).unwrap();
     assert!(r.success, "{}", r.termination);
     let v = |name: &str| r.parameters.iter().find(|p| p.name == name).unwrap().value;
@@ -666,8 +664,7 @@ fn the_chamber_is_calibrated_by_its_temperature() {
         synthetic("cold-b", 6.0, 400, 0.5, &cell, 10.0),
         synthetic("warm-b", 6.0, 400, 39.6, &cell, 20.0),
     ];
-    let mut spec = FitSpec::new(&cell, &[FitParameter::ChamberROut]);
-    spec.grid = grid();
+    let spec = spec_on_grid(&cell, &[FitParameter::ChamberROut]);
     let mut r = fit(&cell, &train, &test, &spec).unwrap();
     let one = r.chamber_r_out_k_per_w;
     assert!(one > 10.5 && one < 19.5, "{one}");
@@ -724,8 +721,7 @@ fn a_fit_recovers_the_chamber_offset() {
     // the charge's own chamber is its first reading, 1.2 K above the true one
     assert!((data[0].chamber_k - (15.0 + 273.15)).abs() < 1e-12);
     let params = [FitParameter::ChamberOffset, FitParameter::ChamberROut];
-    let mut spec = FitSpec::new(&cell, &params);
-    spec.grid = grid();
+    let spec = spec_on_grid(&cell, &params);
     let r = fit(&cell, &data, &[], &spec).unwrap();
     assert!(r.success, "{}", r.termination);
     assert!(
@@ -745,8 +741,7 @@ fn a_fit_recovers_the_chamber_offset() {
         assert!(e.surface_temperature_rmse_k < 0.01, "{e:?}");
     }
     // without the offset the same data leave a surface-temperature error the R_out cannot take
-    let mut r_only = FitSpec::new(&cell, &params[1..]);
-    r_only.grid = grid();
+    let r_only = spec_on_grid(&cell, &params[1..]);
     let r1 = fit(&cell, &data, &[], &r_only).unwrap();
     let worst1 = r1
         .train_after

@@ -413,14 +413,12 @@ pub fn added_entropic(
     v: [f64; 2],
 ) -> Result<crate::params::EntropicChange, Invalid> {
     check_no_entropic(cell)?;
-    let e = &cell.positive;
-    let (t0, t1) = (e.stoichiometry_at_soc0, e.stoichiometry_at_soc100);
-    let slope = (v[1] - v[0]) / (t1 - t0);
+    let (slope, at_zero) = crate::model::added_entropic_line(&cell.positive, v);
     Ok(crate::params::EntropicChange {
         reference_temperature_k: ADDED_ENTROPIC_REFERENCE_K,
         dudt_v_per_k: crate::params::functions::StoichFunction::Polynomial {
             variable: crate::params::functions::StoichVariable::Stoichiometry,
-            coefficients: vec![slope, v[0] - slope * t0],
+            coefficients: vec![slope, at_zero],
         },
     })
 }

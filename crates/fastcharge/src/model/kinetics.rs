@@ -87,16 +87,25 @@ impl Model {
         parts
     }
 
-    /// The added positive entropic coefficient at θ⁺ and its θ-slope, V/K: linear between
-    /// its values at the window's SOC-0 and SOC-100 stoichiometries.
-    pub(crate) fn added_entropic(&self, theta: f64) -> (f64, f64) {
-        let el = &self.params.positive;
-        let (t0, t1) = (el.stoichiometry_at_soc0, el.stoichiometry_at_soc100);
-        let [lo, hi] = self.d.added_entropic_v_per_k;
-        let slope = (hi - lo) / (t1 - t0);
-        (lo + slope * (theta - t0), slope)
+    /// The added positive entropic coefficient at θ⁺ and its θ-slope, V/K
+    /// ([`added_entropic_line`]).
+    fn added_entropic(&self, theta: f64) -> (f64, f64) {
+        let (slope, at_zero) =
+            added_entropic_line(&self.params.positive, self.d.added_entropic_v_per_k);
+        (at_zero + slope * theta, slope)
     }
+}
 
+/// The added entropic coefficient ∂U/∂T(θ) = slope θ + at_zero (V/K) of electrode `e` that is
+/// `v` = [at the window's SOC-0 stoichiometry, at its SOC-100 one]: the model's
+/// [`super::Factor::PositiveEntropicLow`] and the fitted cell's written polynomial both.
+pub fn added_entropic_line(e: &crate::params::Electrode, v: [f64; 2]) -> (f64, f64) {
+    let (t0, t1) = (e.stoichiometry_at_soc0, e.stoichiometry_at_soc100);
+    let slope = (v[1] - v[0]) / (t1 - t0);
+    (slope, v[0] - slope * t0)
+}
+
+impl Model {
     /// Voltage and anode potential with partials (research §1.4 / §2.1; current > 0 charges).
     pub(super) fn electrochemistry(&self, pt: &mut Point) {
         let d = &self.d;

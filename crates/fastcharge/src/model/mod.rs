@@ -15,6 +15,7 @@
 
 pub mod grid;
 mod kinetics;
+pub use kinetics::added_entropic_line;
 mod layout;
 mod outputs;
 pub mod side_reactions;
