@@ -3,6 +3,7 @@
 //! system library is needed.
 
 use anyhow::{anyhow, Context, Result};
+use plotters::coord::types::RangedCoordf64;
 use plotters::element::DashedPathElement;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
@@ -218,21 +219,7 @@ where
             mesh.x_desc(x_label);
         }
         mesh.draw().map_err(|e| anyhow!("{e:?}"))?;
-        for (l, name) in &p.limits {
-            let c = RGBColor(90, 90, 90);
-            chart
-                .draw_series(DashedLineSeries::new(
-                    vec![(x0, *l), (x1, *l)],
-                    6,
-                    4,
-                    c.stroke_width(1),
-                ))
-                .map_err(|e| anyhow!("{e:?}"))?
-                .label(name.clone())
-                .legend(move |(x, y)| {
-                    DashedPathElement::new(vec![(x, y), (x + 18, y)], 4, 3, c.stroke_width(1))
-                });
-        }
+        draw_limits(&mut chart, &p.limits, x0, x1)?;
         for s in &p.series {
             let c = s.color;
             let finite: Vec<(f64, f64)> = s
@@ -446,6 +433,35 @@ fn padded_range(v: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
+/// The panel's limits as grey dashed lines across [x0, x1], each in the legend with a dashed
+/// swatch (the time-series panels and the scatters both).
+fn draw_limits<DB: DrawingBackend>(
+    chart: &mut ChartContext<'_, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    limits: &[(f64, String)],
+    x0: f64,
+    x1: f64,
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    for (l, name) in limits {
+        let c = RGBColor(90, 90, 90);
+        chart
+            .draw_series(DashedLineSeries::new(
+                vec![(x0, *l), (x1, *l)],
+                6,
+                4,
+                c.stroke_width(1),
+            ))
+            .map_err(|e| anyhow!("{e:?}"))?
+            .label(name.clone())
+            .legend(move |(x, y)| {
+                DashedPathElement::new(vec![(x, y), (x + 18, y)], 4, 3, c.stroke_width(1))
+            });
+    }
+    Ok(())
+}
+
 fn draw_scatter<DB: DrawingBackend>(
     root: &DrawingArea<DB, plotters::coord::Shift>,
     title: &str,
@@ -475,19 +491,7 @@ where
             .light_line_style(RGBColor(235, 235, 235))
             .draw()
             .map_err(|e| anyhow!("{e:?}"))?;
-        for (l, name) in &p.limits {
-            let c = RGBColor(90, 90, 90);
-            chart
-                .draw_series(DashedLineSeries::new(
-                    vec![(x0, *l), (x1, *l)],
-                    6,
-                    4,
-                    c.stroke_width(1),
-                ))
-                .map_err(|e| anyhow!("{e:?}"))?
-                .label(name.clone())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c));
-        }
+        draw_limits(&mut chart, &p.limits, x0, x1)?;
         for s in &p.series {
             let c = s.color;
             let anno = chart
