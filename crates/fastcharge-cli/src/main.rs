@@ -69,7 +69,7 @@ enum Command {
     /// summary.csv, summary.md (violation probability with its 95 % interval), timing.md and
     /// fig_mc_*.png/svg into --out. `--shard i/n` runs every n-th sample; `--merge DIR,...`
     /// joins shards into the whole sweep's summary.
-    Montecarlo(MontecarloArgs),
+    Montecarlo(Box<MontecarloArgs>),
     /// Run every measured charge of the reference data (measured current and surface
     /// temperature as inputs) and write per-case errors (CSV, Markdown) and overlay figures.
     Validate(ValidateArgs),
@@ -245,8 +245,9 @@ struct MontecarloArgs {
     cell: CellArgs,
     /// Closed loops, comma-separated: mpc+ekf, mpc+open-loop, pid+ekf, pid+open-loop, and
     /// mpc+oracle / pid+oracle (knows the plant: its parameters and true state; what the drawn
-    /// plants themselves cost that controller, without an estimator's price).
-    #[arg(long, default_value = "mpc+ekf,mpc+open-loop,pid+open-loop")]
+    /// plants themselves cost that controller, without an estimator's price); mpc-rti+… is the
+    /// MPC with one QP per control step (real-time iteration) instead of the SQP.
+    #[arg(long, default_value = "mpc-rti+ekf,mpc-rti+open-loop,pid+open-loop")]
     controller: String,
     /// Plants to draw, 1..=10000000.
     #[arg(long, default_value_t = 1000)]
@@ -266,7 +267,7 @@ struct MontecarloArgs {
         "backoff_sigmas", "voltage_margin_v", "anode_potential_margin_v",
         "core_temperature_margin_k", "core_temperature_relative", "voltage_sigmas",
         "anode_potential_sigmas", "core_temperature_sigmas", "consider", "identify",
-        "heat_std", "model_grid",
+        "heat_std", "model_grid", "estimator_grid",
     ])]
     merge: Vec<PathBuf>,
     /// Ambient (coolant) temperature in °C.
@@ -347,6 +348,11 @@ struct MontecarloArgs {
     /// Grid of the controller's and estimator's model (the plant runs --grid).
     #[arg(long, default_value = "converged")]
     model_grid: String,
+    /// The estimator's own grid, if coarser than --model-grid (a reduced-state filter: e.g.
+    /// 8,4,3,4, its estimate carried onto --model-grid for the MPC by a state map that keeps
+    /// the lithium and the salt); finite volumes only. Default: --model-grid.
+    #[arg(long)]
+    estimator_grid: Option<String>,
     /// Plants in parallel, 1..=256 (default: one per core).
     #[arg(long, value_parser = parse_jobs)]
     jobs: Option<usize>,
@@ -569,7 +575,7 @@ fn main() {
         Command::Run(a) => run_run(a),
         Command::Simulate(a) => run_simulate(a),
         Command::Cycle(a) => run_cycle(a),
-        Command::Montecarlo(a) => run_montecarlo(a),
+        Command::Montecarlo(a) => run_montecarlo(*a),
         Command::Validate(a) => run_validate(a),
         Command::Fit(a) => run_fit(a),
         Command::ExportCell { cell, format, out } => export_cell(&cell, format.as_deref(), &out),
@@ -998,6 +1004,13 @@ fn montecarlo_spec(a: &MontecarloArgs) -> Result<fastcharge::montecarlo::MonteCa
     spec.plant_grid = parse_grid(&a.cell.grid)?;
     spec.model_grid = parse_grid(&a.model_grid)
         .map_err(|e| anyhow!("{}", e.to_string().replace("--grid", "--model-grid")))?;
+    spec.estimator_grid = match &a.estimator_grid {
+        Some(g) => Some(
+            parse_grid(g)
+                .map_err(|e| anyhow!("{}", e.to_string().replace("--grid", "--estimator-grid")))?,
+        ),
+        None => None,
+    };
     spec.validate().map_err(montecarlo_flag)?;
     Ok(spec)
 }
@@ -1031,6 +1044,8 @@ fn montecarlo_flag(e: fastcharge::Invalid) -> anyhow::Error {
         format!("mismatch ({rest})")
     } else if let Some(rest) = f.strip_prefix("model_grid.") {
         format!("model-grid ({rest})")
+    } else if let Some(rest) = f.strip_prefix("estimator_grid.") {
+        format!("estimator-grid ({rest})")
     } else if let Some(rest) = f.strip_prefix("plant_grid.") {
         format!("grid ({rest})")
     } else {

@@ -5,7 +5,8 @@
 //! MC_TC_MARGIN_K, MC_U_MARGIN_V, MC_TC_REL, MC_U_SIGMAS, MC_PHI_SIGMAS, MC_TC_SIGMAS (the back-off), MC_CONSIDER (1: every drawn
 //! parameter's spread, 2: the thermal ones), MC_IDENTIFY (none, r_in, thermal, thermal+film), MC_HEAT_STD
 //! (σ of the EKF model's heat), MC_FILM_STD (σ of R_f, carried), MC_CANDIDATES (a comma
-//! list).
+//! list), MC_ESTIMATOR_GRID (the filter's own grid: a reduced-state filter), MC_AMBIENT_C,
+//! MC_U_MODEL_STD (the EKF's voltage model-error floor, V), MC_SOC_STD (its initial SOC σ).
 use fastcharge::montecarlo::{
     nominal_mpc_time_s, run_sample, summarise, summary_md, MonteCarloSpec,
 };
@@ -48,6 +49,12 @@ fn main() {
     spec.ekf.parameter_std.heat = env("MC_HEAT_STD", spec.ekf.parameter_std.heat);
     spec.ekf.parameter_std.film_resistance =
         env("MC_FILM_STD", spec.ekf.parameter_std.film_resistance);
+    spec.ambient_c = env("MC_AMBIENT_C", spec.ambient_c);
+    spec.ekf.voltage_model_std_v = env("MC_U_MODEL_STD", spec.ekf.voltage_model_std_v);
+    spec.ekf.initial_soc_std = env("MC_SOC_STD", spec.ekf.initial_soc_std);
+    if let Ok(g) = std::env::var("MC_ESTIMATOR_GRID") {
+        spec.estimator_grid = Some(GridSpec::parse(&g).unwrap());
+    }
     if let Ok(c) = std::env::var("MC_CANDIDATES") {
         spec.candidates = c.split(',').map(str::to_string).collect();
     }

@@ -12,11 +12,13 @@
 //! distributed engine. Wall times (compute per step) are reported apart from it.
 
 use crate::closed_loop::{run_with, Bms, ClosedLoopSpec, Environment};
-use crate::control::mpc::{Backoff, MpcSettings};
+use crate::control::mpc::{Backoff, MpcMode, MpcSettings};
 use crate::control::pid::PidSettings;
 use crate::control::{Action, Limits};
 use crate::error::{count_in_range, in_range, num, Error, Invalid};
-use crate::estimate::{build, EkfSettings, EstimatorSpec, InitialGuess, ParameterStd};
+use crate::estimate::{
+    build, EkfSettings, Estimator, EstimatorSpec, InitialGuess, ParameterStd, Regridded,
+};
 use crate::mismatch::{Mismatch, MismatchRanges};
 use crate::paper::{controller, ControllerSpec};
 use crate::run::{EndReason, SimulationResult, StepTimes};
@@ -44,18 +46,25 @@ pub struct Candidate {
 
 impl Candidate {
     /// Parses `mpc+ekf`, `mpc+open-loop`, `mpc+oracle`, `pid+ekf`, `pid+open-loop`,
-    /// `pid+oracle`; the MPC gets `backoff` (but for the oracle, which needs none).
+    /// `pid+oracle`, and `mpc-rti+…` (the MPC in real-time-iteration mode: one QP per control
+    /// step instead of the SQP to its cap); the MPC gets `backoff` (but for the oracle, which
+    /// needs none).
     pub fn parse(s: &str, backoff: Backoff, ekf: EkfSettings) -> Result<Self, Invalid> {
-        let allowed = "mpc or pid, then +ekf, +open-loop or +oracle";
+        let allowed = "mpc, mpc-rti or pid, then +ekf, +open-loop or +oracle";
         let (c, e) = s
             .split_once('+')
             .ok_or_else(|| Invalid::new("controller", format!("{s:?}"), allowed))?;
         let oracle = e == "oracle";
-        let controller = match c {
-            "mpc" => ControllerSpec::Mpc(MpcSettings {
+        let mpc = |mode| {
+            ControllerSpec::Mpc(MpcSettings {
                 backoff: if oracle { Backoff::default() } else { backoff },
+                mode,
                 ..Default::default()
-            }),
+            })
+        };
+        let controller = match c {
+            "mpc" => mpc(MpcMode::Sqp),
+            "mpc-rti" => mpc(MpcMode::Rti),
             "pid" => ControllerSpec::Pid(PidSettings::default()),
             _ => return Err(Invalid::new("controller", format!("{s:?}"), allowed)),
         };
@@ -119,12 +128,18 @@ pub struct MonteCarloSpec {
     /// The plant's grid and the controller's and estimator's model grid.
     pub plant_grid: GridSpec,
     pub model_grid: GridSpec,
+    /// The estimator's own grid where it differs from `model_grid`: a reduced-state filter,
+    /// its estimate carried onto `model_grid` for the controller by a conservative state map
+    /// ([`crate::model::StateMap`]; both finite volumes). None: `model_grid`.
+    #[serde(default)]
+    pub estimator_grid: Option<GridSpec>,
     pub judge: Judge,
 }
 
 impl MonteCarloSpec {
     /// Issue 10's study: MPC + EKF with back-off beside the MPC on the open-loop virtual sensor
-    /// and the paper's PID, 1000 plants at 20 °C from 10 to 80 % SOC; σ_U = 2 mV, σ_T = 0.2 K,
+    /// and the paper's PID, the MPC in real-time iteration (one QP per step: the SQP's limits
+    /// broken and charge time on the same 1000 plants at a quarter of its compute), 1000 plants at 20 °C from 10 to 80 % SOC; σ_U = 2 mV, σ_T = 0.2 K,
     /// a 20 mA current offset (σ 10 mA), the default mismatch ranges, ±10 % SOC and ±3 K
     /// initial errors. The EKF carries the thermal parameters' spread (R_in, C_c, C_s: the
     /// core is not measured) and a 3 % error of its model's heat, and identifies the four from
@@ -133,7 +148,7 @@ impl MonteCarloSpec {
     pub fn issue10() -> Self {
         // 2.5σ of the estimate (which carries the thermal parameters) and 4 mV on φ⁻ for the
         // electrochemical ones, 2.25σ on the core: 99.4 % of 1000 plants within the limits at
-        // +7.8 % charge time (the README's Monte Carlo; 2.5σ on all and 5 mV: 99.7 % at +9.1 %,
+        // +6.9 % charge time with the iterated voltage update (+7.8 % before it) (the README's Monte Carlo; 2.5σ on all and 5 mV: 99.7 % at +9.1 %,
         // 1.75σ on T_c and 3 mV: 97.8 % at +6.2 %)
         let backoff = Backoff {
             sigmas: 2.5,
@@ -144,8 +159,8 @@ impl MonteCarloSpec {
         let mismatch = MismatchRanges::default();
         Self {
             candidates: vec![
-                "mpc+ekf".into(),
-                "mpc+open-loop".into(),
+                "mpc-rti+ekf".into(),
+                "mpc-rti+open-loop".into(),
                 "pid+open-loop".into(),
             ],
             backoff,
@@ -171,6 +186,7 @@ impl MonteCarloSpec {
             initial_temperature_error_k: 3.0,
             plant_grid: GridSpec::converged(),
             model_grid: GridSpec::converged(),
+            estimator_grid: None,
             judge: Judge::default(),
         }
     }
@@ -233,13 +249,25 @@ impl MonteCarloSpec {
         }
         in_range("soc_target", self.soc_target, self.soc_start, 1.0)?;
         for (name, g) in [
-            ("plant_grid", &self.plant_grid),
-            ("model_grid", &self.model_grid),
+            ("plant_grid", Some(&self.plant_grid)),
+            ("model_grid", Some(&self.model_grid)),
+            ("estimator_grid", self.estimator_grid.as_ref()),
         ] {
+            let Some(g) = g else { continue };
             g.validate().map_err(|e| Invalid {
                 field: format!("{name}.{}", e.field.trim_start_matches("grid.")),
                 ..e
             })?;
+        }
+        if let Some(g) = self.estimator_grid {
+            let fv = crate::model::grid::Scheme::FiniteVolume;
+            if g != self.model_grid && (g.scheme != fv || self.model_grid.scheme != fv) {
+                return Err(Invalid::new(
+                    "estimator_grid",
+                    format!("{:?} beside a {:?} model_grid", g.scheme, self.model_grid.scheme),
+                    "finite volumes for both (the state map between them conserves finite-volume cells)",
+                ));
+            }
         }
         let j = &self.judge;
         in_range(
@@ -447,7 +475,9 @@ pub fn run_sample(
         .collect())
 }
 
-fn run_candidate(
+/// One candidate's closed loop on the plant of sample `draw`, with its whole time series (the
+/// sweep keeps only its summary row): to look at one plant of a sweep again.
+pub fn run_candidate(
     spec: &MonteCarloSpec,
     params: &CellParameters,
     draw: &Draw,
@@ -473,7 +503,14 @@ fn run_candidate(
     let sensor_spec = spec.sensors_of(draw);
     let mut sensors = Sensors::new(sensor_spec)?;
     let guess = spec.initial_guess(draw);
-    let mut estimator = build(estimator_spec, ctl_model.clone(), guess, &sensor_spec)?;
+    let mut estimator: Box<dyn Estimator> = match spec.estimator_grid {
+        Some(g) if g != spec.model_grid => {
+            let own = model(params.clone(), g)?;
+            let inner = build(estimator_spec, own.clone(), guess, &sensor_spec)?;
+            Box::new(Regridded::new(inner, &own, ctl_model.clone())?)
+        }
+        _ => build(estimator_spec, ctl_model.clone(), guess, &sensor_spec)?,
+    };
     let mut ctl = controller(&c.controller, &ctl_model)?;
     let bms = Bms {
         sensors: &mut sensors,

@@ -128,6 +128,51 @@ fn ekf_recovers_from_a_wrong_start_the_virtual_sensor_does_not() {
     }
 }
 
+/// A start at the OCV's steep end: the cell at 10 % SOC, the filter's guess 0.3 % (the Monte
+/// Carlo's sample 200 at 0 °C). At rest the voltage is the OCV, and the iterated voltage
+/// update finds the SOC from one reading within 0.5 %, with a σ that covers its error (a
+/// single linearisation at the guess moved it to 2.3 % and claimed σ = 0.13 %, then kept a
+/// 5.5 % error through the whole charge with φ⁻ 35 mV high). Through a 10 A charge from the
+/// same start the SOC stays within 1 % from 120 s on.
+#[test]
+fn the_iterated_voltage_update_finds_the_soc_from_the_steep_end_of_the_ocv() {
+    use fastcharge::estimate::Measurement;
+    let model = stepper(GridSpec::converged());
+    let wrong = InitialGuess {
+        soc: 0.003,
+        temperature_k: AMB,
+    };
+    let rest = Action {
+        current_a: 0.0,
+        r_out_k_per_w: 14.0,
+    };
+    let truth = model.initial_state(0.1, AMB).unwrap();
+    let y = model.outputs(&truth.x, &rest.inputs(AMB));
+    let m = Measurement {
+        time_s: 0.0,
+        sampled_at_s: 0.0,
+        voltage_v: y.voltage_v,
+        surface_temperature_k: AMB,
+        current_a: 0.0,
+        ambient_k: AMB,
+        last_action: rest,
+    };
+    let mut ekf = Ekf::new(EkfSettings::default(), model.clone(), wrong, &noisy(11)).unwrap();
+    let e = ekf.update(&m).unwrap();
+    let err = (e.outputs.soc - 0.1).abs();
+    println!("SOC {:.4} (σ {:.4}) for 0.1", e.outputs.soc, e.std.soc);
+    assert!(
+        err < 0.005 && err < 3.0 * e.std.soc,
+        "SOC {} σ {}",
+        e.outputs.soc,
+        e.std.soc
+    );
+    let mut ekf = Ekf::new(EkfSettings::default(), model, wrong, &noisy(11)).unwrap();
+    let r = charge(0.1, &mut ekf, noisy(11), 600.0);
+    let w = worst_errors(&r, 120.0);
+    assert!(w[0] <= 0.01, "SOC error {} after 120 s", w[0]);
+}
+
 /// A 5 s sample period: readings are held between samples, the filter corrects once per
 /// sample and still converges.
 #[test]

@@ -215,3 +215,66 @@ fn the_oracle_knows_the_plant() {
     // the oracle reads the true state: no estimation error
     assert_eq!(oracle.soc_error_max, 0.0);
 }
+
+/// The real-time MPC (`mpc-rti`: one QP per control step) and a reduced-state filter (the EKF
+/// on a coarser grid than the MPC's, its estimate carried onto the MPC's grid by the state
+/// map) run the sweep: every charge completes on both plants, the RTI charge is the SQP's
+/// within 1 %, and the reduced filter (8/4/3/4 for the converged MPC) keeps its φ⁻ error
+/// from 120 s on (the drawn mismatch's included) within 1.5 mV of the full filter's
+/// (measured 4.8 and 3.9 mV against 4.2 and 3.3 mV) and its SOC error within 2.5 % (measured 1.4
+/// and 1.7 %, where the full filter's is 0.1 and 0.4 %: at 120 s the coarse model's own voltage error
+/// under 11 A still sits partly in its SOC). A state map onto the TUM scheme is refused by
+/// name.
+#[test]
+fn the_real_time_mpc_and_a_reduced_state_filter_run_the_sweep() {
+    use fastcharge::control::mpc::MpcMode;
+    use fastcharge::paper::ControllerSpec;
+    let mut spec = small();
+    spec.candidates = vec!["mpc+ekf".into(), "mpc-rti+ekf".into()];
+    spec.samples = 2;
+    // the README's reduced-state filter beside the converged MPC on the converged plant
+    spec.plant_grid = GridSpec::converged();
+    spec.model_grid = GridSpec::converged();
+    spec.estimator_grid = Some(GridSpec::finite_volume(8, 4, 3, 4));
+    spec.validate().unwrap();
+    let c = spec.parsed_candidates().unwrap();
+    assert!(matches!(&c[1].controller, ControllerSpec::Mpc(m) if m.mode == MpcMode::Rti));
+    let rows = run(&spec, Shard::ALL);
+    assert_eq!(rows.len(), 4);
+    for r in &rows {
+        println!(
+            "{} sample {}: {} s, SOC error {:.4}, φ⁻ error {:.2} mV",
+            r.candidate,
+            r.draw.index,
+            r.charge_time_s,
+            r.soc_error_max,
+            r.anode_potential_error_max_v * 1e3
+        );
+        assert!(r.failure.is_empty() && r.end == "soc_target", "{r:?}");
+        assert!(
+            r.soc_error_max < 0.05 && r.anode_potential_error_max_v < 5e-3,
+            "{r:?}"
+        );
+    }
+    for pair in rows.chunks(2) {
+        let (sqp, rti) = (&pair[0], &pair[1]);
+        assert!(
+            (rti.charge_time_s / sqp.charge_time_s - 1.0).abs() < 0.01,
+            "{pair:?}"
+        );
+    }
+    let mut full = spec.clone();
+    full.estimator_grid = None;
+    for (a, b) in rows.iter().zip(run(&full, Shard::ALL)) {
+        println!(
+            "  full filter: SOC error {:.4}, φ⁻ error {:.2} mV",
+            b.soc_error_max,
+            b.anode_potential_error_max_v * 1e3
+        );
+        assert!(a.soc_error_max < 0.025, "{a:?} {b:?}");
+        let dphi = a.anode_potential_error_max_v - b.anode_potential_error_max_v;
+        assert!(dphi.abs() < 1.5e-3, "{a:?} {b:?}");
+    }
+    spec.estimator_grid = Some(GridSpec::tum());
+    assert_eq!(spec.validate().unwrap_err().field, "estimator_grid");
+}

@@ -486,35 +486,96 @@ impl Ekf {
         );
         self.gain_update(c, s, m.surface_temperature_k - ts, &chemistry)?;
         self.apply_parameters();
-        let model = &self.stepper.model;
-        let pt = model.point(&self.x, u);
-        model.check(&pt)?;
-        let y = model.outputs(&self.x, &pt);
-        let g = model.output_gradients(&self.x, &pt);
-        let mut h_u = self.padded(&g.voltage);
-        for (k, d) in self.output_parameter_partials(u).into_iter().enumerate() {
-            h_u[n + k] = d[0];
-        }
         // nor the thermal parameters (an identified R_in would take a SOC residual in)
+        let n = self.x.len();
         let mut frozen = vec![ic, is];
         frozen.extend(
             (0..self.params.len())
                 .filter(|&k| is_thermal(self.params[k].factor))
                 .map(|k| n + k),
         );
-        let c = &self.p * &h_u;
-        let s = h_u.dot(&c) + self.r[0];
-        self.gain_update(c, s, m.voltage_v - y.voltage_v, &frozen)?;
+        self.correct_voltage(m.voltage_v, u, &frozen)?;
         self.stepper.model.clamp_state(&mut self.x);
         Ok(())
+    }
+
+    /// The voltage's correction, iterated where one linearisation is not enough (the iterated
+    /// EKF: Gauss–Newton on the posterior, Bell & Cathey 1993; Simon 2006 §13.4). Each
+    /// iterate x_i is linearised anew, H_i = ∂U/∂x at x_i, and the update is taken from the
+    /// prior x⁻ with the innovation ν_i = U_m − U(x_i) − H_i (x⁻ − x_i); the covariance is
+    /// updated once, with the last H. Why: near an empty cell the OCV is so steep in the SOC
+    /// that a start 9 % SOC low moved one update only 2 % and took the SOC's σ from 10 % to
+    /// 0.13 %, at the steep slope of the wrong state; the filter then kept a 5.5 % error for
+    /// the whole charge, its φ⁻ 35 mV high with a σ of 0.4 mV (the Monte Carlo's sample 200
+    /// at 0 °C, `examples/montecarlo_trace.rs`). Most updates are linear enough: one more
+    /// evaluation of U at the corrected state checks that (within a tenth of the voltage's
+    /// σ) and ends it. The carried parameters are held at their prior while iterating.
+    fn correct_voltage(&mut self, z: f64, u: &Inputs, frozen: &[usize]) -> Result<(), ModelError> {
+        let n = self.x.len();
+        let prior = self.x.clone();
+        let held = self.held(frozen);
+        let tolerance = 0.1 * self.r[0].sqrt();
+        let mut xi = prior.clone();
+        let mut lin = self.voltage_linearisation(&xi, u)?;
+        for _ in 0..VOLTAGE_ITERATIONS {
+            let (y, h) = &lin;
+            let c = &self.p * h;
+            let s = h.dot(&c) + self.r[0];
+            let nu = z - y - (0..n).map(|k| h[k] * (prior[k] - xi[k])).sum::<f64>();
+            // the iterate the update would reach, and U there against its linear prediction
+            let mut next = prior.clone();
+            for (k, v) in next.iter_mut().enumerate() {
+                if !held.contains(&k) {
+                    *v += c[k] / s * nu;
+                }
+            }
+            self.stepper.model.clamp_state(&mut next);
+            let predicted = y + (0..n).map(|k| h[k] * (next[k] - xi[k])).sum::<f64>();
+            let model = &self.stepper.model;
+            let pt = model.point(&next, u);
+            let linear = model.check(&pt).is_err()
+                || (model.outputs(&next, &pt).voltage_v - predicted).abs() <= tolerance;
+            // linear enough, or beyond the model's range (then the last linearisation stands)
+            if linear {
+                return self.gain_update(c, s, nu, frozen);
+            }
+            let Ok(at_next) = self.voltage_linearisation(&next, u) else {
+                return self.gain_update(c, s, nu, frozen);
+            };
+            (xi, lin) = (next, at_next);
+        }
+        let (y, h) = &lin;
+        let c = &self.p * h;
+        let s = h.dot(&c) + self.r[0];
+        let nu = z - y - (0..n).map(|k| h[k] * (prior[k] - xi[k])).sum::<f64>();
+        self.gain_update(c, s, nu, frozen)
+    }
+
+    /// U at state `x` (the carried parameters at their estimate) and its gradient over
+    /// [x, θ], checked against the model's range.
+    fn voltage_linearisation(
+        &mut self,
+        x: &[f64],
+        u: &Inputs,
+    ) -> Result<(f64, DVector<f64>), ModelError> {
+        let model = &self.stepper.model;
+        let pt = model.point(x, u);
+        model.check(&pt)?;
+        let y = model.outputs(x, &pt);
+        let g = model.output_gradients(x, &pt);
+        let mut h = self.padded(&g.voltage);
+        let n = x.len();
+        for (k, d) in self.output_parameter_partials(x, u).into_iter().enumerate() {
+            h[n + k] = d[0];
+        }
+        Ok((y.voltage_v, h))
     }
 
     /// ∂[U, φ⁻, φ⁻ at the separator]/∂θ_k at the estimate with the state held, per carried
     /// parameter: D_s, k and R_f move the outputs directly (through the surface
     /// concentrations, the overpotentials and the film drop), not only through the state;
     /// the thermal ones do not (central differences; zero for those without evaluating).
-    fn output_parameter_partials(&mut self, u: &Inputs) -> Vec<[f64; 3]> {
-        let x = &self.x;
+    fn output_parameter_partials(&mut self, x: &[f64], u: &Inputs) -> Vec<[f64; 3]> {
         let model = &mut self.stepper.model;
         self.params
             .iter()
@@ -557,16 +618,7 @@ impl Ekf {
             )));
         }
         let n = self.x.len();
-        let mut zero: Vec<usize> = frozen.to_vec();
-        // considered (Schmidt) parameters are never corrected
-        zero.extend(
-            (0..self.params.len())
-                .filter(|&j| !self.params[j].identified)
-                .map(|j| n + j),
-        );
-        // once each: the block is put back once
-        zero.sort_unstable();
-        zero.dedup();
+        let zero = self.held(frozen);
         let mut k = &c / s;
         for &i in &zero {
             k[i] = 0.0;
@@ -580,6 +632,21 @@ impl Ekf {
         }
         held_gain_covariance(&mut self.p, &c, s, &zero);
         Ok(())
+    }
+
+    /// The gain's rows held at zero: `frozen` and the considered (Schmidt) parameters, which
+    /// are never corrected; sorted, once each (the block is put back once).
+    fn held(&self, frozen: &[usize]) -> Vec<usize> {
+        let n = self.x.len();
+        let mut zero: Vec<usize> = frozen.to_vec();
+        zero.extend(
+            (0..self.params.len())
+                .filter(|&j| !self.params[j].identified)
+                .map(|j| n + j),
+        );
+        zero.sort_unstable();
+        zero.dedup();
+        zero
     }
 
     /// A gradient in x padded with zeros to the filter's dimension.
@@ -600,7 +667,8 @@ impl Ekf {
 
     /// 1σ of the outputs at the current estimate (gᵀ P g for each, g over [x, θ]).
     fn output_std(&mut self, u: &Inputs) -> OutputStd {
-        let d = self.output_parameter_partials(u);
+        let x = self.x.clone();
+        let d = self.output_parameter_partials(&x, u);
         let model = &self.stepper.model;
         let pt = model.point(&self.x, u);
         let g = model.output_gradients(&self.x, &pt);
@@ -636,6 +704,10 @@ fn held_gain_covariance(p: &mut DMatrix<f64>, c: &DVector<f64>, s: f64, zero: &[
         }
     }
 }
+
+/// Linearisations of the voltage's correction at most (the iterated EKF; most updates stop at
+/// the first, linear enough).
+const VOLTAGE_ITERATIONS: usize = 8;
 
 /// R_in, C_c, C_s and the heat: what the voltage does not correct and what does not move the
 /// outputs at a given state.

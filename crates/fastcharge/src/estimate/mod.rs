@@ -14,9 +14,11 @@
 
 pub mod ekf;
 pub mod open_loop;
+pub mod regrid;
 
 pub use ekf::{Ekf, EkfSettings, Identify, ParameterStd};
 pub use open_loop::OpenLoop;
+pub use regrid::Regridded;
 
 use crate::control::Action;
 use crate::error::{in_range, Invalid};

@@ -191,6 +191,9 @@ pub struct ParticleGrid {
     /// plus a weight on c_ss (the TUM trapezoid uses c_ss as its surface node).
     pub bulk_heat: Vec<f64>,
     pub bulk_heat_ss: f64,
+    /// Finite volumes: the cells' faces in r/R, centre (0) to surface (1), n + 1 of them
+    /// (empty for the TUM scheme, whose states are nodes, not cells).
+    pub faces: Vec<f64>,
 }
 
 impl ParticleGrid {
@@ -241,6 +244,7 @@ impl ParticleGrid {
             bulk_kin,
             bulk_heat,
             bulk_heat_ss: 3.0 * dr / 2.0,
+            faces: Vec::new(),
         }
     }
 
@@ -288,6 +292,7 @@ impl ParticleGrid {
             bulk_kin: bulk.clone(),
             bulk_heat: bulk,
             bulk_heat_ss: 0.0,
+            faces,
         }
     }
 
@@ -497,6 +502,23 @@ impl ElectrolyteGrid {
             averages,
             boundaries,
         }
+    }
+
+    /// Finite volumes: each cell's left face and width in m from x = 0 (the negative current
+    /// collector) and its porosity ε (None for the TUM scheme, whose states are nodes).
+    pub fn cells(&self) -> Option<Vec<(f64, f64, f64)>> {
+        (self.scheme == Scheme::FiniteVolume).then(|| {
+            let mut x = 0.0;
+            self.dx
+                .iter()
+                .zip(&self.inv_cap)
+                .map(|(&dx, &ic)| {
+                    let cell = (x, dx, 1.0 / (ic * dx));
+                    x += dx;
+                    cell
+                })
+                .collect()
+        })
     }
 
     /// A quadrature of the negative electrode for quantities that vary across it (the side

@@ -18,11 +18,13 @@ mod kinetics;
 pub use kinetics::added_entropic_line;
 mod layout;
 mod outputs;
+mod regrid;
 pub mod side_reactions;
 mod thermal;
 mod transport;
 
 pub use layout::StateLayout;
+pub use regrid::StateMap;
 
 use crate::linalg::BandedLowRank;
 use crate::params::functions::PropertyAt;
