@@ -266,7 +266,7 @@ struct MontecarloArgs {
         "current_offset_a", "sample_period_s", "initial_soc_error", "initial_temperature_error_k",
         "backoff_sigmas", "voltage_margin_v", "anode_potential_margin_v",
         "core_temperature_margin_k", "core_temperature_relative", "voltage_sigmas",
-        "anode_potential_sigmas", "core_temperature_sigmas", "consider", "identify",
+        "anode_potential_sigmas", "core_temperature_sigmas", "consider", "identify", "analyse",
         "heat_std", "model_grid", "estimator_grid",
     ])]
     merge: Vec<PathBuf>,
@@ -330,6 +330,12 @@ struct MontecarloArgs {
         value_name = "thermal|thermal+film|all|none"
     )]
     consider: String,
+    /// Parameter spreads the EKF's σ tracks without carrying them (consider-covariance
+    /// analysis: the estimate is unchanged, the outputs' σ and so the MPC's back-off include
+    /// what the spread does to it): none, or electrochemical (D_s, k and R_f, their σ from
+    /// --mismatch; a carried one is refused).
+    #[arg(long, default_value = "none", value_name = "none|electrochemical")]
+    analyse: String,
     /// Carried thermal parameters the EKF identifies from the surface temperature (corrected as
     /// states; the MPC predicts with them) instead of only considering: none, r_in, thermal
     /// (R_in, C_c, C_s and, with --heat-std > 0, the model's heat jointly), thermal+film (and
@@ -998,6 +1004,16 @@ fn montecarlo_spec(a: &MontecarloArgs) -> Result<fastcharge::montecarlo::MonteCa
         "none" => Default::default(),
         v => bail!("--consider: value {v:?} (allowed: thermal, thermal+film, all, none)"),
     };
+    spec.ekf.analysed = match a.analyse.as_str() {
+        "none" => Default::default(),
+        "electrochemical" => fastcharge::estimate::ParameterStd {
+            solid_diffusivity: spread.solid_diffusivity,
+            rate_constant: spread.rate_constant,
+            film_resistance: spread.film_resistance,
+            ..Default::default()
+        },
+        v => bail!("--analyse: value {v:?} (allowed: none, electrochemical)"),
+    };
     spec.ekf.parameter_std.heat = a.heat_std;
     spec.ekf.identify = fastcharge::estimate::Identify::parse(&a.identify)
         .map_err(|e| anyhow!("--identify: value {} (allowed: {})", e.value, e.allowed))?;
@@ -1040,6 +1056,8 @@ fn montecarlo_flag(e: fastcharge::Invalid) -> anyhow::Error {
         n.to_string()
     } else if let Some(rest) = f.strip_prefix("mpc.backoff.") {
         rest.replace('_', "-")
+    } else if let Some(rest) = f.strip_prefix("ekf.analysed.") {
+        format!("analyse ({rest}: carried by --consider)")
     } else if let Some(rest) = f.strip_prefix("mismatch.") {
         format!("mismatch ({rest})")
     } else if let Some(rest) = f.strip_prefix("model_grid.") {

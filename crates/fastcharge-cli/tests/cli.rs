@@ -775,6 +775,11 @@ fn montecarlo_shards_merge_and_bad_settings_are_named() {
         (vec!["--identify", "core"], "--identify"),
         (vec!["--heat-std", "-0.1"], "--heat-std"),
         (vec!["--estimator-grid", "tum"], "--estimator-grid"),
+        (vec!["--analyse", "all"], "--analyse"),
+        (
+            vec!["--analyse", "electrochemical", "--consider", "all"],
+            "--analyse (solid_diffusivity: carried by --consider)",
+        ),
         (vec!["--estimator-grid", "0,4,3,4"], "--estimator-grid"),
         // identifying needs the parameters carried: the flags that carry them are named
         (

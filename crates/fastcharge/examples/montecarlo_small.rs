@@ -6,7 +6,8 @@
 //! parameter's spread, 2: the thermal ones), MC_IDENTIFY (none, r_in, thermal, thermal+film), MC_HEAT_STD
 //! (σ of the EKF model's heat), MC_FILM_STD (σ of R_f, carried), MC_CANDIDATES (a comma
 //! list), MC_ESTIMATOR_GRID (the filter's own grid: a reduced-state filter), MC_AMBIENT_C,
-//! MC_U_MODEL_STD (the EKF's voltage model-error floor, V), MC_SOC_STD (its initial SOC σ).
+//! MC_U_MODEL_STD (the EKF's voltage model-error floor, V), MC_SOC_STD (its initial SOC σ),
+//! MC_ANALYSE (1: the EKF's σ tracks D_s, k and R_f's spread, consider-covariance analysis).
 use fastcharge::montecarlo::{
     nominal_mpc_time_s, run_sample, summarise, summary_md, MonteCarloSpec,
 };
@@ -50,6 +51,16 @@ fn main() {
     spec.ekf.parameter_std.film_resistance =
         env("MC_FILM_STD", spec.ekf.parameter_std.film_resistance);
     spec.ambient_c = env("MC_AMBIENT_C", spec.ambient_c);
+    if env("MC_ANALYSE", 0.0) > 0.0 {
+        // D_s, k, R_f's spread tracked in the σ, not in the gain
+        let u = fastcharge::estimate::ParameterStd::of_uniform(&spec.mismatch);
+        spec.ekf.analysed = fastcharge::estimate::ParameterStd {
+            solid_diffusivity: u.solid_diffusivity,
+            rate_constant: u.rate_constant,
+            film_resistance: u.film_resistance,
+            ..Default::default()
+        };
+    }
     spec.ekf.voltage_model_std_v = env("MC_U_MODEL_STD", spec.ekf.voltage_model_std_v);
     spec.ekf.initial_soc_std = env("MC_SOC_STD", spec.ekf.initial_soc_std);
     if let Ok(g) = std::env::var("MC_ESTIMATOR_GRID") {

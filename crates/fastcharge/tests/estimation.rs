@@ -577,3 +577,89 @@ fn the_voltage_identifies_the_film_resistance() {
         "{identified} vs {considered}"
     );
 }
+
+/// Consider-covariance analysis (`EkfSettings::analysed`): tracking D_s, k and R_f's spread
+/// in the σ leaves the estimate bit for bit what it was (the gain is the filter's own) and
+/// widens φ⁻'s σ until it covers the error their mismatch makes. On a cell with R_f ×1.2,
+/// k ×0.85 and D_s ×0.9 (1.7, 1.3 and 1.2 of the spreads' σ) under a 10 A charge, the plain
+/// filter's φ⁻ error from 120 s on reaches hundreds of its own σ (measured 507); the
+/// analysed σ keeps it within 3σ (measured 2.3).
+#[test]
+fn analysed_parameters_widen_the_sigma_and_leave_the_estimate() {
+    use fastcharge::estimate::ParameterStd;
+    let p = CellParameters::vtc5a();
+    let cell = fastcharge::mismatch::Mismatch {
+        film_resistance: 1.2,
+        rate_constant: 0.85,
+        solid_diffusivity: 0.9,
+        ..Default::default()
+    };
+    let run = |settings: EkfSettings| {
+        let mut plant = Stepper::new(
+            Model::new(
+                cell.apply(&p).unwrap(),
+                GridSpec::converged(),
+                ThermalMode::TwoNode,
+            )
+            .unwrap(),
+        );
+        let mut state = plant.initial_state(0.1, AMB).unwrap();
+        let guess = InitialGuess {
+            soc: 0.1,
+            temperature_k: AMB,
+        };
+        let model = stepper(GridSpec::converged());
+        let mut ekf = Ekf::new(settings, model, guess, &noisy(5)).unwrap();
+        let mut s = Sensors::new(noisy(5)).unwrap();
+        let mut ctl = Cccv::new(10.0, 4.2, 14.0, plant.clone()).unwrap();
+        let bms = Bms {
+            sensors: &mut s,
+            estimator: &mut ekf,
+            controller: &mut ctl,
+        };
+        run_with(&mut plant, &mut state, bms, &spec(600.0), &mut |_| None).unwrap()
+    };
+    let plain = run(EkfSettings::default());
+    let spread = ParameterStd {
+        solid_diffusivity: 0.087,
+        rate_constant: 0.115,
+        film_resistance: 0.115,
+        ..Default::default()
+    };
+    let analysed = run(EkfSettings {
+        analysed: spread,
+        ..Default::default()
+    });
+    // the worst |φ⁻ error| / σ from 120 s on
+    let worst = |r: &SimulationResult| {
+        r.records
+            .iter()
+            .filter(|x| x.time_s >= 120.0)
+            .map(|x| {
+                let e = &x.estimate;
+                (e.anode_potential_v - x.outputs.anode_potential_v).abs() / e.anode_potential_std_v
+            })
+            .fold(0.0, f64::max)
+    };
+    for (a, b) in plain.records.iter().zip(&analysed.records) {
+        assert_eq!(a.estimate.soc, b.estimate.soc, "t = {}", a.time_s);
+        assert_eq!(a.estimate.anode_potential_v, b.estimate.anode_potential_v);
+        assert!(b.estimate.anode_potential_std_v >= a.estimate.anode_potential_std_v);
+    }
+    let (wp, wa) = (worst(&plain), worst(&analysed));
+    println!("worst φ⁻ error / σ from 120 s: plain {wp:.1}, analysed {wa:.2}");
+    assert!(wp > 50.0 && wa < 3.0, "plain {wp}, analysed {wa}");
+    // a parameter carried and analysed at once is refused by name
+    let both = EkfSettings {
+        parameter_std: ParameterStd {
+            film_resistance: 0.1,
+            ..Default::default()
+        },
+        analysed: spread,
+        ..Default::default()
+    };
+    assert_eq!(
+        both.validate().unwrap_err().field,
+        "ekf.analysed.film_resistance"
+    );
+}

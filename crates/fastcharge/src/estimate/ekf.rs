@@ -40,6 +40,16 @@
 //! while R_out is pinned the filter can be overconfident (the README's Monte Carlo, which
 //! identifies the four; [`EkfSettings`]'s default considers).
 //!
+//! **Analysed parameters** (consider-covariance analysis, [`EkfSettings::analysed`]). A
+//! parameter the filter does not carry still makes an error, e = e₀ + S δθ with δθ the cell's
+//! factor minus 1; the filter tracks S = ∂e/∂δθ beside P, S⁻ = F S − ∂h/∂θ over a step and
+//! S⁺ = (I − k h) S⁻ + k ∂y/∂θ at a scalar update with its own gain k (so the estimate is the
+//! same to the bit), and adds Σ σ_θ² (g S − ∂y/∂θ)² to each output's variance. Why: the MPC
+//! backs off by the σ, and a plant whose film, kinetics or diffusivity differ moves φ⁻ by more
+//! than P alone knows (at 0 °C by 10–17 mV near the graphite's stage change at 40 % SOC, where
+//! φ⁻ falls fastest), while carrying them as considered states changes the gain and spoils the
+//! SOC (the README's Monte Carlo).
+//!
 //! The initial covariance is built along the directions an initial error actually takes: a
 //! SOC error moves both particles' uniform concentrations together (∂x₀/∂SOC), a temperature
 //! error moves core and surface together (∂x₀/∂T), plus a small independent part per state.
@@ -76,6 +86,13 @@ pub struct EkfSettings {
     /// Carried parameters the surface temperature corrects as states (identified) instead of
     /// only considering their uncertainty (each needs its `parameter_std` > 0).
     pub identify: Identify,
+    /// 1σ of parameters the filter does not carry but whose effect on its error it tracks
+    /// (consider-covariance analysis, 0: not tracked): the gain stays the filter's own, so the
+    /// estimate is what it would be without them, and the outputs' σ — the MPC's back-off —
+    /// include what their spread does to the estimate (see [`Ekf`]). A parameter is carried or
+    /// analysed, not both.
+    #[serde(default)]
+    pub analysed: ParameterStd,
 }
 
 /// Which carried thermal parameters the filter identifies.
@@ -146,6 +163,7 @@ impl Default for EkfSettings {
             temperature_model_std_k: 0.05,
             parameter_std: ParameterStd::default(),
             identify: Identify::None,
+            analysed: ParameterStd::default(),
         }
     }
 }
@@ -189,6 +207,22 @@ impl EkfSettings {
                         "parameter_std.{} > 0 (the prior of the value it identifies)",
                         f.name()
                     ),
+                ));
+            }
+        }
+        let carried = self.parameter_std.carried();
+        for (k, (f, sd)) in self.analysed.carried().into_iter().enumerate() {
+            chk(&format!("analysed.{}", f.name()), sd, 0.0, 2.0)?;
+            if sd > 0.0 && carried[k].1 > 0.0 {
+                return Err(Invalid::new(
+                    format!("ekf.analysed.{}", f.name()),
+                    format!(
+                        "{} beside parameter_std.{} = {}",
+                        sd,
+                        f.name(),
+                        carried[k].1
+                    ),
+                    "0 for a parameter the filter carries (carried or analysed, not both)",
                 ));
             }
         }
@@ -277,8 +311,13 @@ pub struct Ekf {
     tmp: DMatrix<f64>,
     /// F = ∂[x⁺, θ]/∂[x, θ], row-major na × na (the map's rows, then the parameters' identity).
     f_rows: Vec<f64>,
-    /// ∂f/∂θ of the carried parameters, for their columns of F.
+    /// ∂f/∂θ of the carried parameters, for their columns of F, then of the analysed ones.
     forcing: FactorForcing,
+    /// The analysed parameters and their σ.
+    analysed: Vec<(Factor, f64)>,
+    /// S = ∂e/∂δθ_a, (n + m) × a: the estimation error's sensitivity to each analysed
+    /// parameter's error δθ = θ_cell − 1 (the error is e₀ + S δθ).
+    sens: DMatrix<f64>,
     last_sample_s: Option<f64>,
     estimate: Option<Estimate>,
     corrections: usize,
@@ -367,9 +406,19 @@ impl Ekf {
                 settings.temperature_model_std_k,
             ),
         ];
+        let analysed: Vec<(Factor, f64)> = settings
+            .analysed
+            .carried()
+            .into_iter()
+            .filter(|(_, s)| *s > 0.0)
+            .collect();
         let forcing = FactorForcing::new(
             &stepper.model,
-            params.iter().map(|c| (c.factor, c.value)).collect(),
+            params
+                .iter()
+                .map(|c| (c.factor, c.value))
+                .chain(analysed.iter().map(|&(f, _)| (f, 1.0)))
+                .collect(),
         );
         Ok(Self {
             settings,
@@ -383,6 +432,8 @@ impl Ekf {
             tmp: DMatrix::zeros(na, na),
             f_rows: vec![0.0; na * na],
             forcing,
+            sens: DMatrix::zeros(na, analysed.len()),
+            analysed,
             last_sample_s: None,
             estimate: None,
             corrections: 0,
@@ -413,7 +464,8 @@ impl Ekf {
             self.forcing.set_value(k, c.value);
         }
         let mut x1 = self.x.clone();
-        let forcing = (!self.params.is_empty()).then_some(&self.forcing as &dyn ParameterForcing);
+        let forced = !(self.params.is_empty() && self.analysed.is_empty());
+        let forcing = forced.then_some(&self.forcing as &dyn ParameterForcing);
         let (j, dx_dp) = self.stepper.map.step_with_jacobians_in(
             &self.stepper.model,
             &mut x1,
@@ -422,10 +474,11 @@ impl Ekf {
             forcing,
         )?;
         let m = self.params.len();
+        let ma = m + self.analysed.len();
         let f = &mut self.f_rows;
         for r in 0..n {
             f[r * na..r * na + n].copy_from_slice(&j.dx_dx[r * n..(r + 1) * n]);
-            f[r * na + n..(r + 1) * na].copy_from_slice(&dx_dp[r * m..(r + 1) * m]);
+            f[r * na + n..(r + 1) * na].copy_from_slice(&dx_dp[r * ma..r * ma + m]);
         }
         for k in 0..m {
             f[(n + k) * na + n + k] = 1.0;
@@ -436,6 +489,20 @@ impl Ekf {
         let ftv = DMatrixView::from_slice(f, na, na);
         self.tmp.gemm(1.0, &fv, &self.p, 0.0);
         self.p.gemm(1.0, &self.tmp, &ftv, 0.0);
+        if !self.analysed.is_empty() {
+            // S⁻ = F S − ∂h/∂θ_a: the filter predicts with the model's value, the cell with its own
+            let na_a = self.analysed.len();
+            let mut s = DMatrix::zeros(na, na_a);
+            for a in 0..na_a {
+                let col = self.sens.column(a);
+                for r in 0..na {
+                    let row = &f[r * na..(r + 1) * na];
+                    let g = if r < n { dx_dp[r * ma + m + a] } else { 0.0 };
+                    s[(r, a)] = row.iter().zip(col.iter()).map(|(x, y)| x * y).sum::<f64>() - g;
+                }
+            }
+            self.sens = s;
+        }
         let mut b = DVector::zeros(na);
         b.rows_mut(0, n).copy_from_slice(&j.dx_du[0]);
         self.p.ger(self.settings.current_std_a.powi(2), &b, &b, 1.0);
@@ -484,7 +551,12 @@ impl Ekf {
                 .filter(|&k| !is_thermal(self.params[k].factor))
                 .map(|k| n + k),
         );
-        self.gain_update(c, s, m.surface_temperature_k - ts, &chemistry)?;
+        let k = self.gain_update(c, s, m.surface_temperature_k - ts, &chemistry)?;
+        // h = e_Ts, and T_s does not depend on the analysed parameters at a given state
+        let d: Vec<f64> = (0..self.analysed.len())
+            .map(|a| self.sens[(is, a)])
+            .collect();
+        self.update_sensitivity(&k, &d);
         self.apply_parameters();
         // nor the thermal parameters (an identified R_in would take a SOC residual in)
         let n = self.x.len();
@@ -518,7 +590,7 @@ impl Ekf {
         let mut xi = prior.clone();
         let mut lin = self.voltage_linearisation(&xi, u)?;
         for _ in 0..VOLTAGE_ITERATIONS {
-            let (y, h) = &lin;
+            let (y, h, _) = &lin;
             let c = &self.p * h;
             let s = h.dot(&c) + self.r[0];
             let nu = z - y - (0..n).map(|k| h[k] * (prior[k] - xi[k])).sum::<f64>();
@@ -533,31 +605,45 @@ impl Ekf {
             let predicted = y + (0..n).map(|k| h[k] * (next[k] - xi[k])).sum::<f64>();
             let model = &self.stepper.model;
             let pt = model.point(&next, u);
-            let linear = model.check(&pt).is_err()
-                || (model.outputs(&next, &pt).voltage_v - predicted).abs() <= tolerance;
             // linear enough, or beyond the model's range (then the last linearisation stands)
-            if linear {
-                return self.gain_update(c, s, nu, frozen);
+            if model.check(&pt).is_err()
+                || (model.outputs(&next, &pt).voltage_v - predicted).abs() <= tolerance
+            {
+                break;
             }
             let Ok(at_next) = self.voltage_linearisation(&next, u) else {
-                return self.gain_update(c, s, nu, frozen);
+                break;
             };
             (xi, lin) = (next, at_next);
         }
-        let (y, h) = &lin;
-        let c = &self.p * h;
+        let (y, h, h_analysed) = lin;
+        let c = &self.p * &h;
         let s = h.dot(&c) + self.r[0];
         let nu = z - y - (0..n).map(|k| h[k] * (prior[k] - xi[k])).sum::<f64>();
-        self.gain_update(c, s, nu, frozen)
+        let k = self.gain_update(c, s, nu, frozen)?;
+        let d: Vec<f64> = (0..self.analysed.len())
+            .map(|a| h.dot(&self.sens.column(a)) - h_analysed[a])
+            .collect();
+        self.update_sensitivity(&k, &d);
+        Ok(())
     }
 
-    /// U at state `x` (the carried parameters at their estimate) and its gradient over
-    /// [x, θ], checked against the model's range.
+    /// S ← S − k dᵀ: a scalar update's gain k on the analysed parameters' sensitivities, with
+    /// d_a = h S_a − ∂y/∂θ_a (S⁺ = (I − k h) S⁻ + k ∂y/∂θ: the residual the cell's own value
+    /// makes, taken in through the gain).
+    fn update_sensitivity(&mut self, k: &DVector<f64>, d: &[f64]) {
+        for (a, &da) in d.iter().enumerate() {
+            self.sens.column_mut(a).axpy(-da, k, 1.0);
+        }
+    }
+
+    /// U at state `x` (the carried parameters at their estimate), its gradient over [x, θ]
+    /// and its direct partials in the analysed parameters, checked against the model's range.
     fn voltage_linearisation(
         &mut self,
         x: &[f64],
         u: &Inputs,
-    ) -> Result<(f64, DVector<f64>), ModelError> {
+    ) -> Result<(f64, DVector<f64>, Vec<f64>), ModelError> {
         let model = &self.stepper.model;
         let pt = model.point(x, u);
         model.check(&pt)?;
@@ -568,7 +654,8 @@ impl Ekf {
         for (k, d) in self.output_parameter_partials(x, u).into_iter().enumerate() {
             h[n + k] = d[0];
         }
-        Ok((y.voltage_v, h))
+        let analysed = self.analysed_partials(x, u).iter().map(|d| d[0]).collect();
+        Ok((y.voltage_v, h, analysed))
     }
 
     /// ∂[U, φ⁻, φ⁻ at the separator]/∂θ_k at the estimate with the state held, per carried
@@ -576,29 +663,14 @@ impl Ekf {
     /// concentrations, the overpotentials and the film drop), not only through the state;
     /// the thermal ones do not (central differences; zero for those without evaluating).
     fn output_parameter_partials(&mut self, x: &[f64], u: &Inputs) -> Vec<[f64; 3]> {
-        let model = &mut self.stepper.model;
-        self.params
-            .iter()
-            .map(|c| {
-                if is_thermal(c.factor) {
-                    return [0.0; 3];
-                }
-                let d = 1e-5 * c.value;
-                let mut side = |v: f64| {
-                    model.set_factor(c.factor, v);
-                    let pt = model.point(x, u);
-                    let y = model.outputs(x, &pt);
-                    [
-                        y.voltage_v,
-                        y.anode_potential_v,
-                        y.anode_potential_separator_v,
-                    ]
-                };
-                let (a, b) = (side(c.value + d), side(c.value - d));
-                model.set_factor(c.factor, c.value);
-                std::array::from_fn(|i| (a[i] - b[i]) / (2.0 * d))
-            })
-            .collect()
+        let factors: Vec<(Factor, f64)> = self.params.iter().map(|c| (c.factor, c.value)).collect();
+        direct_partials(&mut self.stepper.model, x, u, &factors)
+    }
+
+    /// The same for the analysed parameters (at the model's own values).
+    fn analysed_partials(&mut self, x: &[f64], u: &Inputs) -> Vec<[f64; 3]> {
+        let factors: Vec<(Factor, f64)> = self.analysed.iter().map(|&(f, _)| (f, 1.0)).collect();
+        direct_partials(&mut self.stepper.model, x, u, &factors)
     }
 
     /// One scalar measurement with c = P h and innovation variance s = hᵀ c + r, its gain
@@ -611,7 +683,7 @@ impl Ekf {
         s: f64,
         nu: f64,
         frozen: &[usize],
-    ) -> Result<(), ModelError> {
+    ) -> Result<DVector<f64>, ModelError> {
         if !(s.is_finite() && s > 0.0) {
             return Err(ModelError::Solver(format!(
                 "EKF innovation variance is not positive ({s:e})"
@@ -631,7 +703,7 @@ impl Ekf {
             p.value = (p.value + k[n + j] * nu).clamp(0.25, 4.0);
         }
         held_gain_covariance(&mut self.p, &c, s, &zero);
-        Ok(())
+        Ok(k)
     }
 
     /// The gain's rows held at zero: `frozen` and the considered (Schmidt) parameters, which
@@ -683,14 +755,78 @@ impl Ekf {
             p
         };
         let ic = model.core_index();
-        OutputStd {
+        let mut std = OutputStd {
             voltage_v: quad(&v(&g.voltage, 0)),
             anode_potential_v: quad(&v(&g.anode_potential, 1)),
             anode_potential_separator_v: quad(&v(&gs, 2)),
             core_temperature_k: self.p[(ic, ic)].max(0.0).sqrt(),
             soc: quad(&self.soc_weights),
+        };
+        if self.analysed.is_empty() {
+            return std;
         }
+        // the analysed parameters' part: ŷ − y = (g S − ∂y/∂θ) δθ, δθ_a independent with σ_a
+        let (gu, gp, gsep) = (
+            self.padded(&g.voltage),
+            self.padded(&g.anode_potential),
+            self.padded(&gs),
+        );
+        let direct = self.analysed_partials(&x, u);
+        let mut add = [0.0; 5];
+        for (a, &(_, sd)) in self.analysed.iter().enumerate() {
+            let col = self.sens.column(a);
+            let terms = [
+                gu.dot(&col) - direct[a][0],
+                gp.dot(&col) - direct[a][1],
+                gsep.dot(&col) - direct[a][2],
+                col[ic],
+                self.soc_weights.dot(&col),
+            ];
+            for (t, v) in add.iter_mut().zip(terms) {
+                *t += (sd * v).powi(2);
+            }
+        }
+        let widen = |s: &mut f64, v: f64| *s = (*s * *s + v).sqrt();
+        widen(&mut std.voltage_v, add[0]);
+        widen(&mut std.anode_potential_v, add[1]);
+        widen(&mut std.anode_potential_separator_v, add[2]);
+        widen(&mut std.core_temperature_k, add[3]);
+        widen(&mut std.soc, add[4]);
+        std
     }
+}
+
+/// ∂[U, φ⁻, φ⁻ at the separator]/∂θ at state `x` for each (factor, value), the model left at
+/// those values (central differences; zero for the thermal ones, which do not move the
+/// outputs at a given state).
+fn direct_partials(
+    model: &mut crate::Model,
+    x: &[f64],
+    u: &Inputs,
+    factors: &[(Factor, f64)],
+) -> Vec<[f64; 3]> {
+    factors
+        .iter()
+        .map(|&(f, value)| {
+            if is_thermal(f) {
+                return [0.0; 3];
+            }
+            let d = 1e-5 * value;
+            let mut side = |v: f64| {
+                model.set_factor(f, v);
+                let pt = model.point(x, u);
+                let y = model.outputs(x, &pt);
+                [
+                    y.voltage_v,
+                    y.anode_potential_v,
+                    y.anode_potential_separator_v,
+                ]
+            };
+            let (a, b) = (side(value + d), side(value - d));
+            model.set_factor(f, value);
+            std::array::from_fn(|i| (a[i] - b[i]) / (2.0 * d))
+        })
+        .collect()
 }
 
 /// P ← P − (c cᵀ − c_Z c_Zᵀ)/s: the covariance after a scalar update whose gain c/s is held
