@@ -71,9 +71,9 @@ pub fn run(
     dir.commit()?;
     say!("{}", md.trim_end());
     say!(
-        "\nwrote {}/samples.csv, summary.csv, summary.md, timing.md, spec.json, fig_mc_*.png/svg ({} plants × {} candidates, wall {wall:.1} s)",
+        "\nwrote {}/samples.csv, summary.csv, summary.md, timing.md, spec.json, fig_mc_*.png/svg ({} × {} candidates, wall {wall:.1} s)",
         out.display(),
-        indices.len(),
+        fastcharge::montecarlo::plants(indices.len()),
         spec.candidates.len()
     );
     Ok(())
@@ -254,8 +254,8 @@ fn figures(dir: &ResultDir, spec: &MonteCarloSpec, rows: &[SampleResult]) -> Res
     figure(
         &dir.path("fig_mc_anode_potential"),
         &format!(
-            "Worst anode potential per charge, {} drawn plants (φ⁻ vs Li/Li⁺)",
-            spec.samples
+            "Worst anode potential per charge, {} drawn (φ⁻ vs Li/Li⁺)",
+            fastcharge::montecarlo::plants(spec.samples)
         ),
         "minimum φ⁻ over the charge, mV",
         &[phi],
@@ -268,7 +268,10 @@ fn figures(dir: &ResultDir, spec: &MonteCarloSpec, rows: &[SampleResult]) -> Res
     );
     figure(
         &dir.path("fig_mc_core_temperature"),
-        &format!("Hottest core per charge, {} drawn plants", spec.samples),
+        &format!(
+            "Hottest core per charge, {} drawn",
+            fastcharge::montecarlo::plants(spec.samples)
+        ),
         "maximum core temperature over the charge, °C",
         &[tc],
         true,
@@ -293,14 +296,17 @@ fn figures(dir: &ResultDir, spec: &MonteCarloSpec, rows: &[SampleResult]) -> Res
         p.limits.push(limit);
         p
     };
+    // φ⁻ against the film: of the drawn factors its strongest driver (correlation with the
+    // worst φ⁻ −0.78 at 20 °C and −0.71 at 0 °C over 1000 plants, against +0.07 and +0.27 for
+    // D_s), as R_in is the core's
     scatter(
         &dir.path("fig_mc_scatter"),
-        "Worst φ⁻ against the plant's D_s, hottest core against its R_in (factor on the model's)",
+        "Worst φ⁻ against the plant's R_f, hottest core against its R_in (factor on the model's)",
         &[
             (
-                "D_s factor (plant / model)".into(),
+                "R_f factor (plant / model)".into(),
                 cloud(
-                    |r| r.draw.mismatch.solid_diffusivity,
+                    |r| r.draw.mismatch.film_resistance,
                     |r| r.min_anode_potential_v * 1e3,
                     "minimum φ⁻, mV",
                     (j.min_anode_potential_v * 1e3, "judged limit".into()),

@@ -1006,12 +1006,17 @@ pub fn summary_csv(s: &Summary) -> String {
     out
 }
 
+/// "1 plant", "1000 plants".
+pub fn plants(n: usize) -> String {
+    format!("{n} plant{}", if n == 1 { "" } else { "s" })
+}
+
 /// The summary as a Markdown table for people (deterministic).
 pub fn summary_md(spec: &MonteCarloSpec, s: &Summary) -> String {
     let j = &s.judge;
     let mut out = format!(
-        "# Monte Carlo: {} plants at {} °C, SOC {} → {} %\n\nJudged limits: φ⁻ ≥ {} mV, U ≤ {} V, T_c ≤ {} °C. Nominal MPC (the model itself, perfect knowledge): {} s.\n\n",
-        spec.samples,
+        "# Monte Carlo: {} at {} °C, SOC {} → {} %\n\nJudged limits: φ⁻ ≥ {} mV, U ≤ {} V, T_c ≤ {} °C. Nominal MPC (the model itself, perfect knowledge): {} s.\n\n",
+        plants(spec.samples),
         num(spec.ambient_c),
         num(spec.soc_start * 100.0),
         num(spec.soc_target * 100.0),
