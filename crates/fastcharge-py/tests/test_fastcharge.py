@@ -525,6 +525,28 @@ def test_sweep_on_a_local_dask_cluster_gives_the_same_summary():
         Client.current()
 
 
+def test_sweep_runs_the_real_time_mpc_on_a_reduced_state_filter():
+    """The study's MPC is the real-time one; a reduced-state filter (its own grid, carried onto
+    the MPC's) and analysed parameters pass through the spec; a state map onto the TUM scheme
+    is refused by name."""
+    assert fastcharge.montecarlo_spec()["candidates"][0] == "mpc-rti+ekf"
+    coarser = dict(fastcharge.montecarlo_spec(model_grid=_COARSE)["model_grid"])
+    coarser.update(radial_intervals=6, negative_intervals=3, positive_intervals=3)
+    spec = fastcharge.montecarlo_spec(
+        candidates=["mpc-rti+ekf"],
+        samples=2,
+        soc_target=0.3,
+        plant_grid=_COARSE,
+        model_grid=_COARSE,
+        estimator_grid=coarser,
+        ekf={"analysed": {"film_resistance": 0.115}},
+    )
+    (c,) = fastcharge.sweep(spec).summary
+    assert c["candidate"] == "mpc-rti+ekf" and c["samples"] == 2 and c["failed"] == 0
+    with pytest.raises(ValueError, match="estimator_grid"):
+        fastcharge.sweep(fastcharge.montecarlo_spec(estimator_grid=dict(coarser, scheme="tum")))
+
+
 def test_sweep_settings_are_named():
     with pytest.raises(ValueError, match="bogus"):
         fastcharge.montecarlo_spec(bogus=1)

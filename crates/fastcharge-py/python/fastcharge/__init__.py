@@ -375,7 +375,7 @@ def montecarlo_spec(**overrides: Any) -> Dict[str, Any]:
     SQP MPC), ``"pid+ekf"``, ``"pid+open-loop"``, ``"…+oracle"``), ``samples``, ``seed``, ``ambient_c``, ``soc_start``, ``soc_target``,
     ``sensors`` (σ, bias, quantum per channel in V, K, A; ``sample_period_s``), ``mismatch``
     (half-widths of the uniform draws), ``initial_soc_error``, ``initial_temperature_error_k``,
-    ``plant_grid``, ``model_grid`` (dicts as the default's: ``{"scheme": "FiniteVolume",
+    ``plant_grid``, ``model_grid`` (dicts as the default's: ``{"scheme": "finite_volume",
     "radial_intervals": 10, "negative_intervals": 5, "separator_intervals": 3,
     "positive_intervals": 5, "radial_growth": 1.0}`` is the CLI's ``10,5,3,5``),
     ``estimator_grid`` (None, or such a dict: the EKF on its own coarser grid, its estimate
