@@ -354,9 +354,9 @@ struct MontecarloArgs {
     /// Grid of the controller's and estimator's model (the plant runs --grid).
     #[arg(long, default_value = "converged")]
     model_grid: String,
-    /// The estimator's own grid, if coarser than --model-grid (a reduced-state filter: e.g.
-    /// 8,4,3,4, its estimate carried onto --model-grid for the MPC by a state map that keeps
-    /// the lithium and the salt); finite volumes only. Default: --model-grid.
+    /// The estimator's own grid (a reduced-state filter, coarser than --model-grid: e.g.
+    /// 8,4,3,4), its estimate carried onto --model-grid for the controller by a state map that
+    /// keeps the lithium and the salt; finite volumes only. Default: --model-grid.
     #[arg(long)]
     estimator_grid: Option<String>,
     /// Plants in parallel, 1..=256 (default: one per core).
@@ -1024,7 +1024,9 @@ fn montecarlo_spec(a: &MontecarloArgs) -> Result<fastcharge::montecarlo::MonteCa
         Some(g) => Some(
             parse_grid(g)
                 .map_err(|e| anyhow!("{}", e.to_string().replace("--grid", "--estimator-grid")))?,
-        ),
+        )
+        // the model's own grid is no estimator grid (and merges with shards run without it)
+        .filter(|g| *g != spec.model_grid),
         None => None,
     };
     spec.validate().map_err(montecarlo_flag)?;

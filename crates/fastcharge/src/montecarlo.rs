@@ -262,9 +262,13 @@ impl MonteCarloSpec {
         if let Some(g) = self.estimator_grid {
             let fv = crate::model::grid::Scheme::FiniteVolume;
             if g != self.model_grid && (g.scheme != fv || self.model_grid.scheme != fv) {
+                let name = |s: crate::model::grid::Scheme| match s {
+                    crate::model::grid::Scheme::Tum => "the TUM scheme",
+                    crate::model::grid::Scheme::FiniteVolume => "finite volumes",
+                };
                 return Err(Invalid::new(
                     "estimator_grid",
-                    format!("{:?} beside a {:?} model_grid", g.scheme, self.model_grid.scheme),
+                    format!("{} beside a model grid of {}", name(g.scheme), name(self.model_grid.scheme)),
                     "finite volumes for both (the state map between them conserves finite-volume cells)",
                 ));
             }

@@ -221,10 +221,10 @@ fn the_oracle_knows_the_plant() {
 /// map) run the sweep: every charge completes on both plants, the RTI charge is the SQP's
 /// within 1 %, and the reduced filter (8/4/3/4 for the converged MPC) keeps its φ⁻ error
 /// from 120 s on (the drawn mismatch's included) within 1.5 mV of the full filter's
-/// (measured 4.8 and 3.9 mV against 4.2 and 3.3 mV) and its SOC error within 2.5 % (measured 1.4
-/// and 1.7 %, where the full filter's is 0.1 and 0.4 %: at 120 s the coarse model's own voltage error
-/// under 11 A still sits partly in its SOC). A state map onto the TUM scheme is refused by
-/// name.
+/// (measured 4.6 and 3.7 mV against 4.1 and 3.2 mV) and its SOC error within 2.5 % (measured
+/// 0.9 and 1.2 %, where the full filter's is 0.2 %: at 120 s the coarse model's own voltage
+/// error under 11 A still sits partly in its SOC). A state map onto the TUM scheme is refused
+/// by name.
 #[test]
 fn the_real_time_mpc_and_a_reduced_state_filter_run_the_sweep() {
     use fastcharge::control::mpc::MpcMode;

@@ -3,11 +3,12 @@
 //!
 //! Why: an estimator is cheapest on a coarse grid (its update is dense in the state), a
 //! controller most accurate on the converged one, and the two must agree on one state. The map
-//! is linear and built once: each profile is taken piecewise linear through the source's cell
-//! centres (with the particle's surface concentration at r = R and a flat centre; the
-//! electrolyte's boundary and interface values from its own flux-matching combinations),
-//! averaged over each target cell (with r² in the sphere), then shifted uniformly so that the
-//! total is the source's exactly. Temperatures and side-reaction states are copied.
+//! is linear and built once: each source cell's profile is taken linear about its centroid
+//! (r²-weighted in the sphere), its slope from its neighbours' means and, in the particle's
+//! last cell, towards the surface concentration at r = R; so every source cell keeps its own
+//! average — the lithium and the salt are kept cell by cell, and a grid onto itself is the
+//! identity. Each target cell takes the exact average of that profile over it.
+//! Temperatures and side-reaction states are copied.
 
 use super::grid::{ElectrolyteGrid, ParticleGrid, Scheme};
 use super::{Model, ModelError, Outputs};
@@ -44,121 +45,167 @@ pub struct StateMap {
     cmax: [f64; 2],
 }
 
-/// A profile's node: position and its value as a combination of the source's columns.
-type Node = (f64, Vec<(usize, f64)>);
+/// A value as a sparse combination of the source's columns.
+type Combo = Vec<(usize, f64)>;
 
-/// Averages of the piecewise-linear profile through `nodes` (sorted by position) over each
-/// target cell (a, b), weighted by x^`power` (2: a sphere in r, 0: a slab), as rows over
-/// `cols` source columns.
-fn cell_averages(nodes: &[Node], cols: usize, cells: &[(f64, f64)], power: i32) -> Vec<f64> {
-    let moment = |k: i32, lo: f64, hi: f64| {
-        let q = power + k + 1;
-        (hi.powi(q) - lo.powi(q)) / q as f64
+/// One source cell of a reconstruction: its faces (a, b), its centroid x̄ (weighted by
+/// x^power), and its profile c(x) = c̄ + s (x − x̄) with c̄ and the slope s as combinations of
+/// the source's columns. Any slope keeps the cell's own average (the profile is linear about
+/// the centroid), so the reconstruction conserves what the source holds, cell by cell.
+struct Piece {
+    a: f64,
+    b: f64,
+    centroid: f64,
+    mean: Combo,
+    slope: Combo,
+}
+
+/// ∫ x^(power + k) dx over [lo, hi].
+fn moment(power: i32, k: i32, lo: f64, hi: f64) -> f64 {
+    let q = power + k + 1;
+    (hi.powi(q) - lo.powi(q)) / q as f64
+}
+
+/// The centroid of [a, b] weighted by x^power.
+fn centroid(power: i32, a: f64, b: f64) -> f64 {
+    moment(power, 1, a, b) / moment(power, 0, a, b)
+}
+
+/// A known value at a face: its position and the value as a combination of the columns.
+type Anchor = Option<(f64, Combo)>;
+
+/// The slope through a cell's mean at its centroid `xc` and the value at an anchor.
+fn slope_to(k: usize, xc: f64, (edge, value): &(f64, Combo)) -> Combo {
+    let d = edge - xc;
+    let mut v: Combo = value.iter().map(|&(j, c)| (j, c / d)).collect();
+    v.push((k, -1.0 / d));
+    v
+}
+
+/// The cells on `faces` with their slopes: towards an anchor where the cell has one on one
+/// side (the particle's surface concentration, the electrolyte's values at the walls and at
+/// the region interfaces, where its gradient has a kink), the mean of the two where it has
+/// both, else between its neighbours' centroids (one-sided at the ends).
+fn pieces(faces: &[f64], power: i32, anchors: &[(Anchor, Anchor)]) -> Vec<Piece> {
+    let n = faces.len() - 1;
+    let xc: Vec<f64> = (0..n)
+        .map(|k| centroid(power, faces[k], faces[k + 1]))
+        .collect();
+    let diff = |i: usize, j: usize| -> Combo {
+        let d = xc[j] - xc[i];
+        vec![(j, 1.0 / d), (i, -1.0 / d)]
     };
+    (0..n)
+        .map(|k| {
+            let slope = match &anchors[k] {
+                (Some(l), Some(r)) => {
+                    let mut v = slope_to(k, xc[k], l);
+                    v.extend(slope_to(k, xc[k], r));
+                    v.iter_mut().for_each(|t| t.1 *= 0.5);
+                    v
+                }
+                (Some(a), None) | (None, Some(a)) => slope_to(k, xc[k], a),
+                (None, None) if n == 1 => Vec::new(),
+                (None, None) if k == 0 => diff(0, 1),
+                (None, None) if k == n - 1 => diff(n - 2, n - 1),
+                (None, None) => diff(k - 1, k + 1),
+            };
+            Piece {
+                a: faces[k],
+                b: faces[k + 1],
+                centroid: xc[k],
+                mean: vec![(k, 1.0)],
+                slope,
+            }
+        })
+        .collect()
+}
+
+/// Averages of the reconstruction over each target cell (a, b), weighted by x^power, as rows
+/// over `cols` source columns: exact integrals of each piece over its overlap with the cell.
+fn cell_averages(pieces: &[Piece], cols: usize, cells: &[(f64, f64)], power: i32) -> Vec<f64> {
     let mut m = vec![0.0; cells.len() * cols];
     for (r, &(a, b)) in cells.iter().enumerate() {
         let row = &mut m[r * cols..(r + 1) * cols];
-        let vol = moment(0, a, b);
-        for pair in nodes.windows(2) {
-            let ((p0, c0), (p1, c1)) = (&pair[0], &pair[1]);
-            let (lo, hi) = (a.max(*p0), b.min(*p1));
-            let h = p1 - p0;
-            if hi <= lo || h <= 0.0 {
+        let vol = moment(power, 0, a, b);
+        for p in pieces {
+            let (lo, hi) = (a.max(p.a), b.min(p.b));
+            if hi <= lo {
                 continue;
             }
-            // c(x) = c0 (p1 − x)/h + c1 (x − p0)/h, integrated against x^power over [lo, hi]
-            let (m0, m1) = (moment(0, lo, hi), moment(1, lo, hi));
-            let w0 = (p1 * m0 - m1) / (h * vol);
-            let w1 = (m1 - p0 * m0) / (h * vol);
-            for &(j, c) in c0 {
-                row[j] += w0 * c;
+            let (m0, m1) = (moment(power, 0, lo, hi), moment(power, 1, lo, hi));
+            // ∫ (c̄ + s (x − x̄)) x^power over [lo, hi]
+            for &(j, c) in &p.mean {
+                row[j] += c * m0 / vol;
             }
-            for &(j, c) in c1 {
-                row[j] += w1 * c;
+            for &(j, c) in &p.slope {
+                row[j] += c * (m1 - p.centroid * m0) / vol;
             }
         }
     }
     m
 }
 
-/// Adds to `m` a correction of the given shape over the target's rows so that
-/// Σ w_to·(M v) = Σ w_from·v for every v (the total the weights measure is conserved).
-fn conserve(m: &mut [f64], cols: usize, w_to: &[f64], w_from: &[f64], shape: &[f64]) {
-    let total: f64 = w_to.iter().zip(shape).map(|(w, s)| w * s).sum();
-    let mut kept = vec![0.0; cols];
-    for (w, row) in w_to.iter().zip(m.chunks_exact(cols)) {
-        kept.iter_mut().zip(row).for_each(|(k, a)| *k += w * a);
-    }
-    for (row, s) in m.chunks_exact_mut(cols).zip(shape) {
-        for (c, a) in row.iter_mut().enumerate() {
-            *a += s * (w_from.get(c).copied().unwrap_or(0.0) - kept[c]) / total;
-        }
-    }
-}
-
 fn particle_map(from: &ParticleGrid, to: &ParticleGrid) -> Linear {
     let n = from.n;
-    let mut nodes: Vec<Node> = vec![(0.0, vec![(0, 1.0)])];
-    nodes.extend((0..n).map(|k| (0.5 * (from.faces[k] + from.faces[k + 1]), vec![(k, 1.0)])));
-    nodes.push((1.0, vec![(n, 1.0)]));
+    // the last cell's profile reaches the surface concentration (column n) at r = R
+    let mut anchors: Vec<(Anchor, Anchor)> = vec![(None, None); n];
+    anchors[n - 1].1 = Some((1.0, vec![(n, 1.0)]));
+    let pieces = pieces(&from.faces, 2, &anchors);
     let cells: Vec<(f64, f64)> = to.faces.windows(2).map(|f| (f[0], f[1])).collect();
-    let cols = n + 1;
-    let mut m = cell_averages(&nodes, cols, &cells, 2);
-    // the correction vanishes towards the surface, so the surface concentration (φ⁻, U) is
-    // the source's
-    let shape: Vec<f64> = cells
-        .iter()
-        .map(|&(a, b)| 1.0 - (0.5 * (a + b)).powi(2))
-        .collect();
-    conserve(&mut m, cols, &to.bulk_heat, &from.bulk_heat, &shape);
-    Linear { cols, m }
+    Linear {
+        cols: n + 1,
+        m: cell_averages(&pieces, n + 1, &cells, 2),
+    }
 }
 
 fn electrolyte_map(from: &ElectrolyteGrid, to: &ElectrolyteGrid) -> Result<Linear, ModelError> {
     let (Some(fc), Some(tc)) = (from.cells(), to.cells()) else {
         return Err(not_finite_volume());
     };
-    let length = |c: &[(f64, f64, f64)]| c.last().map_or(0.0, |&(x, dx, _)| x + dx);
-    let (lf, lt) = (length(&fc), length(&tc));
-    if (lf - lt).abs() > 1e-9 * lf.max(lt) {
+    // both grids put the region boundaries at the same x: every overlap lies in one region
+    // (one porosity), so the salt is kept as the concentration is
+    let bounds = |c: &[(f64, f64, f64)], region: &[u8]| -> Vec<f64> {
+        (0..c.len() - 1)
+            .filter(|&k| region[k] != region[k + 1])
+            .map(|k| c[k].0 + c[k].1)
+            .chain(std::iter::once(c[c.len() - 1].0 + c[c.len() - 1].1))
+            .collect()
+    };
+    let (bf, bt) = (bounds(&fc, &from.region), bounds(&tc, &to.region));
+    if bf.len() != bt.len()
+        || bf
+            .iter()
+            .zip(&bt)
+            .any(|(a, b)| (a - b).abs() > 1e-9 * a.max(*b))
+    {
         return Err(ModelError::InvalidInput(Invalid::new(
             "grid",
-            format!("electrolyte of {lt:.4e} m onto one of {lf:.4e} m"),
+            format!("electrolyte regions ending at {bt:.4?} m onto ones ending at {bf:.4?} m"),
             "two grids of the same cell",
         )));
     }
+    let mut faces: Vec<f64> = fc.iter().map(|&(x, _, _)| x).collect();
+    faces.push(bf[bf.len() - 1]);
+    // the walls' and the interfaces' values, from the grid's own flux-matching combinations
     let n = fc.len();
-    let mut nodes: Vec<Node> = vec![
-        (0.0, from.boundaries[0].clone()),
-        (lf, from.boundaries[3].clone()),
-    ];
-    nodes.extend(
-        fc.iter()
-            .enumerate()
-            .map(|(k, &(x, dx, _))| (x + 0.5 * dx, vec![(k, 1.0)])),
-    );
-    for (k, b) in [1, 2].into_iter().enumerate() {
-        // the face where region k ends
-        let last = from
-            .region
-            .iter()
-            .rposition(|&r| r as usize == k)
-            .unwrap_or(0);
-        nodes.push((fc[last].0 + fc[last].1, from.boundaries[b].clone()));
+    let mut anchors: Vec<(Anchor, Anchor)> = vec![(None, None); n];
+    anchors[0].0 = Some((0.0, from.boundaries[0].clone()));
+    anchors[n - 1].1 = Some((faces[n], from.boundaries[3].clone()));
+    for (i, k) in (0..n - 1)
+        .filter(|&k| from.region[k] != from.region[k + 1])
+        .enumerate()
+    {
+        let at = Some((faces[k + 1], from.boundaries[i + 1].clone()));
+        anchors[k].1 = at.clone();
+        anchors[k + 1].0 = at;
     }
-    nodes.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let pieces = pieces(&faces, 0, &anchors);
     let cells: Vec<(f64, f64)> = tc.iter().map(|&(x, dx, _)| (x, x + dx)).collect();
-    let mut m = cell_averages(&nodes, n, &cells, 0);
-    let capacity =
-        |c: &[(f64, f64, f64)]| c.iter().map(|&(_, dx, eps)| eps * dx).collect::<Vec<_>>();
-    conserve(
-        &mut m,
-        n,
-        &capacity(&tc),
-        &capacity(&fc),
-        &vec![1.0; tc.len()],
-    );
-    Ok(Linear { cols: n, m })
+    Ok(Linear {
+        cols: fc.len(),
+        m: cell_averages(&pieces, fc.len(), &cells, 0),
+    })
 }
 
 fn not_finite_volume() -> ModelError {
@@ -280,12 +327,12 @@ mod tests {
     }
 
     /// Both ways between the converged grid and a reduced one, mid-charge: the lithium in the
-    /// solids, the salt and the SOC are kept to round-off and the temperatures copied. Onto
-    /// the reduced grid φ⁻ and U move by that grid's own error (≤ 2 mV; measured 0.66 and
-    /// 1.39 mV); back onto the converged grid — the direction a reduced-state filter serves
-    /// the MPC — the converged model reads the reduced estimate's φ⁻ and U within 0.5 mV
-    /// (measured 0.00 and 0.34 mV: the surface concentration is carried, the conservation's
-    /// correction vanishing at the surface). A state at rest (uniform profiles) is carried
+    /// solids, the salt and the SOC are kept to round-off and the temperatures copied; a grid
+    /// onto itself is the identity. Onto the reduced grid φ⁻ and U move by that grid's own
+    /// error (≤ 2 mV; measured 0.68 and 1.63 mV); back onto the converged grid — the direction
+    /// a reduced-state filter serves the MPC — the converged model reads the reduced
+    /// estimate's φ⁻ and U within 0.5 mV (measured 0.00 and 0.30 mV: the last cell's profile
+    /// reaches the surface concentration). A state at rest (uniform profiles) is carried
     /// exactly.
     #[test]
     fn a_state_map_conserves_lithium_and_salt_and_keeps_the_outputs() {
@@ -311,6 +358,11 @@ mod tests {
             let du = (oa.voltage_v - ob.voltage_v).abs();
             println!("φ⁻ {:.2} mV, U {:.2} mV apart", dphi * 1e3, du * 1e3);
             assert!(dphi < tol && du < tol, "φ⁻ {dphi} V, U {du} V apart");
+        }
+        // a grid onto itself is the identity (every cell keeps its average)
+        let same = carry(&fine, &fine, &x, &CHARGE);
+        for (a, b) in same.iter().zip(&x) {
+            assert!((a - b).abs() <= 1e-9 * b.abs(), "{a} against {b}");
         }
         let rest = fine.initial_state(0.5, 293.15).unwrap().x;
         let at_rest = Inputs {
