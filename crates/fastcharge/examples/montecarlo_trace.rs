@@ -6,10 +6,9 @@
 //! (default 0, 20, 10). The environment may set the drawn factors (D_S, K, R_F, CAPACITY,
 //! R_IN, C_CORE, C_SURFACE) to see which one moves the estimate.
 use fastcharge::closed_loop::{run_with, Bms};
-use fastcharge::control::mpc::{MpcMode, MpcSettings};
 use fastcharge::estimate::{Ekf, Estimate, Estimator, Measurement};
-use fastcharge::montecarlo::MonteCarloSpec;
-use fastcharge::paper::{controller, ControllerSpec};
+use fastcharge::montecarlo::{Candidate, MonteCarloSpec};
+use fastcharge::paper::controller;
 use fastcharge::sensors::Sensors;
 use fastcharge::{CellParameters, Model, ModelError, Outputs, Stepper, ThermalMode};
 
@@ -79,12 +78,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ekf: Ekf::new(spec.ekf, model.clone(), spec.initial_guess(&draw), &sensors)?,
         kept: Vec::new(),
     };
-    let mpc = MpcSettings {
-        backoff: spec.backoff,
-        mode: MpcMode::Rti,
-        ..Default::default()
-    };
-    let mut ctl = controller(&ControllerSpec::Mpc(mpc), &model)?;
+    // the study's own candidate (its back-off), with the EKF traced here instead of built by
+    // `run_candidate`, which keeps only the records
+    let candidate = Candidate::parse("mpc-rti+ekf", spec.backoff, spec.ekf)?;
+    let mut ctl = controller(&candidate.controller, &model)?;
     let mut sensor = Sensors::new(sensors)?;
     let bms = Bms {
         sensors: &mut sensor,

@@ -318,6 +318,8 @@ pub struct Ekf {
     /// S = ∂e/∂δθ_a, (n + m) × a: the estimation error's sensitivity to each analysed
     /// parameter's error δθ = θ_cell − 1 (the error is e₀ + S δθ).
     sens: DMatrix<f64>,
+    /// F S of the prediction, (n + m) × a.
+    sens_next: DMatrix<f64>,
     last_sample_s: Option<f64>,
     estimate: Option<Estimate>,
     corrections: usize,
@@ -433,6 +435,7 @@ impl Ekf {
             f_rows: vec![0.0; na * na],
             forcing,
             sens: DMatrix::zeros(na, analysed.len()),
+            sens_next: DMatrix::zeros(na, analysed.len()),
             analysed,
             last_sample_s: None,
             estimate: None,
@@ -491,8 +494,10 @@ impl Ekf {
         self.p.gemm(1.0, &self.tmp, &ftv, 0.0);
         if !self.analysed.is_empty() {
             // S⁻ = F S − ∂h/∂θ_a: the filter predicts with the model's value, the cell with its own
+            // by rows of the row-major F: nalgebra 0.33's `&view * &matrix` on this strided view
+            // failed its own unchecked-index precondition (found with debug assertions)
             let na_a = self.analysed.len();
-            let mut s = DMatrix::zeros(na, na_a);
+            let s = &mut self.sens_next;
             for a in 0..na_a {
                 let col = self.sens.column(a);
                 for r in 0..na {
@@ -501,7 +506,7 @@ impl Ekf {
                     s[(r, a)] = row.iter().zip(col.iter()).map(|(x, y)| x * y).sum::<f64>() - g;
                 }
             }
-            self.sens = s;
+            std::mem::swap(&mut self.sens, &mut self.sens_next);
         }
         let mut b = DVector::zeros(na);
         b.rows_mut(0, n).copy_from_slice(&j.dx_du[0]);
@@ -589,11 +594,18 @@ impl Ekf {
         let tolerance = 0.1 * self.r[0].sqrt();
         let mut xi = prior.clone();
         let mut lin = self.voltage_linearisation(&xi, u)?;
+        // c = P h, s = hᵀ P h + r and ν of the linearisation at x_i
+        let r = self.r[0];
+        let scalar = |p: &DMatrix<f64>, (y, h, _): &VoltageLinearisation, xi: &[f64]| {
+            let c = p * h;
+            let s = h.dot(&c) + r;
+            let nu = z - y - (0..n).map(|k| h[k] * (prior[k] - xi[k])).sum::<f64>();
+            (c, s, nu)
+        };
+        let mut step = scalar(&self.p, &lin, &xi);
         for _ in 0..VOLTAGE_ITERATIONS {
             let (y, h, _) = &lin;
-            let c = &self.p * h;
-            let s = h.dot(&c) + self.r[0];
-            let nu = z - y - (0..n).map(|k| h[k] * (prior[k] - xi[k])).sum::<f64>();
+            let (c, s, nu) = (&step.0, step.1, step.2);
             // the iterate the update would reach, and U there against its linear prediction
             let mut next = prior.clone();
             for (k, v) in next.iter_mut().enumerate() {
@@ -615,11 +627,10 @@ impl Ekf {
                 break;
             };
             (xi, lin) = (next, at_next);
+            step = scalar(&self.p, &lin, &xi);
         }
-        let (y, h, h_analysed) = lin;
-        let c = &self.p * &h;
-        let s = h.dot(&c) + self.r[0];
-        let nu = z - y - (0..n).map(|k| h[k] * (prior[k] - xi[k])).sum::<f64>();
+        let (_, h, h_analysed) = lin;
+        let (c, s, nu) = step;
         let k = self.gain_update(c, s, nu, frozen)?;
         let d: Vec<f64> = (0..self.analysed.len())
             .map(|a| h.dot(&self.sens.column(a)) - h_analysed[a])
@@ -643,7 +654,7 @@ impl Ekf {
         &mut self,
         x: &[f64],
         u: &Inputs,
-    ) -> Result<(f64, DVector<f64>, Vec<f64>), ModelError> {
+    ) -> Result<VoltageLinearisation, ModelError> {
         let model = &self.stepper.model;
         let pt = model.point(x, u);
         model.check(&pt)?;
@@ -840,6 +851,10 @@ fn held_gain_covariance(p: &mut DMatrix<f64>, c: &DVector<f64>, s: f64, zero: &[
         }
     }
 }
+
+/// U at a state (V), its gradient over [x, θ] (V per state unit, per unit factor) and its
+/// direct partials in the analysed parameters (V per unit factor).
+type VoltageLinearisation = (f64, DVector<f64>, Vec<f64>);
 
 /// Linearisations of the voltage's correction at most (the iterated EKF; most updates stop at
 /// the first, linear enough).
