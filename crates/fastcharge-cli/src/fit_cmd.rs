@@ -239,7 +239,7 @@ pub fn report_md(r: &FitReport, train: &[MeasuredCharge], test: &[MeasuredCharge
         s.push_str("\n`ocv_offset` shifts the positive electrode's OCP, so the cell's OCV by the same (> 0: the model's voltage up); the anode potential does not move. In `fitted.toml` it is `positive.ocp_shift_v`.\n");
     }
     if r.parameters.iter().any(|p| p.name.starts_with("entropic_")) {
-        s.push_str("\n`entropic_low` and `entropic_high` are the cell's ∂U_OCV/∂T at 0 and 100 % SOC (mV/K), linear in the positive stoichiometry between: the reversible heat I T ∂U/∂T of a charge (> 0 heats), and the OCV's own move with temperature from 20 °C. In `fitted.toml` they are `positive.entropic_change` (V/K); the anode potential does not move.\n");
+        s.push_str("\n`entropic_low` and `entropic_high` are the cell's ∂U_OCV/∂T at 0 and 100 % SOC (mV/K), `entropic_25` and `entropic_50` its departures from the line between them at 25 and 50 % SOC (mV/K), piecewise linear in the positive stoichiometry through the four: the reversible heat I T ∂U/∂T of a charge (> 0 heats), and the OCV's own move with temperature from 20 °C. In `fitted.toml` they are `positive.entropic_change` (V/K: a line, or a table through the knots); the anode potential does not move.\n");
     }
     if r.parameters.iter().any(|p| p.name.starts_with("window_")) {
         s.push_str("\n`window_neg` and `window_pos` shift an electrode's stoichiometry window (both ends, its width kept): > 0 starts the charge with more lithium in that electrode. They enter only the charges' start at 0 % SOC; in `fitted.toml` they move `stoichiometry_at_soc0` and `stoichiometry_at_soc100`, and so where every SOC sits on the OCPs.\n");

@@ -476,14 +476,15 @@ struct FitArgs {
     data: Vec<PathBuf>,
     /// What to fit: thermal (r_in, c_core, c_surface, r_out_chamber), electrochemical (d_s_neg,
     /// d_s_pos, k_neg, k_pos, r_film, d_e, kappa and ocv_offset, in V, within ±50 mV), all (every
-    /// name here but d_s and k, which the per-electrode ones cover, and the entropic pair), or
+    /// name here but d_s and k, which the per-electrode ones cover, and the entropic ones), or
     /// names, comma-separated (also d_s and k: both electrodes at once; r_contact, a contact
     /// resistance in Ω within [0, 50 mΩ], which the voltage cannot tell from r_film), balancing
     /// (window_neg, window_pos: shifts of each electrode's stoichiometry window, within ±0.05),
     /// arrhenius (ea_k_neg, ea_k_pos, ea_d_s_neg, ea_d_s_pos, ea_electrolyte: multipliers on
     /// the activation energies, within [0.1, 4]: the temperature dependence), entropic
     /// (entropic_low, entropic_high: the OCV's ∂U/∂T in mV/K at 0 and 100 % SOC, within
-    /// ±1 mV/K, linear in the positive stoichiometry, in V/K in fitted.toml: the reversible
+    /// ±1 mV/K; entropic_25, entropic_50: its departures from the line between at 25 and
+    /// 50 % SOC, mV/K; piecewise linear in the positive stoichiometry, in V/K in fitted.toml: the reversible
     /// heat and the OCV's move with temperature; for a cell without an entropic change of its
     /// own, with the modelled surface).
     #[arg(long, default_value = "thermal")]

@@ -6,7 +6,9 @@
 //! (default 0, 20, 10). The environment may set the drawn factors (D_S, K, R_F, CAPACITY,
 //! R_IN, C_CORE, C_SURFACE) to see which one moves the estimate.
 use fastcharge::closed_loop::{run_with, Bms};
+use fastcharge::control::{Action, ControlInfo, Controller};
 use fastcharge::estimate::{Ekf, Estimate, Estimator, Measurement};
+use fastcharge::model::Factor;
 use fastcharge::montecarlo::{Candidate, MonteCarloSpec};
 use fastcharge::paper::controller;
 use fastcharge::sensors::Sensors;
@@ -15,7 +17,8 @@ use fastcharge::{CellParameters, Model, ModelError, Outputs, Stepper, ThermalMod
 /// The EKF, keeping each estimate's outputs and σ.
 struct Traced {
     ekf: Ekf,
-    kept: Vec<(Outputs, f64)>,
+    /// Per update: outputs, σ(SOC), σ(T_c) in K, identified (R_in, C_c) factors.
+    kept: Vec<(Outputs, f64, f64, [f64; 2])>,
 }
 
 impl Estimator for Traced {
@@ -24,8 +27,37 @@ impl Estimator for Traced {
     }
     fn update(&mut self, m: &Measurement) -> Result<&Estimate, ModelError> {
         let e = self.ekf.update(m)?;
-        self.kept.push((e.outputs, e.std.soc));
+        let factor = |f: Factor| {
+            e.identified
+                .iter()
+                .find(|(g, _)| *g == f)
+                .map_or(1.0, |(_, v)| *v)
+        };
+        let thermal = [factor(Factor::RIn), factor(Factor::CoreHeatCapacity)];
+        self.kept
+            .push((e.outputs, e.std.soc, e.std.core_temperature_k, thermal));
         Ok(e)
+    }
+}
+
+/// A controller whose R_out is overridden over a window of time.
+struct Probed {
+    inner: Box<dyn Controller>,
+    probe: Option<[f64; 3]>,
+}
+
+impl Controller for Probed {
+    fn name(&self) -> &str {
+        self.inner.name()
+    }
+    fn control(&mut self, e: &Estimate, dt_s: f64) -> Result<(Action, ControlInfo), ModelError> {
+        let (mut a, info) = self.inner.control(e, dt_s)?;
+        if let Some([t0, t1, r]) = self.probe {
+            if (t0..t1).contains(&e.time_s) {
+                a.r_out_k_per_w = r;
+            }
+        }
+        Ok((a, info))
     }
 }
 
@@ -81,12 +113,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     // the study's own candidate (its back-off), with the EKF traced here instead of built by
     // `run_candidate`, which keeps only the records
     let candidate = Candidate::parse("mpc-rti+ekf", spec.backoff, spec.ekf)?;
-    let mut ctl = controller(&candidate.controller, &model)?;
+    let ctl = controller(&candidate.controller, &model)?;
+    // PROBE="t0,t1,r_out": R_out held at r_out K/W over [t0, t1) s whatever the MPC asks (an
+    // excitation of the thermal network for the filter)
+    let probe: Option<[f64; 3]> = std::env::var("PROBE").ok().map(|v| {
+        let p: Vec<f64> = v.split(',').map(|x| x.parse().unwrap()).collect();
+        [p[0], p[1], p[2]]
+    });
+    let mut probed = Probed { inner: ctl, probe };
+    let ctl = &mut probed;
     let mut sensor = Sensors::new(sensors)?;
     let bms = Bms {
         sensors: &mut sensor,
         estimator: &mut ekf,
-        controller: ctl.as_mut(),
+        controller: ctl,
     };
     let r = run_with(
         &mut plant,
@@ -96,17 +136,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         &mut |_| None,
     )?;
     println!(
-        "   t s    I A  R_out  SOC %   est %  σ %   OCV V   est V   φ⁻ mV  est mV  σ mV  U V     read V   T_c °C est °C"
+        "   t s    I A  R_out  SOC %   est %  σ %   OCV V   est V   φ⁻ mV  est mV  σ mV  U V     read V   T_c °C est °C  σ K  R_in C_c"
     );
     let mut next = 0.0;
-    for (rec, (eo, soc_sd)) in r.records.iter().zip(&ekf.kept) {
+    for (rec, (eo, soc_sd, tc_sd, thermal)) in r.records.iter().zip(&ekf.kept) {
         if rec.time_s + 1e-9 < next {
             continue;
         }
         next += every;
         let (o, e) = (&rec.outputs, &rec.estimate);
         println!(
-            "{:6.0} {:6.2} {:6.2} {:6.2} {:6.2} {:5.2} {:7.4} {:7.4} {:7.1} {:7.1} {:5.1} {:7.4} {:7.4} {:6.2} {:6.2}",
+            "{:6.0} {:6.2} {:6.2} {:6.2} {:6.2} {:5.2} {:7.4} {:7.4} {:7.1} {:7.1} {:5.1} {:7.4} {:7.4} {:6.2} {:6.2} {:4.2} {:4.2} {:4.2}",
             rec.time_s,
             rec.current_a,
             rec.r_out_k_per_w,
@@ -122,6 +162,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             e.measured_voltage_v,
             o.core_temperature_k - 273.15,
             e.core_temperature_k - 273.15,
+            tc_sd,
+            thermal[0],
+            thermal[1],
         );
     }
     let s = r.summary();

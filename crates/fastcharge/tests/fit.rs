@@ -650,6 +650,68 @@ fn a_fit_recovers_the_entropic_coefficient() {
     assert!(e.to_string().contains("entropic_change"), "{e}");
 }
 
+/// A coefficient that is not one line (a graphite cell's changes sign early in the charge):
+/// −0.3 mV/K at 0 % SOC, +0.3 at 100 %, and +0.35 and +0.1 mV/K above that line at 25 and
+/// 50 % SOC. Fitted with the line alone the surface misses; with the two departures it comes
+/// back to the knots, and the fitted cell, written as a table through them, runs as the model
+/// did.
+#[test]
+fn a_fit_recovers_an_entropic_coefficient_that_is_not_a_line() {
+    let base = CellParameters::vtc5a();
+    let per_ln = fastcharge::model::ENTROPIC_V_PER_K_PER_LN;
+    let knots = [
+        (FitParameter::EntropicLow, -3e-4),
+        (FitParameter::EntropicHigh, 3e-4),
+        (FitParameter::Entropic25, 3.5e-4),
+        (FitParameter::Entropic50, 1e-4),
+    ];
+    let truth = apply(&base, &knots.map(|(p, v)| (p, (v / per_ln).exp()))).unwrap();
+    let data = vec![
+        synthetic("slow", 5.0, 1400, 10.0, &truth, 14.0),
+        synthetic("fast", 12.0, 500, 10.0, &truth, 14.0),
+    ];
+    let worst = |r: &fastcharge::fit::FitReport| {
+        r.train_after
+            .iter()
+            .map(|e| e.surface_temperature_rmse_k)
+            .fold(0.0, f64::max)
+    };
+    let line = spec_on_grid(
+        &base,
+        &[FitParameter::EntropicLow, FitParameter::EntropicHigh],
+    );
+    let r_line = fit(&base, &data, &[], &line).unwrap();
+    assert!(worst(&r_line) > 0.05, "{}", worst(&r_line));
+    let spec = spec_on_grid(&base, &knots.map(|(p, _)| p));
+    let r = fit(&base, &data, &[], &spec).unwrap();
+    assert!(r.success, "{}", r.termination);
+    for (p, want) in knots {
+        let got = r
+            .parameters
+            .iter()
+            .find(|q| q.name == p.name())
+            .unwrap()
+            .value;
+        // reported in mV/K
+        assert!((got - want * 1e3).abs() < 0.01, "{}: {got}", p.name());
+    }
+    assert!(worst(&r) < 0.01, "{}", worst(&r));
+    let again = &case_errors(&r.fitted, &data, 14.0, grid(), 5.0);
+    for e in again {
+        assert!(e.surface_temperature_rmse_k < 0.01, "{e:?}");
+        assert!(e.voltage_rmse_mv < 0.05, "{e:?}");
+    }
+    assert!(matches!(
+        r.fitted
+            .positive
+            .entropic_change
+            .as_ref()
+            .unwrap()
+            .dudt_v_per_k,
+        fastcharge::params::functions::StoichFunction::Table { .. }
+    ));
+}
+
 /// The chamber by its temperature: charges from a rig that cools differently at its two set
 /// points are fitted badly by one chamber R_out; one per set point, fitted on each set point's
 /// training charge, recovers both and predicts the held-out charges.

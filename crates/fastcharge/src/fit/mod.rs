@@ -106,9 +106,7 @@ impl FitSpec {
                     FitParameter::ChamberROut
                         | FitParameter::ChamberOffset
                         | FitParameter::SurfaceHeatCapacity
-                        | FitParameter::EntropicLow
-                        | FitParameter::EntropicHigh
-                )
+                ) || b.parameter.is_entropic()
             }) {
                 return Err(Invalid::new(
                     "fit.params",

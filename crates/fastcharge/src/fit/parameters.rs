@@ -76,6 +76,12 @@ pub enum FitParameter {
     /// cell whose positive OCP has no entropic change of its own, with the modelled surface.
     EntropicLow,
     EntropicHigh,
+    /// The coefficient's departure from that line at 25 % and at 50 % SOC (mV/K, the same
+    /// θ and bounds): piecewise linear through 0, 25, 50 and 100 % SOC. A graphite cell's
+    /// coefficient changes sign in the first quarter of its window (inferred from the VTC5A's
+    /// 1C surface temperatures: `examples/thermal_heat_split.rs`), which one line cannot follow.
+    Entropic25,
+    Entropic50,
 }
 
 /// K per unit of ln θ for the chamber offset (a fit's ln θ in kelvin).
@@ -105,7 +111,7 @@ pub enum Enters {
 }
 
 impl FitParameter {
-    pub const ALL: [FitParameter; 25] = [
+    pub const ALL: [FitParameter; 27] = [
         FitParameter::RIn,
         FitParameter::CoreHeatCapacity,
         FitParameter::SurfaceHeatCapacity,
@@ -131,10 +137,23 @@ impl FitParameter {
         FitParameter::ChamberOffset,
         FitParameter::EntropicLow,
         FitParameter::EntropicHigh,
+        FitParameter::Entropic25,
+        FitParameter::Entropic50,
     ];
 
-    /// The reversible heat: the OCV's entropic coefficient at both ends of the window.
-    pub const ENTROPIC: [FitParameter; 2] = [FitParameter::EntropicLow, FitParameter::EntropicHigh];
+    /// The reversible heat: the OCV's entropic coefficient at both ends of the window and its
+    /// departures from the line between at 25 and 50 % SOC.
+    pub const ENTROPIC: [FitParameter; 4] = [
+        FitParameter::EntropicLow,
+        FitParameter::EntropicHigh,
+        FitParameter::Entropic25,
+        FitParameter::Entropic50,
+    ];
+
+    /// One of [`Self::ENTROPIC`].
+    pub fn is_entropic(self) -> bool {
+        Self::ENTROPIC.contains(&self)
+    }
 
     /// The temperature dependence: the activation energies' multipliers.
     pub const ARRHENIUS: [FitParameter; 5] = [
@@ -198,6 +217,8 @@ impl FitParameter {
             FitParameter::ChamberOffset => "chamber_offset",
             FitParameter::EntropicLow => "entropic_low",
             FitParameter::EntropicHigh => "entropic_high",
+            FitParameter::Entropic25 => "entropic_25",
+            FitParameter::Entropic50 => "entropic_50",
         }
     }
 
@@ -210,7 +231,7 @@ impl FitParameter {
             FitParameter::ChamberOffset => "K",
             FitParameter::OcvOffset => "V",
             FitParameter::ContactResistance => "Ω",
-            FitParameter::EntropicLow | FitParameter::EntropicHigh => "mV/K",
+            p if p.is_entropic() => "mV/K",
             FitParameter::NegativeWindowShift | FitParameter::PositiveWindowShift => {
                 "stoichiometry"
             }
@@ -231,7 +252,7 @@ impl FitParameter {
             }
             FitParameter::ChamberOffset => (CHAMBER_K_PER_LN * theta.ln() * 1e12).round() / 1e12,
             // in mV/K, the size of measured coefficients (written to the cell in V/K)
-            FitParameter::EntropicLow | FitParameter::EntropicHigh => {
+            p if p.is_entropic() => {
                 (1e3 * ENTROPIC_V_PER_K_PER_LN * theta.ln() * 1e12).round() / 1e12
             }
             _ => theta,
@@ -244,9 +265,7 @@ impl FitParameter {
     pub fn verdict_step(self) -> f64 {
         match self {
             FitParameter::ChamberOffset => 0.5 / CHAMBER_K_PER_LN,
-            FitParameter::EntropicLow | FitParameter::EntropicHigh => {
-                0.1e-3 / ENTROPIC_V_PER_K_PER_LN
-            }
+            p if p.is_entropic() => 0.1e-3 / ENTROPIC_V_PER_K_PER_LN,
             FitParameter::OcvOffset => 0.01,
             FitParameter::ContactResistance => 1e-3 / CONTACT_OHM_PER_LN,
             FitParameter::NegativeWindowShift | FitParameter::PositiveWindowShift => {
@@ -263,7 +282,7 @@ impl FitParameter {
             FitParameter::ContactResistance => "1 mΩ",
             FitParameter::NegativeWindowShift | FitParameter::PositiveWindowShift => "0.01",
             FitParameter::ChamberOffset => "0.5 K",
-            FitParameter::EntropicLow | FitParameter::EntropicHigh => "0.1 mV/K",
+            p if p.is_entropic() => "0.1 mV/K",
             _ => "10 %",
         }
     }
@@ -296,6 +315,8 @@ impl FitParameter {
             FitParameter::ElectrolyteActivation => Factor::ElectrolyteActivation,
             FitParameter::EntropicLow => Factor::PositiveEntropicLow,
             FitParameter::EntropicHigh => Factor::PositiveEntropicHigh,
+            FitParameter::Entropic25 => Factor::PositiveEntropic25,
+            FitParameter::Entropic50 => Factor::PositiveEntropic50,
         };
         Enters::Model(f)
     }
@@ -309,7 +330,7 @@ impl FitParameter {
         match self {
             FitParameter::ChamberROut => (1.0, 50.0),
             FitParameter::ChamberOffset => ((-5.0f64).exp(), 5.0f64.exp()),
-            FitParameter::EntropicLow | FitParameter::EntropicHigh => {
+            p if p.is_entropic() => {
                 let w = 1e-3 / ENTROPIC_V_PER_K_PER_LN;
                 ((-w).exp(), w.exp())
             }
@@ -369,11 +390,8 @@ impl FitParameter {
                 "all" => out.extend(Self::ALL.into_iter().filter(|p| {
                     !matches!(
                         p,
-                        FitParameter::SolidDiffusivity
-                            | FitParameter::RateConstant
-                            | FitParameter::EntropicLow
-                            | FitParameter::EntropicHigh
-                    )
+                        FitParameter::SolidDiffusivity | FitParameter::RateConstant
+                    ) && !p.is_entropic()
                 })),
                 _ => out.push(
                     Self::ALL
@@ -405,21 +423,36 @@ impl FitParameter {
     }
 }
 
-/// The positive OCP's entropic change that is `v` = [∂U/∂T at 0 % SOC, at 100 %] (V/K),
-/// linear in θ⁺ (the model's [`Factor::PositiveEntropicLow`] written as data), for a cell
-/// without one of its own.
+/// The positive OCP's entropic change that is `v` = [∂U/∂T at 0 % SOC, at 100 %, its
+/// departures from the line between at 25 and 50 %] (V/K), for a cell without one of its own:
+/// the model's [`Factor::PositiveEntropicLow`] … [`Factor::PositiveEntropic50`] written as
+/// data — a polynomial (the line) where both departures are 0, a table through the knots
+/// otherwise.
 pub fn added_entropic(
     cell: &CellParameters,
-    v: [f64; 2],
+    v: [f64; 4],
 ) -> Result<crate::params::EntropicChange, Invalid> {
+    use crate::params::functions::{StoichFunction, StoichVariable};
     check_no_entropic(cell)?;
-    let (slope, at_zero) = crate::model::added_entropic_line(&cell.positive, v);
+    let dudt_v_per_k = if v[2] == 0.0 && v[3] == 0.0 {
+        let (slope, at_zero) = crate::model::added_entropic_line(&cell.positive, [v[0], v[1]]);
+        StoichFunction::Polynomial {
+            variable: StoichVariable::Stoichiometry,
+            coefficients: vec![slope, at_zero],
+        }
+    } else {
+        let knots = crate::model::added_entropic_knots(&cell.positive, v);
+        StoichFunction::Table {
+            variable: StoichVariable::Stoichiometry,
+            x: knots.iter().map(|k| k.0).collect(),
+            y: knots.iter().map(|k| k.1).collect(),
+            interpolation: Default::default(),
+            lookup: Default::default(),
+        }
+    };
     Ok(crate::params::EntropicChange {
         reference_temperature_k: ADDED_ENTROPIC_REFERENCE_K,
-        dudt_v_per_k: crate::params::functions::StoichFunction::Polynomial {
-            variable: crate::params::functions::StoichVariable::Stoichiometry,
-            coefficients: vec![slope, at_zero],
-        },
+        dudt_v_per_k,
     })
 }
 
@@ -483,7 +516,7 @@ pub fn apply(
     values: &[(FitParameter, f64)],
 ) -> Result<CellParameters, Invalid> {
     let mut p = cell.clone();
-    let mut entropic = [0.0; 2];
+    let mut entropic = [0.0; 4];
     for &(q, v) in values {
         in_range(&format!("fit.{}", q.name()), v, 1e-6, 1e6)?;
         let t = &mut p.thermal;
@@ -549,12 +582,11 @@ pub fn apply(
             }
             FitParameter::EntropicLow => entropic[0] = ENTROPIC_V_PER_K_PER_LN * v.ln(),
             FitParameter::EntropicHigh => entropic[1] = ENTROPIC_V_PER_K_PER_LN * v.ln(),
+            FitParameter::Entropic25 => entropic[2] = ENTROPIC_V_PER_K_PER_LN * v.ln(),
+            FitParameter::Entropic50 => entropic[3] = ENTROPIC_V_PER_K_PER_LN * v.ln(),
         }
     }
-    if values
-        .iter()
-        .any(|(q, _)| FitParameter::ENTROPIC.contains(q))
-    {
+    if values.iter().any(|(q, _)| q.is_entropic()) {
         p.positive.entropic_change = Some(added_entropic(cell, entropic)?);
     }
     p.validate()

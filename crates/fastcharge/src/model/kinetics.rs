@@ -76,7 +76,7 @@ impl Model {
                 }
             }
         };
-        if e == 1 && self.d.added_entropic_v_per_k != [0.0; 2] {
+        if e == 1 && self.d.added_entropic_v_per_k != [0.0; 4] {
             let (add, slope) = self.added_entropic(th);
             parts.dudt += add;
             parts.ddudt += slope;
@@ -88,11 +88,14 @@ impl Model {
     }
 
     /// The added positive entropic coefficient at θ⁺ and its θ-slope, V/K
-    /// ([`added_entropic_line`]).
+    /// ([`added_entropic_knots`]).
     fn added_entropic(&self, theta: f64) -> (f64, f64) {
-        let (slope, at_zero) =
-            added_entropic_line(&self.params.positive, self.d.added_entropic_v_per_k);
-        (at_zero + slope * theta, slope)
+        let v = self.d.added_entropic_v_per_k;
+        if v[2] == 0.0 && v[3] == 0.0 {
+            let (slope, at_zero) = added_entropic_line(&self.params.positive, [v[0], v[1]]);
+            return (at_zero + slope * theta, slope);
+        }
+        piecewise_linear(&added_entropic_knots(&self.params.positive, v), theta)
     }
 }
 
@@ -103,6 +106,47 @@ pub fn added_entropic_line(e: &crate::params::Electrode, v: [f64; 2]) -> (f64, f
     let (t0, t1) = (e.stoichiometry_at_soc0, e.stoichiometry_at_soc100);
     let slope = (v[1] - v[0]) / (t1 - t0);
     (slope, v[0] - slope * t0)
+}
+
+/// The knots (θ increasing, ∂U/∂T V/K) of the added coefficient that is `v` = [at 0 % SOC,
+/// at 100 %, its departure from the line between at 25 %, at 50 %], linear between them and
+/// continued past the window's ends (the surface stoichiometry leaves the window in a fast
+/// charge) by two outer knots at θ = −1 and 2: the model's
+/// [`super::Factor::PositiveEntropic25`] and the fitted cell's written table both (the table is
+/// flat only beyond the outer knots, where no θ goes).
+pub fn added_entropic_knots(e: &crate::params::Electrode, v: [f64; 4]) -> Vec<(f64, f64)> {
+    let (t0, t1) = (e.stoichiometry_at_soc0, e.stoichiometry_at_soc100);
+    let line = |s: f64| v[0] + s * (v[1] - v[0]);
+    let mut knots: Vec<(f64, f64)> = [
+        (0.0, line(0.0)),
+        (0.25, line(0.25) + v[2]),
+        (0.5, line(0.5) + v[3]),
+        (1.0, line(1.0)),
+    ]
+    .iter()
+    .map(|&(s, value)| (t0 + s * (t1 - t0), value))
+    .collect();
+    knots.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let extend = |x: f64, (xa, ya): (f64, f64), (xb, yb): (f64, f64)| {
+        (x, ya + (x - xa) * (yb - ya) / (xb - xa))
+    };
+    let first = extend(-1.0, knots[0], knots[1]);
+    let last = extend(2.0, knots[2], knots[3]);
+    knots.insert(0, first);
+    knots.push(last);
+    knots
+}
+
+/// Linear interpolation through `knots` (x increasing) and its slope, extrapolating the end
+/// segments.
+fn piecewise_linear(knots: &[(f64, f64)], x: f64) -> (f64, f64) {
+    let i = knots
+        .windows(2)
+        .position(|w| x < w[1].0)
+        .unwrap_or(knots.len() - 2);
+    let ((xa, ya), (xb, yb)) = (knots[i], knots[i + 1]);
+    let slope = (yb - ya) / (xb - xa);
+    (ya + slope * (x - xa), slope)
 }
 
 impl Model {

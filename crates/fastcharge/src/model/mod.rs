@@ -15,7 +15,7 @@
 
 pub mod grid;
 mod kinetics;
-pub use kinetics::added_entropic_line;
+pub use kinetics::{added_entropic_knots, added_entropic_line};
 mod layout;
 mod outputs;
 mod regrid;
@@ -203,9 +203,10 @@ struct Derived {
     /// Factor on the heat that reaches the core node (1: the model's own heat; an estimator
     /// carries it for the heat its model misses, [`Factor::Heat`]).
     heat_factor: f64,
-    /// Entropic coefficient added to the positive OCP's at its window's SOC-0 and SOC-100
-    /// stoichiometries, V/K (linear in θ⁺ between; [`Factor::PositiveEntropicLow`]).
-    added_entropic_v_per_k: [f64; 2],
+    /// Entropic coefficient added to the positive OCP's, V/K: at its window's SOC-0 and
+    /// SOC-100 stoichiometries, and the departures from the line between at 25 and 50 % SOC
+    /// ([`Factor::PositiveEntropicLow`], [`Factor::PositiveEntropic25`]).
+    added_entropic_v_per_k: [f64; 4],
     /// Negative electrode: surface area a⁻ in 1/m and volume L⁻ A in m³.
     a_neg: f64,
     volume_neg: f64,
@@ -286,6 +287,14 @@ pub enum Factor {
     /// VTC5A's sources set it to 0, research §6): a fit can find it from the temperatures.
     PositiveEntropicLow,
     PositiveEntropicHigh,
+    /// The same coefficient's departure from that line at 25 % and at 50 % SOC (additive as
+    /// above): the line becomes piecewise linear through knots at 0, 25, 50 and 100 % SOC,
+    /// which a graphite cell's coefficient needs — it changes sign in the first quarter of
+    /// the window, where lithium fills graphite's dilute stage (Thomas & Newman 2003;
+    /// inferred from the VTC5A's 1C surface temperatures, `examples/thermal_heat_split.rs`:
+    /// −0.2 to −0.5 mV/K below 10 % SOC, +0.3 to +0.45 from 30 % on).
+    PositiveEntropic25,
+    PositiveEntropic50,
 }
 
 /// Ω per unit of ln f for [`Factor::ContactResistance`] (a fit's ln θ in units of 10 mΩ).
@@ -326,6 +335,8 @@ impl Factor {
             Factor::ElectrolyteActivation => "electrolyte_activation",
             Factor::PositiveEntropicLow => "positive_entropic_low",
             Factor::PositiveEntropicHigh => "positive_entropic_high",
+            Factor::PositiveEntropic25 => "positive_entropic_25",
+            Factor::PositiveEntropic50 => "positive_entropic_50",
         }
     }
 
@@ -519,7 +530,7 @@ impl Model {
             c_core,
             c_surface,
             heat_factor: 1.0,
-            added_entropic_v_per_k: [0.0; 2],
+            added_entropic_v_per_k: [0.0; 4],
             a_neg: a_n,
             volume_neg: ln * area,
             solid_geom_neg: neg.conductivity_s_per_m.map_or(0.0, |s| ln / (area * s)),
@@ -648,6 +659,12 @@ impl Model {
             }
             Factor::PositiveEntropicHigh => {
                 self.d.added_entropic_v_per_k[1] = ENTROPIC_V_PER_K_PER_LN * factor.ln();
+            }
+            Factor::PositiveEntropic25 => {
+                self.d.added_entropic_v_per_k[2] = ENTROPIC_V_PER_K_PER_LN * factor.ln();
+            }
+            Factor::PositiveEntropic50 => {
+                self.d.added_entropic_v_per_k[3] = ENTROPIC_V_PER_K_PER_LN * factor.ln();
             }
             Factor::NegativeRateActivation => {
                 self.params

@@ -562,3 +562,66 @@ fn skipped_ageing_conserves_lithium() {
         assert!(e.to_string().contains("no cyclable lithium left"), "{e}");
     }
 }
+
+/// The added entropic knots: with no departures they are the line (inside the window and
+/// past it), with departures they pass through the knots' values at 0, 25, 50 and 100 %
+/// SOC, and the model's OCV temperature slope follows them.
+#[test]
+fn added_entropic_knots_pass_through_their_values() {
+    let p = CellParameters::vtc5a();
+    let e = &p.positive;
+    let soc_theta = |s: f64| {
+        e.stoichiometry_at_soc0 + s * (e.stoichiometry_at_soc100 - e.stoichiometry_at_soc0)
+    };
+    let at = |k: &[(f64, f64)], th: f64| {
+        let i = k.windows(2).position(|w| th < w[1].0).unwrap();
+        let ((xa, ya), (xb, yb)) = (k[i], k[i + 1]);
+        ya + (th - xa) * (yb - ya) / (xb - xa)
+    };
+    let line = added_entropic_knots(e, [-2e-4, 3e-4, 0.0, 0.0]);
+    let (slope, zero) = added_entropic_line(e, [-2e-4, 3e-4]);
+    for k in 0..=20 {
+        let th = k as f64 / 20.0;
+        assert!((at(&line, th) - (zero + slope * th)).abs() < 1e-15, "{th}");
+    }
+    let v = [-2e-4, 3e-4, 4e-4, 1e-4];
+    let knots = added_entropic_knots(e, v);
+    assert!(knots.windows(2).all(|w| w[0].0 < w[1].0));
+    let want = [
+        (0.0, -2e-4),
+        (0.25, -0.75e-4 + 4e-4),
+        (0.5, 0.5e-4 + 1e-4),
+        (1.0, 3e-4),
+    ];
+    for (s, w) in want {
+        assert!(
+            (at(&knots, soc_theta(s)) - w).abs() < 1e-15,
+            "{s}: {}",
+            at(&knots, soc_theta(s))
+        );
+    }
+    // the model's: ∂U_OCV/∂T at rest at 25 % SOC is the knot's
+    let mut m = Model::new(p.clone(), GridSpec::converged(), ThermalMode::TwoNode).unwrap();
+    let per_ln = ENTROPIC_V_PER_K_PER_LN;
+    for (f, x) in [
+        (Factor::PositiveEntropicLow, v[0]),
+        (Factor::PositiveEntropicHigh, v[1]),
+        (Factor::PositiveEntropic25, v[2]),
+        (Factor::PositiveEntropic50, v[3]),
+    ] {
+        m.set_factor(f, (x / per_ln).exp());
+    }
+    let ocv_at = |m: &Model, t: f64| {
+        let x = m.initial_state(0.25, t).unwrap();
+        let u = Inputs {
+            current_a: 0.0,
+            r_out_k_per_w: 14.0,
+            ambient_k: t,
+        };
+        m.outputs(&x, &m.point(&x, &u)).ocv_v
+    };
+    let base = Model::new(p, GridSpec::converged(), ThermalMode::TwoNode).unwrap();
+    let dudt = |m: &Model| (ocv_at(m, 300.0) - ocv_at(m, 290.0)) / 10.0;
+    let added = dudt(&m) - dudt(&base);
+    assert!((added - (-0.75e-4 + 4e-4)).abs() < 2e-6, "{added}");
+}
