@@ -4,6 +4,7 @@
 use crate::output::{job_pool, ResultDir};
 use crate::plot::{figure, Panel, Series, COLORS};
 use anyhow::{anyhow, bail, Result};
+use fastcharge::fit::calorimetry::{self, cell_coefficient, entropic_reading, EntropicReading};
 use fastcharge::fit::data::{split_train_test, MeasuredCharge};
 use fastcharge::fit::parameters::FitParameter;
 use fastcharge::fit::simulate::{charge_model, simulate};
@@ -129,14 +130,30 @@ pub fn run(
         "report.json",
         serde_json::to_string_pretty(&rep)?.as_bytes(),
     )?;
-    let md = report_md(&rep, &train, &test);
+    let mut md = report_md(&rep, &train, &test);
+    let entropic = params.iter().any(|p| p.is_entropic()) && !spec.measured_surface;
+    let readings = if entropic {
+        let r = slow_readings(&rep, (&train, &test), &spec)?;
+        readings_md(&mut md, &rep.fitted, &r);
+        r
+    } else {
+        vec![]
+    };
     dir.write("report.md", md.as_bytes())?;
     plot_cases(&dir, cell, &rep, (&train, &test), &spec)?;
+    if !readings.is_empty() {
+        plot_readings(&dir, &rep.fitted, &readings)?;
+    }
     dir.commit()?;
     say!("{}", md.trim_end());
     say!(
-        "\nwrote {}/fitted.toml, report.md, report.json, fig_fit_surface_temperature.png/svg",
-        out.display()
+        "\nwrote {}/fitted.toml, report.md, report.json, fig_fit_surface_temperature{}.png/svg",
+        out.display(),
+        if readings.is_empty() {
+            ""
+        } else {
+            ", fig_fit_entropic"
+        }
     );
     Ok(())
 }
@@ -454,6 +471,116 @@ fn plot_cases(
         &dir.path("fig_fit_surface_temperature"),
         &format!("{which}: measured T_s, fitted (dashed), start (grey)"),
         "time [s]",
+        &[panel],
+        true,
+    )
+}
+
+/// Charges of at most this C-rate are read as by a calorimeter (the reversible heat is
+/// largest beside the overpotential's at low rates).
+const SLOW_C_RATE: f64 = 1.5;
+
+/// The calorimetric readings of the slow charges (trained and held out) on the fitted cell and
+/// the fitted chamber ([`fastcharge::fit::calorimetry`]).
+fn slow_readings(
+    r: &FitReport,
+    (train, test): (&[MeasuredCharge], &[MeasuredCharge]),
+    spec: &FitSpec,
+) -> Result<Vec<EntropicReading>> {
+    let mut out = vec![];
+    for c in train.iter().chain(test) {
+        let capacity = c.capacity_ah.unwrap_or(r.fitted.capacity.capacity_ah);
+        // the chamber's R_out at this set point where it was calibrated by temperature
+        let chamber_c = c.chamber_k - 273.15;
+        let r_out = r
+            .chamber_by_temperature
+            .as_deref()
+            .unwrap_or_default()
+            .iter()
+            .find(|g| {
+                (g.chamber_range_c.0 - 1e-6..=g.chamber_range_c.1 + 1e-6).contains(&chamber_c)
+            })
+            .map_or(r.chamber_r_out_k_per_w, |g| g.r_out_k_per_w);
+        let reading = entropic_reading(&r.fitted, c, r_out, spec.grid)?;
+        if reading.mean_current_a <= SLOW_C_RATE * capacity {
+            out.push(reading);
+        }
+    }
+    out.sort_by(|a, b| a.chamber_c.total_cmp(&b.chamber_c));
+    Ok(out)
+}
+
+/// report.md's table of the readings beside the fitted coefficient, mV/K by 10 % of SOC.
+fn readings_md(s: &mut String, fitted: &CellParameters, readings: &[EntropicReading]) {
+    if readings.is_empty() {
+        return;
+    }
+    s.push_str(&format!(
+        "\n## The reversible heat read from the slow charges\n\nEach charge of at most {SLOW_C_RATE}C read as by a calorimeter: the heat its measured surface temperature implies through the fitted network and chamber (the chamber's R_out at its set point where calibrated by temperature; T_s smoothed over ±{} s, differentiated over ±{} s), less I (U_m − U_OCV), over I T_c — the OCV's ∂U/∂T by 10 % of SOC, mV/K, independent of the fitted coefficient (last row) but not of the fitted network.\n\n| case | chamber [°C] |",
+        calorimetry::SMOOTH_S,
+        calorimetry::SLOPE_S
+    ));
+    for k in 0..calorimetry::BINS {
+        s.push_str(&format!(" {}–{} % |", 10 * k, 10 * (k + 1)));
+    }
+    s.push_str("\n|---|---|");
+    s.push_str(&"---|".repeat(calorimetry::BINS));
+    s.push('\n');
+    for r in readings {
+        s.push_str(&format!("| {} | {:.1} |", r.case, r.chamber_c));
+        for v in &r.dudt_v_per_k {
+            match v {
+                Some(v) => s.push_str(&format!(" {:+.2} |", 1e3 * v)),
+                None => s.push_str(" — |"),
+            }
+        }
+        s.push('\n');
+    }
+    s.push_str("| fitted (at the bin's centre) | |");
+    for k in 0..calorimetry::BINS {
+        let soc = (k as f64 + 0.5) / calorimetry::BINS as f64;
+        s.push_str(&format!(" {:+.2} |", 1e3 * cell_coefficient(fitted, soc)));
+    }
+    s.push('\n');
+}
+
+/// fig_fit_entropic: the fitted ∂U/∂T against SOC (black) and each slow charge's reading.
+fn plot_readings(
+    dir: &ResultDir,
+    fitted: &CellParameters,
+    readings: &[EntropicReading],
+) -> Result<()> {
+    let mut panel = Panel::new("∂U/∂T [mV/K]");
+    for (k, r) in readings.iter().enumerate() {
+        let points: Vec<(f64, f64)> = r
+            .dudt_v_per_k
+            .iter()
+            .zip(&r.soc_span)
+            .filter_map(|(v, s)| Some((50.0 * (s.as_ref()?.0 + s.as_ref()?.1), 1e3 * (*v)?)))
+            .collect();
+        panel.series.push(Series {
+            label: format!(
+                "{} ({:.0} °C)",
+                r.case.trim_start_matches("US18650VTC5A_"),
+                r.chamber_c
+            ),
+            points,
+            color: COLORS[k % COLORS.len()],
+            dashed: false,
+        });
+    }
+    panel.series.push(Series {
+        label: "fitted".into(),
+        points: (0..=100)
+            .map(|s| (s as f64, 1e3 * cell_coefficient(fitted, s as f64 / 100.0)))
+            .collect(),
+        color: plotters::style::RGBColor(0, 0, 0),
+        dashed: true,
+    });
+    figure(
+        &dir.path("fig_fit_entropic"),
+        "Entropic coefficient: fitted (dashed) and read from each slow charge's surface temperature",
+        "SOC [%]",
         &[panel],
         true,
     )

@@ -79,7 +79,9 @@ enum Command {
     Run(RunArgs),
     /// Fit parameters to measured charges (current, voltage, surface temperature; the
     /// chamber at the first surface reading) by Levenberg–Marquardt with exact sensitivities;
-    /// write fitted.toml, report.md, report.json and fig_fit_surface_temperature.png/svg.
+    /// write fitted.toml, report.md, report.json and fig_fit_surface_temperature.png/svg (with
+    /// an entropic coefficient fitted, fig_fit_entropic.png/svg: the readings of the slow
+    /// charges as by a calorimeter beside it).
     Fit(FitArgs),
     /// Write a parameter set as TOML (to edit and load with --cell FILE.toml) or as a BPX file
     /// (JSON, the Battery Parameter eXchange format; load with --cell bpx:FILE.json).

@@ -123,6 +123,17 @@ const MAX_POINTS: usize = 4000;
 
 /// At most `max` points of `pts` that keep its envelope: in each of `max / 2` buckets of
 /// consecutive points, the lowest and the highest in their order (a spike survives).
+/// A tick's label: the shortest that names it (0.3, 16, 2.5e-4 as 0.00025), never "-0.0"
+/// (plotters' default prints a tick at round-off below zero so, and 16 as "16.0").
+fn tick(v: &f64) -> String {
+    let r = (v * 1e6).round() / 1e6;
+    if r == 0.0 {
+        "0".into()
+    } else {
+        format!("{r}")
+    }
+}
+
 fn decimate(pts: &[(f64, f64)], max: usize) -> Vec<(f64, f64)> {
     if pts.len() <= max {
         return pts.to_vec();
@@ -214,7 +225,9 @@ where
             .map_err(|e| anyhow!("{e:?}"))?;
         let mut mesh = chart.configure_mesh();
         mesh.y_desc(p.y_label.as_str())
-            .light_line_style(RGBColor(235, 235, 235));
+            .light_line_style(RGBColor(235, 235, 235))
+            .x_label_formatter(&tick)
+            .y_label_formatter(&tick);
         if last {
             mesh.x_desc(x_label);
         }

@@ -941,6 +941,39 @@ fn fit_names_bad_input_and_writes_a_usable_set() {
     ] {
         assert!(d.join("f").join(f).exists(), "{f}");
     }
+    // the reversible heat: its readings from the slow charges beside the fitted coefficient
+    let slow = ["US18650VTC5A_1C_0deg.csv", "US18650VTC5A_1C_20deg.csv"]
+        .map(|f| refdir.join(f).display().to_string())
+        .join(",");
+    let (ok, _, err) = run(
+        &[
+            "fit",
+            "--data",
+            &slow,
+            "--params",
+            "entropic",
+            "--train-every",
+            "1",
+            "--grid",
+            "paper",
+            "--max-evaluations",
+            "10",
+            "--out",
+            "e",
+        ],
+        &d,
+    );
+    assert!(ok, "{err}");
+    assert!(d.join("e/fig_fit_entropic.png").exists());
+    let md = std::fs::read_to_string(d.join("e/report.md")).unwrap();
+    assert!(md.contains("read from the slow charges"), "{md}");
+    for case in [
+        "US18650VTC5A_1C_0deg |",
+        "US18650VTC5A_1C_20deg |",
+        "fitted (at the bin's centre)",
+    ] {
+        assert!(md.contains(case), "{case}: {md}");
+    }
     let (ok, _, err) = run(
         &[
             "simulate",

@@ -8,10 +8,12 @@
 //!   the voltage error taken out (the entropic part stays the model's).
 //!
 //! If the second is within 1 K where the first is not, the heat is at fault (the voltage model
-//! in the cold); if both miss alike, the network or the chamber is.
+//! in the cold); if both miss alike, the network or the chamber is. `PROFILE=1C` also prints
+//! each matching charge's calorimetric reading of ∂U/∂T by SOC ([`entropic_reading`]).
 //!
 //! `cargo run --release --example thermal_heat_split -- [cell.toml|vtc5a] [chamber R_out K/W]
 //! [data dir]` (default: vtc5a, 14 K/W, `../shared/reference/vtc5a-measured`).
+use fastcharge::fit::calorimetry::entropic_reading;
 use fastcharge::fit::data::MeasuredCharge;
 use fastcharge::fit::simulate::charge_model;
 use fastcharge::{CellParameters, GridSpec, Inputs, Stepper};
@@ -27,9 +29,6 @@ struct Rows {
     model_v: Vec<f64>,
     model_ts_k: Vec<f64>,
     heat_w: Vec<f64>,
-    /// The model's OCV V and SOC.
-    ocv_v: Vec<f64>,
-    soc: Vec<f64>,
 }
 
 fn run(cell: &CellParameters, c: &MeasuredCharge, r_out: f64) -> Result<Rows, String> {
@@ -54,8 +53,6 @@ fn run(cell: &CellParameters, c: &MeasuredCharge, r_out: f64) -> Result<Rows, St
         model_v: vec![],
         model_ts_k: vec![],
         heat_w: vec![],
-        ocv_v: vec![],
-        soc: vec![],
     };
     for k in 0..t.len() {
         if k > 0 {
@@ -76,8 +73,6 @@ fn run(cell: &CellParameters, c: &MeasuredCharge, r_out: f64) -> Result<Rows, St
         rows.model_v.push(o.voltage_v);
         rows.model_ts_k.push(x[is]);
         rows.heat_w.push(o.heat_w);
-        rows.ocv_v.push(o.ocv_v);
-        rows.soc.push(o.soc);
     }
     Ok(rows)
 }
@@ -204,7 +199,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             }
         }
         if std::env::var("PROFILE").is_ok_and(|v| c.name.contains(&v)) {
-            entropic_profile(&cell, r_out, c.chamber_k, &r);
+            // the calorimetric reading of the reversible heat (fit::calorimetry)
+            let e = entropic_reading(&cell, &c, r_out, GridSpec::converged())?;
+            let cells: Vec<String> = e
+                .dudt_v_per_k
+                .iter()
+                .map(|v| v.map_or("  –  ".into(), |v| format!("{:+.2}", 1e3 * v)))
+                .collect();
+            println!("    ∂U/∂T mV/K by SOC 0–10 … 90–100 %: {}", cells.join(" "));
         }
         let key = (c.chamber_k - 273.15).round() as i64;
         let e = by_temp.entry(key).or_insert((0.0, 0.0));
@@ -216,57 +218,4 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         println!("| {t} | {a:.2} | {b:.2} |");
     }
     Ok(())
-}
-
-/// The entropic coefficient the measured surface implies (a calorimeter's reading with the
-/// cell's network): the heat P = C_c dT_c/dt + (T_c − T_s)/R_in with
-/// T_c = T_s + R_in (C_s dT_s/dt + (T_s − T_amb)/R_out) from T_s smoothed over ±`w` rows,
-/// less the irreversible heat I (U_m − U_OCV), over I T; printed by 10 % of SOC.
-fn entropic_profile(cell: &CellParameters, r_out: f64, ambient_k: f64, r: &Rows) {
-    let th = &cell.thermal;
-    let (r_in, cc, cs) = (
-        th.r_in_k_per_w,
-        th.core_heat_capacity_j_per_k,
-        th.surface_heat_capacity_j_per_k,
-    );
-    let n = r.time_s.len();
-    let w = 60;
-    let slope = |v: &[f64], k: usize| {
-        let (a, b) = (k.saturating_sub(w), (k + w).min(n - 1));
-        (v[b] - v[a]) / (r.time_s[b] - r.time_s[a])
-    };
-    let smooth: Vec<f64> = (0..n)
-        .map(|k| {
-            let (a, b) = (k.saturating_sub(w / 4), (k + w / 4).min(n - 1));
-            r.measured_ts_k[a..=b].iter().sum::<f64>() / (b - a + 1) as f64
-        })
-        .collect();
-    let tc: Vec<f64> = (0..n)
-        .map(|k| smooth[k] + r_in * (cs * slope(&smooth, k) + (smooth[k] - ambient_k) / r_out))
-        .collect();
-    let mut bins = [(0.0f64, 0usize, 0.0f64); 10];
-    for k in w..n.saturating_sub(w) {
-        let i = r.current_a[k];
-        if i < 0.5 {
-            continue;
-        }
-        let p = cc * slope(&tc, k) + (tc[k] - smooth[k]) / r_in;
-        let irr = i * (r.measured_v[k] - r.ocv_v[k]);
-        let dudt = (p - irr) / (i * tc[k]);
-        let b = ((r.soc[k] * 10.0) as usize).min(9);
-        bins[b].0 += dudt;
-        bins[b].1 += 1;
-        bins[b].2 += p - irr;
-    }
-    let cells: Vec<String> = bins
-        .iter()
-        .map(|(s, c, _)| {
-            if *c > 0 {
-                format!("{:+.2}", 1e3 * s / *c as f64)
-            } else {
-                "  –  ".into()
-            }
-        })
-        .collect();
-    println!("    ∂U/∂T mV/K by SOC 0–10 … 90–100 %: {}", cells.join(" "));
 }

@@ -650,6 +650,20 @@ fn a_fit_recovers_the_entropic_coefficient() {
     assert!(e.to_string().contains("entropic_change"), "{e}");
 }
 
+/// The coefficient of the two tests below (V/K: −0.3 mV/K at 0 % SOC, +0.3 at 100 %, +0.35
+/// and +0.1 mV/K above that line at 25 and 50 %) and `base` carrying it.
+fn not_a_line(base: &CellParameters) -> ([(FitParameter, f64); 4], CellParameters) {
+    let per_ln = fastcharge::model::ENTROPIC_V_PER_K_PER_LN;
+    let knots = [
+        (FitParameter::EntropicLow, -3e-4),
+        (FitParameter::EntropicHigh, 3e-4),
+        (FitParameter::Entropic25, 3.5e-4),
+        (FitParameter::Entropic50, 1e-4),
+    ];
+    let truth = apply(base, &knots.map(|(p, v)| (p, (v / per_ln).exp()))).unwrap();
+    (knots, truth)
+}
+
 /// A coefficient that is not one line (a graphite cell's changes sign early in the charge):
 /// −0.3 mV/K at 0 % SOC, +0.3 at 100 %, and +0.35 and +0.1 mV/K above that line at 25 and
 /// 50 % SOC. Fitted with the line alone the surface misses; with the two departures it comes
@@ -658,14 +672,7 @@ fn a_fit_recovers_the_entropic_coefficient() {
 #[test]
 fn a_fit_recovers_an_entropic_coefficient_that_is_not_a_line() {
     let base = CellParameters::vtc5a();
-    let per_ln = fastcharge::model::ENTROPIC_V_PER_K_PER_LN;
-    let knots = [
-        (FitParameter::EntropicLow, -3e-4),
-        (FitParameter::EntropicHigh, 3e-4),
-        (FitParameter::Entropic25, 3.5e-4),
-        (FitParameter::Entropic50, 1e-4),
-    ];
-    let truth = apply(&base, &knots.map(|(p, v)| (p, (v / per_ln).exp()))).unwrap();
+    let (knots, truth) = not_a_line(&base);
     let data = vec![
         synthetic("slow", 5.0, 1400, 10.0, &truth, 14.0),
         synthetic("fast", 12.0, 500, 10.0, &truth, 14.0),
@@ -710,6 +717,44 @@ fn a_fit_recovers_an_entropic_coefficient_that_is_not_a_line() {
             .dudt_v_per_k,
         fastcharge::params::functions::StoichFunction::Table { .. }
     ));
+}
+
+/// The calorimetric reading: a slow synthetic charge of a cell with a coefficient that is not
+/// a line, read through the cell's own network, gives the coefficient back by SOC (each 10 %
+/// bin's mean), and a cell without one reads none.
+#[test]
+fn the_surface_temperature_reads_the_entropic_coefficient() {
+    use fastcharge::fit::calorimetry::{cell_coefficient, entropic_reading, BINS};
+    let base = CellParameters::vtc5a();
+    let (_, truth) = not_a_line(&base);
+    for (cell, has) in [(&truth, true), (&base, false)] {
+        let c = synthetic("1C", 2.5, 3000, 20.0, cell, 14.0);
+        let r = entropic_reading(cell, &c, 14.0, grid()).unwrap();
+        let read: Vec<(usize, f64)> = r
+            .dudt_v_per_k
+            .iter()
+            .enumerate()
+            .filter_map(|(k, v)| v.map(|v| (k, v)))
+            .collect();
+        // 0 → 83 % SOC in 3000 s, less the windows at both ends
+        assert!(read.len() >= 7, "{r:?}");
+        for (k, got) in read {
+            // the rows are uniform in SOC (a constant current): the cell's mean over the span
+            let (lo, hi) = r.soc_span[k].unwrap();
+            assert!(lo >= k as f64 / BINS as f64 && hi < (k + 1) as f64 / BINS as f64);
+            let want = (0..100)
+                .map(|j| cell_coefficient(cell, lo + (hi - lo) * (j as f64 + 0.5) / 100.0))
+                .sum::<f64>()
+                / 100.0;
+            assert!(
+                (got - want).abs() < 0.01e-3,
+                "{} bin {k}: read {:.4} mV/K, the cell's {:.4}",
+                if has { "knots" } else { "none" },
+                1e3 * got,
+                1e3 * want
+            );
+        }
+    }
 }
 
 /// The chamber by its temperature: charges from a rig that cools differently at its two set

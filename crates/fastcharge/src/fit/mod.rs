@@ -19,6 +19,7 @@
 //! parameter whose 10 % move costs less than 1 % of the RMSE, or that ends at a bound, is
 //! reported as not identified by the data.
 
+pub mod calorimetry;
 pub mod data;
 pub mod parameters;
 pub mod simulate;

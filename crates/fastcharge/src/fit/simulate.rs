@@ -14,11 +14,14 @@ use std::cell::RefCell;
 const EPS: f64 = 1e-5;
 
 /// One simulated charge: U and T_s at every row, and ∂/∂ ln θ of both (row-major rows × m)
-/// when sensitivities were asked for.
+/// when sensitivities were asked for; the model's OCV (at the heat's stoichiometries and the
+/// core temperature, V) and SOC at every row beside them.
 #[derive(Clone, Debug, Default)]
 pub struct Simulated {
     pub voltage_v: Vec<f64>,
     pub surface_temperature_k: Vec<f64>,
+    pub ocv_v: Vec<f64>,
+    pub soc: Vec<f64>,
     pub d_voltage: Vec<f64>,
     pub d_surface_temperature: Vec<f64>,
 }
@@ -221,6 +224,8 @@ fn run_rows(
     *out = Simulated {
         voltage_v: Vec::with_capacity(rows),
         surface_temperature_k: Vec::with_capacity(rows),
+        ocv_v: Vec::with_capacity(rows),
+        soc: Vec::with_capacity(rows),
         d_voltage: Vec::with_capacity(rows * m),
         d_surface_temperature: Vec::with_capacity(rows * m),
     };
@@ -232,7 +237,10 @@ fn run_rows(
     let record = |st: &Stepper, x: &[f64], s: &[f64], u: &Inputs, out: &mut Simulated| {
         let pt = st.model.point(x, u);
         st.model.check(&pt)?;
-        out.voltage_v.push(st.model.outputs(x, &pt).voltage_v);
+        let o = st.model.outputs(x, &pt);
+        out.voltage_v.push(o.voltage_v);
+        out.ocv_v.push(o.ocv_v);
+        out.soc.push(o.soc);
         out.surface_temperature_k.push(x[is]);
         if let Some(f) = &forcing {
             let g = st.model.output_gradients(x, &pt);

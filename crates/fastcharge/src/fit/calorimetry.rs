@@ -1,0 +1,140 @@
+//! The reversible heat read from a measured charge as a calorimeter reads it (issue 11): the
+//! heat that the measured surface temperature implies through the cell's two-node network,
+//! less the irreversible heat that the measured voltage implies, per unit of I T. That is the
+//! OCV's entropic coefficient ∂U/∂T by SOC, independent of the one the model carries. It is a
+//! check on a fitted coefficient and a guide to its shape.
+//!
+//! The network C_c Ṫ_c = P − (T_c − T_s)/R_in, C_s Ṫ_s = (T_c − T_s)/R_in − (T_s − T_amb)/R_out
+//! ([`crate::model::ThermalMode::TwoNode`]) solved for what the surface does not show:
+//!   T_c = T_s + R_in (C_s Ṫ_s + (T_s − T_amb)/R_out),   P = C_c Ṫ_c + (T_c − T_s)/R_in;
+//! and P = I (U − U_OCV) + I T_c ∂U/∂T (Bernardi 1985, the model's heat), so
+//!   ∂U/∂T = (P − I (U_m − U_OCV)) / (I T_c),
+//! U_OCV the model's at its SOC along the measured current. T_s is smoothed over ±[`SMOOTH_S`]
+//! and differentiated over ±[`SLOPE_S`], twice (T_c's slope from T_s's): the reading is for
+//! slow charges (1C), where the reversible heat is largest beside the overpotential's and the
+//! network's lag is short beside the charge. It inherits the network's error: R_in, C_c, C_s
+//! and R_out are the cell's and the chamber's as given.
+
+use super::data::MeasuredCharge;
+use super::simulate::{charge_model, simulate_partial};
+use crate::model::grid::GridSpec;
+use crate::params::CellParameters;
+use serde::Serialize;
+
+/// Half-width of the surface temperature's moving mean, s.
+pub const SMOOTH_S: f64 = 15.0;
+/// Half-width of the central differences of T_s and T_c, s.
+pub const SLOPE_S: f64 = 60.0;
+/// SOC bins of the reading (10 % each).
+pub const BINS: usize = 10;
+/// Rows a bin needs to be read (fewer: not read).
+const MIN_ROWS: usize = 30;
+/// Currents below this are not read (a rest or a pulse has no I T to divide by), A.
+const MIN_CURRENT_A: f64 = 0.5;
+
+/// One charge's reading.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct EntropicReading {
+    pub case: String,
+    /// The chamber temperature (first surface reading), °C.
+    pub chamber_c: f64,
+    /// Mean charging current, A.
+    pub mean_current_a: f64,
+    /// ∂U/∂T per 10 % of SOC (bin k: SOC in [k/10, (k+1)/10)), V/K; None where fewer than 30
+    /// rows fell in the bin.
+    pub dudt_v_per_k: Vec<Option<f64>>,
+    /// The SOC span of the rows read in each bin (the first and last bins are read only
+    /// partly: the differences need full windows).
+    pub soc_span: Vec<Option<(f64, f64)>>,
+}
+
+/// Reads `charge` on `cell` (its network and OCV) in a chamber at `chamber_r_out` K/W. Rows the
+/// model does not reach (it stopped) are not read.
+pub fn entropic_reading(
+    cell: &CellParameters,
+    charge: &MeasuredCharge,
+    chamber_r_out: f64,
+    grid: GridSpec,
+) -> Result<EntropicReading, crate::Error> {
+    let model = charge_model(cell, charge, grid)?;
+    let (sim, _stopped) = simulate_partial(model, charge, chamber_r_out, None);
+    let th = &cell.thermal;
+    let (r_in, cc, cs) = (
+        th.r_in_k_per_w,
+        th.core_heat_capacity_j_per_k,
+        th.surface_heat_capacity_j_per_k,
+    );
+    let t = &charge.profile.time_s;
+    let i = &charge.profile.current_a;
+    let n = sim.soc.len().min(t.len());
+    let charging: Vec<f64> = i.iter().copied().filter(|&x| x >= MIN_CURRENT_A).collect();
+    let mut reading = EntropicReading {
+        case: charge.name.clone(),
+        chamber_c: charge.chamber_k - 273.15,
+        mean_current_a: charging.iter().sum::<f64>() / charging.len().max(1) as f64,
+        dudt_v_per_k: vec![None; BINS],
+        soc_span: vec![None; BINS],
+    };
+    if n < 2 {
+        return Ok(reading); // the model stopped at the start: nothing to read
+    }
+    // the rows within ±w of row k (t increases: checked on load)
+    let window = |k: usize, w: f64| {
+        let a = t[..n].partition_point(|&x| x < t[k] - w);
+        let b = t[..n].partition_point(|&x| x <= t[k] + w) - 1;
+        (a, b)
+    };
+    let ts = &charge.surface_temperature_k;
+    let smooth: Vec<f64> = (0..n)
+        .map(|k| {
+            let (a, b) = window(k, SMOOTH_S);
+            ts[a..=b].iter().sum::<f64>() / (b - a + 1) as f64
+        })
+        .collect();
+    let slope = |v: &[f64], k: usize| {
+        let (a, b) = window(k, SLOPE_S);
+        if b > a {
+            (v[b] - v[a]) / (t[b] - t[a])
+        } else {
+            0.0
+        }
+    };
+    let amb = charge.chamber_k;
+    let tc: Vec<f64> = (0..n)
+        .map(|k| smooth[k] + r_in * (cs * slope(&smooth, k) + (smooth[k] - amb) / chamber_r_out))
+        .collect();
+    let mut bins = vec![(0.0, 0usize, f64::INFINITY, f64::NEG_INFINITY); BINS];
+    // both differences need full windows: 2 w from either end
+    let full = |k: usize| t[k] - t[0] >= 2.0 * SLOPE_S && t[n - 1] - t[k] >= 2.0 * SLOPE_S;
+    for k in (0..n).filter(|&k| full(k) && i[k] >= MIN_CURRENT_A) {
+        let heat = cc * slope(&tc, k) + (tc[k] - smooth[k]) / r_in;
+        let irreversible = i[k] * (charge.voltage_v[k] - sim.ocv_v[k]);
+        let dudt = (heat - irreversible) / (i[k] * tc[k]);
+        let b = ((sim.soc[k] * BINS as f64).floor().max(0.0) as usize).min(BINS - 1);
+        let bin = &mut bins[b];
+        bin.0 += dudt;
+        bin.1 += 1;
+        bin.2 = bin.2.min(sim.soc[k]);
+        bin.3 = bin.3.max(sim.soc[k]);
+    }
+    for (k, (sum, count, lo, hi)) in bins.into_iter().enumerate() {
+        if count >= MIN_ROWS {
+            reading.dudt_v_per_k[k] = Some(sum / count as f64);
+            reading.soc_span[k] = Some((lo, hi));
+        }
+    }
+    Ok(reading)
+}
+
+/// The cell's own entropic coefficient ∂U/∂T = ∂U⁺/∂T − ∂U⁻/∂T at `soc` (each electrode's at
+/// its stoichiometry in the window), V/K: what a reading is compared with.
+pub fn cell_coefficient(cell: &CellParameters, soc: f64) -> f64 {
+    let of = |e: &crate::params::Electrode| {
+        let theta =
+            e.stoichiometry_at_soc0 + soc * (e.stoichiometry_at_soc100 - e.stoichiometry_at_soc0);
+        e.entropic_change
+            .as_ref()
+            .map_or(0.0, |en| en.dudt_v_per_k.eval(theta).0)
+    };
+    of(&cell.positive) - of(&cell.negative)
+}
