@@ -4,7 +4,7 @@
 use crate::output::{job_pool, ResultDir};
 use crate::plot::{figure, Panel, Series, COLORS};
 use anyhow::{anyhow, bail, Result};
-use fastcharge::fit::calorimetry::{self, cell_coefficient, entropic_reading, EntropicReading};
+use fastcharge::fit::calorimetry::{self, cell_coefficient, EntropicReading};
 use fastcharge::fit::data::{split_train_test, MeasuredCharge};
 use fastcharge::fit::parameters::FitParameter;
 use fastcharge::fit::simulate::{charge_model, simulate};
@@ -118,6 +118,9 @@ pub fn run(
         rep.chamber_by_temperature =
             Some(pool.install(|| chamber_by_temperature(&rep, &train, &test))?);
     }
+    if params.iter().any(|p| p.is_entropic()) && !spec.measured_surface {
+        rep.entropic_readings = Some(calorimetry::slow_readings(&rep, &train, &test)?);
+    }
     let toml = format!(
         "# fitted by `fastcharge fit --params {}` on {} measured charges ({}): see report.md\n{}",
         o.params,
@@ -131,14 +134,8 @@ pub fn run(
         serde_json::to_string_pretty(&rep)?.as_bytes(),
     )?;
     let mut md = report_md(&rep, &train, &test);
-    let entropic = params.iter().any(|p| p.is_entropic()) && !spec.measured_surface;
-    let readings = if entropic {
-        let r = slow_readings(&rep, (&train, &test), &spec)?;
-        readings_md(&mut md, &rep.fitted, &r);
-        r
-    } else {
-        vec![]
-    };
+    let readings = rep.entropic_readings.clone().unwrap_or_default();
+    readings_md(&mut md, &rep.fitted, &readings);
     dir.write("report.md", md.as_bytes())?;
     plot_cases(&dir, cell, &rep, (&train, &test), &spec)?;
     if !readings.is_empty() {
@@ -476,47 +473,14 @@ fn plot_cases(
     )
 }
 
-/// Charges of at most this C-rate are read as by a calorimeter (the reversible heat is
-/// largest beside the overpotential's at low rates).
-const SLOW_C_RATE: f64 = 1.5;
-
-/// The calorimetric readings of the slow charges (trained and held out) on the fitted cell and
-/// the fitted chamber ([`fastcharge::fit::calorimetry`]).
-fn slow_readings(
-    r: &FitReport,
-    (train, test): (&[MeasuredCharge], &[MeasuredCharge]),
-    spec: &FitSpec,
-) -> Result<Vec<EntropicReading>> {
-    let mut out = vec![];
-    for c in train.iter().chain(test) {
-        let capacity = c.capacity_ah.unwrap_or(r.fitted.capacity.capacity_ah);
-        // the chamber's R_out at this set point where it was calibrated by temperature
-        let chamber_c = c.chamber_k - 273.15;
-        let r_out = r
-            .chamber_by_temperature
-            .as_deref()
-            .unwrap_or_default()
-            .iter()
-            .find(|g| {
-                (g.chamber_range_c.0 - 1e-6..=g.chamber_range_c.1 + 1e-6).contains(&chamber_c)
-            })
-            .map_or(r.chamber_r_out_k_per_w, |g| g.r_out_k_per_w);
-        let reading = entropic_reading(&r.fitted, c, r_out, spec.grid)?;
-        if reading.mean_current_a <= SLOW_C_RATE * capacity {
-            out.push(reading);
-        }
-    }
-    out.sort_by(|a, b| a.chamber_c.total_cmp(&b.chamber_c));
-    Ok(out)
-}
-
 /// report.md's table of the readings beside the fitted coefficient, mV/K by 10 % of SOC.
 fn readings_md(s: &mut String, fitted: &CellParameters, readings: &[EntropicReading]) {
     if readings.is_empty() {
         return;
     }
     s.push_str(&format!(
-        "\n## The reversible heat read from the slow charges\n\nEach charge of at most {SLOW_C_RATE}C read as by a calorimeter: the heat its measured surface temperature implies through the fitted network and chamber (the chamber's R_out at its set point where calibrated by temperature; T_s smoothed over ±{} s, differentiated over ±{} s), less I (U_m − U_OCV), over I T_c — the OCV's ∂U/∂T by 10 % of SOC, mV/K, independent of the fitted coefficient (last row) but not of the fitted network.\n\n| case | chamber [°C] |",
+        "\n## The reversible heat read from the slow charges\n\nEach charge of at most {}C read as by a calorimeter: the heat its measured surface temperature implies through the fitted network and chamber (the chamber's R_out at its set point where calibrated by temperature; T_s smoothed over ±{} s, differentiated over ±{} s), less I (U_m − U_OCV), over I T_c — the OCV's ∂U/∂T by 10 % of SOC, mV/K, independent of the fitted coefficient (last row) but not of the fitted network.\n\n| case | chamber [°C] |",
+        calorimetry::SLOW_C_RATE,
         calorimetry::SMOOTH_S,
         calorimetry::SLOPE_S
     ));

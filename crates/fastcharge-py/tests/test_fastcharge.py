@@ -602,6 +602,21 @@ def test_fit_calibrates_the_chamber_by_its_temperature():
 
 
 @pytest.mark.skipif(not _MEASURED.is_dir(), reason="measured VTC5A charges absent")
+def test_fit_of_the_entropic_coefficient_reads_the_slow_charges():
+    files = [_MEASURED / f"US18650VTC5A_{c}.csv" for c in ("1C_0deg", "1C_20deg", "3C_20deg")]
+    f = fastcharge.fit(files, "entropic", train_every=1, grid="paper", max_evaluations=10)
+    readings = f.report["entropic_readings"]
+    # the two 1C charges are read, the 3C one is not (at most 1.5C), coldest first
+    assert [r["case"] for r in readings] == ["US18650VTC5A_1C_0deg", "US18650VTC5A_1C_20deg"]
+    for r in readings:
+        assert len(r["dudt_v_per_k"]) == 10
+        read = [v for v in r["dudt_v_per_k"] if v is not None]
+        assert len(read) >= 6 and all(abs(v) < 2e-3 for v in read)
+    # a fit without an entropic coefficient reads none
+    assert "entropic_readings" not in fastcharge.fit(files[:1], "r_in", train_every=1, grid="paper").report
+
+
+@pytest.mark.skipif(not _MEASURED.is_dir(), reason="measured VTC5A charges absent")
 def test_fit_thermal_returns_report_and_parameters():
     f = fastcharge.fit(_MEASURED, "thermal", train_every=8, grid="paper")
     names = [p["name"] for p in f.report["parameters"]]

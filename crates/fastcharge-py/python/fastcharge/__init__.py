@@ -586,7 +586,10 @@ def fit(
     protocol: the voltage alone is fitted, weights ``{"v": 1.0, "t": 0.0}``);
     ``chamber_by_temperature=True`` then calibrates the test chamber's R_out per chamber
     temperature on the training charges, the fitted cell held (``report["chamber_by_temperature"]``:
-    each set point's R_out and its held-out charges' errors)."""
+    each set point's R_out and its held-out charges' errors). With an entropic coefficient
+    fitted (modelled surface), ``report["entropic_readings"]`` holds each charge of at most
+    1.5C read as by a calorimeter: ∂U/∂T in V/K by 10 % of SOC from its measured surface
+    temperature through the fitted network, independent of the fitted coefficient."""
     import json
 
     paths = [str(data)] if isinstance(data, (str, os.PathLike)) else [str(d) for d in data]

@@ -138,3 +138,42 @@ pub fn cell_coefficient(cell: &CellParameters, soc: f64) -> f64 {
     };
     of(&cell.positive) - of(&cell.negative)
 }
+
+/// Charges of at most this C-rate are read (the reversible heat is largest beside the
+/// overpotential's at low rates).
+pub const SLOW_C_RATE: f64 = 1.5;
+
+/// The readings of the slow charges of a fit (trained and held out, coldest first) on its
+/// fitted cell, each in the fitted chamber: the chamber's R_out at its set point where the fit
+/// was calibrated by temperature ([`super::chamber_by_temperature`]), else the fit's one.
+pub fn slow_readings(
+    r: &super::FitReport,
+    train: &[MeasuredCharge],
+    test: &[MeasuredCharge],
+) -> Result<Vec<EntropicReading>, super::FitError> {
+    let mut out = vec![];
+    for c in train.iter().chain(test) {
+        let capacity = c.capacity_ah.unwrap_or(r.fitted.capacity.capacity_ah);
+        let chamber_c = c.chamber_k - 273.15;
+        let r_out = r
+            .chamber_by_temperature
+            .as_deref()
+            .unwrap_or_default()
+            .iter()
+            .find(|g| {
+                (g.chamber_range_c.0 - 1e-6..=g.chamber_range_c.1 + 1e-6).contains(&chamber_c)
+            })
+            .map_or(r.chamber_r_out_k_per_w, |g| g.r_out_k_per_w);
+        let reading = entropic_reading(&r.fitted, c, r_out, r.spec.grid).map_err(|e| {
+            super::FitError::Reading {
+                case: c.name.clone(),
+                message: e.to_string(),
+            }
+        })?;
+        if reading.mean_current_a <= SLOW_C_RATE * capacity {
+            out.push(reading);
+        }
+    }
+    out.sort_by(|a, b| a.chamber_c.total_cmp(&b.chamber_c));
+    Ok(out)
+}

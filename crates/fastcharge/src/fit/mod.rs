@@ -156,6 +156,9 @@ pub enum FitError {
     Data(#[from] data::DataError),
     #[error("{case}: the model cannot run it at the starting parameters: {message}")]
     Start { case: String, message: String },
+    /// A charge the fitted cell cannot be read on ([`calorimetry::slow_readings`]).
+    #[error("{case}: the reversible heat cannot be read on the fitted cell: {message}")]
+    Reading { case: String, message: String },
 }
 
 /// Errors of one charge under one parameter set.
@@ -223,6 +226,10 @@ pub struct FitReport {
     /// The chamber calibrated by its temperature ([`chamber_by_temperature`]), when asked.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub chamber_by_temperature: Option<Vec<ChamberGroup>>,
+    /// The reversible heat read from the slow charges on the fitted cell
+    /// ([`calorimetry::slow_readings`]), when an entropic coefficient was fitted.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub entropic_readings: Option<Vec<calorimetry::EntropicReading>>,
     #[serde(skip)]
     pub fitted: CellParameters,
 }
@@ -803,6 +810,7 @@ pub fn fit(
         chamber_r_out_k_per_w: r_out,
         chamber_offset_k: offset,
         chamber_by_temperature: None,
+        entropic_readings: None,
         fitted,
     })
 }
