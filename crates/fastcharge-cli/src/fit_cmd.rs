@@ -119,7 +119,7 @@ pub fn run(
             Some(pool.install(|| chamber_by_temperature(&rep, &train, &test))?);
     }
     if params.iter().any(|p| p.is_entropic()) && !spec.measured_surface {
-        rep.entropic_readings = Some(calorimetry::slow_readings(&rep, &train, &test)?);
+        rep.entropic_readings = Some(calorimetry::slow_readings(&rep, &train, &test));
     }
     let toml = format!(
         "# fitted by `fastcharge fit --params {}` on {} measured charges ({}): see report.md\n{}",
@@ -134,8 +134,14 @@ pub fn run(
         serde_json::to_string_pretty(&rep)?.as_bytes(),
     )?;
     let mut md = report_md(&rep, &train, &test);
-    let readings = rep.entropic_readings.clone().unwrap_or_default();
-    readings_md(&mut md, &rep.fitted, &readings);
+    readings_md(&mut md, &rep.fitted, rep.entropic_readings.as_deref());
+    let readings: Vec<EntropicReading> = rep
+        .entropic_readings
+        .iter()
+        .flatten()
+        .filter(|r| r.dudt_v_per_k.iter().any(Option::is_some))
+        .cloned()
+        .collect();
     dir.write("report.md", md.as_bytes())?;
     plot_cases(&dir, cell, &rep, (&train, &test), &spec)?;
     if !readings.is_empty() {
@@ -473,13 +479,22 @@ fn plot_cases(
     )
 }
 
-/// report.md's table of the readings beside the fitted coefficient, mV/K by 10 % of SOC.
-fn readings_md(s: &mut String, fitted: &CellParameters, readings: &[EntropicReading]) {
+/// report.md's table of the readings beside the fitted coefficient, mV/K by 10 % of SOC
+/// (nothing where no entropic coefficient was fitted).
+fn readings_md(s: &mut String, fitted: &CellParameters, readings: Option<&[EntropicReading]>) {
+    let Some(readings) = readings else {
+        return;
+    };
+    s.push_str("\n## The reversible heat read from the slow charges\n\n");
     if readings.is_empty() {
+        s.push_str(&format!(
+            "No charge of at most {}C to read (the reading needs a slow charge: the reversible heat is largest beside the overpotential's at low rates).\n",
+            calorimetry::SLOW_C_RATE
+        ));
         return;
     }
     s.push_str(&format!(
-        "\n## The reversible heat read from the slow charges\n\nEach charge of at most {}C read as by a calorimeter: the heat its measured surface temperature implies through the fitted network and chamber (the chamber's R_out at its set point where calibrated by temperature; T_s smoothed over ±{} s, differentiated over ±{} s), less I (U_m − U_OCV), over I T_c — the OCV's ∂U/∂T by 10 % of SOC, mV/K, independent of the fitted coefficient (last row) but not of the fitted network.\n\n| case | chamber [°C] |",
+        "Each charge of at most {}C read as by a calorimeter: the heat its measured surface temperature implies through the fitted network and chamber (the chamber's R_out and offset at its set point where calibrated by temperature; T_s smoothed over ±{} s, differentiated over ±{} s), less I (U_m − U_OCV), over I T_c — the OCV's ∂U/∂T by 10 % of SOC, mV/K. It does not use the fitted coefficient's heat (its move of the OCV with temperature enters U_OCV), but it inherits the fitted network's error.\n\n| case | chamber [°C] |",
         calorimetry::SLOW_C_RATE,
         calorimetry::SMOOTH_S,
         calorimetry::SLOPE_S
@@ -490,12 +505,22 @@ fn readings_md(s: &mut String, fitted: &CellParameters, readings: &[EntropicRead
     s.push_str("\n|---|---|");
     s.push_str(&"---|".repeat(calorimetry::BINS));
     s.push('\n');
+    // mV/K to 0.01, "+0.00" for a value that rounds to zero (not "-0.00")
+    let mv = |v: f64| {
+        let r = (1e5 * v).round() / 100.0;
+        format!("{:+.2}", if r == 0.0 { 0.0 } else { r })
+    };
     for r in readings {
         s.push_str(&format!("| {} | {:.1} |", r.case, r.chamber_c));
-        for v in &r.dudt_v_per_k {
-            match v {
-                Some(v) => s.push_str(&format!(" {:+.2} |", 1e3 * v)),
-                None => s.push_str(" — |"),
+        if let Some(why) = &r.failed {
+            s.push_str(&format!(" not read: {why} |"));
+            s.push_str(&" |".repeat(calorimetry::BINS - 1));
+        } else {
+            for v in &r.dudt_v_per_k {
+                match v {
+                    Some(v) => s.push_str(&format!(" {} |", mv(*v))),
+                    None => s.push_str(" — |"),
+                }
             }
         }
         s.push('\n');
@@ -503,7 +528,7 @@ fn readings_md(s: &mut String, fitted: &CellParameters, readings: &[EntropicRead
     s.push_str("| fitted (at the bin's centre) | |");
     for k in 0..calorimetry::BINS {
         let soc = (k as f64 + 0.5) / calorimetry::BINS as f64;
-        s.push_str(&format!(" {:+.2} |", 1e3 * cell_coefficient(fitted, soc)));
+        s.push_str(&format!(" {} |", mv(cell_coefficient(fitted, soc))));
     }
     s.push('\n');
 }

@@ -121,19 +121,33 @@ pub fn figure(stem: &Path, title: &str, x_label: &str, panels: &[Panel], svg: bo
 /// (172 800 records per series) would otherwise make SVGs of hundreds of megabytes.
 const MAX_POINTS: usize = 4000;
 
-/// At most `max` points of `pts` that keep its envelope: in each of `max / 2` buckets of
-/// consecutive points, the lowest and the highest in their order (a spike survives).
-/// A tick's label: the shortest that names it (0.3, 16, 2.5e-4 as 0.00025), never "-0.0"
-/// (plotters' default prints a tick at round-off below zero so, and 16 as "16.0").
-fn tick(v: &f64) -> String {
-    let r = (v * 1e6).round() / 1e6;
-    if r == 0.0 {
+/// A tick's label on an axis spanning `span`: rounded to a millionth of the span (plotters'
+/// default prints a tick at round-off below zero as "-0.0", and 16 as "16.0"), with as many
+/// decimals as the span needs and no trailing zeros (0.3, 16, 2.8e-7 as 0.00000028).
+fn tick(v: f64, span: f64) -> String {
+    let span = if span.is_finite() && span > 0.0 {
+        span
+    } else {
+        1.0
+    };
+    let decimals = (6 - span.log10().floor() as i32).clamp(0, 15) as usize;
+    let res = 10f64.powi(-(decimals as i32));
+    let r = (v / res).round() * res;
+    let t = format!("{r:.decimals$}");
+    let t = if t.contains('.') {
+        t.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        t
+    };
+    if t == "-0" {
         "0".into()
     } else {
-        format!("{r}")
+        t
     }
 }
 
+/// At most `max` points of `pts` that keep its envelope: in each of `max / 2` buckets of
+/// consecutive points, the lowest and the highest in their order (a spike survives).
 fn decimate(pts: &[(f64, f64)], max: usize) -> Vec<(f64, f64)> {
     if pts.len() <= max {
         return pts.to_vec();
@@ -223,11 +237,13 @@ where
             .y_label_area_size(70)
             .build_cartesian_2d(x0..x1, (y0 - pad)..(y1 + pad))
             .map_err(|e| anyhow!("{e:?}"))?;
+        let x_tick = |v: &f64| tick(*v, x1 - x0);
+        let y_tick = |v: &f64| tick(*v, y1 - y0 + 2.0 * pad);
         let mut mesh = chart.configure_mesh();
         mesh.y_desc(p.y_label.as_str())
             .light_line_style(RGBColor(235, 235, 235))
-            .x_label_formatter(&tick)
-            .y_label_formatter(&tick);
+            .x_label_formatter(&x_tick)
+            .y_label_formatter(&y_tick);
         if last {
             mesh.x_desc(x_label);
         }
@@ -245,6 +261,11 @@ where
             let anno = if s.dashed {
                 chart
                     .draw_series(DashedLineSeries::new(pts, 8, 5, c.stroke_width(2)))
+                    .map_err(|e| anyhow!("{e:?}"))?
+            } else if pts.len() == 1 {
+                // a single point has no segment to draw: a dot
+                chart
+                    .draw_series(std::iter::once(Circle::new(pts[0], 3, c.filled())))
                     .map_err(|e| anyhow!("{e:?}"))?
             } else {
                 // one path element per segment: a wide polyline is drawn with mitred joins,
@@ -536,6 +557,25 @@ where
 mod tests {
     use super::*;
 
+    /// `panels` drawn on a w × h bitmap (RGB bytes).
+    fn rendered(w: u32, h: u32, panels: &[Panel]) -> Vec<u8> {
+        init_font();
+        let mut buf = vec![255u8; (w * h * 3) as usize];
+        {
+            let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+            draw(&root, "t", "x", panels).unwrap();
+            root.present().unwrap();
+        }
+        buf
+    }
+
+    /// A pixel within `tol` of colour `c` in every channel.
+    fn is_colour(px: &[u8], c: RGBColor, tol: i32) -> bool {
+        (px[0] as i32 - c.0 as i32).abs() < tol
+            && (px[1] as i32 - c.1 as i32).abs() < tol
+            && (px[2] as i32 - c.2 as i32).abs() < tol
+    }
+
     #[test]
     fn decimation_keeps_the_envelope() {
         let pts: Vec<(f64, f64)> = (0..100_000)
@@ -548,13 +588,50 @@ mod tests {
         assert!(d.windows(2).all(|w| w[0].0 <= w[1].0), "in order");
     }
 
+    /// Tick labels: round-off at zero is "0", whole numbers have no ".0", and a tiny axis
+    /// keeps its digits (a fixed resolution labelled every tick of 0–2.8e-7 "0").
+    #[test]
+    fn tick_labels_name_their_value() {
+        assert_eq!(tick(-1e-17, 0.9), "0");
+        assert_eq!(tick(0.30000000000000004, 0.9), "0.3");
+        assert_eq!(tick(16.0, 40.0), "16");
+        assert_eq!(tick(-0.25, 0.9), "-0.25");
+        assert_eq!(tick(2.8e-7, 3e-7), "0.00000028");
+        assert_ne!(tick(1e-7, 3e-7), tick(2e-7, 3e-7));
+        assert_eq!(tick(1000.0, 3000.0), "1000");
+    }
+
+    /// A series of one point is drawn (a dot), where segments alone draw nothing.
+    #[test]
+    fn a_one_point_series_is_drawn() {
+        let panels = [Panel {
+            y_label: "y".into(),
+            series: vec![
+                Series {
+                    label: String::new(),
+                    points: vec![(0.0, 0.0), (10.0, 0.0)],
+                    color: COLORS[0],
+                    dashed: false,
+                },
+                Series {
+                    label: String::new(),
+                    points: vec![(5.0, 1.0)],
+                    color: COLORS[1],
+                    dashed: false,
+                },
+            ],
+            limits: vec![],
+        }];
+        let buf = rendered(300, 200, &panels);
+        let drawn = buf.chunks(3).any(|px| is_colour(px, COLORS[1], 30));
+        assert!(drawn, "the one-point series is on the figure");
+    }
+
     /// A trace that jumps between its panel's extremes every pixel stays inside its panel:
     /// nothing of its colour appears in the (empty) panel above it.
     #[test]
     fn a_chattering_series_stays_in_its_panel() {
-        init_font();
         let (w, h) = (400u32, 400u32);
-        let mut buf = vec![255u8; (w * h * 3) as usize];
         let zigzag: Vec<(f64, f64)> = (0..300)
             .map(|k| (k as f64, if k % 2 == 0 { 0.0 } else { 15.0 }))
             .collect();
@@ -571,17 +648,8 @@ mod tests {
                 limits: vec![],
             },
         ];
-        {
-            let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
-            draw(&root, "t", "x", &panels).unwrap();
-            root.present().unwrap();
-        }
-        let c = COLORS[1];
-        let is_series = |px: &[u8]| {
-            (px[0] as i32 - c.0 as i32).abs() < 40
-                && (px[1] as i32 - c.1 as i32).abs() < 40
-                && (px[2] as i32 - c.2 as i32).abs() < 40
-        };
+        let buf = rendered(w, h, &panels);
+        let is_series = |px: &[u8]| is_colour(px, COLORS[1], 40);
         let upper_half = &buf[..(w * h / 2 * 3) as usize];
         let stray = upper_half.chunks(3).filter(|px| is_series(px)).count();
         let lower_half = &buf[(w * h / 2 * 3) as usize..];

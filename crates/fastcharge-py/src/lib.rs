@@ -1125,7 +1125,7 @@ fn _fit(
             if list.iter().any(|p| p.is_entropic()) && !measured_surface {
                 rep.entropic_readings = Some(fastcharge::fit::calorimetry::slow_readings(
                     &rep, &train, &test,
-                )?);
+                ));
             }
             Ok::<_, fastcharge::fit::FitError>(rep)
         })

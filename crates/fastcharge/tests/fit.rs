@@ -648,6 +648,11 @@ fn a_fit_recovers_the_entropic_coefficient() {
     assert!(again.surface_temperature_rmse_k < 0.01, "{again:?}");
     let e = fit(&truth, &data, &[], &spec).unwrap_err();
     assert!(e.to_string().contains("entropic_change"), "{e}");
+    // nor a cell whose negative OCP has one (the fitted values would not be the cell's ∂U/∂T)
+    let mut neg = base.clone();
+    neg.negative.entropic_change = truth.positive.entropic_change.clone();
+    let e = fit(&neg, &data, &[], &spec).unwrap_err();
+    assert!(e.to_string().contains("negative has one"), "{e}");
 }
 
 /// The coefficient of the two tests below (V/K: −0.3 mV/K at 0 % SOC, +0.3 at 100 %, +0.35
@@ -753,6 +758,97 @@ fn the_surface_temperature_reads_the_entropic_coefficient() {
                 1e3 * got,
                 1e3 * want
             );
+        }
+    }
+}
+
+/// A fitted window shift moves where 0 and 100 % SOC sit on the positive electrode: the
+/// written coefficient sits on the fitted window (entropic_low and entropic_high are its values
+/// at the written cell's own 0 and 100 % SOC, entropic_25 its departure at 25 %), as the
+/// model's added coefficient, which the fit's sensitivities come from, sits on its electrode's.
+#[test]
+fn the_entropic_knots_sit_on_the_fitted_window() {
+    use fastcharge::fit::calorimetry::cell_coefficient;
+    use fastcharge::fit::parameters::WINDOW_PER_LN;
+    let base = CellParameters::vtc5a();
+    let per_ln = fastcharge::model::ENTROPIC_V_PER_K_PER_LN;
+    let (lo, hi, at25) = (-2e-4, 3e-4, 1e-4);
+    let p = apply(
+        &base,
+        &[
+            (
+                FitParameter::PositiveWindowShift,
+                (0.03 / WINDOW_PER_LN).exp(),
+            ),
+            (FitParameter::EntropicLow, (lo / per_ln).exp()),
+            (FitParameter::EntropicHigh, (hi / per_ln).exp()),
+            (FitParameter::Entropic25, (at25 / per_ln).exp()),
+        ],
+    )
+    .unwrap();
+    assert!(
+        (p.positive.stoichiometry_at_soc0 - base.positive.stoichiometry_at_soc0 - 0.03).abs()
+            < 1e-12
+    );
+    for (soc, want) in [(0.0, lo), (1.0, hi), (0.25, lo + 0.25 * (hi - lo) + at25)] {
+        let got = cell_coefficient(&p, soc);
+        assert!((got - want).abs() < 1e-12, "at {soc}: {got} against {want}");
+    }
+}
+
+/// The fit's readings are taken in the fitted chamber: a slow charge in a chamber 1 K above
+/// the cell's first reading (fitted as `chamber_offset`) reads the cell's coefficient back; read
+/// at the first reading instead, the chamber's extra heat flow would add ≈ 0.1 mV/K. A rest
+/// and a fast charge are not read.
+#[test]
+fn the_fits_readings_are_taken_in_the_fitted_chamber() {
+    use fastcharge::fit::calorimetry::{cell_coefficient, slow_readings};
+    let base = CellParameters::vtc5a();
+    let (knots, truth) = not_a_line(&base);
+    let warm = |name: &str, current: f64, secs: usize| {
+        let c = synthetic(name, current, secs, 20.0, &truth, 14.0);
+        // the same current in a chamber 1 K above the cell's start
+        let sim = simulate(
+            charge_model(&truth, &c, grid()).unwrap(),
+            &c.chamber_shifted(1.0),
+            14.0,
+            None,
+        )
+        .unwrap();
+        MeasuredCharge::from_columns(
+            name,
+            c.profile.time_s.clone(),
+            c.profile.current_a.clone(),
+            sim.voltage_v,
+            sim.surface_temperature_k,
+            None,
+        )
+        .unwrap()
+    };
+    let data = vec![
+        warm("1C", 2.5, 3000),
+        warm("4C", 10.0, 400),
+        warm("rest", 0.0, 300),
+    ];
+    let mut params: Vec<FitParameter> = knots.iter().map(|k| k.0).collect();
+    params.push(FitParameter::ChamberOffset);
+    let r = fit(&base, &data[..2], &[], &spec_on_grid(&base, &params)).unwrap();
+    assert!(
+        (r.chamber_offset_k - 1.0).abs() < 0.01,
+        "{}",
+        r.chamber_offset_k
+    );
+    let readings = slow_readings(&r, &data, &[]);
+    assert_eq!(readings.len(), 1, "{readings:?}");
+    let one = &readings[0];
+    assert_eq!(one.case, "1C");
+    for (v, span) in one.dudt_v_per_k.iter().zip(&one.soc_span) {
+        if let (Some(v), Some((lo, hi))) = (v, span) {
+            let want = (0..100)
+                .map(|j| cell_coefficient(&truth, lo + (hi - lo) * (j as f64 + 0.5) / 100.0))
+                .sum::<f64>()
+                / 100.0;
+            assert!((v - want).abs() < 0.02e-3, "read {v}, the cell's {want}");
         }
     }
 }

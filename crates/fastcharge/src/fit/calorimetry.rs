@@ -46,6 +46,9 @@ pub struct EntropicReading {
     /// The SOC span of the rows read in each bin (the first and last bins are read only
     /// partly: the differences need full windows).
     pub soc_span: Vec<Option<(f64, f64)>>,
+    /// Why the charge could not be read at all (its bins then all None).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub failed: Option<String>,
 }
 
 /// Reads `charge` on `cell` (its network and OCV) in a chamber at `chamber_r_out` K/W. Rows the
@@ -56,6 +59,12 @@ pub fn entropic_reading(
     chamber_r_out: f64,
     grid: GridSpec,
 ) -> Result<EntropicReading, crate::Error> {
+    crate::error::in_range(
+        "calorimetry.chamber_r_out_k_per_w",
+        chamber_r_out,
+        1e-3,
+        1e3,
+    )?;
     let model = charge_model(cell, charge, grid)?;
     let (sim, _stopped) = simulate_partial(model, charge, chamber_r_out, None);
     let th = &cell.thermal;
@@ -74,6 +83,7 @@ pub fn entropic_reading(
         mean_current_a: charging.iter().sum::<f64>() / charging.len().max(1) as f64,
         dudt_v_per_k: vec![None; BINS],
         soc_span: vec![None; BINS],
+        failed: None,
     };
     if n < 2 {
         return Ok(reading); // the model stopped at the start: nothing to read
@@ -144,18 +154,34 @@ pub fn cell_coefficient(cell: &CellParameters, soc: f64) -> f64 {
 pub const SLOW_C_RATE: f64 = 1.5;
 
 /// The readings of the slow charges of a fit (trained and held out, coldest first) on its
-/// fitted cell, each in the fitted chamber: the chamber's R_out at its set point where the fit
-/// was calibrated by temperature ([`super::chamber_by_temperature`]), else the fit's one.
+/// fitted cell, each in the fitted chamber: the chamber's R_out and offset at its set point
+/// where the fit was calibrated by temperature ([`super::chamber_by_temperature`]), else the
+/// fit's. A charge is slow by its mean charging current against its capacity (a rest or a
+/// discharge is not read); one the fitted cell cannot run is listed with why.
 pub fn slow_readings(
     r: &super::FitReport,
     train: &[MeasuredCharge],
     test: &[MeasuredCharge],
-) -> Result<Vec<EntropicReading>, super::FitError> {
+) -> Vec<EntropicReading> {
     let mut out = vec![];
     for c in train.iter().chain(test) {
         let capacity = c.capacity_ah.unwrap_or(r.fitted.capacity.capacity_ah);
+        let charging: Vec<f64> = c
+            .profile
+            .current_a
+            .iter()
+            .copied()
+            .filter(|&x| x >= MIN_CURRENT_A)
+            .collect();
+        if charging.is_empty() {
+            continue;
+        }
+        let mean = charging.iter().sum::<f64>() / charging.len() as f64;
+        if !(capacity > 0.0 && mean <= SLOW_C_RATE * capacity) {
+            continue;
+        }
         let chamber_c = c.chamber_k - 273.15;
-        let r_out = r
+        let (r_out, offset) = r
             .chamber_by_temperature
             .as_deref()
             .unwrap_or_default()
@@ -163,17 +189,23 @@ pub fn slow_readings(
             .find(|g| {
                 (g.chamber_range_c.0 - 1e-6..=g.chamber_range_c.1 + 1e-6).contains(&chamber_c)
             })
-            .map_or(r.chamber_r_out_k_per_w, |g| g.r_out_k_per_w);
-        let reading = entropic_reading(&r.fitted, c, r_out, r.spec.grid).map_err(|e| {
-            super::FitError::Reading {
-                case: c.name.clone(),
-                message: e.to_string(),
-            }
-        })?;
-        if reading.mean_current_a <= SLOW_C_RATE * capacity {
-            out.push(reading);
-        }
+            .map_or((r.chamber_r_out_k_per_w, r.chamber_offset_k), |g| {
+                (g.r_out_k_per_w, g.offset_k)
+            });
+        let shifted = c.chamber_shifted(offset);
+        out.push(
+            entropic_reading(&r.fitted, &shifted, r_out, r.spec.grid).unwrap_or_else(|e| {
+                EntropicReading {
+                    case: c.name.clone(),
+                    chamber_c: shifted.chamber_k - 273.15,
+                    mean_current_a: mean,
+                    dudt_v_per_k: vec![None; BINS],
+                    soc_span: vec![None; BINS],
+                    failed: Some(e.to_string()),
+                }
+            }),
+        );
     }
     out.sort_by(|a, b| a.chamber_c.total_cmp(&b.chamber_c));
-    Ok(out)
+    out
 }

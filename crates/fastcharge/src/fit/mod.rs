@@ -156,9 +156,6 @@ pub enum FitError {
     Data(#[from] data::DataError),
     #[error("{case}: the model cannot run it at the starting parameters: {message}")]
     Start { case: String, message: String },
-    /// A charge the fitted cell cannot be read on ([`calorimetry::slow_readings`]).
-    #[error("{case}: the reversible heat cannot be read on the fitted cell: {message}")]
-    Reading { case: String, message: String },
 }
 
 /// Errors of one charge under one parameter set.

@@ -456,15 +456,18 @@ pub fn added_entropic(
     })
 }
 
-/// The entropic parameters fit the cell's coefficient from zero: refused where its positive
-/// OCP has one (the added line would sit on an unknown shape).
+/// The entropic parameters fit the cell's coefficient from zero: refused where either
+/// electrode's OCP has one (the added knots would sit on an unknown shape, and the fitted
+/// values would not be the cell's ∂U/∂T they are reported as).
 pub fn check_no_entropic(cell: &CellParameters) -> Result<(), Invalid> {
-    if cell.positive.entropic_change.is_some() {
-        return Err(Invalid::new(
-            "fit.params",
-            "entropic_low/entropic_high",
-            "a cell whose positive OCP has no entropic_change of its own (the fit adds one from zero)",
-        ));
+    for (side, e) in [("positive", &cell.positive), ("negative", &cell.negative)] {
+        if e.entropic_change.is_some() {
+            return Err(Invalid::new(
+                "fit.params",
+                "entropic parameters",
+                format!("a cell whose OCPs have no entropic_change of their own (the fit adds one from zero; this cell's {side} has one)"),
+            ));
+        }
     }
     Ok(())
 }
@@ -587,7 +590,9 @@ pub fn apply(
         }
     }
     if values.iter().any(|(q, _)| q.is_entropic()) {
-        p.positive.entropic_change = Some(added_entropic(cell, entropic)?);
+        // on the fitted window (a window shift moves where 0 and 100 % SOC sit), as the
+        // model's added coefficient is on its own electrode's
+        p.positive.entropic_change = Some(added_entropic(&p, entropic)?);
     }
     p.validate()
         .map_err(|e| Invalid::new("fit", e, "a valid parameter set"))?;
