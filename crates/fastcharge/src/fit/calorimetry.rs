@@ -88,36 +88,25 @@ pub fn entropic_reading(
     if n < 2 {
         return Ok(reading); // the model stopped at the start: nothing to read
     }
-    // the rows within ±w of row k (t increases: checked on load)
-    let window = |k: usize, w: f64| {
-        let a = t[..n].partition_point(|&x| x < t[k] - w);
-        let b = t[..n].partition_point(|&x| x <= t[k] + w) - 1;
-        (a, b)
-    };
-    let ts = &charge.surface_temperature_k;
+    let t = &t[..n];
     let smooth: Vec<f64> = (0..n)
         .map(|k| {
-            let (a, b) = window(k, SMOOTH_S);
-            ts[a..=b].iter().sum::<f64>() / (b - a + 1) as f64
+            let (a, b) = window(t, k, SMOOTH_S);
+            charge.surface_temperature_k[a..=b].iter().sum::<f64>() / (b - a + 1) as f64
         })
         .collect();
-    let slope = |v: &[f64], k: usize| {
-        let (a, b) = window(k, SLOPE_S);
-        if b > a {
-            (v[b] - v[a]) / (t[b] - t[a])
-        } else {
-            0.0
-        }
-    };
     let amb = charge.chamber_k;
     let tc: Vec<f64> = (0..n)
-        .map(|k| smooth[k] + r_in * (cs * slope(&smooth, k) + (smooth[k] - amb) / chamber_r_out))
+        .map(|k| {
+            let flow_out = cs * slope(t, &smooth, k) + (smooth[k] - amb) / chamber_r_out;
+            smooth[k] + r_in * flow_out
+        })
         .collect();
     let mut bins = vec![(0.0, 0usize, f64::INFINITY, f64::NEG_INFINITY); BINS];
     // both differences need full windows: 2 w from either end
     let full = |k: usize| t[k] - t[0] >= 2.0 * SLOPE_S && t[n - 1] - t[k] >= 2.0 * SLOPE_S;
     for k in (0..n).filter(|&k| full(k) && i[k] >= MIN_CURRENT_A) {
-        let heat = cc * slope(&tc, k) + (tc[k] - smooth[k]) / r_in;
+        let heat = cc * slope(t, &tc, k) + (tc[k] - smooth[k]) / r_in;
         let irreversible = i[k] * (charge.voltage_v[k] - sim.ocv_v[k]);
         let dudt = (heat - irreversible) / (i[k] * tc[k]);
         let b = ((sim.soc[k] * BINS as f64).floor().max(0.0) as usize).min(BINS - 1);
@@ -134,6 +123,23 @@ pub fn entropic_reading(
         }
     }
     Ok(reading)
+}
+
+/// The rows of `t` (increasing: checked on load) within ±`w` s of row `k`, first and last.
+fn window(t: &[f64], k: usize, w: f64) -> (usize, usize) {
+    let a = t.partition_point(|&x| x < t[k] - w);
+    let b = t.partition_point(|&x| x <= t[k] + w) - 1;
+    (a, b)
+}
+
+/// The central difference of `v` over ±[`SLOPE_S`] about row `k`, per s (0 on a lone row).
+fn slope(t: &[f64], v: &[f64], k: usize) -> f64 {
+    let (a, b) = window(t, k, SLOPE_S);
+    if b > a {
+        (v[b] - v[a]) / (t[b] - t[a])
+    } else {
+        0.0
+    }
 }
 
 /// The cell's own entropic coefficient ∂U/∂T = ∂U⁺/∂T − ∂U⁻/∂T at `soc` (each electrode's at
