@@ -55,12 +55,17 @@ pub fn run(
 ) -> Result<()> {
     let params = FitParameter::parse_list(&o.params)
         .map_err(|e| anyhow!("--{}", e.to_string().trim_start_matches("fit.")))?;
-    if params.iter().any(|p| FitParameter::ENTROPIC.contains(p)) {
-        // before the data load: the cell alone decides it
+    if params.iter().any(|p| p.is_entropic()) {
+        // before the data load: the cell alone decides it; named as asked
+        let asked: Vec<&str> = params
+            .iter()
+            .filter(|p| p.is_entropic())
+            .map(|p| p.name())
+            .collect();
         fastcharge::fit::parameters::check_no_entropic(cell).map_err(|e| {
             anyhow!(
-                "--params: value {} (allowed: {}; the cell given has one)",
-                e.value,
+                "--params: value {} (allowed: {})",
+                asked.join(","),
                 e.allowed
             )
         })?;

@@ -743,6 +743,24 @@ fn the_surface_temperature_reads_the_entropic_coefficient() {
             .collect();
         // 0 → 83 % SOC in 3000 s, less the windows at both ends
         assert!(read.len() >= 7, "{r:?}");
+        // the same charge sampled every 30 s reads the same bins, nearly the same
+        let every = |v: &[f64]| v.iter().step_by(30).copied().collect::<Vec<f64>>();
+        let coarse = MeasuredCharge::from_columns(
+            "1C/30 s",
+            every(&c.profile.time_s),
+            every(&c.profile.current_a),
+            every(&c.voltage_v),
+            every(&c.surface_temperature_k),
+            None,
+        )
+        .unwrap();
+        let rc = entropic_reading(cell, &coarse, 14.0, grid()).unwrap();
+        for (fine, coarse) in r.dudt_v_per_k.iter().zip(&rc.dudt_v_per_k) {
+            assert_eq!(fine.is_some(), coarse.is_some(), "{r:?} {rc:?}");
+            if let (Some(a), Some(b)) = (fine, coarse) {
+                assert!((a - b).abs() < 0.02e-3, "1 s {a}, 30 s {b}");
+            }
+        }
         for (k, got) in read {
             // the rows are uniform in SOC (a constant current): the cell's mean over the span
             let (lo, hi) = r.soc_span[k].unwrap();

@@ -27,8 +27,9 @@ pub const SMOOTH_S: f64 = 15.0;
 pub const SLOPE_S: f64 = 60.0;
 /// SOC bins of the reading (10 % each).
 pub const BINS: usize = 10;
-/// Rows a bin needs to be read (fewer: not read).
-const MIN_ROWS: usize = 30;
+/// Time the rows read in a bin must span to be read, s (a tenth of a 1C charge is 360 s;
+/// time, not a row count, so a file sampled every 30 s is read as one sampled every second).
+const MIN_BIN_S: f64 = 120.0;
 /// Currents below this are not read (a rest or a pulse has no I T to divide by), A.
 const MIN_CURRENT_A: f64 = 0.5;
 
@@ -40,8 +41,8 @@ pub struct EntropicReading {
     pub chamber_c: f64,
     /// Mean charging current, A.
     pub mean_current_a: f64,
-    /// ∂U/∂T per 10 % of SOC (bin k: SOC in [k/10, (k+1)/10)), V/K; None where fewer than 30
-    /// rows fell in the bin.
+    /// ∂U/∂T per 10 % of SOC (bin k: SOC in [k/10, (k+1)/10)), V/K; None where the rows read
+    /// in the bin span less than 120 s.
     pub dudt_v_per_k: Vec<Option<f64>>,
     /// The SOC span of the rows read in each bin (the first and last bins are read only
     /// partly: the differences need full windows).
@@ -102,7 +103,16 @@ pub fn entropic_reading(
             smooth[k] + r_in * flow_out
         })
         .collect();
-    let mut bins = vec![(0.0, 0usize, f64::INFINITY, f64::NEG_INFINITY); BINS];
+    // per bin: Σ ∂U/∂T, rows, SOC span, time span
+    let mut bins = vec![
+        (
+            0.0,
+            0usize,
+            (f64::INFINITY, f64::NEG_INFINITY),
+            (f64::INFINITY, f64::NEG_INFINITY)
+        );
+        BINS
+    ];
     // both differences need full windows: 2 w from either end
     let full = |k: usize| t[k] - t[0] >= 2.0 * SLOPE_S && t[n - 1] - t[k] >= 2.0 * SLOPE_S;
     for k in (0..n).filter(|&k| full(k) && i[k] >= MIN_CURRENT_A) {
@@ -113,13 +123,13 @@ pub fn entropic_reading(
         let bin = &mut bins[b];
         bin.0 += dudt;
         bin.1 += 1;
-        bin.2 = bin.2.min(sim.soc[k]);
-        bin.3 = bin.3.max(sim.soc[k]);
+        bin.2 = (bin.2 .0.min(sim.soc[k]), bin.2 .1.max(sim.soc[k]));
+        bin.3 = (bin.3 .0.min(t[k]), bin.3 .1.max(t[k]));
     }
-    for (k, (sum, count, lo, hi)) in bins.into_iter().enumerate() {
-        if count >= MIN_ROWS {
+    for (k, (sum, count, soc, time)) in bins.into_iter().enumerate() {
+        if count > 0 && time.1 - time.0 >= MIN_BIN_S {
             reading.dudt_v_per_k[k] = Some(sum / count as f64);
-            reading.soc_span[k] = Some((lo, hi));
+            reading.soc_span[k] = Some(soc);
         }
     }
     Ok(reading)
