@@ -114,27 +114,29 @@ pub fn added_entropic_line(e: &crate::params::Electrode, v: [f64; 2]) -> (f64, f
 /// charge) by two outer knots at θ = −1 and 2: the model's
 /// [`super::Factor::PositiveEntropic25`] and the fitted cell's written table both (the table is
 /// flat only beyond the outer knots, where no θ goes).
-pub fn added_entropic_knots(e: &crate::params::Electrode, v: [f64; 4]) -> Vec<(f64, f64)> {
+pub fn added_entropic_knots(e: &crate::params::Electrode, v: [f64; 4]) -> [(f64, f64); 6] {
     let (t0, t1) = (e.stoichiometry_at_soc0, e.stoichiometry_at_soc100);
     let line = |s: f64| v[0] + s * (v[1] - v[0]);
-    let mut knots: Vec<(f64, f64)> = [
+    let mut inner = [
         (0.0, line(0.0)),
         (0.25, line(0.25) + v[2]),
         (0.5, line(0.5) + v[3]),
         (1.0, line(1.0)),
     ]
-    .iter()
-    .map(|&(s, value)| (t0 + s * (t1 - t0), value))
-    .collect();
-    knots.sort_by(|a, b| a.0.total_cmp(&b.0));
+    .map(|(s, value)| (t0 + s * (t1 - t0), value));
+    inner.sort_by(|a, b| a.0.total_cmp(&b.0));
     let extend = |x: f64, (xa, ya): (f64, f64), (xb, yb): (f64, f64)| {
         (x, ya + (x - xa) * (yb - ya) / (xb - xa))
     };
-    let first = extend(-1.0, knots[0], knots[1]);
-    let last = extend(2.0, knots[2], knots[3]);
-    knots.insert(0, first);
-    knots.push(last);
-    knots
+    // an array, not a Vec: the model evaluates it at every point of a fit's sensitivities
+    [
+        extend(-1.0, inner[0], inner[1]),
+        inner[0],
+        inner[1],
+        inner[2],
+        inner[3],
+        extend(2.0, inner[2], inner[3]),
+    ]
 }
 
 /// Linear interpolation through `knots` (x increasing) and its slope, extrapolating the end
