@@ -123,9 +123,7 @@ pub fn run(
         rep.chamber_by_temperature =
             Some(pool.install(|| chamber_by_temperature(&rep, &train, &test))?);
     }
-    if params.iter().any(|p| p.is_entropic()) && !spec.measured_surface {
-        rep.entropic_readings = Some(calorimetry::slow_readings(&rep, &train, &test));
-    }
+    rep.entropic_readings = calorimetry::readings_of_fit(&rep, &train, &test);
     let toml = format!(
         "# fitted by `fastcharge fit --params {}` on {} measured charges ({}): see report.md\n{}",
         o.params,

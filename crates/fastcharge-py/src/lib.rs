@@ -1122,11 +1122,8 @@ fn _fit(
                     &rep, &train, &test,
                 )?);
             }
-            if list.iter().any(|p| p.is_entropic()) && !measured_surface {
-                rep.entropic_readings = Some(fastcharge::fit::calorimetry::slow_readings(
-                    &rep, &train, &test,
-                ));
-            }
+            rep.entropic_readings =
+                fastcharge::fit::calorimetry::readings_of_fit(&rep, &train, &test);
             Ok::<_, fastcharge::fit::FitError>(rep)
         })
         .map_err(value_error)?;

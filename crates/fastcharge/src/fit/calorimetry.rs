@@ -77,11 +77,10 @@ pub fn entropic_reading(
     let t = &charge.profile.time_s;
     let i = &charge.profile.current_a;
     let n = sim.soc.len().min(t.len());
-    let charging: Vec<f64> = i.iter().copied().filter(|&x| x >= MIN_CURRENT_A).collect();
     let mut reading = EntropicReading {
         case: charge.name.clone(),
         chamber_c: charge.chamber_k - 273.15,
-        mean_current_a: charging.iter().sum::<f64>() / charging.len().max(1) as f64,
+        mean_current_a: mean_charging_current_a(charge).unwrap_or(0.0),
         dudt_v_per_k: vec![None; BINS],
         soc_span: vec![None; BINS],
         failed: None,
@@ -135,6 +134,17 @@ pub fn entropic_reading(
     Ok(reading)
 }
 
+/// The mean current of a charge's charging rows (≥ 0.5 A), A; None for a rest or a discharge.
+fn mean_charging_current_a(charge: &MeasuredCharge) -> Option<f64> {
+    let charging = charge
+        .profile
+        .current_a
+        .iter()
+        .filter(|&&x| x >= MIN_CURRENT_A);
+    let (sum, n) = charging.fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
+    (n > 0).then(|| sum / n as f64)
+}
+
 /// The rows of `t` (increasing: checked on load) within ±`w` s of row `k`, first and last.
 fn window(t: &[f64], k: usize, w: f64) -> (usize, usize) {
     let a = t.partition_point(|&x| x < t[k] - w);
@@ -182,17 +192,9 @@ pub fn slow_readings(
     let mut out = vec![];
     for c in train.iter().chain(test) {
         let capacity = c.capacity_ah.unwrap_or(r.fitted.capacity.capacity_ah);
-        let charging: Vec<f64> = c
-            .profile
-            .current_a
-            .iter()
-            .copied()
-            .filter(|&x| x >= MIN_CURRENT_A)
-            .collect();
-        if charging.is_empty() {
+        let Some(mean) = mean_charging_current_a(c) else {
             continue;
-        }
-        let mean = charging.iter().sum::<f64>() / charging.len() as f64;
+        };
         if !(capacity > 0.0 && mean <= SLOW_C_RATE * capacity) {
             continue;
         }
@@ -224,4 +226,15 @@ pub fn slow_readings(
     }
     out.sort_by(|a, b| a.chamber_c.total_cmp(&b.chamber_c));
     out
+}
+
+/// [`slow_readings`] where the fit `r` fitted an entropic coefficient on the modelled surface
+/// (the readings are its check), None otherwise: what the CLI and Python attach to the report.
+pub fn readings_of_fit(
+    r: &super::FitReport,
+    train: &[MeasuredCharge],
+    test: &[MeasuredCharge],
+) -> Option<Vec<EntropicReading>> {
+    let entropic = r.spec.parameters.iter().any(|b| b.parameter.is_entropic());
+    (entropic && !r.spec.measured_surface).then(|| slow_readings(r, train, test))
 }

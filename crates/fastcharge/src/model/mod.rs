@@ -654,17 +654,18 @@ impl Model {
             }
             Factor::Heat => self.d.heat_factor = factor,
             // the set's own is in its OCP: the added one starts at 0 in every model
-            Factor::PositiveEntropicLow => {
-                self.d.added_entropic_v_per_k[0] = ENTROPIC_V_PER_K_PER_LN * factor.ln();
-            }
-            Factor::PositiveEntropicHigh => {
-                self.d.added_entropic_v_per_k[1] = ENTROPIC_V_PER_K_PER_LN * factor.ln();
-            }
-            Factor::PositiveEntropic25 => {
-                self.d.added_entropic_v_per_k[2] = ENTROPIC_V_PER_K_PER_LN * factor.ln();
-            }
-            Factor::PositiveEntropic50 => {
-                self.d.added_entropic_v_per_k[3] = ENTROPIC_V_PER_K_PER_LN * factor.ln();
+            Factor::PositiveEntropicLow
+            | Factor::PositiveEntropicHigh
+            | Factor::PositiveEntropic25
+            | Factor::PositiveEntropic50 => {
+                // [low, high, at 25 %, at 50 %], as `added_entropic_knots` takes them
+                let k = match f {
+                    Factor::PositiveEntropicLow => 0,
+                    Factor::PositiveEntropicHigh => 1,
+                    Factor::PositiveEntropic25 => 2,
+                    _ => 3,
+                };
+                self.d.added_entropic_v_per_k[k] = ENTROPIC_V_PER_K_PER_LN * factor.ln();
             }
             Factor::NegativeRateActivation => {
                 self.params
