@@ -8,7 +8,7 @@ use fastcharge::fit::calorimetry::{self, cell_coefficient, EntropicReading};
 use fastcharge::fit::data::{split_train_test, MeasuredCharge};
 use fastcharge::fit::parameters::FitParameter;
 use fastcharge::fit::simulate::{charge_model, simulate};
-use fastcharge::fit::{chamber_by_temperature, fit, CaseFit, FitReport, FitSpec};
+use fastcharge::fit::{chamber_by_temperature, fit, CaseFit, FitReport, FitSpec, Surface};
 use fastcharge::CellParameters;
 use std::path::{Path, PathBuf};
 
@@ -20,8 +20,9 @@ pub struct FitOptions {
     pub from_s: f64,
     pub max_evaluations: usize,
     pub jobs: Option<usize>,
-    /// The measured surface temperature as the model's input (then the voltage alone is fitted).
-    pub measured_surface: bool,
+    /// Where each channel's surface temperature comes from (measured: the voltage alone is
+    /// fitted; split: the voltage on the measured surface, the temperature modelled).
+    pub surface: Surface,
     /// Calibrate the chamber's R_out per chamber temperature after the fit.
     pub chamber_by_temperature: bool,
 }
@@ -74,8 +75,8 @@ pub fn run(
     spec.grid = grid;
     spec.from_s = o.from_s;
     spec.max_evaluations = o.max_evaluations;
-    if o.measured_surface {
-        spec.measured_surface = true;
+    spec.surface = o.surface;
+    if o.surface == Surface::Measured {
         spec.voltage_weight_per_mv = 1.0;
         spec.temperature_weight_per_k = 0.0;
     }
@@ -99,8 +100,10 @@ pub fn run(
         10_000,
     )
     .map_err(|e| anyhow!("--{e}"))?;
-    if o.chamber_by_temperature && (spec.measured_surface || spec.temperature_weight_per_k == 0.0) {
-        let given = if spec.measured_surface {
+    if o.chamber_by_temperature
+        && (!spec.surface.models_the_surface() || spec.temperature_weight_per_k == 0.0)
+    {
+        let given = if !spec.surface.models_the_surface() {
             "--surface measured"
         } else {
             "a temperature weight of 0 (--weights t=0)"
@@ -198,7 +201,12 @@ fn charges(n: usize) -> String {
 /// The report's line on the chamber: its temperature and R_out, or that the measured surface
 /// temperature was the input (then neither enters, and the T_s errors only echo the input).
 fn chamber_line(r: &FitReport) -> String {
-    if r.spec.measured_surface {
+    let split = if r.spec.surface == Surface::Split {
+        "Surface: split — the voltage is fitted on a run with the measured surface temperature as input (as `validate` runs it), the surface temperature on the two-node run. "
+    } else {
+        ""
+    };
+    if r.spec.surface == Surface::Measured {
         return "Surface: the measured surface temperature is the model's input (the chamber does not enter; the surface-temperature errors below only echo that input).".into();
     }
     let off = if r.chamber_offset_k != 0.0 {
@@ -207,7 +215,7 @@ fn chamber_line(r: &FitReport) -> String {
         String::new()
     };
     format!(
-        "Chamber: the first measured surface temperature{off}, R_out {:.2} K/W.",
+        "{split}Chamber: the first measured surface temperature{off}, R_out {:.2} K/W.",
         r.chamber_r_out_k_per_w
     )
 }

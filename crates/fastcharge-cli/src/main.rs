@@ -509,13 +509,16 @@ struct FitArgs {
     #[arg(long, default_value_t = 60)]
     max_evaluations: usize,
     /// The surface temperature: `modelled` (the two-node model on the measured current and
-    /// the chamber; default) or `measured` (an input, as TUM's model takes it: a voltage fit
-    /// of the electrochemistry, weights v=1,t=0).
-    #[arg(long, value_parser = ["modelled", "measured"], default_value = "modelled")]
+    /// the chamber; default), `measured` (an input, as TUM's model takes it: a voltage fit
+    /// of the electrochemistry, weights v=1,t=0) or `split` (each channel as it is
+    /// validated: the voltage on a run with the measured surface as input, the surface
+    /// temperature on the two-node run; two runs per charge).
+    #[arg(long, value_parser = fastcharge::fit::Surface::NAMES, default_value = "modelled")]
     surface: String,
     /// After the fit, calibrate the test chamber by its temperature: the fitted cell held, one
     /// chamber R_out per chamber temperature fitted on that temperature's training charges,
-    /// and its held-out charges scored with it (report.md's last table; `modelled` surface).
+    /// and its held-out charges scored with it (report.md's last table; a modelled or split
+    /// surface).
     #[arg(long)]
     chamber_by_temperature: bool,
     /// Threads, 1..=256 (default: one per core).
@@ -559,7 +562,7 @@ fn run_fit(a: FitArgs) -> Result<()> {
         from_s: a.from_s,
         max_evaluations: a.max_evaluations,
         jobs: a.jobs,
-        measured_surface: a.surface == "measured",
+        surface: fastcharge::fit::Surface::parse(&a.surface)?,
         chamber_by_temperature: a.chamber_by_temperature,
     };
     fit_cmd::run(&cell, grid, &data, &o, &a.out)

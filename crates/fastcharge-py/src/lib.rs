@@ -1080,10 +1080,10 @@ fn _montecarlo_summary(
 
 /// `_fit(data, params, parameters=None, train_every=4, voltage_weight_per_mv=0.1,
 /// temperature_weight_per_k=1.0, from_s=5.0, max_evaluations=60, grid="converged",
-/// measured_surface=False, chamber_by_temperature=False)`: the fit of `fastcharge fit`
+/// surface="modelled", chamber_by_temperature=False)`: the fit of `fastcharge fit`
 /// (issue 11) without the GIL; returns (report JSON, fitted Parameters).
 #[pyfunction]
-#[pyo3(signature = (data, params, parameters=None, train_every=4, voltage_weight_per_mv=0.1, temperature_weight_per_k=1.0, from_s=5.0, max_evaluations=60, grid="converged", measured_surface=false, chamber_by_temperature=false))]
+#[pyo3(signature = (data, params, parameters=None, train_every=4, voltage_weight_per_mv=0.1, temperature_weight_per_k=1.0, from_s=5.0, max_evaluations=60, grid="converged", surface="modelled", chamber_by_temperature=false))]
 #[allow(clippy::too_many_arguments)]
 fn _fit(
     py: Python<'_>,
@@ -1096,7 +1096,7 @@ fn _fit(
     from_s: f64,
     max_evaluations: usize,
     grid: &str,
-    measured_surface: bool,
+    surface: &str,
     chamber_by_temperature: bool,
 ) -> PyResult<(String, PyParameters)> {
     use fastcharge::fit::{data as fd, parameters::FitParameter, FitSpec};
@@ -1108,7 +1108,7 @@ fn _fit(
     spec.temperature_weight_per_k = temperature_weight_per_k;
     spec.from_s = from_s;
     spec.max_evaluations = max_evaluations;
-    spec.measured_surface = measured_surface;
+    spec.surface = fastcharge::fit::Surface::parse(surface).map_err(invalid)?;
     spec.validate().map_err(invalid)?;
     count_in_range("train_every", train_every as i64, 1, 1000).map_err(invalid)?;
     let paths: Vec<std::path::PathBuf> = data.iter().map(std::path::PathBuf::from).collect();

@@ -582,8 +582,11 @@ def test_fit_refuses_bad_options_and_data_by_name(tmp_path):
         fastcharge.fit(str(bad), weights={"x": 1.0})
     with pytest.raises(ValueError, match="voltage_weight_per_mv"):
         fastcharge.fit(str(bad), weights={"v": -1.0})
-    with pytest.raises(ValueError, match="surface"):
+    with pytest.raises(ValueError, match="fit.surface.*split"):
         fastcharge.fit(str(bad), surface="guessed")
+    # a split scores both channels: an unweighted one is refused by name
+    with pytest.raises(ValueError, match="temperature_weight_per_k.*split"):
+        fastcharge.fit(str(bad), weights={"v": 0.1, "t": 0.0}, surface="split")
     # the measured surface as input fits no surface-node parameter
     with pytest.raises(ValueError, match="no surface-node parameter"):
         fastcharge.fit(str(bad), "thermal", surface="measured")

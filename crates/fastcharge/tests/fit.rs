@@ -5,7 +5,7 @@
 use fastcharge::fit::data::MeasuredCharge;
 use fastcharge::fit::parameters::{apply, Bounded, FitParameter};
 use fastcharge::fit::simulate::{charge_model, simulate};
-use fastcharge::fit::{case_errors, fit, CaseFit, FitSpec};
+use fastcharge::fit::{case_errors, fit, CaseFit, FitSpec, Surface};
 use fastcharge::{CellParameters, GridSpec};
 
 fn grid() -> GridSpec {
@@ -287,8 +287,10 @@ fn measured_surface_mode_fits_the_voltage_only() {
         charge_model_in(cp, &c, grid(), ThermalMode::MeasuredSurface).unwrap()
     };
     let s = simulate(model(&cell), &c, 14.0, Some(&params)).unwrap();
+    // held over each row at the mean of its two readings
+    let ts = &c.surface_temperature_k;
     for k in 1..s.surface_temperature_k.len() {
-        assert!((s.surface_temperature_k[k] - c.surface_temperature_k[k - 1]).abs() < 1e-9);
+        assert!((s.surface_temperature_k[k] - 0.5 * (ts[k - 1] + ts[k])).abs() < 1e-9);
     }
     let h = 1e-4;
     for (j, p) in params.iter().enumerate() {
@@ -306,12 +308,89 @@ fn measured_surface_mode_fits_the_voltage_only() {
         assert_eq!(s.d_surface_temperature[k * 2 + j], 0.0);
     }
     let mut spec = FitSpec::new(&cell, &params);
-    spec.measured_surface = true;
+    spec.surface = Surface::Measured;
     let e = spec.validate().unwrap_err().to_string();
     assert!(e.contains("fit.temperature_weight_per_k"), "{e}");
     spec.temperature_weight_per_k = 0.0;
     spec.voltage_weight_per_mv = 1.0;
     spec.validate().unwrap();
+}
+
+/// The split surface: the voltage is scored on a run with the measured surface temperature as
+/// input and the surface temperature on the two-node run, so a chamber the model gets wrong (R_out not fitted, 9 K/W in the data) no longer biases the
+/// voltage's residuals through the modelled core temperature; and its errors are each
+/// channel's own run's. The temperature's weight is small here so the kinetics are the
+/// voltage's to fix (with the default weights an unfitted chamber's T_s error would move k⁻,
+/// which heats the cell, in either mode).
+#[test]
+fn the_split_surface_keeps_the_chambers_error_off_the_kinetics() {
+    use fastcharge::fit::case_errors_in;
+    use fastcharge::fit::simulate::charge_model_in;
+    use fastcharge::ThermalMode;
+    let base = CellParameters::vtc5a();
+    let truth = apply(&base, &[(FitParameter::NegativeRateConstant, 0.7)]).unwrap();
+    let model_r_out = base.thermal.r_out_max_k_per_w;
+    assert!((model_r_out - 9.0).abs() > 3.0, "{model_r_out}");
+    // the surface from the two-node cell in its chamber, the voltage as `validate` scores it
+    // (the TUM protocol: the measured surface as input, the whole cell's heat capacity in the
+    // core)
+    let data: Vec<MeasuredCharge> = [("cold", 10.0, 400, 0.0), ("warm", 15.0, 300, 25.0)]
+        .into_iter()
+        .map(|(name, i, secs, t_c)| {
+            let mut c = synthetic(name, i, secs, t_c, &truth, 9.0);
+            let m = charge_model_in(&truth, &c, grid(), ThermalMode::MeasuredSurface).unwrap();
+            c.voltage_v = simulate(m, &c, model_r_out, None).unwrap().voltage_v;
+            c
+        })
+        .collect();
+    let params = [FitParameter::NegativeRateConstant];
+    let k_of = |surface: Surface| {
+        let mut spec = spec_on_grid(&base, &params);
+        spec.surface = surface;
+        spec.temperature_weight_per_k = 1e-3;
+        let r = fit(&base, &data, &[], &spec).unwrap();
+        assert!(r.success, "{surface:?}: {}", r.termination);
+        r.parameters[0].value
+    };
+    let (split, modelled) = (k_of(Surface::Split), k_of(Surface::Modelled));
+    assert!((split / 0.7 - 1.0).abs() < 0.005, "split: k⁻ ×{split}");
+    assert!(
+        (modelled / 0.7 - 1.0).abs() > 0.05,
+        "modelled: k⁻ ×{modelled}"
+    );
+    // each channel's errors come from its own run
+    let errs = |surface| case_errors_in(&base, &data, model_r_out, grid(), 5.0, surface);
+    let (s, me, mo) = (
+        errs(Surface::Split),
+        errs(Surface::Measured),
+        errs(Surface::Modelled),
+    );
+    for k in 0..data.len() {
+        assert_eq!(s[k].voltage_rmse_mv, me[k].voltage_rmse_mv);
+        assert_eq!(
+            s[k].surface_temperature_rmse_k,
+            mo[k].surface_temperature_rmse_k
+        );
+        assert_ne!(me[k].voltage_rmse_mv, mo[k].voltage_rmse_mv);
+        assert!(s[k].surface_temperature_rmse_k > 0.1, "{:?}", s[k]);
+    }
+    // a split with one channel unweighted is one of the other modes: refused by name
+    let mut spec = spec_on_grid(&base, &params);
+    spec.surface = Surface::Split;
+    spec.temperature_weight_per_k = 0.0;
+    let e = spec.validate().unwrap_err().to_string();
+    assert!(
+        e.contains("fit.temperature_weight_per_k") && e.contains("split"),
+        "{e}"
+    );
+    assert_eq!(Surface::parse("split").unwrap(), Surface::Split);
+    assert!(Surface::parse("both")
+        .unwrap_err()
+        .to_string()
+        .contains("fit.surface"));
+    for n in Surface::NAMES {
+        assert_eq!(Surface::parse(n).unwrap().name(), n);
+    }
 }
 
 /// Issue 11 item 1's OCV offset: an offset in the data is recovered in volts, with the
@@ -907,7 +986,7 @@ fn the_chamber_is_calibrated_by_its_temperature() {
     let g = fastcharge::fit::set_points(&[300.0, 303.8, 301.9, 300.3]);
     assert_eq!(g, vec![vec![300.0, 300.3, 301.9], vec![303.8]]);
     // the chamber does not enter a run on the measured surface temperature: refused by name
-    r.spec.measured_surface = true;
+    r.spec.surface = Surface::Measured;
     let e = fastcharge::fit::chamber_by_temperature(&r, &train, &test).unwrap_err();
     assert!(e.to_string().contains("chamber_by_temperature"), "{e}");
 }
@@ -977,7 +1056,7 @@ fn a_fit_recovers_the_chamber_offset() {
     assert!(worst1 > 0.1 && worst1 > 10.0 * worst, "{worst1} vs {worst}");
     let mut measured = spec.clone();
     measured.parameters.truncate(1);
-    measured.measured_surface = true;
+    measured.surface = Surface::Measured;
     measured.temperature_weight_per_k = 0.0;
     assert!(measured
         .validate()

@@ -583,7 +583,9 @@ def fit(
     one charge in ``train_every`` is trained on, the rest held out; ``weights`` per mV of
     voltage and per K of surface temperature, ``{"v": 0.1, "t": 1.0}`` by default;
     ``surface="measured"`` takes the measured surface temperature as the model's input (TUM's
-    protocol: the voltage alone is fitted, weights ``{"v": 1.0, "t": 0.0}``);
+    protocol: the voltage alone is fitted, weights ``{"v": 1.0, "t": 0.0}``); ``surface="split"``
+    fits each channel as it is validated: the voltage on a run with the measured surface as
+    input, the surface temperature on the two-node run (two runs per charge);
     ``chamber_by_temperature=True`` then calibrates the test chamber's R_out per chamber
     temperature on the training charges, the fitted cell held (``report["chamber_by_temperature"]``:
     each set point's R_out and its held-out charges' errors). With an entropic coefficient
@@ -593,10 +595,8 @@ def fit(
     import json
 
     paths = [str(data)] if isinstance(data, (str, os.PathLike)) else [str(d) for d in data]
-    if surface not in ("modelled", "measured"):
-        raise ValueError(f'surface: value {surface!r} (allowed: "modelled", "measured")')
-    measured = surface == "measured"
-    w = {"v": 1.0, "t": 0.0} if measured else {"v": 0.1, "t": 1.0}
+    # the value itself is checked by the core (one list of the allowed values)
+    w = {"v": 1.0, "t": 0.0} if surface == "measured" else {"v": 0.1, "t": 1.0}
     for k, v in (weights or {}).items():
         if k not in ("v", "t"):
             raise ValueError(f"weights: key {k!r} (allowed: 'v' per mV, 't' per K)")
@@ -611,7 +611,7 @@ def fit(
         from_s,
         max_evaluations,
         grid,
-        measured,
+        surface,
         chamber_by_temperature,
     )
     return Fit(json.loads(text), fitted)

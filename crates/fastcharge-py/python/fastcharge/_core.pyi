@@ -129,7 +129,7 @@ def _fit(
     from_s: float = ...,
     max_evaluations: int = ...,
     grid: str = ...,
-    measured_surface: bool = ...,
+    surface: str = ...,
     chamber_by_temperature: bool = ...,
 ) -> Tuple[str, Parameters]: ...
 def _experiment_check(steps: List[str]) -> int: ...

@@ -236,5 +236,5 @@ pub fn readings_of_fit(
     test: &[MeasuredCharge],
 ) -> Option<Vec<EntropicReading>> {
     let entropic = r.spec.parameters.iter().any(|b| b.parameter.is_entropic());
-    (entropic && !r.spec.measured_surface).then(|| slow_readings(r, train, test))
+    (entropic && r.spec.surface.models_the_surface()).then(|| slow_readings(r, train, test))
 }

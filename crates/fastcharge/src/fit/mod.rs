@@ -50,10 +50,72 @@ pub struct FitSpec {
     /// 72; the Jacobians, from the exact sensitivities, are counted apart).
     pub max_evaluations: usize,
     pub grid: GridSpec,
-    /// Take the measured surface temperature as an input (the TUM protocol: a voltage fit
-    /// of the electrochemistry that the thermal model cannot disturb); the temperature's
-    /// weight must then be 0.
-    pub measured_surface: bool,
+    /// Where each channel's surface temperature comes from ([`Surface`]).
+    pub surface: Surface,
+}
+
+/// Where the surface temperature of a fit's runs comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Surface {
+    /// Both channels on the two-node model driven by the measured current and the chamber
+    /// (what the thermal validation runs).
+    Modelled,
+    /// The measured surface temperature is the model's input (TUM's protocol, what
+    /// `validate` runs for the voltage): a voltage fit of the electrochemistry that the
+    /// thermal model cannot disturb; the temperature's weight must be 0.
+    Measured,
+    /// Each channel as it is validated: the voltage on a run with the measured surface as
+    /// input, the surface temperature on the two-node run. Two runs per charge; one cell
+    /// fitted for both validations (on the modelled surface alone, an error of the thermal
+    /// model's core temperature is booked on the kinetics, and the voltage fit alone leaves
+    /// the heat to whatever the electrochemistry does).
+    Split,
+}
+
+impl Surface {
+    /// The values [`Surface::parse`] takes.
+    pub const NAMES: [&'static str; 3] = ["modelled", "measured", "split"];
+
+    pub fn parse(s: &str) -> Result<Self, Invalid> {
+        match s {
+            "modelled" => Ok(Self::Modelled),
+            "measured" => Ok(Self::Measured),
+            "split" => Ok(Self::Split),
+            _ => Err(Invalid::new(
+                "fit.surface",
+                s,
+                "modelled, measured or split",
+            )),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        Self::NAMES[self as usize]
+    }
+
+    /// The thermal mode the voltage residuals are simulated in.
+    pub fn voltage_mode(self) -> crate::ThermalMode {
+        match self {
+            Self::Modelled => crate::ThermalMode::TwoNode,
+            Self::Measured | Self::Split => crate::ThermalMode::MeasuredSurface,
+        }
+    }
+
+    /// The thermal mode the surface-temperature residuals are simulated in (with the
+    /// measured surface as input they only echo it).
+    pub fn temperature_mode(self) -> crate::ThermalMode {
+        match self {
+            Self::Modelled | Self::Split => crate::ThermalMode::TwoNode,
+            Self::Measured => crate::ThermalMode::MeasuredSurface,
+        }
+    }
+
+    /// The surface is simulated by the two-node model in some run (the chamber, C_s and
+    /// the reversible heat's effect on T_s enter).
+    pub fn models_the_surface(self) -> bool {
+        self != Self::Measured
+    }
 }
 
 impl FitSpec {
@@ -70,7 +132,7 @@ impl FitSpec {
             from_s: 5.0,
             max_evaluations: 60,
             grid: GridSpec::converged(),
-            measured_surface: false,
+            surface: Surface::Modelled,
         }
     }
 
@@ -100,7 +162,7 @@ impl FitSpec {
                 "a positive weight on the voltage or the temperature",
             ));
         }
-        if self.measured_surface {
+        if self.surface == Surface::Measured {
             if let Some(b) = self.parameters.iter().find(|b| {
                 matches!(
                     b.parameter,
@@ -116,12 +178,29 @@ impl FitSpec {
                 ));
             }
         }
-        if self.measured_surface && self.temperature_weight_per_k != 0.0 {
+        if self.surface == Surface::Measured && self.temperature_weight_per_k != 0.0 {
             return Err(Invalid::number(
                 "fit.temperature_weight_per_k",
                 self.temperature_weight_per_k,
                 "0 with the measured surface temperature as input (it is not fitted then)",
             ));
+        }
+        if self.surface == Surface::Split {
+            for (field, w) in [
+                ("fit.voltage_weight_per_mv", self.voltage_weight_per_mv),
+                (
+                    "fit.temperature_weight_per_k",
+                    self.temperature_weight_per_k,
+                ),
+            ] {
+                if w == 0.0 {
+                    return Err(Invalid::number(
+                        field,
+                        w,
+                        "> 0 with the surface split (each channel has a run of its own; with one weight 0 use modelled or measured)",
+                    ));
+                }
+            }
         }
         in_range("fit.from_s", self.from_s, 0.0, 1e6)?;
         crate::error::count_in_range(
@@ -131,15 +210,6 @@ impl FitSpec {
             100_000,
         )?;
         self.grid.validate()
-    }
-
-    /// The thermal mode the charges are simulated in.
-    pub fn mode(&self) -> crate::ThermalMode {
-        if self.measured_surface {
-            crate::ThermalMode::MeasuredSurface
-        } else {
-            crate::ThermalMode::TwoNode
-        }
     }
 
     fn names(&self) -> Vec<FitParameter> {
@@ -282,7 +352,7 @@ pub fn chamber_by_temperature(
     train: &[MeasuredCharge],
     test: &[MeasuredCharge],
 ) -> Result<Vec<ChamberGroup>, FitError> {
-    if report.spec.measured_surface || report.spec.temperature_weight_per_k == 0.0 {
+    if !report.spec.surface.models_the_surface() || report.spec.temperature_weight_per_k == 0.0 {
         return Err(Invalid::new(
             "fit.chamber_by_temperature",
             "the measured surface temperature as input, or a temperature weight of 0",
@@ -445,6 +515,27 @@ impl Problem<'_> {
     }
 }
 
+/// The runs of one charge under `cell`: the voltage's, and the surface temperature's where
+/// [`Surface::Split`] gives it a run of its own (None: the voltage's run serves both).
+fn runs(
+    cell: &CellParameters,
+    c: &MeasuredCharge,
+    grid: GridSpec,
+    surface: Surface,
+    r_out: f64,
+    params: Option<&[FitParameter]>,
+) -> Result<(simulate::Simulated, Option<simulate::Simulated>), String> {
+    let run = |mode| {
+        simulate::charge_model_in(cell, c, grid, mode)
+            .map_err(|e| e.to_string())
+            .and_then(|m| simulate::simulate(m, c, r_out, params).map_err(|e| e.to_string()))
+    };
+    let (vm, tm) = (surface.voltage_mode(), surface.temperature_mode());
+    let v = run(vm)?;
+    let t = if tm == vm { None } else { Some(run(tm)?) };
+    Ok((v, t))
+}
+
 /// One charge's weighted residuals (and Jacobian rows in ln θ, row-major).
 fn case_residuals(
     base: &CellParameters,
@@ -471,12 +562,10 @@ fn case_residuals(
         return failed();
     };
     let c = &*c.chamber_shifted(offset);
-    let Ok(model) = simulate::charge_model_in(&cell, c, spec.grid, spec.mode()) else {
+    let Ok((sim, sim_t)) = runs(&cell, c, spec.grid, spec.surface, r_out, params) else {
         return failed();
     };
-    let Ok(sim) = simulate::simulate(model, c, r_out, params) else {
-        return failed();
-    };
+    let sim_t = sim_t.as_ref().unwrap_or(&sim);
     let mut r = Vec::with_capacity(rows * channels);
     let mut jr = Vec::new();
     let (wv, wt) = (spec.voltage_weight_per_mv, spec.temperature_weight_per_k);
@@ -495,10 +584,10 @@ fn case_residuals(
             }
         }
         if wt > 0.0 {
-            r.push(wt * (sim.surface_temperature_k[k] - c.surface_temperature_k[k]));
+            r.push(wt * (sim_t.surface_temperature_k[k] - c.surface_temperature_k[k]));
             if params.is_some() {
                 jr.extend(
-                    sim.d_surface_temperature[k * n..(k + 1) * n]
+                    sim_t.d_surface_temperature[k * n..(k + 1) * n]
                         .iter()
                         .map(|d| wt * d),
                 );
@@ -547,36 +636,35 @@ pub fn case_errors(
     grid: GridSpec,
     from_s: f64,
 ) -> Vec<CaseFit> {
-    case_errors_in(cell, data, r_out, grid, from_s, crate::ThermalMode::TwoNode)
+    case_errors_in(cell, data, r_out, grid, from_s, Surface::Modelled)
 }
 
-/// [`case_errors`] in a thermal mode.
+/// [`case_errors`] with each channel's surface as `surface` gives it (the voltage's errors
+/// from its run, the surface temperature's from its own where it is split).
 pub fn case_errors_in(
     cell: &CellParameters,
     data: &[MeasuredCharge],
     r_out: f64,
     grid: GridSpec,
     from_s: f64,
-    mode: crate::ThermalMode,
+    surface: Surface,
 ) -> Vec<CaseFit> {
     data.par_iter()
         .map(|c| {
-            let run = simulate::charge_model_in(cell, c, grid, mode)
-                .map_err(|e| e.to_string())
-                .and_then(|m| simulate::simulate(m, c, r_out, None).map_err(|e| e.to_string()));
-            let (sim, failed) = match run {
-                Ok(s) => (s, None),
-                Err(e) => (simulate::Simulated::default(), Some(e)),
+            let (sim, sim_t, failed) = match runs(cell, c, grid, surface, r_out, None) {
+                Ok((v, t)) => (v, t, None),
+                Err(e) => (simulate::Simulated::default(), None, Some(e)),
             };
+            let sim_t = sim_t.as_ref().unwrap_or(&sim);
             let (mut sv, mut st, mut nk) = (0.0, 0.0, 0usize);
             for k in 0..sim.voltage_v.len() {
                 if c.elapsed_s(k) >= from_s {
                     sv += (1e3 * (sim.voltage_v[k] - c.voltage_v[k])).powi(2);
-                    st += (sim.surface_temperature_k[k] - c.surface_temperature_k[k]).powi(2);
+                    st += (sim_t.surface_temperature_k[k] - c.surface_temperature_k[k]).powi(2);
                     nk += 1;
                 }
             }
-            let last = sim.surface_temperature_k.len();
+            let last = sim_t.surface_temperature_k.len();
             let nkf = nk.max(1) as f64;
             CaseFit {
                 case: c.name.clone(),
@@ -585,7 +673,7 @@ pub fn case_errors_in(
                 measured_rise_k: c.surface_temperature_k[c.surface_temperature_k.len() - 1]
                     - c.surface_temperature_k[0],
                 simulated_rise_k: if last > 0 {
-                    sim.surface_temperature_k[last - 1] - sim.surface_temperature_k[0]
+                    sim_t.surface_temperature_k[last - 1] - sim_t.surface_temperature_k[0]
                 } else {
                     0.0
                 },
@@ -674,17 +762,33 @@ pub fn fit(
     // empty in the last seconds of a charge to 4.2 V) is fitted up to 30 s before where it
     // stopped; one it cannot start is named
     let mut kept = Vec::with_capacity(train.len());
+    let modes = [spec.surface.voltage_mode(), spec.surface.temperature_mode()];
     for c in train {
-        let m = simulate::charge_model_in(&cell0, c, spec.grid, spec.mode()).map_err(|e| {
-            FitError::Start {
-                case: c.name.clone(),
-                message: e.to_string(),
+        // the rows every run of the charge reaches, and why the first that stopped did
+        let mut reached = c.profile.time_s.len();
+        let mut stop = None;
+        for (k, &mode) in modes.iter().enumerate() {
+            if k == 1 && mode == modes[0] {
+                break;
             }
-        })?;
-        match simulate::simulate_partial(m, &c.chamber_shifted(offset0), r_out0, None) {
-            (_, None) => kept.push(c.clone()),
-            (s, Some(e)) => {
-                let reached = s.voltage_v.len();
+            let m = simulate::charge_model_in(&cell0, c, spec.grid, mode).map_err(|e| {
+                FitError::Start {
+                    case: c.name.clone(),
+                    message: e.to_string(),
+                }
+            })?;
+            if let (s, Some(e)) =
+                simulate::simulate_partial(m, &c.chamber_shifted(offset0), r_out0, None)
+            {
+                if s.voltage_v.len() < reached {
+                    reached = s.voltage_v.len();
+                    stop = Some(e);
+                }
+            }
+        }
+        match stop {
+            None => kept.push(c.clone()),
+            Some(e) => {
                 let t_end = c.profile.time_s[reached.saturating_sub(1)] - 30.0;
                 let rows = c.profile.time_s.iter().take_while(|&&t| t <= t_end).count();
                 if rows < 10 || c.elapsed_s(rows - 1) < spec.from_s + 60.0 {
@@ -786,7 +890,7 @@ pub fn fit(
     let (fitted, r_out, offset) = split(spec, base, &theta)?;
     let errs = |cell: &CellParameters, r: f64, off: f64, d: &[MeasuredCharge]| {
         let d = MeasuredCharge::all_chamber_shifted(d, off);
-        case_errors_in(cell, &d, r, spec.grid, spec.from_s, spec.mode())
+        case_errors_in(cell, &d, r, spec.grid, spec.from_s, spec.surface)
     };
     Ok(FitReport {
         parameters: params,

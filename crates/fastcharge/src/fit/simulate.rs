@@ -161,8 +161,9 @@ pub fn charge_model_in(
 
 /// Simulates `charge` from 0 % SOC at the first measured temperature, each row interval one
 /// map step at the interval's mean current, the chamber at `chamber_r_out` K/W (a model in
-/// the measured-surface mode instead holds T_s at the measured value of each row's start,
-/// and T_s then carries no sensitivity). With `params`, also the sensitivities to them.
+/// the measured-surface mode instead holds T_s over each row at the mean of its two readings,
+/// second-order like the current, and T_s then carries no sensitivity). With `params`, also
+/// the sensitivities to them.
 pub fn simulate(
     model: Model,
     charge: &MeasuredCharge,
@@ -261,7 +262,8 @@ fn run_rows(
         crate::integrate::check_inputs(&st.model, &u)?;
         let dt = t[k + 1] - t[k];
         if measured {
-            x[is] = charge.surface_temperature_k[k];
+            let ts = &charge.surface_temperature_k;
+            x[is] = 0.5 * (ts[k] + ts[k + 1]);
             s[is * m..(is + 1) * m].iter_mut().for_each(|v| *v = 0.0);
         }
         match &forcing {
