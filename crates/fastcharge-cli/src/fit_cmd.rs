@@ -4,6 +4,7 @@
 use crate::output::{job_pool, ResultDir};
 use crate::plot::{figure, Panel, Series, COLORS};
 use anyhow::{anyhow, bail, Result};
+use fastcharge::error::num;
 use fastcharge::fit::calorimetry::{self, cell_coefficient, EntropicReading};
 use fastcharge::fit::data::{split_train_test, MeasuredCharge};
 use fastcharge::fit::parameters::FitParameter;
@@ -108,7 +109,7 @@ pub fn run(
         } else {
             "a temperature weight of 0 (--weights t=0)"
         };
-        bail!("--chamber-by-temperature: needs the modelled surface temperature with a positive temperature weight (the chamber enters only there); given {given}");
+        bail!("--chamber-by-temperature: needs a modelled or split surface temperature with a positive temperature weight (the chamber enters only there); given {given}");
     }
     let all = MeasuredCharge::load_all(data)?;
     let (train, test) = split_train_test(all, o.train_every);
@@ -233,11 +234,17 @@ pub fn report_md(r: &FitReport, train: &[MeasuredCharge], test: &[MeasuredCharge
         r.residuals,
         r.wall_s,
         r.termination,
-        r.spec.voltage_weight_per_mv,
-        r.spec.temperature_weight_per_k,
-        r.spec.from_s,
+        num(r.spec.voltage_weight_per_mv),
+        num(r.spec.temperature_weight_per_k),
+        num(r.spec.from_s),
         chamber_line(r),
     );
+    for c in &r.shortened {
+        s.push_str(&format!(
+            "Fitted on part of a charge: {} up to {:.0} s of {:.0} s, where the start cell stopped ({}); its errors below are over that part.\n\n",
+            c.case, c.fitted_to_s, c.file_end_s, c.reason
+        ));
+    }
     s.push_str("| parameter | start | fitted | 95 % interval | bounds | move tried | RMSE +% at that move | identified |\n|---|---|---|---|---|---|---|---|\n");
     for p in &r.parameters {
         let step = &p.verdict_move;
@@ -284,8 +291,13 @@ pub fn report_md(r: &FitReport, train: &[MeasuredCharge], test: &[MeasuredCharge
     s.push('\n');
     for (a, p) in r.parameters.iter().enumerate() {
         s.push_str(&format!("| {} |", p.name));
-        for c in 0..r.parameters.len() {
-            s.push_str(&format!(" {:+.2} |", r.correlations[a][c]));
+        for (c, q) in r.parameters.iter().enumerate() {
+            // a parameter the data do not fix has no correlation (its variance is infinite)
+            if p.ci95.1.is_finite() && q.ci95.1.is_finite() {
+                s.push_str(&format!(" {:+.2} |", r.correlations[a][c]));
+            } else {
+                s.push_str(" — |");
+            }
         }
         s.push('\n');
     }

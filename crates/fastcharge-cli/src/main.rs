@@ -488,7 +488,7 @@ struct FitArgs {
     /// ±1 mV/K; entropic_25, entropic_50: its departures from the line between at 25 and
     /// 50 % SOC, mV/K; piecewise linear in the positive stoichiometry, in V/K in fitted.toml: the reversible
     /// heat and the OCV's move with temperature; for a cell without an entropic change of its
-    /// own, with the modelled surface).
+    /// own, with a modelled or split surface).
     #[arg(long, default_value = "thermal")]
     params: String,
     /// Train on one charge in this many (spread over C-rate and temperature: the charges

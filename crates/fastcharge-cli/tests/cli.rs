@@ -829,6 +829,7 @@ fn fit_names_bad_input_and_writes_a_usable_set() {
         ),
         (vec!["fit", "--data", "bad.csv"], "T_surf_C"),
         (vec!["fit", "--data", "nowhere"], "nowhere"),
+        (vec!["fit", "--data", "bad.csv,bad.csv"], "given twice"),
         // the chamber enters only a modelled surface: the refusal names what was given
         (
             vec![
@@ -841,7 +842,7 @@ fn fit_names_bad_input_and_writes_a_usable_set() {
                 "--data",
                 "bad.csv",
             ],
-            "--chamber-by-temperature: needs the modelled surface temperature with a positive temperature weight (the chamber enters only there); given --surface measured",
+            "--chamber-by-temperature: needs a modelled or split surface temperature with a positive temperature weight (the chamber enters only there); given --surface measured",
         ),
         (
             vec![

@@ -76,9 +76,20 @@ impl Profile {
             match &columns {
                 None => columns = Some(line.split(',').map(|s| s.trim().to_string()).collect()),
                 Some(cols) => {
-                    let vals: Result<Vec<f64>, _> =
-                        line.split(',').map(|s| s.trim().parse::<f64>()).collect();
-                    let vals = vals.map_err(|e| format!("line {}: {e} in {line:?}", ln + 1))?;
+                    let vals = line
+                        .split(',')
+                        .enumerate()
+                        .map(|(i, s)| {
+                            s.trim().parse::<f64>().map_err(|_| {
+                                let col = cols.get(i).map_or("(past the header)", |c| c);
+                                format!(
+                                    "line {}: {col}: value {:?} (allowed: a number) in {line:?}",
+                                    ln + 1,
+                                    s.trim()
+                                )
+                            })
+                        })
+                        .collect::<Result<Vec<f64>, String>>()?;
                     if vals.len() != cols.len() {
                         return Err(format!(
                             "line {}: {} fields, header has {}",
@@ -386,6 +397,12 @@ mod tests {
         let e = Profile::parse("time_s,voltage_V\n0,1\n1,2\n").unwrap_err();
         assert!(e.contains("current_A"), "{e}");
         let e = Profile::parse("time_s,current_A\n0,abc\n1,2\n").unwrap_err();
-        assert!(e.contains("line 2"), "{e}");
+        assert!(e.contains("line 2: current_A: value \"abc\""), "{e}");
+        // an empty field names its column too
+        let e = Profile::parse("time_s,current_A,T_surf_C\n0,1,20\n1,2,\n").unwrap_err();
+        assert!(
+            e.contains("line 3: T_surf_C: value \"\" (allowed: a number)"),
+            "{e}"
+        );
     }
 }

@@ -1064,3 +1064,36 @@ fn a_fit_recovers_the_chamber_offset() {
         .to_string()
         .contains("chamber_offset"));
 }
+
+/// A training charge the start cell cannot follow to its end (here a 15 A charge held on past
+/// full) is fitted on its first part, and the report says so: which charge, how far, why.
+#[test]
+fn a_shortened_training_charge_is_reported() {
+    let base = CellParameters::vtc5a();
+    let c = synthetic("long", 15.0, 300, 25.0, &base, 14.0);
+    // on past full: another 900 s at 15 A, the last readings held
+    let n = c.profile.time_s.len();
+    let mut t = c.profile.time_s.clone();
+    let mut i = c.profile.current_a.clone();
+    let mut v = c.voltage_v.clone();
+    let mut ts = c.surface_temperature_k.clone();
+    for k in 1..=900 {
+        t.push(t[n - 1] + k as f64);
+        i.push(15.0);
+        v.push(v[n - 1]);
+        ts.push(ts[n - 1]);
+    }
+    let long = MeasuredCharge::from_columns("long", t, i, v, ts, None).unwrap();
+    let mut spec = spec_on_grid(&base, &[FitParameter::NegativeRateConstant]);
+    spec.max_evaluations = 4;
+    let r = fit(&base, &[long], &[], &spec).unwrap();
+    assert_eq!(r.shortened.len(), 1, "{:?}", r.shortened);
+    let s = &r.shortened[0];
+    assert_eq!(s.case, "long");
+    assert_eq!(s.file_end_s, 1200.0);
+    assert!(s.fitted_to_s > 300.0 && s.fitted_to_s < 1170.0, "{s:?}");
+    assert!(!s.reason.is_empty());
+    // the errors are over the fitted part only
+    let rows = r.train_after[0].compared_rows;
+    assert!(rows as f64 <= s.fitted_to_s - 4.0, "{rows} rows, {s:?}");
+}

@@ -206,6 +206,17 @@ impl MeasuredCharge {
                 message: "no measured charge (*.csv) found".into(),
             });
         }
+        // a file given twice (or inside a directory also given) would be fitted twice
+        let mut seen = std::collections::HashSet::new();
+        for f in &files {
+            let key = std::fs::canonicalize(f).unwrap_or_else(|_| f.clone());
+            if !seen.insert(key) {
+                return Err(DataError {
+                    path: f.display().to_string(),
+                    message: "given twice (each measured charge counts once)".into(),
+                });
+            }
+        }
         files.iter().map(|f| Self::load(f)).collect()
     }
 }

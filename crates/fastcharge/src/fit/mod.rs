@@ -297,8 +297,23 @@ pub struct FitReport {
     /// ([`calorimetry::slow_readings`]), when an entropic coefficient was fitted.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub entropic_readings: Option<Vec<calorimetry::EntropicReading>>,
+    /// Training charges the start cell could not follow to their end, fitted up to 30 s
+    /// before it stopped (in every channel: the errors before and after are over that part).
+    pub shortened: Vec<Shortened>,
     #[serde(skip)]
     pub fitted: CellParameters,
+}
+
+/// A training charge fitted on its first part only ([`FitReport::shortened`]).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Shortened {
+    pub case: String,
+    /// Fitted from the first row to this time, s (from the file's first row).
+    pub fitted_to_s: f64,
+    /// The file's own length, s.
+    pub file_end_s: f64,
+    /// Why the start cell stopped.
+    pub reason: String,
 }
 
 /// One chamber temperature's calibration ([`chamber_by_temperature`]).
@@ -762,6 +777,7 @@ pub fn fit(
     // empty in the last seconds of a charge to 4.2 V) is fitted up to 30 s before where it
     // stopped; one it cannot start is named
     let mut kept = Vec::with_capacity(train.len());
+    let mut shortened = Vec::new();
     let modes = [spec.surface.voltage_mode(), spec.surface.temperature_mode()];
     for c in train {
         // the rows every run of the charge reaches, and why the first that stopped did
@@ -797,6 +813,12 @@ pub fn fit(
                         message: e.to_string(),
                     });
                 }
+                shortened.push(Shortened {
+                    case: c.name.clone(),
+                    fitted_to_s: c.elapsed_s(rows - 1),
+                    file_end_s: c.elapsed_s(c.profile.time_s.len() - 1),
+                    reason: e.to_string(),
+                });
                 kept.push(c.truncated(rows)?);
             }
         }
@@ -912,6 +934,7 @@ pub fn fit(
         chamber_offset_k: offset,
         chamber_by_temperature: None,
         entropic_readings: None,
+        shortened,
         fitted,
     })
 }

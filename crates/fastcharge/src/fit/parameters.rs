@@ -73,7 +73,7 @@ pub enum FitParameter {
     /// reversible heat I T ∂U/∂T, which the temperatures see (it grows as I where the
     /// overpotential's heat grows as I², and at 1C the two can be alike), and the OCV's move
     /// with temperature, (T − T_ref) ∂U/∂T with T_ref = 20 °C, which the voltage sees. For a
-    /// cell whose positive OCP has no entropic change of its own, with the modelled surface.
+    /// cell whose positive OCP has no entropic change of its own, with a modelled or split surface.
     EntropicLow,
     EntropicHigh,
     /// The coefficient's departure from that line at 25 % and at 50 % SOC (mV/K, the same
