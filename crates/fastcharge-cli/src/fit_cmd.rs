@@ -101,9 +101,7 @@ pub fn run(
         10_000,
     )
     .map_err(|e| anyhow!("--{e}"))?;
-    if o.chamber_by_temperature
-        && (!spec.surface.models_the_surface() || spec.temperature_weight_per_k == 0.0)
-    {
+    if o.chamber_by_temperature && !spec.chamber_enters() {
         let given = if !spec.surface.models_the_surface() {
             "--surface measured"
         } else {

@@ -29,6 +29,19 @@ fn synthetic(
     truth: &CellParameters,
     r_out: f64,
 ) -> MeasuredCharge {
+    synthetic_in_chamber(name, current, secs, t_c, truth, r_out, 0.0)
+}
+
+/// [`synthetic`] in a chamber `offset_k` K from the cell's start temperature.
+fn synthetic_in_chamber(
+    name: &str,
+    current: f64,
+    secs: usize,
+    t_c: f64,
+    truth: &CellParameters,
+    r_out: f64,
+    offset_k: f64,
+) -> MeasuredCharge {
     let t: Vec<f64> = (0..=secs).map(|k| k as f64).collect();
     let i = vec![current; t.len()];
     let k = t_c + 273.15;
@@ -43,13 +56,23 @@ fn synthetic(
     .unwrap();
     let sim = simulate(
         charge_model(truth, &blank, grid()).unwrap(),
-        &blank,
+        &blank.chamber_shifted(offset_k),
         r_out,
         None,
     )
     .unwrap();
     MeasuredCharge::from_columns(name, t, i, sim.voltage_v, sim.surface_temperature_k, None)
         .unwrap()
+}
+
+/// The cell's own entropic coefficient averaged over SOC in [lo, hi] (fractions), V/K: what a
+/// reading of a constant-current charge, uniform in SOC, should give.
+fn mean_coefficient(cell: &CellParameters, lo: f64, hi: f64) -> f64 {
+    use fastcharge::fit::calorimetry::cell_coefficient;
+    (0..100)
+        .map(|j| cell_coefficient(cell, lo + (hi - lo) * (j as f64 + 0.5) / 100.0))
+        .sum::<f64>()
+        / 100.0
 }
 
 #[test]
@@ -808,7 +831,7 @@ fn a_fit_recovers_an_entropic_coefficient_that_is_not_a_line() {
 /// bin's mean), and a cell without one reads none.
 #[test]
 fn the_surface_temperature_reads_the_entropic_coefficient() {
-    use fastcharge::fit::calorimetry::{cell_coefficient, entropic_reading, BINS};
+    use fastcharge::fit::calorimetry::{entropic_reading, BINS};
     let base = CellParameters::vtc5a();
     let (_, truth) = not_a_line(&base);
     for (cell, has) in [(&truth, true), (&base, false)] {
@@ -844,10 +867,7 @@ fn the_surface_temperature_reads_the_entropic_coefficient() {
             // the rows are uniform in SOC (a constant current): the cell's mean over the span
             let (lo, hi) = r.soc_span[k].unwrap();
             assert!(lo >= k as f64 / BINS as f64 && hi < (k + 1) as f64 / BINS as f64);
-            let want = (0..100)
-                .map(|j| cell_coefficient(cell, lo + (hi - lo) * (j as f64 + 0.5) / 100.0))
-                .sum::<f64>()
-                / 100.0;
+            let want = mean_coefficient(cell, lo, hi);
             assert!(
                 (got - want).abs() < 0.01e-3,
                 "{} bin {k}: read {:.4} mV/K, the cell's {:.4}",
@@ -899,28 +919,12 @@ fn the_entropic_knots_sit_on_the_fitted_window() {
 /// and a fast charge are not read.
 #[test]
 fn the_fits_readings_are_taken_in_the_fitted_chamber() {
-    use fastcharge::fit::calorimetry::{cell_coefficient, slow_readings};
+    use fastcharge::fit::calorimetry::slow_readings;
     let base = CellParameters::vtc5a();
     let (knots, truth) = not_a_line(&base);
+    // in a chamber 1 K above the cell's start
     let warm = |name: &str, current: f64, secs: usize| {
-        let c = synthetic(name, current, secs, 20.0, &truth, 14.0);
-        // the same current in a chamber 1 K above the cell's start
-        let sim = simulate(
-            charge_model(&truth, &c, grid()).unwrap(),
-            &c.chamber_shifted(1.0),
-            14.0,
-            None,
-        )
-        .unwrap();
-        MeasuredCharge::from_columns(
-            name,
-            c.profile.time_s.clone(),
-            c.profile.current_a.clone(),
-            sim.voltage_v,
-            sim.surface_temperature_k,
-            None,
-        )
-        .unwrap()
+        synthetic_in_chamber(name, current, secs, 20.0, &truth, 14.0, 1.0)
     };
     let data = vec![
         warm("1C", 2.5, 3000),
@@ -941,10 +945,7 @@ fn the_fits_readings_are_taken_in_the_fitted_chamber() {
     assert_eq!(one.case, "1C");
     for (v, span) in one.dudt_v_per_k.iter().zip(&one.soc_span) {
         if let (Some(v), Some((lo, hi))) = (v, span) {
-            let want = (0..100)
-                .map(|j| cell_coefficient(&truth, lo + (hi - lo) * (j as f64 + 0.5) / 100.0))
-                .sum::<f64>()
-                / 100.0;
+            let want = mean_coefficient(&truth, *lo, *hi);
             assert!((v - want).abs() < 0.02e-3, "read {v}, the cell's {want}");
         }
     }
@@ -998,24 +999,7 @@ fn the_chamber_is_calibrated_by_its_temperature() {
 fn a_fit_recovers_the_chamber_offset() {
     let cell = CellParameters::vtc5a();
     let make = |name: &str, current: f64, secs: usize, t_c: f64| {
-        let mut blank = synthetic(name, current, secs, t_c, &cell, 17.0);
-        blank.chamber_k -= 1.2;
-        let sim = simulate(
-            charge_model(&cell, &blank, grid()).unwrap(),
-            &blank,
-            17.0,
-            None,
-        )
-        .unwrap();
-        MeasuredCharge::from_columns(
-            name,
-            blank.profile.time_s.clone(),
-            blank.profile.current_a.clone(),
-            sim.voltage_v,
-            sim.surface_temperature_k,
-            None,
-        )
-        .unwrap()
+        synthetic_in_chamber(name, current, secs, t_c, &cell, 17.0, -1.2)
     };
     let data = vec![make("a", 5.0, 900, 15.0), make("b", 10.0, 400, 30.0)];
     // the charge's own chamber is its first reading, 1.2 K above the true one

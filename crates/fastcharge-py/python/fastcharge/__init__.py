@@ -589,7 +589,7 @@ def fit(
     ``chamber_by_temperature=True`` then calibrates the test chamber's R_out per chamber
     temperature on the training charges, the fitted cell held (``report["chamber_by_temperature"]``:
     each set point's R_out and its held-out charges' errors). With an entropic coefficient
-    fitted (modelled surface), ``report["entropic_readings"]`` holds each charge of at most
+    fitted (modelled or split surface), ``report["entropic_readings"]`` holds each charge of at most
     1.5C read as by a calorimeter: ∂U/∂T in V/K by 10 % of SOC from its measured surface
     temperature through the fitted network, independent of the fitted coefficient."""
     import json

@@ -21,9 +21,12 @@ use crate::model::grid::GridSpec;
 use crate::params::CellParameters;
 use serde::Serialize;
 
-/// Half-width of the surface temperature's moving mean, s.
+/// Half-width of the surface temperature's moving mean, s (short beside the slope's window:
+/// it only takes the sensor's steps out before the differences).
 pub const SMOOTH_S: f64 = 15.0;
-/// Half-width of the central differences of T_s and T_c, s.
+/// Half-width of the central differences of T_s and T_c, s: a third of a 10 % SOC bin of a
+/// 1C charge (360 s). The network's own lag (R_in C_c ≈ 107 s on the VTC5A) is in the heat
+/// balance itself, so the window need not cover it.
 pub const SLOPE_S: f64 = 60.0;
 /// SOC bins of the reading (10 % each).
 pub const BINS: usize = 10;
@@ -37,19 +40,34 @@ const MIN_CURRENT_A: f64 = 0.5;
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct EntropicReading {
     pub case: String,
-    /// The chamber temperature (first surface reading), °C.
+    /// The chamber temperature the charge was read in (its first surface reading, shifted by
+    /// the fitted chamber offset where [`slow_readings`] read it), °C.
     pub chamber_c: f64,
     /// Mean charging current, A.
     pub mean_current_a: f64,
     /// ∂U/∂T per 10 % of SOC (bin k: SOC in [k/10, (k+1)/10)), V/K; None where the rows read
     /// in the bin span less than 120 s.
     pub dudt_v_per_k: Vec<Option<f64>>,
-    /// The SOC span of the rows read in each bin (the first and last bins are read only
-    /// partly: the differences need full windows).
+    /// The SOC span (fractions, 0–1) of the rows read in each bin (the first and last bins
+    /// are read only partly: the differences need full windows).
     pub soc_span: Vec<Option<(f64, f64)>>,
     /// Why the charge could not be read at all (its bins then all None).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub failed: Option<String>,
+}
+
+impl EntropicReading {
+    /// `charge`'s reading with no bin read (yet), `failed` saying why where it cannot be.
+    fn unread(charge: &MeasuredCharge, mean_current_a: f64, failed: Option<String>) -> Self {
+        Self {
+            case: charge.name.clone(),
+            chamber_c: charge.chamber_k - 273.15,
+            mean_current_a,
+            dudt_v_per_k: vec![None; BINS],
+            soc_span: vec![None; BINS],
+            failed,
+        }
+    }
 }
 
 /// Reads `charge` on `cell` (its network and OCV) in a chamber at `chamber_r_out` K/W. Rows the
@@ -60,6 +78,7 @@ pub fn entropic_reading(
     chamber_r_out: f64,
     grid: GridSpec,
 ) -> Result<EntropicReading, crate::Error> {
+    // any resistance a rig could have (the fit's chamber bounds, 1–50 K/W, are a search range)
     crate::error::in_range(
         "calorimetry.chamber_r_out_k_per_w",
         chamber_r_out,
@@ -77,14 +96,8 @@ pub fn entropic_reading(
     let t = &charge.profile.time_s;
     let i = &charge.profile.current_a;
     let n = sim.soc.len().min(t.len());
-    let mut reading = EntropicReading {
-        case: charge.name.clone(),
-        chamber_c: charge.chamber_k - 273.15,
-        mean_current_a: mean_charging_current_a(charge).unwrap_or(0.0),
-        dudt_v_per_k: vec![None; BINS],
-        soc_span: vec![None; BINS],
-        failed: None,
-    };
+    let mut reading =
+        EntropicReading::unread(charge, mean_charging_current_a(charge).unwrap_or(0.0), None);
     if n < 2 {
         return Ok(reading); // the model stopped at the start: nothing to read
     }
@@ -162,12 +175,11 @@ fn slope(t: &[f64], v: &[f64], k: usize) -> f64 {
     }
 }
 
-/// The cell's own entropic coefficient ∂U/∂T = ∂U⁺/∂T − ∂U⁻/∂T at `soc` (each electrode's at
+/// The cell's own entropic coefficient ∂U/∂T = ∂U⁺/∂T − ∂U⁻/∂T at `soc` (a fraction, 0–1; each electrode's at
 /// its stoichiometry in the window), V/K: what a reading is compared with.
 pub fn cell_coefficient(cell: &CellParameters, soc: f64) -> f64 {
     let of = |e: &crate::params::Electrode| {
-        let theta =
-            e.stoichiometry_at_soc0 + soc * (e.stoichiometry_at_soc100 - e.stoichiometry_at_soc0);
+        let theta = e.stoichiometry_at_soc(soc);
         e.entropic_change
             .as_ref()
             .map_or(0.0, |en| en.dudt_v_per_k.eval(theta).0)
@@ -176,7 +188,8 @@ pub fn cell_coefficient(cell: &CellParameters, soc: f64) -> f64 {
 }
 
 /// Charges of at most this C-rate are read (the reversible heat is largest beside the
-/// overpotential's at low rates).
+/// overpotential's at low rates): the 1C charges with a margin for a file's measured
+/// capacity, not the 2C ones.
 pub const SLOW_C_RATE: f64 = 1.5;
 
 /// The readings of the slow charges of a fit (trained and held out, coldest first) on its
@@ -212,24 +225,16 @@ pub fn slow_readings(
             });
         let shifted = c.chamber_shifted(offset);
         out.push(
-            entropic_reading(&r.fitted, &shifted, r_out, r.spec.grid).unwrap_or_else(|e| {
-                EntropicReading {
-                    case: c.name.clone(),
-                    chamber_c: shifted.chamber_k - 273.15,
-                    mean_current_a: mean,
-                    dudt_v_per_k: vec![None; BINS],
-                    soc_span: vec![None; BINS],
-                    failed: Some(e.to_string()),
-                }
-            }),
+            entropic_reading(&r.fitted, &shifted, r_out, r.spec.grid)
+                .unwrap_or_else(|e| EntropicReading::unread(&shifted, mean, Some(e.to_string()))),
         );
     }
     out.sort_by(|a, b| a.chamber_c.total_cmp(&b.chamber_c));
     out
 }
 
-/// [`slow_readings`] where the fit `r` fitted an entropic coefficient on the modelled surface
-/// (the readings are its check), None otherwise: what the CLI and Python attach to the report.
+/// [`slow_readings`] where the fit `r` fitted an entropic coefficient with the surface modelled
+/// in some run (modelled or split: the readings are its check), None otherwise: what the CLI and Python attach to the report.
 pub fn readings_of_fit(
     r: &super::FitReport,
     train: &[MeasuredCharge],

@@ -74,40 +74,31 @@ pub enum Surface {
 }
 
 impl Surface {
+    /// Every surface, in the order of [`Surface::NAMES`].
+    pub const ALL: [Surface; 3] = [Self::Modelled, Self::Measured, Self::Split];
     /// The values [`Surface::parse`] takes.
     pub const NAMES: [&'static str; 3] = ["modelled", "measured", "split"];
 
     pub fn parse(s: &str) -> Result<Self, Invalid> {
-        match s {
-            "modelled" => Ok(Self::Modelled),
-            "measured" => Ok(Self::Measured),
-            "split" => Ok(Self::Split),
-            _ => Err(Invalid::new(
-                "fit.surface",
-                s,
-                "modelled, measured or split",
-            )),
-        }
+        Self::ALL
+            .into_iter()
+            .find(|x| x.name() == s)
+            .ok_or_else(|| Invalid::new("fit.surface", s, "modelled, measured or split"))
     }
 
     pub fn name(self) -> &'static str {
         Self::NAMES[self as usize]
     }
 
-    /// The thermal mode the voltage residuals are simulated in.
-    pub fn voltage_mode(self) -> crate::ThermalMode {
+    /// The thermal modes of a charge's runs, each once: the voltage's first, then the surface
+    /// temperature's where it has a run of its own (with the measured surface as input the
+    /// surface temperature only echoes it).
+    pub fn modes(self) -> &'static [crate::ThermalMode] {
+        use crate::ThermalMode::{MeasuredSurface, TwoNode};
         match self {
-            Self::Modelled => crate::ThermalMode::TwoNode,
-            Self::Measured | Self::Split => crate::ThermalMode::MeasuredSurface,
-        }
-    }
-
-    /// The thermal mode the surface-temperature residuals are simulated in (with the
-    /// measured surface as input they only echo it).
-    pub fn temperature_mode(self) -> crate::ThermalMode {
-        match self {
-            Self::Modelled | Self::Split => crate::ThermalMode::TwoNode,
-            Self::Measured => crate::ThermalMode::MeasuredSurface,
+            Self::Modelled => &[TwoNode],
+            Self::Measured => &[MeasuredSurface],
+            Self::Split => &[MeasuredSurface, TwoNode],
         }
     }
 
@@ -210,6 +201,12 @@ impl FitSpec {
             100_000,
         )?;
         self.grid.validate()
+    }
+
+    /// Whether the test chamber enters the fit's residuals (a run models the surface and the
+    /// surface temperature is weighted): what calibrating it by temperature needs.
+    pub fn chamber_enters(&self) -> bool {
+        self.surface.models_the_surface() && self.temperature_weight_per_k > 0.0
     }
 
     fn names(&self) -> Vec<FitParameter> {
@@ -367,7 +364,7 @@ pub fn chamber_by_temperature(
     train: &[MeasuredCharge],
     test: &[MeasuredCharge],
 ) -> Result<Vec<ChamberGroup>, FitError> {
-    if !report.spec.surface.models_the_surface() || report.spec.temperature_weight_per_k == 0.0 {
+    if !report.spec.chamber_enters() {
         return Err(Invalid::new(
             "fit.chamber_by_temperature",
             "the measured surface temperature as input, or a temperature weight of 0",
@@ -545,9 +542,9 @@ fn runs(
             .map_err(|e| e.to_string())
             .and_then(|m| simulate::simulate(m, c, r_out, params).map_err(|e| e.to_string()))
     };
-    let (vm, tm) = (surface.voltage_mode(), surface.temperature_mode());
-    let v = run(vm)?;
-    let t = if tm == vm { None } else { Some(run(tm)?) };
+    let modes = surface.modes();
+    let v = run(modes[0])?;
+    let t = modes.get(1).map(|&t| run(t)).transpose()?;
     Ok((v, t))
 }
 
@@ -778,15 +775,11 @@ pub fn fit(
     // stopped; one it cannot start is named
     let mut kept = Vec::with_capacity(train.len());
     let mut shortened = Vec::new();
-    let modes = [spec.surface.voltage_mode(), spec.surface.temperature_mode()];
     for c in train {
         // the rows every run of the charge reaches, and why the first that stopped did
         let mut reached = c.profile.time_s.len();
         let mut stop = None;
-        for (k, &mode) in modes.iter().enumerate() {
-            if k == 1 && mode == modes[0] {
-                break;
-            }
+        for &mode in spec.surface.modes() {
             let m = simulate::charge_model_in(&cell0, c, spec.grid, mode).map_err(|e| {
                 FitError::Start {
                     case: c.name.clone(),

@@ -21,6 +21,7 @@ pub struct Simulated {
     pub voltage_v: Vec<f64>,
     pub surface_temperature_k: Vec<f64>,
     pub ocv_v: Vec<f64>,
+    /// State of charge, a fraction (0–1).
     pub soc: Vec<f64>,
     pub d_voltage: Vec<f64>,
     pub d_surface_temperature: Vec<f64>,

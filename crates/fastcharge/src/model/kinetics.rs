@@ -88,14 +88,15 @@ impl Model {
     }
 
     /// The added positive entropic coefficient at θ⁺ and its θ-slope, V/K
-    /// ([`added_entropic_knots`]).
+    /// ([`added_entropic_knots`], tabulated when the factor was set).
     fn added_entropic(&self, theta: f64) -> (f64, f64) {
         let v = self.d.added_entropic_v_per_k;
         if v[2] == 0.0 && v[3] == 0.0 {
             let (slope, at_zero) = added_entropic_line(&self.params.positive, [v[0], v[1]]);
             return (at_zero + slope * theta, slope);
         }
-        piecewise_linear(&added_entropic_knots(&self.params.positive, v), theta)
+        let (x, y) = &self.d.added_entropic_table;
+        crate::params::functions::interp(x, y, theta)
     }
 }
 
@@ -128,7 +129,6 @@ pub fn added_entropic_knots(e: &crate::params::Electrode, v: [f64; 4]) -> [(f64,
     let extend = |x: f64, (xa, ya): (f64, f64), (xb, yb): (f64, f64)| {
         (x, ya + (x - xa) * (yb - ya) / (xb - xa))
     };
-    // an array, not a Vec: the model evaluates it at every point of a fit's sensitivities
     [
         extend(-1.0, inner[0], inner[1]),
         inner[0],
@@ -137,18 +137,6 @@ pub fn added_entropic_knots(e: &crate::params::Electrode, v: [f64; 4]) -> [(f64,
         inner[3],
         extend(2.0, inner[2], inner[3]),
     ]
-}
-
-/// Linear interpolation through `knots` (x increasing) and its slope, extrapolating the end
-/// segments.
-fn piecewise_linear(knots: &[(f64, f64)], x: f64) -> (f64, f64) {
-    let i = knots
-        .windows(2)
-        .position(|w| x < w[1].0)
-        .unwrap_or(knots.len() - 2);
-    let ((xa, ya), (xb, yb)) = (knots[i], knots[i + 1]);
-    let slope = (yb - ya) / (xb - xa);
-    (ya + slope * (x - xa), slope)
 }
 
 impl Model {

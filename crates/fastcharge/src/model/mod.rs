@@ -207,6 +207,9 @@ struct Derived {
     /// SOC-100 stoichiometries, and the departures from the line between at 25 and 50 % SOC
     /// ([`Factor::PositiveEntropicLow`], [`Factor::PositiveEntropic25`]).
     added_entropic_v_per_k: [f64; 4],
+    /// Its knots (θ⁺, V/K) where a departure is set ([`added_entropic_knots`]): built when a
+    /// factor changes, not at each OCP evaluation.
+    added_entropic_table: ([f64; 6], [f64; 6]),
     /// Negative electrode: surface area a⁻ in 1/m and volume L⁻ A in m³.
     a_neg: f64,
     volume_neg: f64,
@@ -531,6 +534,7 @@ impl Model {
             c_surface,
             heat_factor: 1.0,
             added_entropic_v_per_k: [0.0; 4],
+            added_entropic_table: ([0.0; 6], [0.0; 6]),
             a_neg: a_n,
             volume_neg: ln * area,
             solid_geom_neg: neg.conductivity_s_per_m.map_or(0.0, |s| ln / (area * s)),
@@ -666,6 +670,9 @@ impl Model {
                     _ => 3,
                 };
                 self.d.added_entropic_v_per_k[k] = ENTROPIC_V_PER_K_PER_LN * factor.ln();
+                let knots =
+                    added_entropic_knots(&self.params.positive, self.d.added_entropic_v_per_k);
+                self.d.added_entropic_table = (knots.map(|k| k.0), knots.map(|k| k.1));
             }
             Factor::NegativeRateActivation => {
                 self.params

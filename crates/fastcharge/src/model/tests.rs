@@ -570,9 +570,7 @@ fn skipped_ageing_conserves_lithium() {
 fn added_entropic_knots_pass_through_their_values() {
     let p = CellParameters::vtc5a();
     let e = &p.positive;
-    let soc_theta = |s: f64| {
-        e.stoichiometry_at_soc0 + s * (e.stoichiometry_at_soc100 - e.stoichiometry_at_soc0)
-    };
+    let soc_theta = |s: f64| e.stoichiometry_at_soc(s);
     let at = |k: &[(f64, f64)], th: f64| {
         let i = k.windows(2).position(|w| th < w[1].0).unwrap();
         let ((xa, ya), (xb, yb)) = (k[i], k[i + 1]);
