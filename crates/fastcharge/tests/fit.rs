@@ -992,6 +992,35 @@ fn the_chamber_is_calibrated_by_its_temperature() {
     assert!(e.to_string().contains("chamber_by_temperature"), "{e}");
 }
 
+/// A set point with no training charge keeps the fit's chamber, and its held-out charges are
+/// scored as the fit scored its own: under the split surface the voltage from the run with
+/// the measured surface as input.
+#[test]
+fn an_untrained_set_point_is_scored_on_the_fits_surface() {
+    use fastcharge::fit::case_errors_in;
+    let cell = CellParameters::vtc5a();
+    let train = vec![synthetic("cold", 10.0, 300, 0.0, &cell, 10.0)];
+    let test = vec![synthetic("warm", 6.0, 400, 40.0, &cell, 20.0)];
+    let mut spec = spec_on_grid(&cell, &[FitParameter::ChamberROut]);
+    spec.surface = Surface::Split;
+    let r = fit(&cell, &train, &test, &spec).unwrap();
+    let groups = fastcharge::fit::chamber_by_temperature(&r, &train, &test).unwrap();
+    let warm = groups.iter().find(|g| g.train_charges == 0).unwrap();
+    let want = |surface| {
+        let e = case_errors_in(
+            &r.fitted,
+            &test,
+            r.chamber_r_out_k_per_w,
+            grid(),
+            spec.from_s,
+            surface,
+        );
+        e[0].voltage_rmse_mv
+    };
+    assert_eq!(warm.test_after[0].voltage_rmse_mv, want(Surface::Split));
+    assert_ne!(warm.test_after[0].voltage_rmse_mv, want(Surface::Modelled));
+}
+
 /// The chamber's offset: a cell that starts 1.2 K warmer than the chamber it then relaxes to
 /// is recovered in kelvin, beside the chamber's R_out; with the measured surface as input it
 /// is refused (it does not enter then).

@@ -403,7 +403,7 @@ pub fn chamber_by_temperature(
                     r_out_k_per_w: r_out,
                     offset_k: off,
                     train_after: vec![],
-                    test_after: case_errors(fitted, &te, r_out, s.grid, s.from_s),
+                    test_after: case_errors_in(fitted, &te, r_out, s.grid, s.from_s, s.surface),
                 });
             }
             let mut chamber = vec![FitParameter::ChamberROut];
