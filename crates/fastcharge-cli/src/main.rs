@@ -478,7 +478,7 @@ struct FitArgs {
     data: Vec<PathBuf>,
     /// What to fit: thermal (r_in, c_core, c_surface, r_out_chamber), electrochemical (d_s_neg,
     /// d_s_pos, k_neg, k_pos, r_film, d_e, kappa and ocv_offset, in V, within ±50 mV), all (every
-    /// name here but d_s and k, which the per-electrode ones cover, and the entropic ones), or
+    /// name here but d_s and k, which the per-electrode ones cover, and the mV/K ones), or
     /// names, comma-separated (also d_s and k: both electrodes at once; r_contact, a contact
     /// resistance in Ω within [0, 50 mΩ], which the voltage cannot tell from r_film), balancing
     /// (window_neg, window_pos: shifts of each electrode's stoichiometry window, within ±0.05),
@@ -488,7 +488,9 @@ struct FitArgs {
     /// ±1 mV/K; entropic_25, entropic_50: its departures from the line between at 25 and
     /// 50 % SOC, mV/K; piecewise linear in the positive stoichiometry, in V/K in fitted.toml: the reversible
     /// heat and the OCV's move with temperature; for a cell without an entropic change of its
-    /// own, with a modelled or split surface).
+    /// own, with a modelled or split surface), or hysteresis_slope (∂H/∂T of the OCV's
+    /// hysteresis, mV/K within ±1, added to the cell's: the voltage's move with temperature
+    /// that is dissipated, not reversible heat; by name only).
     #[arg(long, default_value = "thermal")]
     params: String,
     /// Train on one charge in this many (spread over C-rate and temperature: the charges

@@ -943,6 +943,7 @@ fn fit_names_bad_input_and_writes_a_usable_set() {
         assert!(d.join("f").join(f).exists(), "{f}");
     }
     // the reversible heat: its readings from the slow charges beside the fitted coefficient
+    // (and the hysteresis' slope, the voltage's own move with temperature)
     let slow = ["US18650VTC5A_1C_0deg.csv", "US18650VTC5A_1C_20deg.csv"]
         .map(|f| refdir.join(f).display().to_string())
         .join(",");
@@ -952,7 +953,7 @@ fn fit_names_bad_input_and_writes_a_usable_set() {
             "--data",
             &slow,
             "--params",
-            "entropic",
+            "entropic,hysteresis_slope",
             "--train-every",
             "1",
             "--grid",
@@ -968,6 +969,13 @@ fn fit_names_bad_input_and_writes_a_usable_set() {
     assert!(d.join("e/fig_fit_entropic.png").exists());
     let md = std::fs::read_to_string(d.join("e/report.md")).unwrap();
     assert!(md.contains("read from the slow charges"), "{md}");
+    // the hysteresis' slope beside it: explained in the report, written into the cell
+    assert!(md.contains("`hysteresis_slope` is ∂H/∂T"), "{md}");
+    let cell = std::fs::read_to_string(d.join("e/fitted.toml")).unwrap();
+    assert!(
+        cell.contains("[hysteresis]\ncharge_v = 0.0\nslope_v_per_k = "),
+        "{cell}"
+    );
     for case in [
         "US18650VTC5A_1C_0deg |",
         "US18650VTC5A_1C_20deg |",

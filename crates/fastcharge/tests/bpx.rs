@@ -67,9 +67,15 @@ fn round_trip(p: &CellParameters) -> CellParameters {
 /// varying with θ̄, a film, a clamped diffusivity, the two-node thermal model).
 #[test]
 fn vtc5a_round_trips_through_bpx() {
-    // with a contact resistance, which BPX has no field for either
+    // with a contact resistance and a hysteresis, which BPX has no field for either
     let p = CellParameters {
         contact_resistance_ohm: 0.004,
+        hysteresis: Some(fastcharge::params::Hysteresis {
+            charge_v: 0.01,
+            slope_v_per_k: -2e-4,
+            reference_temperature_k: 298.15,
+            current_scale_a: 0.2,
+        }),
         ..CellParameters::vtc5a()
     };
     let back = round_trip(&p);
@@ -80,6 +86,7 @@ fn vtc5a_round_trips_through_bpx() {
     );
     assert!(w[0] < 1e-6 && w[1] < 1e-6 && w[2] < 1e-6, "{w:?}");
     assert_eq!(back.contact_resistance_ohm, 0.004);
+    assert_eq!(back.hysteresis, p.hysteresis);
     // a second trip changes nothing in the parameterisation
     let once: Value = serde_json::from_str(&to_bpx_json(&back).unwrap()).unwrap();
     let twice: Value = serde_json::from_str(&to_bpx_json(&round_trip(&back)).unwrap()).unwrap();

@@ -1110,3 +1110,89 @@ fn a_shortened_training_charge_is_reported() {
     let rows = r.train_after[0].compared_rows;
     assert!(rows as f64 <= s.fitted_to_s - 4.0, "{rows} rows, {s:?}");
 }
+
+/// The hysteresis' slope and the entropic coefficient both move the voltage with temperature,
+/// but only the entropic one is reversible heat: from charges at two chamber temperatures
+/// the fit tells them apart through the surface temperature and gives both back; the fitted
+/// cell carries the slope as its `hysteresis`, H_ref 0 as it had none.
+#[test]
+fn a_fit_tells_the_hysteresis_slope_from_the_entropic_coefficient() {
+    let base = CellParameters::vtc5a();
+    let per_ln = fastcharge::model::ENTROPIC_V_PER_K_PER_LN;
+    let (lo, hi, slope) = (-2e-4, 3e-4, -3e-4);
+    let truth = apply(
+        &base,
+        &[
+            (FitParameter::EntropicLow, (lo / per_ln).exp()),
+            (FitParameter::EntropicHigh, (hi / per_ln).exp()),
+            (
+                FitParameter::HysteresisSlope,
+                (slope / fastcharge::model::HYSTERESIS_V_PER_K_PER_LN).exp(),
+            ),
+        ],
+    )
+    .unwrap();
+    let h = truth.hysteresis.unwrap();
+    assert!(
+        (h.slope_v_per_k - slope).abs() < 1e-15 && h.charge_v == 0.0,
+        "{h:?}"
+    );
+    let data = vec![
+        synthetic("cold", 5.0, 1200, 0.0, &truth, 14.0),
+        synthetic("warm", 5.0, 1200, 40.0, &truth, 14.0),
+        synthetic("fast", 12.0, 450, 20.0, &truth, 14.0),
+    ];
+    let params = [
+        FitParameter::EntropicLow,
+        FitParameter::EntropicHigh,
+        FitParameter::HysteresisSlope,
+        FitParameter::ChamberROut,
+    ];
+    let r = fit(&base, &data, &[], &spec_on_grid(&base, &params)).unwrap();
+    assert!(r.success, "{}", r.termination);
+    let v = |name: &str| r.parameters.iter().find(|p| p.name == name).unwrap().value;
+    for (name, want) in [
+        ("entropic_low", lo),
+        ("entropic_high", hi),
+        ("hysteresis_slope", slope),
+    ] {
+        // reported in mV/K
+        assert!((v(name) - want * 1e3).abs() < 5e-3, "{name}: {}", v(name));
+    }
+    let fitted = r.fitted.hysteresis.unwrap();
+    assert!((fitted.slope_v_per_k - slope).abs() < 5e-6, "{fitted:?}");
+    // without the slope, the entropic pair cannot give both the voltage's move with
+    // temperature and the heat
+    let without = fit(
+        &base,
+        &data,
+        &[],
+        &spec_on_grid(&base, &[params[0], params[1], params[3]]),
+    )
+    .unwrap();
+    let worst_t = |r: &fastcharge::fit::FitReport| {
+        r.train_after
+            .iter()
+            .map(|e| e.surface_temperature_rmse_k)
+            .fold(0.0, f64::max)
+    };
+    let worst_v = |r: &fastcharge::fit::FitReport| {
+        r.train_after
+            .iter()
+            .map(|e| e.voltage_rmse_mv)
+            .fold(0.0, f64::max)
+    };
+    assert!(
+        worst_t(&r) < 0.01 && worst_v(&r) < 0.01,
+        "{} K, {} mV",
+        worst_t(&r),
+        worst_v(&r)
+    );
+    // measured: 0.31 K and 6.4 mV
+    assert!(
+        worst_t(&without) > 0.1 && worst_v(&without) > 1.0,
+        "{} K, {} mV",
+        worst_t(&without),
+        worst_v(&without)
+    );
+}

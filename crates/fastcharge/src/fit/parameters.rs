@@ -4,6 +4,7 @@
 use crate::error::{in_range, Invalid};
 use crate::model::{
     Factor, ADDED_ENTROPIC_REFERENCE_K, CONTACT_OHM_PER_LN, ENTROPIC_V_PER_K_PER_LN,
+    HYSTERESIS_V_PER_K_PER_LN,
 };
 use crate::params::CellParameters;
 use serde::{Deserialize, Serialize};
@@ -82,6 +83,10 @@ pub enum FitParameter {
     /// 1C surface temperatures: `examples/thermal_heat_split.rs`), which one line cannot follow.
     Entropic25,
     Entropic50,
+    /// The slope ∂H/∂T of the OCV's hysteresis (mV/K, θ = e^{∂H/∂T / 0.1 mV/K}, within
+    /// ±1 mV/K; [`crate::params::Hysteresis`]), added to the cell's: the voltage's own move
+    /// with temperature, dissipated, which the reversible heat does not share. Not in `all`.
+    HysteresisSlope,
 }
 
 /// K per unit of ln θ for the chamber offset (a fit's ln θ in kelvin).
@@ -111,7 +116,7 @@ pub enum Enters {
 }
 
 impl FitParameter {
-    pub const ALL: [FitParameter; 27] = [
+    pub const ALL: [FitParameter; 28] = [
         FitParameter::RIn,
         FitParameter::CoreHeatCapacity,
         FitParameter::SurfaceHeatCapacity,
@@ -139,6 +144,7 @@ impl FitParameter {
         FitParameter::EntropicHigh,
         FitParameter::Entropic25,
         FitParameter::Entropic50,
+        FitParameter::HysteresisSlope,
     ];
 
     /// The reversible heat: the OCV's entropic coefficient at both ends of the window and its
@@ -153,6 +159,18 @@ impl FitParameter {
     /// One of [`Self::ENTROPIC`].
     pub fn is_entropic(self) -> bool {
         Self::ENTROPIC.contains(&self)
+    }
+
+    /// V/K per unit of ln θ of a temperature coefficient (an entropic one, the hysteresis'
+    /// slope), reported in mV/K; `None` for the others.
+    fn v_per_k_per_ln(self) -> Option<f64> {
+        if self.is_entropic() {
+            Some(ENTROPIC_V_PER_K_PER_LN)
+        } else if self == FitParameter::HysteresisSlope {
+            Some(HYSTERESIS_V_PER_K_PER_LN)
+        } else {
+            None
+        }
     }
 
     /// The temperature dependence: the activation energies' multipliers.
@@ -219,19 +237,22 @@ impl FitParameter {
             FitParameter::EntropicHigh => "entropic_high",
             FitParameter::Entropic25 => "entropic_25",
             FitParameter::Entropic50 => "entropic_50",
+            FitParameter::HysteresisSlope => "hysteresis_slope",
         }
     }
 
     /// What the fitted value is: a multiplier, K/W for the chamber, V for the OCV offset, Ω
     /// for the contact resistance, a stoichiometry for a window shift, mV/K for an entropic
-    /// coefficient.
+    /// coefficient or the hysteresis' slope.
     pub fn unit(self) -> &'static str {
+        if self.v_per_k_per_ln().is_some() {
+            return "mV/K";
+        }
         match self {
             FitParameter::ChamberROut => "K/W",
             FitParameter::ChamberOffset => "K",
             FitParameter::OcvOffset => "V",
             FitParameter::ContactResistance => "Ω",
-            p if p.is_entropic() => "mV/K",
             FitParameter::NegativeWindowShift | FitParameter::PositiveWindowShift => {
                 "stoichiometry"
             }
@@ -241,6 +262,10 @@ impl FitParameter {
 
     /// The value as reported, from the fit's θ: θ itself, or ln θ for the offset (V).
     pub fn reported(self, theta: f64) -> f64 {
+        if let Some(s) = self.v_per_k_per_ln() {
+            // in mV/K, the size of measured coefficients (written to the cell in V/K)
+            return (1e3 * s * theta.ln() * 1e12).round() / 1e12;
+        }
         match self {
             // to 1e-12 V: ln(e^0.05) is 0.05000000000000007
             FitParameter::OcvOffset => (theta.ln() * 1e12).round() / 1e12,
@@ -251,10 +276,6 @@ impl FitParameter {
                 (WINDOW_PER_LN * theta.ln() * 1e12).round() / 1e12
             }
             FitParameter::ChamberOffset => (CHAMBER_K_PER_LN * theta.ln() * 1e12).round() / 1e12,
-            // in mV/K, the size of measured coefficients (written to the cell in V/K)
-            p if p.is_entropic() => {
-                (1e3 * ENTROPIC_V_PER_K_PER_LN * theta.ln() * 1e12).round() / 1e12
-            }
             _ => theta,
         }
     }
@@ -263,9 +284,11 @@ impl FitParameter {
     /// the offset, 1 mΩ for the contact resistance, 0.01 for a window shift, 0.5 K for the
     /// chamber's offset.
     pub fn verdict_step(self) -> f64 {
+        if let Some(s) = self.v_per_k_per_ln() {
+            return 0.1e-3 / s;
+        }
         match self {
             FitParameter::ChamberOffset => 0.5 / CHAMBER_K_PER_LN,
-            p if p.is_entropic() => 0.1e-3 / ENTROPIC_V_PER_K_PER_LN,
             FitParameter::OcvOffset => 0.01,
             FitParameter::ContactResistance => 1e-3 / CONTACT_OHM_PER_LN,
             FitParameter::NegativeWindowShift | FitParameter::PositiveWindowShift => {
@@ -277,12 +300,14 @@ impl FitParameter {
 
     /// [`Self::verdict_step`] in words, for reports.
     pub fn verdict_move(self) -> &'static str {
+        if self.v_per_k_per_ln().is_some() {
+            return "0.1 mV/K";
+        }
         match self {
             FitParameter::OcvOffset => "10 mV",
             FitParameter::ContactResistance => "1 mΩ",
             FitParameter::NegativeWindowShift | FitParameter::PositiveWindowShift => "0.01",
             FitParameter::ChamberOffset => "0.5 K",
-            p if p.is_entropic() => "0.1 mV/K",
             _ => "10 %",
         }
     }
@@ -317,6 +342,7 @@ impl FitParameter {
             FitParameter::EntropicHigh => Factor::PositiveEntropicHigh,
             FitParameter::Entropic25 => Factor::PositiveEntropic25,
             FitParameter::Entropic50 => Factor::PositiveEntropic50,
+            FitParameter::HysteresisSlope => Factor::HysteresisSlope,
         };
         Enters::Model(f)
     }
@@ -327,13 +353,13 @@ impl FitParameter {
     /// within ±50 mV (as θ = e^offset); a window shift within ±0.05 and as far as keeps the
     /// window inside [0.001, 0.999] (as θ = e^{Δθ/0.01}).
     pub fn default_bounds(self, cell: &CellParameters) -> (f64, f64) {
+        if let Some(s) = self.v_per_k_per_ln() {
+            let w = 1e-3 / s;
+            return ((-w).exp(), w.exp());
+        }
         match self {
             FitParameter::ChamberROut => (1.0, 50.0),
             FitParameter::ChamberOffset => ((-5.0f64).exp(), 5.0f64.exp()),
-            p if p.is_entropic() => {
-                let w = 1e-3 / ENTROPIC_V_PER_K_PER_LN;
-                ((-w).exp(), w.exp())
-            }
             FitParameter::OcvOffset => ((-0.05f64).exp(), 0.05f64.exp()),
             FitParameter::ContactResistance => (1.0, (0.05 / CONTACT_OHM_PER_LN).exp()),
             FitParameter::NegativeWindowShift | FitParameter::PositiveWindowShift => {
@@ -386,12 +412,12 @@ impl FitParameter {
                 "arrhenius" => out.extend(Self::ARRHENIUS),
                 // d_s and k move both electrodes at once: beside d_s_neg, d_s_pos, k_neg and
                 // k_pos they would only add directions the data cannot tell apart; the
-                // entropic pair is asked for by name (a cell with its own is refused)
+                // temperature coefficients (entropic, the hysteresis slope) are asked for by name
                 "all" => out.extend(Self::ALL.into_iter().filter(|p| {
                     !matches!(
                         p,
                         FitParameter::SolidDiffusivity | FitParameter::RateConstant
-                    ) && !p.is_entropic()
+                    ) && p.v_per_k_per_ln().is_none()
                 })),
                 _ => out.push(
                     Self::ALL
@@ -587,6 +613,11 @@ pub fn apply(
             FitParameter::EntropicHigh => entropic[1] = ENTROPIC_V_PER_K_PER_LN * v.ln(),
             FitParameter::Entropic25 => entropic[2] = ENTROPIC_V_PER_K_PER_LN * v.ln(),
             FitParameter::Entropic50 => entropic[3] = ENTROPIC_V_PER_K_PER_LN * v.ln(),
+            FitParameter::HysteresisSlope => {
+                p.hysteresis
+                    .get_or_insert_with(Default::default)
+                    .slope_v_per_k += HYSTERESIS_V_PER_K_PER_LN * v.ln()
+            }
         }
     }
     if values.iter().any(|(q, _)| q.is_entropic()) {

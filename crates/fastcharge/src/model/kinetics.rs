@@ -255,6 +255,15 @@ impl Model {
         }
         v.value += pref * pol;
         v.t += pref * pol / t;
+        // OCV hysteresis: U += H(T) tanh(I/I_h), dissipated (it is in U, not in the heat's
+        // enthalpic potential) and not seen by φ⁻ ([`crate::params::Hysteresis`])
+        if let Some(h) = &p.hysteresis {
+            let (hv, dhv) = h.at(t);
+            let th = (i / h.current_scale_a).tanh();
+            v.value += hv * th;
+            v.t += dhv * th;
+            v.i += hv * (1.0 - th * th) / h.current_scale_a;
+        }
         pt.v = v;
         pt.phi = phi;
     }

@@ -298,7 +298,15 @@ pub enum Factor {
     /// −0.2 to −0.5 mV/K below 10 % SOC, +0.3 to +0.45 from 30 % on).
     PositiveEntropic25,
     PositiveEntropic50,
+    /// The slope ∂H/∂T of the OCV's hysteresis ([`crate::params::Hysteresis`]), additive: a
+    /// factor f adds [`HYSTERESIS_V_PER_K_PER_LN`] × ln f V/K to the set's (a set without one
+    /// gets one with H_ref = 0): the voltage's own temperature dependence, which the
+    /// reversible heat does not share.
+    HysteresisSlope,
 }
+
+/// V/K per unit of ln f for [`Factor::HysteresisSlope`] (0.1 mV/K, as the entropic ones).
+pub const HYSTERESIS_V_PER_K_PER_LN: f64 = 1e-4;
 
 /// Ω per unit of ln f for [`Factor::ContactResistance`] (a fit's ln θ in units of 10 mΩ).
 pub const CONTACT_OHM_PER_LN: f64 = 0.01;
@@ -340,6 +348,7 @@ impl Factor {
             Factor::PositiveEntropicHigh => "positive_entropic_high",
             Factor::PositiveEntropic25 => "positive_entropic_25",
             Factor::PositiveEntropic50 => "positive_entropic_50",
+            Factor::HysteresisSlope => "hysteresis_slope",
         }
     }
 
@@ -379,6 +388,8 @@ struct Nominal {
     ea_k: [f64; 2],
     ea_ds: [f64; 2],
     ea_electrolyte: [f64; 2],
+    /// The set's hysteresis (a default, zero one where it has none).
+    hysteresis: crate::params::Hysteresis,
 }
 
 /// Intermediate quantities at one (x, u), shared by the right-hand side, the Jacobian and the
@@ -590,6 +601,7 @@ impl Model {
                 el.diffusivity.activation_energy_j_per_mol,
                 el.conductivity.activation_energy_j_per_mol,
             ],
+            hysteresis: params.hysteresis.unwrap_or_default(),
         };
         Ok(Self {
             params,
@@ -696,6 +708,11 @@ impl Model {
                 let e = &mut self.params.electrolyte;
                 e.diffusivity.activation_energy_j_per_mol = n.ea_electrolyte[0] * factor;
                 e.conductivity.activation_energy_j_per_mol = n.ea_electrolyte[1] * factor;
+            }
+            Factor::HysteresisSlope => {
+                let h = self.params.hysteresis.get_or_insert(n.hysteresis);
+                h.slope_v_per_k =
+                    n.hysteresis.slope_v_per_k + HYSTERESIS_V_PER_K_PER_LN * factor.ln();
             }
         }
     }

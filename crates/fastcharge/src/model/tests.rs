@@ -623,3 +623,70 @@ fn added_entropic_knots_pass_through_their_values() {
     let added = dudt(&m) - dudt(&base);
     assert!((added - (-0.75e-4 + 4e-4)).abs() < 2e-6, "{added}");
 }
+
+/// The OCV's hysteresis lifts the charge voltage by H(T) tanh(I/I_h) and lowers a discharge's
+/// by as much, heats the cell by I H, leaves φ⁻ and the OCV alone, and keeps the Jacobian and
+/// the output gradients exact (I_h of 5 A, so that the branch's current slope is tested too).
+#[test]
+fn hysteresis_lifts_the_charge_heats_and_keeps_the_jacobian_exact() {
+    use crate::params::Hysteresis;
+    let h = Hysteresis {
+        charge_v: 0.012,
+        slope_v_per_k: -2e-4,
+        reference_temperature_k: 293.15,
+        current_scale_a: 5.0,
+    };
+    let with = CellParameters {
+        hysteresis: Some(h),
+        ..CellParameters::vtc5a()
+    };
+    for mode in [ThermalMode::TwoNode, ThermalMode::MeasuredSurface] {
+        let (model, x, u) = charged_state_with(with.clone(), GridSpec::converged(), mode);
+        let plain = Model::new(CellParameters::vtc5a(), GridSpec::converged(), mode).unwrap();
+        check_jacobian(&model, &x, &u, &format!("hysteresis {mode:?}"));
+        for current in [u.current_a, -u.current_a, 0.0] {
+            let u = Inputs {
+                current_a: current,
+                ..u
+            };
+            let (a, b) = (
+                model.outputs(&x, &model.point(&x, &u)),
+                plain.outputs(&x, &plain.point(&x, &u)),
+            );
+            let lift = h.at(a.core_temperature_k).0 * (current / 5.0).tanh();
+            assert!(
+                (a.voltage_v - b.voltage_v - lift).abs() < 1e-12,
+                "{current} A"
+            );
+            assert!(
+                (a.heat_w - b.heat_w - current * lift).abs() < 1e-12,
+                "{current} A"
+            );
+            assert_eq!(a.anode_potential_v, b.anode_potential_v);
+            assert_eq!(a.ocv_v, b.ocv_v);
+        }
+        // the voltage's current and core-temperature slopes
+        let g = model.output_gradients(&x, &model.point(&x, &u));
+        let v_at = |x: &[f64], i: f64| {
+            let u = Inputs { current_a: i, ..u };
+            model.outputs(x, &model.point(x, &u)).voltage_v
+        };
+        let d = 1e-5;
+        let fd_i = (v_at(&x, u.current_a + d) - v_at(&x, u.current_a - d)) / (2.0 * d);
+        assert!(
+            (fd_i - g.voltage_d_current).abs() < 1e-6,
+            "{fd_i} vs {}",
+            g.voltage_d_current
+        );
+        let ic = model.core_index();
+        let (mut xp, mut xm) = (x.clone(), x.clone());
+        xp[ic] += 1e-3;
+        xm[ic] -= 1e-3;
+        let fd_t = (v_at(&xp, u.current_a) - v_at(&xm, u.current_a)) / 2e-3;
+        assert!(
+            (fd_t - g.voltage[ic]).abs() < 1e-8,
+            "{fd_t} vs {}",
+            g.voltage[ic]
+        );
+    }
+}

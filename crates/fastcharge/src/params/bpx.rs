@@ -370,7 +370,7 @@ const ELECTRODE_KEYS: &[&str] = &[
     "Reaction rate constant [mol.m-2.s-1]",
     "Reaction rate constant activation energy [J.mol-1]",
 ];
-const HYSTERESIS: &str = "OCP hysteresis is not modelled (one OCP branch only)";
+const HYSTERESIS: &str = "an electrode's two OCP branches are not modelled (one OCP per electrode; the cell-level hysteresis of fastcharge's `hysteresis` is a User-defined entry)";
 const ELECTRODE_REFUSED: &[(&str, &str)] = &[
     (
         "Particle",
@@ -739,6 +739,7 @@ fn read(v: &Value, origin: &str) -> Result<CellParameters, String> {
         },
         side_reactions: SideReactions::default(),
         contact_resistance_ohm: extras.num("Contact resistance [Ohm]")?.unwrap_or(0.0),
+        hysteresis: hysteresis_of(&extras)?,
     };
     // the capacity is what the geometry and the stoichiometry window give (no scaling)
     p.capacity.capacity_ah = p.geometric_capacity_ah();
@@ -1427,6 +1428,12 @@ fn write(p: &CellParameters) -> Result<Value, String> {
         put("Contact resistance [Ohm]", jnum(p.contact_resistance_ohm));
         missed.push("the contact resistance");
     }
+    if let Some(h) = &p.hysteresis {
+        for (k, v) in HYSTERESIS_KEYS.iter().zip(hysteresis_values(h)) {
+            put(k, jnum(v));
+        }
+        missed.push("the OCV hysteresis");
+    }
     if p.voltage_form == VoltageForm::Tum {
         put("TUM voltage form", jnum(1.0));
         missed.push("the TUM voltage form (L/2 electrolyte ohmic drop per electrode, concentration overpotential collector to collector)");
@@ -1718,5 +1725,41 @@ fn write(p: &CellParameters) -> Result<Value, String> {
                 "Heat transfer coefficient [W.m-2.K-1]": DEFAULT_H,
             },
         },
+    }))
+}
+
+/// The User-defined names of a [`crate::params::Hysteresis`]'s fields, in its order.
+const HYSTERESIS_KEYS: [&str; 4] = [
+    "OCV hysteresis [V]",
+    "OCV hysteresis temperature slope [V.K-1]",
+    "OCV hysteresis reference temperature [K]",
+    "OCV hysteresis current scale [A]",
+];
+
+fn hysteresis_values(h: &crate::params::Hysteresis) -> [f64; 4] {
+    [
+        h.charge_v,
+        h.slope_v_per_k,
+        h.reference_temperature_k,
+        h.current_scale_a,
+    ]
+}
+
+/// The hysteresis a file of ours wrote among its extras (none where it wrote no field of it;
+/// the fields it left out take their defaults).
+fn hysteresis_of(extras: &Extras<'_>) -> Result<Option<crate::params::Hysteresis>, String> {
+    let mut v = hysteresis_values(&Default::default());
+    let mut any = false;
+    for (k, slot) in HYSTERESIS_KEYS.iter().zip(v.iter_mut()) {
+        if let Some(x) = extras.num(k)? {
+            *slot = x;
+            any = true;
+        }
+    }
+    Ok(any.then_some(crate::params::Hysteresis {
+        charge_v: v[0],
+        slope_v_per_k: v[1],
+        reference_temperature_k: v[2],
+        current_scale_a: v[3],
     }))
 }

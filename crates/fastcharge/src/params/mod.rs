@@ -357,6 +357,91 @@ pub struct CellParameters {
     /// measured). 0 for the published sets.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub contact_resistance_ohm: f64,
+    /// The OCV's hysteresis on the charge branch (none for the published sets).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hysteresis: Option<Hysteresis>,
+}
+
+/// OCV hysteresis seen at the terminals: while charging the cell sits H(T) above its
+/// (mean) OCV and while discharging H(T) below, U += H(T) tanh(I/I_h), with
+/// H(T) = H_ref + ∂H/∂T (T − T_ref), the cell's (core) temperature T. Graphite's staging
+/// leaves a gap between its lithiation and delithiation OCPs, of the order of 10 mV, that
+/// narrows as the cell warms and is still there above 50 °C (Mercer et al. 2021, J. Mater.
+/// Chem. A, doi:10.1039/D0TA10403E; Dreyer et al. 2010, Nat. Mater. 9 448, on why insertion
+/// materials have one at all).
+///
+/// Its share of the voltage is dissipated (I H heats the cell) and it is not an entropic
+/// change: the reversible heat I T ∂U/∂T is the OCV's own. So a fit can tell the two apart
+/// by the surface temperature where both move the voltage with temperature. On charges
+/// alone H_ref cannot be told from an OCV offset; ∂H/∂T is what they fix, and a fitted
+/// slope far beyond a hysteresis' size says the model lacks some other temperature
+/// dependence. The cell voltage takes it, φ⁻ does not (the anode's share is not measured).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Hysteresis {
+    /// H_ref, V (≥ 0: the charge branch above the OCV).
+    #[serde(default)]
+    pub charge_v: f64,
+    /// ∂H/∂T, V/K (< 0: the gap narrows as the cell warms).
+    #[serde(default)]
+    pub slope_v_per_k: f64,
+    /// T_ref, K.
+    #[serde(default = "hysteresis_reference_k")]
+    pub reference_temperature_k: f64,
+    /// I_h, A: the current over which the branch changes (a rest sits on the mean OCV).
+    #[serde(default = "hysteresis_current_a")]
+    pub current_scale_a: f64,
+}
+
+/// The default T_ref of a [`Hysteresis`], K (20 °C, the added entropic coefficient's).
+pub const HYSTERESIS_REFERENCE_K: f64 = 293.15;
+/// The default I_h of a [`Hysteresis`], A (a charge's first 0.1 A reaches tanh 0.96).
+pub const HYSTERESIS_CURRENT_A: f64 = 0.05;
+
+fn hysteresis_reference_k() -> f64 {
+    HYSTERESIS_REFERENCE_K
+}
+
+fn hysteresis_current_a() -> f64 {
+    HYSTERESIS_CURRENT_A
+}
+
+impl Default for Hysteresis {
+    fn default() -> Self {
+        Self {
+            charge_v: 0.0,
+            slope_v_per_k: 0.0,
+            reference_temperature_k: HYSTERESIS_REFERENCE_K,
+            current_scale_a: HYSTERESIS_CURRENT_A,
+        }
+    }
+}
+
+impl Hysteresis {
+    /// H(T) and ∂H/∂T at temperature `t_k` (K), V and V/K.
+    pub fn at(&self, t_k: f64) -> (f64, f64) {
+        (
+            self.charge_v + self.slope_v_per_k * (t_k - self.reference_temperature_k),
+            self.slope_v_per_k,
+        )
+    }
+
+    fn check(&self) -> Result<(), String> {
+        in_range("hysteresis.charge_v", self.charge_v, 0.0, 0.2)?;
+        in_range("hysteresis.slope_v_per_k", self.slope_v_per_k, -5e-3, 5e-3)?;
+        in_range(
+            "hysteresis.reference_temperature_k",
+            self.reference_temperature_k,
+            200.0,
+            400.0,
+        )?;
+        in_range(
+            "hysteresis.current_scale_a",
+            self.current_scale_a,
+            1e-4,
+            100.0,
+        )
+    }
 }
 
 fn is_tum(v: &VoltageForm) -> bool {
@@ -550,6 +635,9 @@ impl CellParameters {
             0.0,
             1.0,
         )?;
+        if let Some(h) = &self.hysteresis {
+            h.check()?;
+        }
         let a = &self.ageing;
         in_range("ageing.capacity_fraction", a.capacity_fraction, 0.05, 1.5)?;
         in_range(
@@ -948,6 +1036,22 @@ mod tests {
         let q = CellParameters::from_toml_str(&text, "mem").unwrap();
         assert_eq!(p, q);
         assert_eq!(text, q.to_toml_string().unwrap());
+        assert!(
+            !text.contains("hysteresis"),
+            "a set without one writes none"
+        );
+        // a hysteresis given by its slope alone takes the other fields' defaults
+        let with = format!("{text}\n[hysteresis]\nslope_v_per_k = -3e-4\n");
+        let h = CellParameters::from_toml_str(&with, "mem")
+            .unwrap()
+            .hysteresis;
+        assert_eq!(
+            h,
+            Some(Hysteresis {
+                slope_v_per_k: -3e-4,
+                ..Default::default()
+            })
+        );
     }
 
     /// Every invalid value is rejected with the name of its field.
@@ -960,6 +1064,18 @@ mod tests {
                 p.charge_transfer_coefficient = 1.5
             }),
             ("negative.thickness_m", |p| p.negative.thickness_m = 0.0),
+            ("hysteresis.charge_v", |p| {
+                p.hysteresis = Some(Hysteresis {
+                    charge_v: -0.01,
+                    ..Default::default()
+                })
+            }),
+            ("hysteresis.current_scale_a", |p| {
+                p.hysteresis = Some(Hysteresis {
+                    current_scale_a: 0.0,
+                    ..Default::default()
+                })
+            }),
             ("positive.particle_radius_m", |p| {
                 p.positive.particle_radius_m = f64::NAN
             }),

@@ -789,6 +789,7 @@ fn map(v: &Value) -> Result<CellParameters, String> {
         voltage_form: VoltageForm::Pybamm,
         side_reactions: side_reactions(&s, &name)?,
         contact_resistance_ohm: 0.0,
+        hysteresis: None,
     };
     let pa = s.num_or("Positive electrode charge transfer coefficient", 0.5)?;
     if (pa - cell.charge_transfer_coefficient).abs() > 1e-12 {

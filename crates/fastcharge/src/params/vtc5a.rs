@@ -233,6 +233,7 @@ pub(super) fn vtc5a() -> CellParameters {
         // SEI's film adds its growth only
         side_reactions: super::SideReactions::okane2022(),
         contact_resistance_ohm: 0.0,
+        hysteresis: None,
         limits: Limits {
             max_voltage_v: 4.2,
             // manufacturer discharge cut-off
