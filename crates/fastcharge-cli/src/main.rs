@@ -488,9 +488,10 @@ struct FitArgs {
     /// ±1 mV/K; entropic_25, entropic_50: its departures from the line between at 25 and
     /// 50 % SOC, mV/K; piecewise linear in the positive stoichiometry, in V/K in fitted.toml: the reversible
     /// heat and the OCV's move with temperature; for a cell without an entropic change of its
-    /// own, with a modelled or split surface), or hysteresis_slope (∂H/∂T of the OCV's
-    /// hysteresis, mV/K within ±1, added to the cell's: the voltage's move with temperature
-    /// that is dissipated, not reversible heat; by name only).
+    /// own, with a modelled or split surface), hysteresis (hysteresis_ref, the OCV
+    /// hysteresis' H_ref in V, the cell's within [0, 0.1 V]; hysteresis_slope, its ∂H/∂T in
+    /// mV/K within ±1, added to the cell's: the voltage's move with temperature that is
+    /// dissipated, not reversible heat; H(T) is held at ≥ 0).
     #[arg(long, default_value = "thermal")]
     params: String,
     /// Train on one charge in this many (spread over C-rate and temperature: the charges

@@ -970,7 +970,11 @@ fn fit_names_bad_input_and_writes_a_usable_set() {
     let md = std::fs::read_to_string(d.join("e/report.md")).unwrap();
     assert!(md.contains("read from the slow charges"), "{md}");
     // the hysteresis' slope beside it: explained in the report, written into the cell
-    assert!(md.contains("`hysteresis_slope` is ∂H/∂T"), "{md}");
+    assert!(
+        md.contains("`hysteresis_ref` (V) and `hysteresis_slope` (mV/K) are added")
+            && md.contains("The fitted cell's: H_ref 0.00 mV at 293.15 K, ∂H/∂T "),
+        "{md}"
+    );
     let cell = std::fs::read_to_string(d.join("e/fitted.toml")).unwrap();
     assert!(
         cell.contains("[hysteresis]\ncharge_v = 0.0\nslope_v_per_k = "),

@@ -303,6 +303,25 @@ fn what_the_model_has_not_is_refused_by_name() {
         e.contains("Volume [m3]") && e.contains("heat capacity"),
         "{e}"
     );
+    // our hysteresis: without its prefix the refusal says so; a misspelt entry is refused, not
+    // left to its default
+    let mut v = chen();
+    v["Parameterisation"]["User-defined"] = serde_json::json!({"OCV hysteresis [V]": 0.01});
+    let e = refusal(&v);
+    assert!(
+        e.contains("named with the prefix \"fastcharge: \"")
+            && e.contains("\"fastcharge: OCV hysteresis temperature slope [V.K-1]\""),
+        "{e}"
+    );
+    let mut v = chen();
+    v["Parameterisation"]["User-defined"] =
+        serde_json::json!({"fastcharge: OCV hysteresis [mV]": 10.0});
+    let e = refusal(&v);
+    assert!(
+        e.contains("\"fastcharge: OCV hysteresis [mV]\": not a hysteresis entry")
+            && e.contains("\"fastcharge: OCV hysteresis [V]\""),
+        "{e}"
+    );
 }
 
 /// Bad values get errors naming the field and, in a formula, the character.

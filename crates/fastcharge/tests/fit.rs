@@ -77,9 +77,15 @@ fn mean_coefficient(cell: &CellParameters, lo: f64, hi: f64) -> f64 {
 
 #[test]
 fn parameter_sensitivities_match_finite_differences() {
-    // with a contact resistance to move both ways from (r_contact's θ = 1 is R_c + 0)
+    // with a contact resistance to move both ways from (r_contact's θ = 1 is R_c + 0), and a
+    // hysteresis whose H(T) stays above 0 (where it is held at 0, the slope is 0)
     let cell = CellParameters {
         contact_resistance_ohm: 0.005,
+        hysteresis: Some(fastcharge::params::Hysteresis {
+            charge_v: 0.01,
+            slope_v_per_k: -1e-4,
+            ..Default::default()
+        }),
         ..CellParameters::vtc5a()
     };
     let c = synthetic("s", 12.0, 240, 10.0, &cell, 14.0);
@@ -1112,14 +1118,16 @@ fn a_shortened_training_charge_is_reported() {
 }
 
 /// The hysteresis' slope and the entropic coefficient both move the voltage with temperature,
-/// but only the entropic one is reversible heat: from charges at two chamber temperatures
-/// the fit tells them apart through the surface temperature and gives both back; the fitted
-/// cell carries the slope as its `hysteresis`, H_ref 0 as it had none.
+/// but only the entropic one is reversible heat: from charges at three chamber temperatures
+/// the fit tells them apart through the surface temperature and gives back both, with H_ref;
+/// the fitted cell carries them as its `hysteresis`.
 #[test]
 fn a_fit_tells_the_hysteresis_slope_from_the_entropic_coefficient() {
+    use fastcharge::model::{HYSTERESIS_V_PER_K_PER_LN, HYSTERESIS_V_PER_LN};
     let base = CellParameters::vtc5a();
     let per_ln = fastcharge::model::ENTROPIC_V_PER_K_PER_LN;
-    let (lo, hi, slope) = (-2e-4, 3e-4, -3e-4);
+    // H(T) = 10 mV − 0.3 mV/K (T − 20 °C): 16 mV at 0 °C, 4 mV at 40 °C
+    let (lo, hi, slope, h_ref) = (-2e-4, 3e-4, -3e-4, 0.01);
     let truth = apply(
         &base,
         &[
@@ -1127,16 +1135,17 @@ fn a_fit_tells_the_hysteresis_slope_from_the_entropic_coefficient() {
             (FitParameter::EntropicHigh, (hi / per_ln).exp()),
             (
                 FitParameter::HysteresisSlope,
-                (slope / fastcharge::model::HYSTERESIS_V_PER_K_PER_LN).exp(),
+                (slope / HYSTERESIS_V_PER_K_PER_LN).exp(),
+            ),
+            (
+                FitParameter::HysteresisRef,
+                (h_ref / HYSTERESIS_V_PER_LN).exp(),
             ),
         ],
     )
     .unwrap();
     let h = truth.hysteresis.unwrap();
-    assert!(
-        (h.slope_v_per_k - slope).abs() < 1e-15 && h.charge_v == 0.0,
-        "{h:?}"
-    );
+    assert!((h.slope_v_per_k - slope).abs() < 1e-15 && (h.charge_v - h_ref).abs() < 1e-15);
     let data = vec![
         synthetic("cold", 5.0, 1200, 0.0, &truth, 14.0),
         synthetic("warm", 5.0, 1200, 40.0, &truth, 14.0),
@@ -1146,28 +1155,32 @@ fn a_fit_tells_the_hysteresis_slope_from_the_entropic_coefficient() {
         FitParameter::EntropicLow,
         FitParameter::EntropicHigh,
         FitParameter::HysteresisSlope,
+        FitParameter::HysteresisRef,
         FitParameter::ChamberROut,
     ];
     let r = fit(&base, &data, &[], &spec_on_grid(&base, &params)).unwrap();
     assert!(r.success, "{}", r.termination);
     let v = |name: &str| r.parameters.iter().find(|p| p.name == name).unwrap().value;
     for (name, want) in [
-        ("entropic_low", lo),
-        ("entropic_high", hi),
-        ("hysteresis_slope", slope),
+        ("entropic_low", lo * 1e3),
+        ("entropic_high", hi * 1e3),
+        ("hysteresis_slope", slope * 1e3),
+        ("hysteresis_ref", h_ref),
     ] {
-        // reported in mV/K
-        assert!((v(name) - want * 1e3).abs() < 5e-3, "{name}: {}", v(name));
+        // mV/K, and V for H_ref
+        let tol = if name == "hysteresis_ref" { 1e-5 } else { 5e-3 };
+        assert!((v(name) - want).abs() < tol, "{name}: {}", v(name));
     }
     let fitted = r.fitted.hysteresis.unwrap();
     assert!((fitted.slope_v_per_k - slope).abs() < 5e-6, "{fitted:?}");
-    // without the slope, the entropic pair cannot give both the voltage's move with
+    assert!((fitted.charge_v - h_ref).abs() < 1e-5, "{fitted:?}");
+    // without the hysteresis, the entropic pair cannot give both the voltage's move with
     // temperature and the heat
     let without = fit(
         &base,
         &data,
         &[],
-        &spec_on_grid(&base, &[params[0], params[1], params[3]]),
+        &spec_on_grid(&base, &[params[0], params[1], params[4]]),
     )
     .unwrap();
     let worst_t = |r: &fastcharge::fit::FitReport| {
@@ -1188,11 +1201,66 @@ fn a_fit_tells_the_hysteresis_slope_from_the_entropic_coefficient() {
         worst_t(&r),
         worst_v(&r)
     );
-    // measured: 0.31 K and 6.4 mV
+    // measured: 0.30 K and 6.7 mV
     assert!(
         worst_t(&without) > 0.1 && worst_v(&without) > 1.0,
         "{} K, {} mV",
         worst_t(&without),
         worst_v(&without)
     );
+}
+
+/// The hysteresis' fitted parts keep the cell's within its allowed ranges: the slope within
+/// ±1 mV/K of the cell's and the cell's within ±5 mV/K, H_ref within [0, 0.1 V]; a cell
+/// without one starts H_ref at 5 mV (on its bound it could not move).
+#[test]
+fn the_hysteresis_bounds_keep_the_cell_valid() {
+    use fastcharge::model::{HYSTERESIS_V_PER_K_PER_LN, HYSTERESIS_V_PER_LN};
+    use fastcharge::params::Hysteresis;
+    let with = |charge_v: f64, slope_v_per_k: f64| CellParameters {
+        hysteresis: Some(Hysteresis {
+            charge_v,
+            slope_v_per_k,
+            ..Default::default()
+        }),
+        ..CellParameters::vtc5a()
+    };
+    let slope = |c: &CellParameters| {
+        let (a, b) = FitParameter::HysteresisSlope.default_bounds(c);
+        (
+            a.ln() * HYSTERESIS_V_PER_K_PER_LN,
+            b.ln() * HYSTERESIS_V_PER_K_PER_LN,
+        )
+    };
+    let close =
+        |(a, b): (f64, f64), (x, y): (f64, f64)| (a - x).abs() < 1e-12 && (b - y).abs() < 1e-12;
+    assert!(close(slope(&CellParameters::vtc5a()), (-1e-3, 1e-3)));
+    assert!(close(slope(&with(0.0, 4.5e-3)), (-1e-3, 0.5e-3)));
+    assert!(close(slope(&with(0.0, -5e-3)), (0.0, 1e-3)));
+    let href = |c: &CellParameters| {
+        let (a, b) = FitParameter::HysteresisRef.default_bounds(c);
+        let s = FitParameter::HysteresisRef.start(c);
+        (
+            a.ln() * HYSTERESIS_V_PER_LN,
+            b.ln() * HYSTERESIS_V_PER_LN,
+            s.ln() * HYSTERESIS_V_PER_LN,
+        )
+    };
+    let (a, b, s) = href(&with(0.03, 0.0));
+    assert!((a + 0.03).abs() < 1e-12 && (b - 0.07).abs() < 1e-12 && s.abs() < 1e-12);
+    let (a, _, s) = href(&CellParameters::vtc5a());
+    assert!(a.abs() < 1e-12 && (s - 0.005).abs() < 1e-12, "{a} {s}");
+    // at the lower bound the fitted cell's H_ref is 0, not a rounding below it
+    let (lo, _) = FitParameter::HysteresisRef.default_bounds(&with(0.013, 0.0));
+    let at = apply(&with(0.013, 0.0), &[(FitParameter::HysteresisRef, lo)]).unwrap();
+    assert!(at.hysteresis.unwrap().charge_v >= 0.0);
+    // and `hysteresis` names both
+    assert_eq!(
+        FitParameter::parse_list("hysteresis").unwrap(),
+        FitParameter::HYSTERESIS.to_vec()
+    );
+    assert!(!FitParameter::parse_list("all")
+        .unwrap()
+        .iter()
+        .any(|p| FitParameter::HYSTERESIS.contains(p)));
 }

@@ -577,9 +577,9 @@ def fit(
     window_pos; "arrhenius": ea_k_neg, ea_k_pos, ea_d_s_neg, ea_d_s_pos, ea_electrolyte
     (multipliers on the activation energies); "entropic": entropic_low, entropic_high (the
     OCV's ∂U/∂T in mV/K at 0 and 100 % SOC: the reversible heat), entropic_25, entropic_50 (its
-    departures from the line between at 25 and 50 % SOC); hysteresis_slope (∂H/∂T of the
-    OCV's hysteresis, mV/K: the voltage's move with temperature that is not reversible heat;
-    by name only); "all"; or names, comma-separated, as ``fastcharge fit --params``) of
+    departures from the line between at 25 and 50 % SOC); "hysteresis": hysteresis_ref (the OCV
+    hysteresis' H_ref, V) and hysteresis_slope (its ∂H/∂T, mV/K: the voltage's move with
+    temperature that is not reversible heat); "all"; or names, comma-separated, as ``fastcharge fit --params``) of
     ``parameters`` (default the built-in VTC5A) to measured charges: ``data`` a directory or
     file path, or a list of them (CSV with ``time_s, current_A, voltage_V, T_surf_C``). The options are those of ``fastcharge fit``:
     one charge in ``train_every`` is trained on, the rest held out; ``weights`` per mV of

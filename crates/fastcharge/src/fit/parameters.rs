@@ -4,9 +4,12 @@
 use crate::error::{in_range, Invalid};
 use crate::model::{
     Factor, ADDED_ENTROPIC_REFERENCE_K, CONTACT_OHM_PER_LN, ENTROPIC_V_PER_K_PER_LN,
-    HYSTERESIS_V_PER_K_PER_LN,
+    HYSTERESIS_V_PER_K_PER_LN, HYSTERESIS_V_PER_LN,
 };
 use crate::params::CellParameters;
+
+/// The largest H_ref a fit gives a cell, V.
+const HYSTERESIS_FIT_MAX_V: f64 = 0.1;
 use serde::{Deserialize, Serialize};
 
 /// A fitted quantity. Cell parameters are fitted as multipliers on the starting set's values
@@ -84,9 +87,14 @@ pub enum FitParameter {
     Entropic25,
     Entropic50,
     /// The slope ∂H/∂T of the OCV's hysteresis (mV/K, θ = e^{∂H/∂T / 0.1 mV/K}, within
-    /// ±1 mV/K; [`crate::params::Hysteresis`]), added to the cell's: the voltage's own move
-    /// with temperature, dissipated, which the reversible heat does not share. Not in `all`.
+    /// ±1 mV/K and as far as keeps the cell's within ±5 mV/K; [`crate::params::Hysteresis`]),
+    /// added to the cell's: the voltage's own move with temperature, dissipated, which the
+    /// reversible heat does not share. Not in `all`.
     HysteresisSlope,
+    /// The hysteresis' H_ref at its reference temperature, V, added to the cell's (θ =
+    /// e^{ΔH/10 mV}; the cell's within [0, 0.1 V]). On charges alone it is the OCV offset's
+    /// twin but where H(T) reaches 0 and is held there. Not in `all`.
+    HysteresisRef,
 }
 
 /// K per unit of ln θ for the chamber offset (a fit's ln θ in kelvin).
@@ -116,7 +124,7 @@ pub enum Enters {
 }
 
 impl FitParameter {
-    pub const ALL: [FitParameter; 28] = [
+    pub const ALL: [FitParameter; 29] = [
         FitParameter::RIn,
         FitParameter::CoreHeatCapacity,
         FitParameter::SurfaceHeatCapacity,
@@ -145,7 +153,12 @@ impl FitParameter {
         FitParameter::Entropic25,
         FitParameter::Entropic50,
         FitParameter::HysteresisSlope,
+        FitParameter::HysteresisRef,
     ];
+
+    /// The OCV's hysteresis: its size at the reference temperature and its slope.
+    pub const HYSTERESIS: [FitParameter; 2] =
+        [FitParameter::HysteresisRef, FitParameter::HysteresisSlope];
 
     /// The reversible heat: the OCV's entropic coefficient at both ends of the window and its
     /// departures from the line between at 25 and 50 % SOC.
@@ -238,6 +251,7 @@ impl FitParameter {
             FitParameter::Entropic25 => "entropic_25",
             FitParameter::Entropic50 => "entropic_50",
             FitParameter::HysteresisSlope => "hysteresis_slope",
+            FitParameter::HysteresisRef => "hysteresis_ref",
         }
     }
 
@@ -251,7 +265,7 @@ impl FitParameter {
         match self {
             FitParameter::ChamberROut => "K/W",
             FitParameter::ChamberOffset => "K",
-            FitParameter::OcvOffset => "V",
+            FitParameter::OcvOffset | FitParameter::HysteresisRef => "V",
             FitParameter::ContactResistance => "Ω",
             FitParameter::NegativeWindowShift | FitParameter::PositiveWindowShift => {
                 "stoichiometry"
@@ -269,6 +283,7 @@ impl FitParameter {
         match self {
             // to 1e-12 V: ln(e^0.05) is 0.05000000000000007
             FitParameter::OcvOffset => (theta.ln() * 1e12).round() / 1e12,
+            FitParameter::HysteresisRef => (HYSTERESIS_V_PER_LN * theta.ln() * 1e12).round() / 1e12,
             FitParameter::ContactResistance => {
                 (CONTACT_OHM_PER_LN * theta.ln() * 1e12).round() / 1e12
             }
@@ -290,6 +305,7 @@ impl FitParameter {
         match self {
             FitParameter::ChamberOffset => 0.5 / CHAMBER_K_PER_LN,
             FitParameter::OcvOffset => 0.01,
+            FitParameter::HysteresisRef => 0.01 / HYSTERESIS_V_PER_LN,
             FitParameter::ContactResistance => 1e-3 / CONTACT_OHM_PER_LN,
             FitParameter::NegativeWindowShift | FitParameter::PositiveWindowShift => {
                 0.01 / WINDOW_PER_LN
@@ -304,7 +320,7 @@ impl FitParameter {
             return "0.1 mV/K";
         }
         match self {
-            FitParameter::OcvOffset => "10 mV",
+            FitParameter::OcvOffset | FitParameter::HysteresisRef => "10 mV",
             FitParameter::ContactResistance => "1 mΩ",
             FitParameter::NegativeWindowShift | FitParameter::PositiveWindowShift => "0.01",
             FitParameter::ChamberOffset => "0.5 K",
@@ -343,6 +359,7 @@ impl FitParameter {
             FitParameter::Entropic25 => Factor::PositiveEntropic25,
             FitParameter::Entropic50 => Factor::PositiveEntropic50,
             FitParameter::HysteresisSlope => Factor::HysteresisSlope,
+            FitParameter::HysteresisRef => Factor::HysteresisRef,
         };
         Enters::Model(f)
     }
@@ -353,6 +370,29 @@ impl FitParameter {
     /// within ±50 mV (as θ = e^offset); a window shift within ±0.05 and as far as keeps the
     /// window inside [0.001, 0.999] (as θ = e^{Δθ/0.01}).
     pub fn default_bounds(self, cell: &CellParameters) -> (f64, f64) {
+        let own = cell.hysteresis.unwrap_or_default();
+        match self {
+            // within ±1 mV/K of the cell's, and the cell's within its allowed ±5 mV/K
+            FitParameter::HysteresisSlope => {
+                let s0 = own.slope_v_per_k;
+                let lo = (-1e-3f64).max(-5e-3 - s0).min(0.0);
+                let hi = 1e-3f64.min(5e-3 - s0).max(0.0);
+                return (
+                    (lo / HYSTERESIS_V_PER_K_PER_LN).exp(),
+                    (hi / HYSTERESIS_V_PER_K_PER_LN).exp(),
+                );
+            }
+            // the cell's H_ref within [0, 0.1 V] (a gap beyond that is not a hysteresis), a
+            // move of at most 0.1 V
+            FitParameter::HysteresisRef => {
+                let h0 = own.charge_v;
+                return (
+                    (-h0.min(HYSTERESIS_FIT_MAX_V) / HYSTERESIS_V_PER_LN).exp(),
+                    ((HYSTERESIS_FIT_MAX_V - h0).max(0.0) / HYSTERESIS_V_PER_LN).exp(),
+                );
+            }
+            _ => {}
+        }
         if let Some(s) = self.v_per_k_per_ln() {
             let w = 1e-3 / s;
             return ((-w).exp(), w.exp());
@@ -395,6 +435,11 @@ impl FitParameter {
         match self {
             FitParameter::ChamberROut => cell.thermal.r_out_max_k_per_w,
             FitParameter::ContactResistance => (0.005 / CONTACT_OHM_PER_LN).exp(),
+            // 5 mV at least: a start on the bound (a cell without one) cannot move
+            FitParameter::HysteresisRef => {
+                let h0 = cell.hysteresis.map_or(0.0, |h| h.charge_v);
+                ((0.005 - h0).max(0.0) / HYSTERESIS_V_PER_LN).exp()
+            }
             _ => 1.0,
         }
     }
@@ -410,6 +455,7 @@ impl FitParameter {
                 "balancing" => out.extend(Self::BALANCING),
                 "entropic" => out.extend(Self::ENTROPIC),
                 "arrhenius" => out.extend(Self::ARRHENIUS),
+                "hysteresis" => out.extend(Self::HYSTERESIS),
                 // d_s and k move both electrodes at once: beside d_s_neg, d_s_pos, k_neg and
                 // k_pos they would only add directions the data cannot tell apart; the
                 // temperature coefficients (entropic, the hysteresis slope) are asked for by name
@@ -418,6 +464,7 @@ impl FitParameter {
                         p,
                         FitParameter::SolidDiffusivity | FitParameter::RateConstant
                     ) && p.v_per_k_per_ln().is_none()
+                        && *p != FitParameter::HysteresisRef
                 })),
                 _ => out.push(
                     Self::ALL
@@ -428,7 +475,7 @@ impl FitParameter {
                                 "fit.params",
                                 w,
                                 format!(
-                                    "thermal, electrochemical, balancing, arrhenius, entropic, all or names among {}",
+                                    "thermal, electrochemical, balancing, arrhenius, entropic, hysteresis, all or names among {}",
                                     Self::ALL.map(|p| p.name()).join(", ")
                                 ),
                             )
@@ -617,6 +664,11 @@ pub fn apply(
                 p.hysteresis
                     .get_or_insert_with(Default::default)
                     .slope_v_per_k += HYSTERESIS_V_PER_K_PER_LN * v.ln()
+            }
+            FitParameter::HysteresisRef => {
+                // at its lower bound ln(e^{−H/10 mV}) can leave −1e-18 V: the bound is 0
+                let h = p.hysteresis.get_or_insert_with(Default::default);
+                h.charge_v = (h.charge_v + HYSTERESIS_V_PER_LN * v.ln()).max(0.0)
             }
         }
     }

@@ -303,10 +303,16 @@ pub enum Factor {
     /// gets one with H_ref = 0): the voltage's own temperature dependence, which the
     /// reversible heat does not share.
     HysteresisSlope,
+    /// The hysteresis' H_ref, additive: a factor f adds [`HYSTERESIS_V_PER_LN`] × ln f V to
+    /// the set's (a set without one gets one with a zero slope).
+    HysteresisRef,
 }
 
 /// V/K per unit of ln f for [`Factor::HysteresisSlope`] (0.1 mV/K, as the entropic ones).
 pub const HYSTERESIS_V_PER_K_PER_LN: f64 = 1e-4;
+
+/// V per unit of ln f for [`Factor::HysteresisRef`] (10 mV, a hysteresis' size).
+pub const HYSTERESIS_V_PER_LN: f64 = 0.01;
 
 /// Ω per unit of ln f for [`Factor::ContactResistance`] (a fit's ln θ in units of 10 mΩ).
 pub const CONTACT_OHM_PER_LN: f64 = 0.01;
@@ -349,6 +355,7 @@ impl Factor {
             Factor::PositiveEntropic25 => "positive_entropic_25",
             Factor::PositiveEntropic50 => "positive_entropic_50",
             Factor::HysteresisSlope => "hysteresis_slope",
+            Factor::HysteresisRef => "hysteresis_ref",
         }
     }
 
@@ -713,6 +720,10 @@ impl Model {
                 let h = self.params.hysteresis.get_or_insert(n.hysteresis);
                 h.slope_v_per_k =
                     n.hysteresis.slope_v_per_k + HYSTERESIS_V_PER_K_PER_LN * factor.ln();
+            }
+            Factor::HysteresisRef => {
+                let h = self.params.hysteresis.get_or_insert(n.hysteresis);
+                h.charge_v = n.hysteresis.charge_v + HYSTERESIS_V_PER_LN * factor.ln();
             }
         }
     }

@@ -688,5 +688,31 @@ fn hysteresis_lifts_the_charge_heats_and_keeps_the_jacobian_exact() {
             "{fd_t} vs {}",
             g.voltage[ic]
         );
+        // where the line is below zero the gap is closed: H = 0, the set's own outputs
+        let closed = Hysteresis {
+            charge_v: 0.0,
+            slope_v_per_k: 2e-4,
+            ..h
+        };
+        let t = model.outputs(&x, &model.point(&x, &u)).core_temperature_k;
+        assert!(
+            closed.charge_v + closed.slope_v_per_k * (t - 293.15) < 0.0,
+            "{t} K"
+        );
+        let c = Model::new(
+            CellParameters {
+                hysteresis: Some(closed),
+                ..CellParameters::vtc5a()
+            },
+            GridSpec::converged(),
+            mode,
+        )
+        .unwrap();
+        let (a, b) = (
+            c.outputs(&x, &c.point(&x, &u)),
+            plain.outputs(&x, &plain.point(&x, &u)),
+        );
+        assert_eq!((a.voltage_v, a.heat_w), (b.voltage_v, b.heat_w));
+        check_jacobian(&c, &x, &u, &format!("closed hysteresis {mode:?}"));
     }
 }

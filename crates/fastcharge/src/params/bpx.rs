@@ -519,6 +519,27 @@ fn read(v: &Value, origin: &str) -> Result<CellParameters, String> {
             .keys()
             .filter(|k| !k.starts_with(OURS) && *k != "description")
             .collect();
+        // ours without the prefix: say what it needs
+        if let Some(k) = foreign
+            .iter()
+            .find(|k| HYSTERESIS_KEYS.contains(&k.as_str()))
+        {
+            return Err(format!(
+                "BPX Parameterisation.User-defined.{k:?}: fastcharge's hysteresis entries are named with the prefix {OURS:?}: {}",
+                hysteresis_names()
+            ));
+        }
+        // one of ours that is not: refused, not left out (a misspelt field would fall back to
+        // its default and change the cell without a word)
+        if let Some(k) = u.keys().find(|k| {
+            k.strip_prefix(OURS)
+                .is_some_and(|n| n.starts_with("OCV hysteresis") && !HYSTERESIS_KEYS.contains(&n))
+        }) {
+            return Err(format!(
+                "BPX Parameterisation.User-defined.{k:?}: not a hysteresis entry (allowed: {})",
+                hysteresis_names()
+            ));
+        }
         // a file that keeps its OCP branches here (BPX's user-defined hysteresis example)
         // means a cell the model would get wrong
         if let Some(k) = foreign.iter().find(|k| {
@@ -1735,6 +1756,13 @@ const HYSTERESIS_KEYS: [&str; 4] = [
     "OCV hysteresis reference temperature [K]",
     "OCV hysteresis current scale [A]",
 ];
+
+/// The four hysteresis entries' full names, for a refusal.
+fn hysteresis_names() -> String {
+    HYSTERESIS_KEYS
+        .map(|k| format!("{:?}", format!("{OURS}{k}")))
+        .join(", ")
+}
 
 fn hysteresis_values(h: &crate::params::Hysteresis) -> [f64; 4] {
     [

@@ -370,8 +370,9 @@ pub struct CellParameters {
 /// Chem. A, doi:10.1039/D0TA10403E; Dreyer et al. 2010, Nat. Mater. 9 448, on why insertion
 /// materials have one at all).
 ///
-/// Its share of the voltage is dissipated (I H heats the cell) and it is not an entropic
-/// change: the reversible heat I T ∂U/∂T is the OCV's own. So a fit can tell the two apart
+/// H(T) is held at ≥ 0: a gap that has closed does not open the other way, and I H ≥ 0 is
+/// dissipated (I H heats the cell). It is not an entropic change: the reversible heat
+/// I T ∂U/∂T is the OCV's own. So a fit can tell the two apart
 /// by the surface temperature where both move the voltage with temperature. On charges
 /// alone H_ref cannot be told from an OCV offset; ∂H/∂T is what they fix, and a fitted
 /// slope far beyond a hysteresis' size says the model lacks some other temperature
@@ -397,6 +398,10 @@ pub struct Hysteresis {
 pub const HYSTERESIS_REFERENCE_K: f64 = 293.15;
 /// The default I_h of a [`Hysteresis`], A (a charge's first 0.1 A reaches tanh 0.96).
 pub const HYSTERESIS_CURRENT_A: f64 = 0.05;
+/// The largest H(T) a set may have, V, over [`HYSTERESIS_CHECKED_K`] (−40 to 80 °C).
+pub const HYSTERESIS_MAX_V: f64 = 0.2;
+/// The temperatures over which H(T) is checked, K.
+pub const HYSTERESIS_CHECKED_K: (f64, f64) = (233.15, 353.15);
 
 fn hysteresis_reference_k() -> f64 {
     HYSTERESIS_REFERENCE_K
@@ -418,12 +423,15 @@ impl Default for Hysteresis {
 }
 
 impl Hysteresis {
-    /// H(T) and ∂H/∂T at temperature `t_k` (K), V and V/K.
+    /// H(T) and ∂H/∂T at temperature `t_k` (K), V and V/K: the line, held at ≥ 0 (zero, with
+    /// a zero slope, where the line is below).
     pub fn at(&self, t_k: f64) -> (f64, f64) {
-        (
-            self.charge_v + self.slope_v_per_k * (t_k - self.reference_temperature_k),
-            self.slope_v_per_k,
-        )
+        let line = self.charge_v + self.slope_v_per_k * (t_k - self.reference_temperature_k);
+        if line > 0.0 {
+            (line, self.slope_v_per_k)
+        } else {
+            (0.0, 0.0)
+        }
     }
 
     fn check(&self) -> Result<(), String> {
@@ -440,7 +448,17 @@ impl Hysteresis {
             self.current_scale_a,
             1e-4,
             100.0,
-        )
+        )?;
+        // the line's largest value over the temperatures a cell sees
+        let (lo, hi) = HYSTERESIS_CHECKED_K;
+        let t = if self.slope_v_per_k < 0.0 { lo } else { hi };
+        let most = self.at(t).0;
+        if most > HYSTERESIS_MAX_V {
+            return Err(format!(
+                "hysteresis: H(T) = charge_v + slope_v_per_k (T − reference_temperature_k) has the value {most} V at {t} K (allowed: ≤ {HYSTERESIS_MAX_V} V from {lo} to {hi} K)"
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -1067,6 +1085,14 @@ mod tests {
             ("hysteresis.charge_v", |p| {
                 p.hysteresis = Some(Hysteresis {
                     charge_v: -0.01,
+                    ..Default::default()
+                })
+            }),
+            // the line may not reach past 0.2 V between −40 and 80 °C
+            ("hysteresis: H(T)", |p| {
+                p.hysteresis = Some(Hysteresis {
+                    charge_v: 0.2,
+                    slope_v_per_k: 5e-3,
                     ..Default::default()
                 })
             }),
