@@ -72,6 +72,8 @@ pub fn run(
             )
         })?;
     }
+    fastcharge::fit::parameters::check_hysteresis(cell, &params)
+        .map_err(|e| anyhow!("--params: value {} (allowed: {})", e.value, e.allowed))?;
     let mut spec = FitSpec::new(cell, &params);
     spec.grid = grid;
     spec.from_s = o.from_s;
@@ -213,10 +215,15 @@ fn chamber_line(r: &FitReport) -> String {
     } else {
         String::new()
     };
-    // validate takes the chamber's R_out (not an offset): the command that scores the fitted
-    // cell in the fitted chamber, which it would otherwise take at the cell's natural R_out
+    // validate takes the chamber's R_out (it would otherwise take the cell's natural one),
+    // not an offset
+    let validate = if r.chamber_offset_k != 0.0 {
+        "its R_out, not its offset"
+    } else {
+        "it"
+    };
     format!(
-        "{split}Chamber: the first measured surface temperature{off}, R_out {r:.2} K/W (`fastcharge validate --cell fitted.toml --chamber-r-out {r:.2}` validates the fitted cell in it).",
+        "{split}Chamber: the first measured surface temperature{off}, R_out {r:.2} K/W (`fastcharge validate --cell fitted.toml --chamber-r-out {r:.2}` validates the fitted cell in {validate}).",
         r = r.chamber_r_out_k_per_w
     )
 }
@@ -279,13 +286,12 @@ pub fn report_md(r: &FitReport, train: &[MeasuredCharge], test: &[MeasuredCharge
     if r.parameters.iter().any(|p| p.name.starts_with("entropic_")) {
         s.push_str("\n`entropic_low` and `entropic_high` are the cell's ∂U_OCV/∂T at 0 and 100 % SOC (mV/K), `entropic_25` and `entropic_50` its departures from the line between them at 25 and 50 % SOC (mV/K), piecewise linear in the positive stoichiometry through the four: the reversible heat I T ∂U/∂T of a charge (> 0 heats), and the OCV's own move with temperature from 20 °C. In `fitted.toml` they are `positive.entropic_change` (V/K: a line, or a table through the knots); the anode potential does not move.\n");
     }
-    if let (true, Some(h)) = (
-        r.parameters
-            .iter()
-            .any(|p| p.name.starts_with("hysteresis_")),
-        r.fitted.hysteresis,
-    ) {
-        s.push_str(&format!("\n`hysteresis_ref` (V) and `hysteresis_slope` (mV/K) are added to the OCV hysteresis' H_ref and ∂H/∂T of the starting cell: while charging the voltage sits H(T) = H_ref + ∂H/∂T (T − T_ref) above the OCV (held at ≥ 0), dissipated as heat I H; the reversible heat does not see it, so the slope is the voltage's own move with temperature beside the entropic one. On charges alone H_ref is the OCV offset's twin. The fitted cell's: H_ref {:.2} mV at {:.2} K, ∂H/∂T {:+.3} mV/K (`hysteresis` in `fitted.toml`, V and V/K); the anode potential does not move.\n", 1e3 * h.charge_v, h.reference_temperature_k, 1e3 * h.slope_v_per_k));
+    let hysteresis = r
+        .parameters
+        .iter()
+        .any(|p| p.name.starts_with("hysteresis_"));
+    if let Some(h) = r.fitted.hysteresis.filter(|_| hysteresis) {
+        s.push_str(&format!("\n`hysteresis_ref` (V) and `hysteresis_slope` (mV/K), where fitted, are added to the OCV hysteresis' H_ref and ∂H/∂T of the starting cell: while charging the voltage sits H(T) = H_ref + ∂H/∂T (T − T_ref) above the OCV (held at ≥ 0), dissipated as heat I H; the reversible heat does not see it, so the slope is the voltage's own move with temperature beside the entropic one. On charges alone H_ref is the OCV offset's twin. The fitted cell's: H_ref {:.2} mV at {:.2} K, ∂H/∂T {:+.3} mV/K (`hysteresis` in `fitted.toml`, V and V/K); the anode potential does not move.\n", 1e3 * h.charge_v, h.reference_temperature_k, 1e3 * h.slope_v_per_k));
     }
     if r.parameters.iter().any(|p| p.name.starts_with("window_")) {
         s.push_str("\n`window_neg` and `window_pos` shift an electrode's stoichiometry window (both ends, its width kept): > 0 starts the charge with more lithium in that electrode. They enter only the charges' start at 0 % SOC; in `fitted.toml` they move `stoichiometry_at_soc0` and `stoichiometry_at_soc100`, and so where every SOC sits on the OCPs.\n");

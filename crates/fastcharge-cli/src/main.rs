@@ -478,7 +478,8 @@ struct FitArgs {
     data: Vec<PathBuf>,
     /// What to fit: thermal (r_in, c_core, c_surface, r_out_chamber), electrochemical (d_s_neg,
     /// d_s_pos, k_neg, k_pos, r_film, d_e, kappa and ocv_offset, in V, within ±50 mV), all (every
-    /// name here but d_s and k, which the per-electrode ones cover, and the mV/K ones), or
+    /// name here but d_s and k, which the per-electrode ones cover, the entropic and the
+    /// hysteresis ones), or
     /// names, comma-separated (also d_s and k: both electrodes at once; r_contact, a contact
     /// resistance in Ω within [0, 50 mΩ], which the voltage cannot tell from r_film), balancing
     /// (window_neg, window_pos: shifts of each electrode's stoichiometry window, within ±0.05),

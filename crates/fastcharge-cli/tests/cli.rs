@@ -953,7 +953,7 @@ fn fit_names_bad_input_and_writes_a_usable_set() {
             "--data",
             &slow,
             "--params",
-            "entropic,hysteresis_slope",
+            "entropic,hysteresis",
             "--train-every",
             "1",
             "--grid",
@@ -969,17 +969,33 @@ fn fit_names_bad_input_and_writes_a_usable_set() {
     assert!(d.join("e/fig_fit_entropic.png").exists());
     let md = std::fs::read_to_string(d.join("e/report.md")).unwrap();
     assert!(md.contains("read from the slow charges"), "{md}");
-    // the hysteresis' slope beside it: explained in the report, written into the cell
+    // the hysteresis beside it: explained in the report, written into the cell
     assert!(
-        md.contains("`hysteresis_ref` (V) and `hysteresis_slope` (mV/K) are added")
-            && md.contains("The fitted cell's: H_ref 0.00 mV at 293.15 K, ∂H/∂T "),
+        md.contains("`hysteresis_ref` (V) and `hysteresis_slope` (mV/K), where fitted, are added")
+            && md.contains("The fitted cell's: H_ref ")
+            && md.contains(" mV at 293.15 K, ∂H/∂T "),
         "{md}"
     );
     let cell = std::fs::read_to_string(d.join("e/fitted.toml")).unwrap();
-    assert!(
-        cell.contains("[hysteresis]\ncharge_v = 0.0\nslope_v_per_k = "),
-        "{cell}"
+    assert!(cell.contains("[hysteresis]\ncharge_v = "), "{cell}");
+    // the slope alone on a cell without a hysteresis is refused before the data are read
+    let (ok, _, err) = run(
+        &[
+            "fit",
+            "--data",
+            "nowhere",
+            "--params",
+            "hysteresis_slope",
+            "--out",
+            "h",
+        ],
+        &d,
     );
+    assert!(
+        !ok && err.contains("--params: value hysteresis_slope") && err.contains("hysteresis_ref"),
+        "{err}"
+    );
+    assert!(!d.join("h").exists());
     for case in [
         "US18650VTC5A_1C_0deg |",
         "US18650VTC5A_1C_20deg |",

@@ -313,15 +313,19 @@ fn what_the_model_has_not_is_refused_by_name() {
             && e.contains("\"fastcharge: OCV hysteresis temperature slope [V.K-1]\""),
         "{e}"
     );
-    let mut v = chen();
-    v["Parameterisation"]["User-defined"] =
-        serde_json::json!({"fastcharge: OCV hysteresis [mV]": 10.0});
-    let e = refusal(&v);
-    assert!(
-        e.contains("\"fastcharge: OCV hysteresis [mV]\": not a hysteresis entry")
-            && e.contains("\"fastcharge: OCV hysteresis [V]\""),
-        "{e}"
-    );
+    for key in [
+        "fastcharge: OCV hysteresis [mV]",
+        "fastcharge: ocv hysteresis [V]",
+    ] {
+        let mut v = chen();
+        v["Parameterisation"]["User-defined"] = serde_json::json!({ key: 0.01 });
+        let e = refusal(&v);
+        assert!(
+            e.contains(&format!("{key:?}: not a hysteresis entry"))
+                && e.contains("\"fastcharge: OCV hysteresis [V]\""),
+            "{e}"
+        );
+    }
 }
 
 /// Bad values get errors naming the field and, in a formula, the character.

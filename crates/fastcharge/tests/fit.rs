@@ -1210,20 +1210,25 @@ fn a_fit_tells_the_hysteresis_slope_from_the_entropic_coefficient() {
     );
 }
 
-/// The hysteresis' fitted parts keep the cell's within its allowed ranges: the slope within
-/// ±1 mV/K of the cell's and the cell's within ±5 mV/K, H_ref within [0, 0.1 V]; a cell
-/// without one starts H_ref at 5 mV (on its bound it could not move).
+/// The hysteresis' fitted parts keep the cell valid: H_ref's total within [0, 0.1 V], the
+/// slope within ±1 mV/K of the cell's and its total as far as keeps H(T) ≤ 0.2 V from −40 to
+/// 80 °C, so that every corner of the box is a valid cell; a cell without one starts H_ref at
+/// 5 mV (on its bound it could not move), and the slope alone is refused there.
 #[test]
 fn the_hysteresis_bounds_keep_the_cell_valid() {
     use fastcharge::model::{HYSTERESIS_V_PER_K_PER_LN, HYSTERESIS_V_PER_LN};
     use fastcharge::params::Hysteresis;
-    let with = |charge_v: f64, slope_v_per_k: f64| CellParameters {
-        hysteresis: Some(Hysteresis {
-            charge_v,
-            slope_v_per_k,
-            ..Default::default()
-        }),
-        ..CellParameters::vtc5a()
+    let with = |charge_v: f64, slope_v_per_k: f64| {
+        let c = CellParameters {
+            hysteresis: Some(Hysteresis {
+                charge_v,
+                slope_v_per_k,
+                ..Default::default()
+            }),
+            ..CellParameters::vtc5a()
+        };
+        c.validate().unwrap();
+        c
     };
     let slope = |c: &CellParameters| {
         let (a, b) = FitParameter::HysteresisSlope.default_bounds(c);
@@ -1235,8 +1240,9 @@ fn the_hysteresis_bounds_keep_the_cell_valid() {
     let close =
         |(a, b): (f64, f64), (x, y): (f64, f64)| (a - x).abs() < 1e-12 && (b - y).abs() < 1e-12;
     assert!(close(slope(&CellParameters::vtc5a()), (-1e-3, 1e-3)));
-    assert!(close(slope(&with(0.0, 4.5e-3)), (-1e-3, 0.5e-3)));
-    assert!(close(slope(&with(0.0, -5e-3)), (0.0, 1e-3)));
+    // the total within ±0.1 V / 60 K about T_ref = 20 °C
+    let s = slope(&with(0.0, 1.2e-3));
+    assert!(close(s, (-1e-3, 0.1 / 60.0 - 1.2e-3)), "{s:?}");
     let href = |c: &CellParameters| {
         let (a, b) = FitParameter::HysteresisRef.default_bounds(c);
         let s = FitParameter::HysteresisRef.start(c);
@@ -1250,11 +1256,29 @@ fn the_hysteresis_bounds_keep_the_cell_valid() {
     assert!((a + 0.03).abs() < 1e-12 && (b - 0.07).abs() < 1e-12 && s.abs() < 1e-12);
     let (a, _, s) = href(&CellParameters::vtc5a());
     assert!(a.abs() < 1e-12 && (s - 0.005).abs() < 1e-12, "{a} {s}");
-    // at the lower bound the fitted cell's H_ref is 0, not a rounding below it
-    let (lo, _) = FitParameter::HysteresisRef.default_bounds(&with(0.013, 0.0));
-    let at = apply(&with(0.013, 0.0), &[(FitParameter::HysteresisRef, lo)]).unwrap();
-    assert!(at.hysteresis.unwrap().charge_v >= 0.0);
-    // and `hysteresis` names both
+    // every corner of the box is a valid cell, from cells with and without a hysteresis
+    for cell in [
+        CellParameters::vtc5a(),
+        with(0.042, -0.78e-3),
+        with(0.0, 1.2e-3),
+    ] {
+        let (r, s) = (
+            FitParameter::HysteresisRef.default_bounds(&cell),
+            FitParameter::HysteresisSlope.default_bounds(&cell),
+        );
+        for (x, y) in [(r.0, s.0), (r.0, s.1), (r.1, s.0), (r.1, s.1)] {
+            let at = apply(
+                &cell,
+                &[
+                    (FitParameter::HysteresisRef, x),
+                    (FitParameter::HysteresisSlope, y),
+                ],
+            );
+            let h = at.unwrap_or_else(|e| panic!("{cell:?} at ({x}, {y}): {e}"));
+            assert!(h.hysteresis.unwrap().charge_v >= 0.0);
+        }
+    }
+    // and `hysteresis` names both, `all` neither
     assert_eq!(
         FitParameter::parse_list("hysteresis").unwrap(),
         FitParameter::HYSTERESIS.to_vec()
@@ -1263,4 +1287,21 @@ fn the_hysteresis_bounds_keep_the_cell_valid() {
         .unwrap()
         .iter()
         .any(|p| FitParameter::HYSTERESIS.contains(p)));
+    // the slope alone where H_ref is 0 would start on the clamp's kink: refused, by name
+    let data = [synthetic(
+        "s",
+        5.0,
+        60,
+        20.0,
+        &CellParameters::vtc5a(),
+        14.0,
+    )];
+    let base = CellParameters::vtc5a();
+    let only = spec_on_grid(&base, &[FitParameter::HysteresisSlope]);
+    let e = fit(&base, &data, &[], &only).unwrap_err().to_string();
+    assert!(
+        e.contains("hysteresis_slope") && e.contains("hysteresis_ref"),
+        "{e}"
+    );
+    assert!(fit(&with(0.01, 0.0), &data, &[], &only).is_ok());
 }

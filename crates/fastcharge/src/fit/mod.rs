@@ -767,6 +767,8 @@ pub fn fit(
     {
         parameters::check_no_entropic(base)?;
     }
+    let asked: Vec<FitParameter> = spec.parameters.iter().map(|b| b.parameter).collect();
+    parameters::check_hysteresis(base, &asked)?;
     let clock = std::time::Instant::now();
     let start: Vec<f64> = spec.parameters.iter().map(|b| b.start).collect();
     let (cell0, r_out0, offset0) = split(spec, base, &start)?;

@@ -6,11 +6,14 @@ use crate::model::{
     Factor, ADDED_ENTROPIC_REFERENCE_K, CONTACT_OHM_PER_LN, ENTROPIC_V_PER_K_PER_LN,
     HYSTERESIS_V_PER_K_PER_LN, HYSTERESIS_V_PER_LN,
 };
-use crate::params::CellParameters;
-
-/// The largest H_ref a fit gives a cell, V.
-const HYSTERESIS_FIT_MAX_V: f64 = 0.1;
+use crate::params::{CellParameters, HYSTERESIS_CHECKED_K, HYSTERESIS_MAX_V};
 use serde::{Deserialize, Serialize};
+
+/// The largest H_ref a fit gives a cell, V (a gap beyond that is not a hysteresis).
+const HYSTERESIS_FIT_MAX_V: f64 = 0.1;
+
+/// The largest move of a fitted hysteresis slope from the cell's, V/K.
+const HYSTERESIS_SLOPE_MOVE: f64 = 1e-3;
 
 /// A fitted quantity. Cell parameters are fitted as multipliers on the starting set's values
 /// (the same ones [`Mismatch`] scales); the chamber's R_out is the test's, in K/W.
@@ -368,30 +371,11 @@ impl FitParameter {
     /// energies within [1/10, 4]: 0 would be no temperature dependence at all); the chamber's
     /// R_out within [1, 50] K/W (forced air to still air around an 18650); the OCV offset
     /// within ±50 mV (as θ = e^offset); a window shift within ±0.05 and as far as keeps the
-    /// window inside [0.001, 0.999] (as θ = e^{Δθ/0.01}).
+    /// window inside [0.001, 0.999] (as θ = e^{Δθ/0.01}); the hysteresis as
+    /// [`hysteresis_bounds`] keeps the cell valid; a temperature coefficient within ±1 mV/K.
     pub fn default_bounds(self, cell: &CellParameters) -> (f64, f64) {
-        let own = cell.hysteresis.unwrap_or_default();
-        match self {
-            // within ±1 mV/K of the cell's, and the cell's within its allowed ±5 mV/K
-            FitParameter::HysteresisSlope => {
-                let s0 = own.slope_v_per_k;
-                let lo = (-1e-3f64).max(-5e-3 - s0).min(0.0);
-                let hi = 1e-3f64.min(5e-3 - s0).max(0.0);
-                return (
-                    (lo / HYSTERESIS_V_PER_K_PER_LN).exp(),
-                    (hi / HYSTERESIS_V_PER_K_PER_LN).exp(),
-                );
-            }
-            // the cell's H_ref within [0, 0.1 V] (a gap beyond that is not a hysteresis), a
-            // move of at most 0.1 V
-            FitParameter::HysteresisRef => {
-                let h0 = own.charge_v;
-                return (
-                    (-h0.min(HYSTERESIS_FIT_MAX_V) / HYSTERESIS_V_PER_LN).exp(),
-                    ((HYSTERESIS_FIT_MAX_V - h0).max(0.0) / HYSTERESIS_V_PER_LN).exp(),
-                );
-            }
-            _ => {}
+        if let Some(b) = hysteresis_bounds(self, cell) {
+            return b;
         }
         if let Some(s) = self.v_per_k_per_ln() {
             let w = 1e-3 / s;
@@ -430,12 +414,12 @@ impl FitParameter {
     }
 
     /// The starting value: multiplier 1, the chamber at the cell's natural-convection R_out,
-    /// the contact resistance 5 mΩ above the cell's (a start on the bound cannot move).
+    /// the contact resistance 5 mΩ above the cell's and H_ref at 5 mV at least (a start on
+    /// the bound cannot move).
     pub fn start(self, cell: &CellParameters) -> f64 {
         match self {
             FitParameter::ChamberROut => cell.thermal.r_out_max_k_per_w,
             FitParameter::ContactResistance => (0.005 / CONTACT_OHM_PER_LN).exp(),
-            // 5 mV at least: a start on the bound (a cell without one) cannot move
             FitParameter::HysteresisRef => {
                 let h0 = cell.hysteresis.map_or(0.0, |h| h.charge_v);
                 ((0.005 - h0).max(0.0) / HYSTERESIS_V_PER_LN).exp()
@@ -494,6 +478,58 @@ impl FitParameter {
         }
         Ok(out)
     }
+}
+
+/// The bounds of a hysteresis parameter (ln θ as exp), `None` for the others: H_ref's total
+/// within [0, [`HYSTERESIS_FIT_MAX_V`]], the slope within ±[`HYSTERESIS_SLOPE_MOVE`] of the
+/// cell's and its total within ±S, S = (0.2 V − that H_ref) over the farthest checked
+/// temperature from T_ref — so that every corner of the box is a cell whose H(T) stays
+/// within [`HYSTERESIS_MAX_V`] from −40 to 80 °C, as [`CellParameters::validate`] asks. A
+/// starting cell outside the box starts on its edge.
+fn hysteresis_bounds(p: FitParameter, cell: &CellParameters) -> Option<(f64, f64)> {
+    let own = cell.hysteresis.unwrap_or_default();
+    let (lo, hi, per_ln) = match p {
+        FitParameter::HysteresisRef => {
+            let h0 = own.charge_v;
+            (
+                -h0.min(HYSTERESIS_FIT_MAX_V),
+                (HYSTERESIS_FIT_MAX_V - h0).max(0.0),
+                HYSTERESIS_V_PER_LN,
+            )
+        }
+        FitParameter::HysteresisSlope => {
+            let (t_lo, t_hi) = HYSTERESIS_CHECKED_K;
+            let reach =
+                (own.reference_temperature_k - t_lo).max(t_hi - own.reference_temperature_k);
+            let total = (HYSTERESIS_MAX_V - HYSTERESIS_FIT_MAX_V) / reach;
+            let s0 = own.slope_v_per_k;
+            (
+                (-HYSTERESIS_SLOPE_MOVE).max(-total - s0).min(0.0),
+                HYSTERESIS_SLOPE_MOVE.min(total - s0).max(0.0),
+                HYSTERESIS_V_PER_K_PER_LN,
+            )
+        }
+        _ => return None,
+    };
+    Some(((lo / per_ln).exp(), (hi / per_ln).exp()))
+}
+
+/// Refuses `hysteresis_slope` without `hysteresis_ref` on a cell whose H_ref is 0: there the
+/// line H(T) is 0 at T_ref and held at 0 on one side of it, so the slope's fit would start on
+/// that kink and act on one side only.
+pub fn check_hysteresis(cell: &CellParameters, params: &[FitParameter]) -> Result<(), Invalid> {
+    let h_ref = cell.hysteresis.map_or(0.0, |h| h.charge_v);
+    if params.contains(&FitParameter::HysteresisSlope)
+        && !params.contains(&FitParameter::HysteresisRef)
+        && h_ref == 0.0
+    {
+        return Err(Invalid::new(
+            "fit.params",
+            "hysteresis_slope",
+            "hysteresis_slope with hysteresis_ref (`hysteresis`) on a cell whose hysteresis has H_ref = 0 (there H(T) is held at 0 on one side of T_ref)",
+        ));
+    }
+    Ok(())
 }
 
 /// The positive OCP's entropic change that is `v` = [∂U/∂T at 0 % SOC, at 100 %, its

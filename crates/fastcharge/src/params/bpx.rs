@@ -529,11 +529,12 @@ fn read(v: &Value, origin: &str) -> Result<CellParameters, String> {
                 hysteresis_names()
             ));
         }
-        // one of ours that is not: refused, not left out (a misspelt field would fall back to
-        // its default and change the cell without a word)
+        // one of ours that names a hysteresis but is none of its four: refused, not left out
+        // (a misspelt field would fall back to its default and change the cell without a word)
         if let Some(k) = u.keys().find(|k| {
-            k.strip_prefix(OURS)
-                .is_some_and(|n| n.starts_with("OCV hysteresis") && !HYSTERESIS_KEYS.contains(&n))
+            k.strip_prefix(OURS).is_some_and(|n| {
+                n.to_lowercase().contains("hysteresis") && !HYSTERESIS_KEYS.contains(&n)
+            })
         }) {
             return Err(format!(
                 "BPX Parameterisation.User-defined.{k:?}: not a hysteresis entry (allowed: {})",

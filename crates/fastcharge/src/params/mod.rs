@@ -365,10 +365,11 @@ pub struct CellParameters {
 /// OCV hysteresis seen at the terminals: while charging the cell sits H(T) above its
 /// (mean) OCV and while discharging H(T) below, U += H(T) tanh(I/I_h), with
 /// H(T) = H_ref + ∂H/∂T (T − T_ref), the cell's (core) temperature T. Graphite's staging
-/// leaves a gap between its lithiation and delithiation OCPs, of the order of 10 mV, that
-/// narrows as the cell warms and is still there above 50 °C (Mercer et al. 2021, J. Mater.
-/// Chem. A, doi:10.1039/D0TA10403E; Dreyer et al. 2010, Nat. Mater. 9 448, on why insertion
-/// materials have one at all).
+/// leaves a gap between its lithiation and delithiation OCPs, of the order of 10 mV, of which
+/// a residual persists even above 50 °C (Mercer et al. 2021, J. Mater. Chem. A,
+/// doi:10.1039/D0TA10403E, from temperature-controlled measurements; Dreyer et al. 2010, Nat.
+/// Mater. 9 448, on why insertion materials have one at all). How it varies with temperature
+/// is the cell's: here a line.
 ///
 /// H(T) is held at ≥ 0: a gap that has closed does not open the other way, and I H ≥ 0 is
 /// dissipated (I H heats the cell). It is not an entropic change: the reversible heat
