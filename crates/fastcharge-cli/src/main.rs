@@ -479,7 +479,7 @@ struct FitArgs {
     /// What to fit: thermal (r_in, c_core, c_surface, r_out_chamber), electrochemical (d_s_neg,
     /// d_s_pos, k_neg, k_pos, r_film, d_e, kappa and ocv_offset, in V, within ±50 mV), all (every
     /// name here but d_s and k, which the per-electrode ones cover, the entropic and the
-    /// hysteresis ones), or
+    /// hysteresis ones and alpha), or
     /// names, comma-separated (also d_s and k: both electrodes at once; r_contact, a contact
     /// resistance in Ω within [0, 50 mΩ], which the voltage cannot tell from r_film), balancing
     /// (window_neg, window_pos: shifts of each electrode's stoichiometry window, within ±0.05),
@@ -492,7 +492,9 @@ struct FitArgs {
     /// own, with a modelled or split surface), hysteresis (hysteresis_ref, the OCV
     /// hysteresis' H_ref in V, the cell's within [0, 0.1 V]; hysteresis_slope, its ∂H/∂T in
     /// mV/K within ±1, added to the cell's: the voltage's move with temperature that is
-    /// dissipated, not reversible heat; H(T) is held at ≥ 0).
+    /// dissipated, not reversible heat; H(T) is held at ≥ 0), or alpha (a multiplier on the
+    /// charge-transfer coefficient α of both electrodes, within [0.5, 1.6]: the Tafel slope
+    /// RT/αF; by name).
     #[arg(long, default_value = "thermal")]
     params: String,
     /// Train on one charge in this many (spread over C-rate and temperature: the charges

@@ -1305,3 +1305,44 @@ fn the_hysteresis_bounds_keep_the_cell_valid() {
     );
     assert!(fit(&with(0.01, 0.0), &data, &[], &only).is_ok());
 }
+
+/// The charge-transfer coefficient: α sets how the overpotential grows with the current (the
+/// Tafel slope RT/αF) where k sets its size, so charges at two currents give both back.
+#[test]
+fn a_fit_recovers_the_charge_transfer_coefficient() {
+    let base = CellParameters::vtc5a();
+    let truth = apply(
+        &base,
+        &[
+            (FitParameter::ChargeTransfer, 0.7),
+            (FitParameter::PositiveRateConstant, 0.5),
+        ],
+    )
+    .unwrap();
+    assert!((truth.charge_transfer_coefficient - 0.35).abs() < 1e-12);
+    let data = vec![
+        synthetic("slow", 4.0, 300, 10.0, &truth, 14.0),
+        synthetic("fast", 12.0, 300, 10.0, &truth, 14.0),
+    ];
+    let params = [
+        FitParameter::ChargeTransfer,
+        FitParameter::PositiveRateConstant,
+    ];
+    let r = fit(&base, &data, &[], &spec_on_grid(&base, &params)).unwrap();
+    assert!(r.success, "{}", r.termination);
+    for (name, want) in [("alpha", 0.7), ("k_pos", 0.5)] {
+        let p = r.parameters.iter().find(|p| p.name == name).unwrap();
+        assert!((p.value / want - 1.0).abs() < 0.01, "{name}: {}", p.value);
+    }
+    assert!((r.fitted.charge_transfer_coefficient - 0.35).abs() < 0.0035);
+    // the rate constant alone cannot give both currents
+    let k = fit(&base, &data, &[], &spec_on_grid(&base, &params[1..])).unwrap();
+    let worst = |r: &fastcharge::fit::FitReport| {
+        r.train_after
+            .iter()
+            .map(|e| e.voltage_rmse_mv)
+            .fold(0.0, f64::max)
+    };
+    assert!(worst(&r) < 0.1, "{}", worst(&r));
+    assert!(worst(&k) > 1.0, "{}", worst(&k));
+}

@@ -579,7 +579,8 @@ def fit(
     OCV's ∂U/∂T in mV/K at 0 and 100 % SOC: the reversible heat), entropic_25, entropic_50 (its
     departures from the line between at 25 and 50 % SOC); "hysteresis": hysteresis_ref (the OCV
     hysteresis' H_ref, V) and hysteresis_slope (its ∂H/∂T, mV/K: the voltage's move with
-    temperature that is not reversible heat); "all"; or names, comma-separated, as ``fastcharge fit --params``) of
+    temperature that is not reversible heat); alpha (a multiplier on the charge-transfer
+    coefficient α, within [0.5, 1.6]); "all"; or names, comma-separated, as ``fastcharge fit --params``) of
     ``parameters`` (default the built-in VTC5A) to measured charges: ``data`` a directory or
     file path, or a list of them (CSV with ``time_s, current_A, voltage_V, T_surf_C``). The options are those of ``fastcharge fit``:
     one charge in ``train_every`` is trained on, the rest held out; ``weights`` per mV of

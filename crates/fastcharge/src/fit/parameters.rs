@@ -98,6 +98,9 @@ pub enum FitParameter {
     /// e^{ΔH/10 mV}; the cell's within [0, 0.1 V]). On charges alone it is the OCV offset's
     /// twin but where H(T) reaches 0 and is held there. Not in `all`.
     HysteresisRef,
+    /// The charge-transfer coefficient α of both electrodes (multiplier, within [0.5, 1.6]:
+    /// α from 0.25 to 0.8 on a set's 0.5). Not in `all`.
+    ChargeTransfer,
 }
 
 /// K per unit of ln θ for the chamber offset (a fit's ln θ in kelvin).
@@ -127,7 +130,7 @@ pub enum Enters {
 }
 
 impl FitParameter {
-    pub const ALL: [FitParameter; 29] = [
+    pub const ALL: [FitParameter; 30] = [
         FitParameter::RIn,
         FitParameter::CoreHeatCapacity,
         FitParameter::SurfaceHeatCapacity,
@@ -157,6 +160,7 @@ impl FitParameter {
         FitParameter::Entropic50,
         FitParameter::HysteresisSlope,
         FitParameter::HysteresisRef,
+        FitParameter::ChargeTransfer,
     ];
 
     /// The OCV's hysteresis: its size at the reference temperature and its slope.
@@ -255,6 +259,7 @@ impl FitParameter {
             FitParameter::Entropic50 => "entropic_50",
             FitParameter::HysteresisSlope => "hysteresis_slope",
             FitParameter::HysteresisRef => "hysteresis_ref",
+            FitParameter::ChargeTransfer => "alpha",
         }
     }
 
@@ -363,6 +368,7 @@ impl FitParameter {
             FitParameter::Entropic50 => Factor::PositiveEntropic50,
             FitParameter::HysteresisSlope => Factor::HysteresisSlope,
             FitParameter::HysteresisRef => Factor::HysteresisRef,
+            FitParameter::ChargeTransfer => Factor::ChargeTransfer,
         };
         Enters::Model(f)
     }
@@ -383,6 +389,7 @@ impl FitParameter {
         }
         match self {
             FitParameter::ChamberROut => (1.0, 50.0),
+            FitParameter::ChargeTransfer => (0.5, 1.6),
             FitParameter::ChamberOffset => ((-5.0f64).exp(), 5.0f64.exp()),
             FitParameter::OcvOffset => ((-0.05f64).exp(), 0.05f64.exp()),
             FitParameter::ContactResistance => (1.0, (0.05 / CONTACT_OHM_PER_LN).exp()),
@@ -449,6 +456,7 @@ impl FitParameter {
                         FitParameter::SolidDiffusivity | FitParameter::RateConstant
                     ) && p.v_per_k_per_ln().is_none()
                         && *p != FitParameter::HysteresisRef
+                        && *p != FitParameter::ChargeTransfer
                 })),
                 _ => out.push(
                     Self::ALL
@@ -701,6 +709,7 @@ pub fn apply(
                     .get_or_insert_with(Default::default)
                     .slope_v_per_k += HYSTERESIS_V_PER_K_PER_LN * v.ln()
             }
+            FitParameter::ChargeTransfer => p.charge_transfer_coefficient *= v,
             FitParameter::HysteresisRef => {
                 // at its lower bound ln(e^{−H/10 mV}) can leave −1e-18 V: the bound is 0
                 let h = p.hysteresis.get_or_insert_with(Default::default);

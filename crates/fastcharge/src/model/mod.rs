@@ -306,6 +306,9 @@ pub enum Factor {
     /// The hysteresis' H_ref, additive: a factor f adds [`HYSTERESIS_V_PER_LN`] × ln f V to
     /// the set's (a set without one gets one with a zero slope).
     HysteresisRef,
+    /// The Butler–Volmer charge-transfer coefficient α (both electrodes, in the symmetric
+    /// form η = (RT/αF) asinh(j/2i₀)): how the overpotential grows with current and with T.
+    ChargeTransfer,
 }
 
 /// V/K per unit of ln f for [`Factor::HysteresisSlope`] (0.1 mV/K, as the entropic ones).
@@ -356,6 +359,7 @@ impl Factor {
             Factor::PositiveEntropic50 => "positive_entropic_50",
             Factor::HysteresisSlope => "hysteresis_slope",
             Factor::HysteresisRef => "hysteresis_ref",
+            Factor::ChargeTransfer => "charge_transfer",
         }
     }
 
@@ -397,6 +401,8 @@ struct Nominal {
     ea_electrolyte: [f64; 2],
     /// The set's hysteresis (a default, zero one where it has none).
     hysteresis: crate::params::Hysteresis,
+    /// The charge-transfer coefficient α.
+    alpha: f64,
 }
 
 /// Intermediate quantities at one (x, u), shared by the right-hand side, the Jacobian and the
@@ -609,6 +615,7 @@ impl Model {
                 el.conductivity.activation_energy_j_per_mol,
             ],
             hysteresis: params.hysteresis.unwrap_or_default(),
+            alpha: params.charge_transfer_coefficient,
         };
         Ok(Self {
             params,
@@ -720,6 +727,11 @@ impl Model {
                 let h = self.params.hysteresis.get_or_insert(n.hysteresis);
                 h.slope_v_per_k =
                     n.hysteresis.slope_v_per_k + HYSTERESIS_V_PER_K_PER_LN * factor.ln();
+            }
+            Factor::ChargeTransfer => {
+                let alpha = n.alpha * factor;
+                self.params.charge_transfer_coefficient = alpha;
+                self.d.rt_af = self.d.r / (alpha * self.d.f);
             }
             Factor::HysteresisRef => {
                 let h = self.params.hysteresis.get_or_insert(n.hysteresis);
