@@ -75,6 +75,22 @@ fn mean_coefficient(cell: &CellParameters, lo: f64, hi: f64) -> f64 {
         / 100.0
 }
 
+/// The worst training charge's voltage RMSE after a fit, mV.
+fn worst_voltage_mv(r: &fastcharge::fit::FitReport) -> f64 {
+    r.train_after
+        .iter()
+        .map(|e| e.voltage_rmse_mv)
+        .fold(0.0, f64::max)
+}
+
+/// The worst training charge's surface-temperature RMSE after a fit, K.
+fn worst_temperature_k(r: &fastcharge::fit::FitReport) -> f64 {
+    r.train_after
+        .iter()
+        .map(|e| e.surface_temperature_rmse_k)
+        .fold(0.0, f64::max)
+}
+
 #[test]
 fn parameter_sensitivities_match_finite_differences() {
     // with a contact resistance to move both ways from (r_contact's θ = 1 is R_c + 0), and a
@@ -689,16 +705,10 @@ fn a_fit_recovers_activation_energies() {
     assert!((de(&r.fitted) / de(&truth) - 1.0).abs() < 0.01);
     // the rate constant alone, at the set's activation energies, cannot fit both
     // temperatures: what the activation energies add is the temperature dependence
-    let worst = |r: &fastcharge::fit::FitReport| {
-        r.train_after
-            .iter()
-            .map(|e| e.voltage_rmse_mv)
-            .fold(0.0, f64::max)
-    };
     let k_only = spec_on_grid(&base, &params[2..]);
     let k = fit(&base, &data, &[], &k_only).unwrap();
-    assert!(worst(&r) < 0.1, "{}", worst(&r));
-    assert!(worst(&k) > 1.0, "{}", worst(&k));
+    assert!(worst_voltage_mv(&r) < 0.1, "{}", worst_voltage_mv(&r));
+    assert!(worst_voltage_mv(&k) > 1.0, "{}", worst_voltage_mv(&k));
 }
 
 /// The reversible heat: a cell whose OCV has an entropic coefficient (−0.2 mV/K at 0 % SOC,
@@ -790,18 +800,16 @@ fn a_fit_recovers_an_entropic_coefficient_that_is_not_a_line() {
         synthetic("slow", 5.0, 1400, 10.0, &truth, 14.0),
         synthetic("fast", 12.0, 500, 10.0, &truth, 14.0),
     ];
-    let worst = |r: &fastcharge::fit::FitReport| {
-        r.train_after
-            .iter()
-            .map(|e| e.surface_temperature_rmse_k)
-            .fold(0.0, f64::max)
-    };
     let line = spec_on_grid(
         &base,
         &[FitParameter::EntropicLow, FitParameter::EntropicHigh],
     );
     let r_line = fit(&base, &data, &[], &line).unwrap();
-    assert!(worst(&r_line) > 0.05, "{}", worst(&r_line));
+    assert!(
+        worst_temperature_k(&r_line) > 0.05,
+        "{}",
+        worst_temperature_k(&r_line)
+    );
     let spec = spec_on_grid(&base, &knots.map(|(p, _)| p));
     let r = fit(&base, &data, &[], &spec).unwrap();
     assert!(r.success, "{}", r.termination);
@@ -815,7 +823,11 @@ fn a_fit_recovers_an_entropic_coefficient_that_is_not_a_line() {
         // reported in mV/K
         assert!((got - want * 1e3).abs() < 0.01, "{}: {got}", p.name());
     }
-    assert!(worst(&r) < 0.01, "{}", worst(&r));
+    assert!(
+        worst_temperature_k(&r) < 0.01,
+        "{}",
+        worst_temperature_k(&r)
+    );
     let again = &case_errors(&r.fitted, &data, 14.0, grid(), 5.0);
     for e in again {
         assert!(e.surface_temperature_rmse_k < 0.01, "{e:?}");
@@ -1183,30 +1195,18 @@ fn a_fit_tells_the_hysteresis_slope_from_the_entropic_coefficient() {
         &spec_on_grid(&base, &[params[0], params[1], params[4]]),
     )
     .unwrap();
-    let worst_t = |r: &fastcharge::fit::FitReport| {
-        r.train_after
-            .iter()
-            .map(|e| e.surface_temperature_rmse_k)
-            .fold(0.0, f64::max)
-    };
-    let worst_v = |r: &fastcharge::fit::FitReport| {
-        r.train_after
-            .iter()
-            .map(|e| e.voltage_rmse_mv)
-            .fold(0.0, f64::max)
-    };
     assert!(
-        worst_t(&r) < 0.01 && worst_v(&r) < 0.01,
+        worst_temperature_k(&r) < 0.01 && worst_voltage_mv(&r) < 0.01,
         "{} K, {} mV",
-        worst_t(&r),
-        worst_v(&r)
+        worst_temperature_k(&r),
+        worst_voltage_mv(&r)
     );
     // measured: 0.30 K and 6.7 mV
     assert!(
-        worst_t(&without) > 0.1 && worst_v(&without) > 1.0,
+        worst_temperature_k(&without) > 0.1 && worst_voltage_mv(&without) > 1.0,
         "{} K, {} mV",
-        worst_t(&without),
-        worst_v(&without)
+        worst_temperature_k(&without),
+        worst_voltage_mv(&without)
     );
 }
 
@@ -1337,12 +1337,6 @@ fn a_fit_recovers_the_charge_transfer_coefficient() {
     assert!((r.fitted.charge_transfer_coefficient - 0.35).abs() < 0.0035);
     // the rate constant alone cannot give both currents
     let k = fit(&base, &data, &[], &spec_on_grid(&base, &params[1..])).unwrap();
-    let worst = |r: &fastcharge::fit::FitReport| {
-        r.train_after
-            .iter()
-            .map(|e| e.voltage_rmse_mv)
-            .fold(0.0, f64::max)
-    };
-    assert!(worst(&r) < 0.1, "{}", worst(&r));
-    assert!(worst(&k) > 1.0, "{}", worst(&k));
+    assert!(worst_voltage_mv(&r) < 0.1, "{}", worst_voltage_mv(&r));
+    assert!(worst_voltage_mv(&k) > 1.0, "{}", worst_voltage_mv(&k));
 }
