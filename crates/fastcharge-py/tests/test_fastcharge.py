@@ -590,6 +590,12 @@ def test_fit_refuses_bad_options_and_data_by_name(tmp_path):
     # the measured surface as input fits no surface-node parameter
     with pytest.raises(ValueError, match="no surface-node parameter"):
         fastcharge.fit(str(bad), "thermal", surface="measured")
+    # the hysteresis' slope alone, on a cell without a hysteresis, would start on the kink
+    # where H(T) is held at 0: refused, naming what to add
+    good = tmp_path / "good.csv"
+    good.write_text("time_s,current_A,voltage_V,T_surf_C\n0,1,3.5,20\n1,1,3.6,20\n2,1,3.6,20\n")
+    with pytest.raises(ValueError, match="hysteresis_slope.*hysteresis_ref"):
+        fastcharge.fit(str(good), "hysteresis_slope", train_every=1)
 
 
 @pytest.mark.skipif(not _MEASURED.is_dir(), reason="measured VTC5A charges absent")
