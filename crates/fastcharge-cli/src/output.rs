@@ -644,7 +644,8 @@ pub fn run_validate(
         for (k, (_, b)) in results.iter().filter(|r| r.1.ambient_c == t).enumerate() {
             series.push(Series {
                 label: format!("{}C measured", b.c_rate),
-                points: b.trace.iter().map(|p| (p.0, p.1)).collect(),
+                // the whole measurement, where the model's run may have ended before it
+                points: b.measured.clone(),
                 color: COLORS[k % 8],
                 dashed: true,
             });

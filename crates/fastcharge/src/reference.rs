@@ -61,9 +61,12 @@ pub struct CaseResult {
     pub stopped_at_s: Option<f64>,
     /// Why it stopped (the model's error), where it did.
     pub stop_reason: Option<String>,
-    /// Time series for plots: (t, measured V, model V).
+    /// Time series for plots: (t, measured V, model V) where the model ran.
     #[serde(skip)]
     pub trace: Vec<(f64, f64, f64)>,
+    /// The whole measured charge for plots: (t, V), s and V (the model's run may end first).
+    #[serde(skip)]
+    pub measured: Vec<(f64, f64)>,
 }
 
 /// A model for a case: the built-in cell with the case's capacity, measured-surface thermal
@@ -173,6 +176,12 @@ fn validate_measured_file(
         stopped_at_s,
         stop_reason,
         trace,
+        measured: prof
+            .time_s
+            .iter()
+            .copied()
+            .zip(meas_v.iter().copied())
+            .collect(),
     })
 }
 

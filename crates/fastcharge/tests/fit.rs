@@ -1335,6 +1335,16 @@ fn a_fit_recovers_the_charge_transfer_coefficient() {
         assert!((p.value / want - 1.0).abs() < 0.01, "{name}: {}", p.value);
     }
     assert!((r.fitted.charge_transfer_coefficient - 0.35).abs() < 0.0035);
+    // a cell whose α is near its allowed top keeps every corner of the box valid
+    let high = CellParameters {
+        charge_transfer_coefficient: 0.8,
+        ..CellParameters::vtc5a()
+    };
+    let (lo, hi) = FitParameter::ChargeTransfer.default_bounds(&high);
+    assert!((hi * 0.8 - 0.95).abs() < 1e-12 && lo == 0.5, "{lo} {hi}");
+    for f in [lo, hi] {
+        apply(&high, &[(FitParameter::ChargeTransfer, f)]).unwrap();
+    }
     // the rate constant alone cannot give both currents
     let k = fit(&base, &data, &[], &spec_on_grid(&base, &params[1..])).unwrap();
     assert!(worst_voltage_mv(&r) < 0.1, "{}", worst_voltage_mv(&r));

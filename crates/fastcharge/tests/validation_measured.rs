@@ -111,6 +111,10 @@ fn a_run_that_stops_is_flagged() {
     let r = fastcharge::reference::validate_measured_with(&f, GridSpec::tum(), &cell).unwrap();
     let t = r.stopped_at_s.expect("the run stops");
     assert!(t < 1.0, "stopped at {t} s");
+    // the figures still draw the whole measurement, where the model's run ended first
+    let last = r.measured.last().expect("measured rows").0;
+    assert!((last - r.measured_end_s).abs() < 1e-9 && last > 1000.0, "{last} s");
+    assert!(r.trace.last().map_or(0.0, |p| p.0) < 1.0);
 }
 
 /// A run that leaves the model's range otherwise (here the core of a cell whose core-to-surface

@@ -99,7 +99,8 @@ pub enum FitParameter {
     /// twin but where H(T) reaches 0 and is held there. Not in `all`.
     HysteresisRef,
     /// The charge-transfer coefficient α of both electrodes (multiplier, within [0.5, 1.6]:
-    /// α from 0.25 to 0.8 on a set's 0.5). Not in `all`.
+    /// α from 0.25 to 0.8 on a set's 0.5; narrower where the cell's α would leave [0.05,
+    /// 0.95]). Not in `all`.
     ChargeTransfer,
 }
 
@@ -389,7 +390,11 @@ impl FitParameter {
         }
         match self {
             FitParameter::ChamberROut => (1.0, 50.0),
-            FitParameter::ChargeTransfer => (0.5, 1.6),
+            // and as far as keeps the cell's α within the allowed [0.05, 0.95]
+            FitParameter::ChargeTransfer => {
+                let a = cell.charge_transfer_coefficient;
+                ((0.05 / a).max(0.5).min(1.0), (0.95 / a).min(1.6).max(1.0))
+            }
             FitParameter::ChamberOffset => ((-5.0f64).exp(), 5.0f64.exp()),
             FitParameter::OcvOffset => ((-0.05f64).exp(), 0.05f64.exp()),
             FitParameter::ContactResistance => (1.0, (0.05 / CONTACT_OHM_PER_LN).exp()),
