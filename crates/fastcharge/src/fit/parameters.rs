@@ -393,7 +393,7 @@ impl FitParameter {
             // and as far as keeps the cell's α within the allowed [0.05, 0.95]
             FitParameter::ChargeTransfer => {
                 let a = cell.charge_transfer_coefficient;
-                ((0.05 / a).max(0.5).min(1.0), (0.95 / a).min(1.6).max(1.0))
+                ((0.05 / a).clamp(0.5, 1.0), (0.95 / a).clamp(1.0, 1.6))
             }
             FitParameter::ChamberOffset => ((-5.0f64).exp(), 5.0f64.exp()),
             FitParameter::OcvOffset => ((-0.05f64).exp(), 0.05f64.exp()),
