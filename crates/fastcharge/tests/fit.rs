@@ -75,6 +75,17 @@ fn mean_coefficient(cell: &CellParameters, lo: f64, hi: f64) -> f64 {
         / 100.0
 }
 
+/// A fitted parameter of a report, by name.
+fn fitted<'a>(
+    r: &'a fastcharge::fit::FitReport,
+    name: &str,
+) -> &'a fastcharge::fit::FittedParameter {
+    r.parameters
+        .iter()
+        .find(|p| p.name == name)
+        .unwrap_or_else(|| panic!("no {name} in the report"))
+}
+
 /// The worst training charge's voltage RMSE after a fit, mV.
 fn worst_voltage_mv(r: &fastcharge::fit::FitReport) -> f64 {
     r.train_after
@@ -173,7 +184,7 @@ fn a_fit_recovers_known_thermal_parameters() {
             "{e:?}"
         );
     }
-    let v = |name: &str| r.parameters.iter().find(|p| p.name == name).unwrap().value;
+    let v = |name: &str| fitted(&r, name).value;
     // what the surface temperature and voltage fix: the chamber, the heat capacities, R_in
     assert!(
         (v("r_out_chamber") / r_out - 1.0).abs() < 0.01,
@@ -463,13 +474,7 @@ fn a_fit_recovers_an_ocv_offset() {
     spec.temperature_weight_per_k = 0.0;
     let r = fit(&base, &data, &[], &spec).unwrap();
     assert!(r.success, "{}", r.termination);
-    let p = |name: &str| {
-        r.parameters
-            .iter()
-            .find(|p| p.name == name)
-            .unwrap()
-            .clone()
-    };
+    let p = |name: &str| fitted(&r, name).clone();
     let off = p("ocv_offset");
     assert_eq!(off.unit, "V");
     assert!((off.value - 0.012).abs() < 2e-4, "offset {} V", off.value);
@@ -696,7 +701,7 @@ fn a_fit_recovers_activation_energies() {
     let r = fit(&base, &data, &[], &spec).unwrap();
     assert!(r.success, "{}", r.termination);
     for (name, want) in [("ea_k_pos", 1.4), ("ea_electrolyte", 0.7), ("k_pos", 0.8)] {
-        let p = r.parameters.iter().find(|p| p.name == name).unwrap();
+        let p = fitted(&r, name);
         assert!((p.value / want - 1.0).abs() < 0.01, "{name}: {}", p.value);
         assert!(p.ci95.0 <= p.value && p.value <= p.ci95.1, "{p:?}");
     }
@@ -745,7 +750,7 @@ fn a_fit_recovers_the_entropic_coefficient() {
     let spec = spec_on_grid(&base, &params);
     let r = fit(&base, &data, &[], &spec).unwrap();
     assert!(r.success, "{}", r.termination);
-    let v = |name: &str| r.parameters.iter().find(|p| p.name == name).unwrap().value;
+    let v = |name: &str| fitted(&r, name).value;
     // reported in mV/K
     assert!(
         (v("entropic_low") - lo * 1e3).abs() < 5e-3,
@@ -814,12 +819,7 @@ fn a_fit_recovers_an_entropic_coefficient_that_is_not_a_line() {
     let r = fit(&base, &data, &[], &spec).unwrap();
     assert!(r.success, "{}", r.termination);
     for (p, want) in knots {
-        let got = r
-            .parameters
-            .iter()
-            .find(|q| q.name == p.name())
-            .unwrap()
-            .value;
+        let got = fitted(&r, p.name()).value;
         // reported in mV/K
         assert!((got - want * 1e3).abs() < 0.01, "{}: {got}", p.name());
     }
@@ -1061,11 +1061,7 @@ fn a_fit_recovers_the_chamber_offset() {
         r.chamber_offset_k
     );
     assert!((r.chamber_r_out_k_per_w / 17.0 - 1.0).abs() < 0.01);
-    let off = r
-        .parameters
-        .iter()
-        .find(|p| p.name == "chamber_offset")
-        .unwrap();
+    let off = fitted(&r, "chamber_offset");
     assert_eq!(off.unit, "K");
     assert!((off.value - r.chamber_offset_k).abs() < 1e-9);
     for e in &r.train_after {
@@ -1172,7 +1168,7 @@ fn a_fit_tells_the_hysteresis_slope_from_the_entropic_coefficient() {
     ];
     let r = fit(&base, &data, &[], &spec_on_grid(&base, &params)).unwrap();
     assert!(r.success, "{}", r.termination);
-    let v = |name: &str| r.parameters.iter().find(|p| p.name == name).unwrap().value;
+    let v = |name: &str| fitted(&r, name).value;
     for (name, want) in [
         ("entropic_low", lo * 1e3),
         ("entropic_high", hi * 1e3),
@@ -1331,7 +1327,7 @@ fn a_fit_recovers_the_charge_transfer_coefficient() {
     let r = fit(&base, &data, &[], &spec_on_grid(&base, &params)).unwrap();
     assert!(r.success, "{}", r.termination);
     for (name, want) in [("alpha", 0.7), ("k_pos", 0.5)] {
-        let p = r.parameters.iter().find(|p| p.name == name).unwrap();
+        let p = fitted(&r, name);
         assert!((p.value / want - 1.0).abs() < 0.01, "{name}: {}", p.value);
     }
     assert!((r.fitted.charge_transfer_coefficient - 0.35).abs() < 0.0035);

@@ -113,7 +113,10 @@ fn a_run_that_stops_is_flagged() {
     assert!(t < 1.0, "stopped at {t} s");
     // the figures still draw the whole measurement, where the model's run ended first
     let last = r.measured.last().expect("measured rows").0;
-    assert!((last - r.measured_end_s).abs() < 1e-9 && last > 1000.0, "{last} s");
+    assert!(
+        (last - r.measured_end_s).abs() < 1e-9 && last > 1000.0,
+        "{last} s"
+    );
     assert!(r.trace.last().map_or(0.0, |p| p.0) < 1.0);
 }
 
